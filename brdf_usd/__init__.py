@@ -1,0 +1,66 @@
+"""brdf_usd: differential editing of measured BRDFs in USD pipelines.
+
+Fit an analytic model to a measured BRDF, edit the fitted parameters, and carry the edit into the
+measured data itself: ``c -> max(0, c + s (rho(p_edit) - rho(p_fit)))``.
+
+>>> import brdf_usd
+>>> m = brdf_usd.load("gold.binary")                         # doctest: +SKIP
+>>> f = brdf_usd.fit(m, model="ggx", metric="log")           # doctest: +SKIP
+>>> e = brdf_usd.edit(m, f, {"roughness": 0.2})              # doctest: +SKIP
+>>> e.save("gold_edited.binary")                             # doctest: +SKIP
+
+Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
+(before anything builds the schema registry). Heavy modules load lazily.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+from .errors import BrdfUsdError
+
+__version__ = "0.1.0"
+
+
+def _register_schemas() -> None:
+    try:
+        from .usd.schema import register
+    except ImportError:  # the USD layer is optional at import time (e.g. during a partial build)
+        return
+    register()
+
+
+_register_schemas()
+
+_LAZY = {
+    "load": ("brdf_usd.measured", "load"),
+    "MeasuredBrdf": ("brdf_usd.measured", "MeasuredBrdf"),
+    "MODELS": ("brdf_usd.models", "MODELS"),
+    "fit": ("brdf_usd.fit", "fit"),
+    "Fit": ("brdf_usd.fit", "Fit"),
+    "edit": ("brdf_usd.edit", "edit"),
+}
+
+if TYPE_CHECKING:
+    from .edit import edit
+    from .fit import Fit, fit
+    from .measured import MeasuredBrdf, load
+    from .models import MODELS
+
+
+def __getattr__(name: str):
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'brdf_usd' has no attribute {name!r}") from None
+    value = getattr(import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))
+
+
+__all__ = ["MODELS", "BrdfUsdError", "Fit", "MeasuredBrdf", "__version__", "edit", "fit", "load"]

@@ -1,0 +1,87 @@
+"""The ``usdbrdf`` command line: one module per subcommand, loaded only when used.
+
+Bad input raises :class:`~brdf_usd.errors.BrdfUsdError`; :func:`main` turns it into one line on
+stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from importlib import import_module
+
+import click
+
+from ..errors import BrdfUsdError
+
+#: subcommand -> (module, one-line summary shown by ``usdbrdf --help``)
+COMMANDS = {
+    "fit": "Fit an analytic model to a measured file or every measured material of a stage.",
+    "edit": "Edit fitted parameters and carry the edit into the measured data.",
+    "publish": "Regenerate edited tables, previews and fallbacks of a stage (Pyblish stages).",
+    "preview": "Render GLSL previews of measured, fitted and edited materials.",
+    "validate": "Check plausibility (albedo, reciprocity) of a file or a stage.",
+    "inspect": "Describe a measured file or the measured materials of a stage.",
+    "convert": "Convert between measured formats (RGL -> MERL, MERL -> MERL).",
+    "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
+    "bench": "Measure the performance figures of README.md (medians, ratios to baselines).",
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose subcommands are imported on first use, keeping start-up fast."""
+
+    def list_commands(self, ctx):
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        try:
+            module = import_module(f"brdf_usd.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"brdf_usd.cli.{name}":
+                return None
+            raise
+        return module.command
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, summary) for name, summary in COMMANDS.items()]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="brdf_usd", prog_name="usdbrdf")
+def cli() -> None:
+    """usdbrdf: fit, edit, publish and preview measured BRDFs referenced from USD stages.
+
+    \b
+    Example:
+      usdbrdf demo /tmp/demo          # the whole job on a built-in asset
+      usdbrdf fit gold.binary --model ggx --metric log --json
+    """
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI, turning package errors into one stderr line and exit code 2."""
+    try:
+        cli.main(args=argv, prog_name="usdbrdf", standalone_mode=False)
+    except BrdfUsdError as exc:
+        click.echo(f"usdbrdf: error: {exc}", err=True)
+        return 2
+    except click.exceptions.Abort:
+        click.echo("usdbrdf: aborted", err=True)
+        return 130
+    except click.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except KeyboardInterrupt:
+        click.echo("usdbrdf: interrupted", err=True)
+        return 130
+    return 0
+
+
+def run() -> None:
+    sys.exit(main())

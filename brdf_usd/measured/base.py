@@ -1,0 +1,130 @@
+"""The one protocol every measured format implements.
+
+A measured BRDF is a set of coefficients ``c_k`` (N, 3), each tied to a direction pair
+``(wi_k, wo_k)`` and a linear factor ``s_k`` with ``c_k = s_k * rho(wi_k, wo_k)``. Fitting,
+editing, validation and previews only use this protocol, never a format's internals.
+"""
+
+from __future__ import annotations
+
+import os
+from abc import ABC, abstractmethod
+from functools import cached_property
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from ..files import atomic_write
+
+
+class MeasuredBrdf(ABC):
+    """A measured BRDF in its native basis.
+
+    Subclasses set :attr:`format` and :attr:`extensions` and implement the abstract methods.
+    Arrays returned by the properties are cached and must be treated as read-only.
+    """
+
+    #: Short format name stored in USD (``brdf:measured:format``).
+    format: ClassVar[str]
+    #: File extensions, with the dot, the first being the canonical one.
+    extensions: ClassVar[tuple[str, ...]]
+
+    #: The file this BRDF was read from, if any.
+    path: Path | None = None
+
+    # -- reading and writing -------------------------------------------------------------
+
+    @classmethod
+    @abstractmethod
+    def sniff(cls, head: bytes) -> bool:
+        """True when the first bytes of a file look like this format."""
+
+    @classmethod
+    @abstractmethod
+    def read(cls, path: str | os.PathLike) -> MeasuredBrdf:
+        """Read a file; raise :class:`~brdf_usd.errors.FormatError` naming it when malformed."""
+
+    @abstractmethod
+    def to_bytes(self) -> bytes:
+        """The file content in this format."""
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write atomically (temporary file in the same folder, then rename); return the path."""
+        path = Path(path)
+        data = self.to_bytes()
+        with atomic_write(path) as f:
+            f.write(data)
+        return path
+
+    # -- the coefficient view ------------------------------------------------------------
+
+    @property
+    @abstractmethod
+    def coefficients(self) -> np.ndarray:
+        """Coefficients c (N, 3) in the format's own units (a read-only view)."""
+
+    @property
+    @abstractmethod
+    def valid(self) -> np.ndarray:
+        """(N, 3) bool: which coefficients are measured. Unmeasured ones are never changed."""
+
+    @property
+    @abstractmethod
+    def factors(self) -> np.ndarray:
+        """Linear factors s, broadcastable to (N, 3), with c = s * rho(wi, wo)."""
+
+    @abstractmethod
+    def _directions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Compute the sample direction pairs (wi (N, 3), wo (N, 3))."""
+
+    @abstractmethod
+    def _weights(self) -> np.ndarray:
+        """Compute the solid-angle measure (N,) in sr^2 that each sample stands for."""
+
+    @abstractmethod
+    def replace(self, coefficients: np.ndarray) -> MeasuredBrdf:
+        """A new BRDF of the same format and sampling with other coefficients (N, 3).
+
+        Unmeasured coefficients keep their stored values whatever ``coefficients`` holds there.
+        """
+
+    @abstractmethod
+    def evaluate(
+        self, wi: np.ndarray, wo: np.ndarray, interpolation: str = "linear"
+    ) -> np.ndarray:
+        """rho(wi, wo) in 1/sr, (..., 3); ``interpolation`` is ``"linear"`` or ``"nearest"``.
+
+        Directions below the horizon and unmeasured regions evaluate to 0.
+        """
+
+    # -- derived, cached -----------------------------------------------------------------
+
+    @cached_property
+    def directions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sample direction pairs (wi (N, 3), wo (N, 3)) of the coefficients."""
+        wi, wo = self._directions()
+        wi.flags.writeable = False
+        wo.flags.writeable = False
+        return wi, wo
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """Solid-angle measure (N,) in sr^2 each sample stands for (quadrature weights)."""
+        w = self._weights()
+        w.flags.writeable = False
+        return w
+
+    @property
+    def samples(self) -> np.ndarray:
+        """rho at the sample directions, c / s, (N, 3); unmeasured entries are NaN."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = self.coefficients / self.factors
+        return np.where(self.valid, rho, np.nan)
+
+    def __len__(self) -> int:
+        return self.coefficients.shape[0]
+
+    def __repr__(self) -> str:
+        where = f" from {self.path}" if self.path else ""
+        return f"<{type(self).__name__} {len(self)} coefficients{where}>"

@@ -1,0 +1,237 @@
+"""MERL ``.binary`` isotropic BRDF tables (Matusik et al. 2003).
+
+Layout: a header of 3 x int32 (90, 90, 180), then 3 x 1,458,000 little-endian doubles,
+channel-major (all R, then G, then B), phi_d fastest. value = raw x scale with scales
+(1/1500, 1.15/1500, 1.66/1500); raw < 0 marks an unmeasured bin. Bins (as BRDFRead.cpp):
+theta_h bin = floor(sqrt(theta_h / (pi/2)) * 90), theta_d bin = floor(theta_d / (pi/2) * 90),
+phi_d folded into [0, pi) by reciprocity, bin = floor(phi_d / pi * 180).
+
+In the coefficient view c = raw, s = 1 / scale, and the sample directions are the bin centres.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError
+from .base import MeasuredBrdf
+from .coordinates import directions_from_half_diff, fold_phi_d, half_diff_from_directions
+
+RES_TH, RES_TD, RES_PD = 90, 90, 180
+SHAPE = (RES_TH, RES_TD, RES_PD)
+N_BINS = RES_TH * RES_TD * RES_PD
+SCALE = np.array([1.0 / 1500.0, 1.15 / 1500.0, 1.66 / 1500.0])
+HEADER = struct.Struct("<3i")
+FILE_SIZE = HEADER.size + 3 * N_BINS * 8
+HALF_PI = np.pi / 2
+
+
+def bin_indices(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """MERL bin indices (theta_h, theta_d, phi_d) of direction pairs, clamped as BRDFRead.cpp."""
+    theta_h, _, theta_d, phi_d = half_diff_from_directions(wi, wo)
+    return _bins(theta_h, theta_d, fold_phi_d(phi_d))
+
+
+def _bins(theta_h, theta_d, phi_d):
+    with np.errstate(invalid="ignore"):
+        ih = np.sqrt(np.clip(theta_h, 0.0, None) / HALF_PI) * RES_TH
+        jd = theta_d / HALF_PI * RES_TD
+        kp = phi_d / np.pi * RES_PD
+    ih = np.clip(np.nan_to_num(ih, nan=0.0), 0, RES_TH - 1).astype(np.intp)
+    jd = np.clip(np.nan_to_num(jd, nan=0.0), 0, RES_TD - 1).astype(np.intp)
+    kp = np.clip(np.nan_to_num(kp, nan=0.0), 0, RES_PD - 1).astype(np.intp)
+    return ih, jd, kp
+
+
+def flat_index(ih: np.ndarray, jd: np.ndarray, kp: np.ndarray) -> np.ndarray:
+    """Index into one channel's block: phi_d + 180 theta_d + 16200 theta_h."""
+    return kp + RES_PD * (jd + RES_TD * ih)
+
+
+def bin_centres() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(theta_h, theta_d, phi_d) at the centre of every bin, flattened in file order."""
+    ih, jd, kp = np.meshgrid(
+        np.arange(RES_TH), np.arange(RES_TD), np.arange(RES_PD), indexing="ij", sparse=True
+    )
+    th = ((ih + 0.5) / RES_TH) ** 2 * HALF_PI
+    td = (jd + 0.5) / RES_TD * HALF_PI
+    pd = (kp + 0.5) / RES_PD * np.pi
+    th, td, pd = np.broadcast_arrays(th, td, pd)
+    return th.ravel(), td.ravel(), pd.ravel()
+
+
+class MerlBrdf(MeasuredBrdf):
+    """A MERL table held as its raw values, shape (3, 1458000), exactly as on disk."""
+
+    format = "merl"
+    extensions = (".binary", ".merl")
+
+    def __init__(self, raw: np.ndarray, path: str | os.PathLike | None = None):
+        raw = np.asarray(raw, dtype=np.float64)
+        if raw.shape != (3, N_BINS):
+            raise FormatError(
+                f"{path or 'MERL table'}: raw values must have shape (3, {N_BINS}), got {raw.shape}"
+            )
+        raw.flags.writeable = False
+        self.raw = raw
+        self.path = Path(path) if path is not None else None
+
+    @classmethod
+    def from_values(cls, rho: np.ndarray, valid: np.ndarray | None = None) -> MerlBrdf:
+        """A table from BRDF values at the bin centres, (N, 3) in 1/sr; invalid bins get -1."""
+        rho = np.asarray(rho, np.float64).reshape(N_BINS, 3)
+        raw = (rho / SCALE).T.copy()
+        if valid is not None:
+            raw[~np.broadcast_to(np.asarray(valid).reshape(N_BINS, -1), (N_BINS, 3)).T] = -1.0
+        return cls(raw)
+
+    # -- reading and writing -------------------------------------------------------------
+
+    @classmethod
+    def sniff(cls, head: bytes) -> bool:
+        return len(head) >= HEADER.size and HEADER.unpack_from(head) == SHAPE
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> MerlBrdf:
+        path = Path(path)
+        try:
+            size = path.stat().st_size
+            with open(path, "rb") as f:
+                head = f.read(HEADER.size)
+                if len(head) < HEADER.size:
+                    raise FormatError(
+                        f"{path}: truncated MERL file ({size} bytes, the header alone is 12)"
+                    )
+                dims = HEADER.unpack(head)
+                if dims != SHAPE:
+                    claimed = int(np.prod(np.array(dims, dtype=np.int64))) * 3 * 8
+                    raise FormatError(
+                        f"{path}: MERL header dimensions {dims} (a table of {claimed} bytes); "
+                        f"only {SHAPE} is valid"
+                    )
+                if size != FILE_SIZE:
+                    raise FormatError(
+                        f"{path}: MERL file is {size} bytes, expected {FILE_SIZE} for {SHAPE}"
+                        + (" (truncated)" if size < FILE_SIZE else " (trailing data)")
+                    )
+                raw = np.fromfile(f, dtype="<f8", count=3 * N_BINS)
+        except OSError as exc:
+            raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
+        raw = raw.astype(np.float64, copy=False).reshape(3, N_BINS)
+        bad = ~np.isfinite(raw)
+        if bad.any():
+            first = int(np.flatnonzero(bad.any(axis=0))[0])
+            raise FormatError(
+                f"{path}: {int(bad.sum())} non-finite values (NaN/inf), first at bin {first}"
+            )
+        return cls(raw, path)
+
+    def to_bytes(self) -> bytes:
+        return HEADER.pack(*SHAPE) + np.ascontiguousarray(self.raw, dtype="<f8").tobytes()
+
+    # -- the coefficient view ------------------------------------------------------------
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        return self.raw.T
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self._valid
+
+    @property
+    def factors(self) -> np.ndarray:
+        return 1.0 / SCALE
+
+    def _directions(self):
+        th, td, pd = bin_centres()
+        return directions_from_half_diff(th, np.zeros_like(th), td, pd)
+
+    def _weights(self):
+        # dwi dwo = 4 cos(td) sin(th) sin(td) dth dph dtd dpd, integrated exactly over each bin;
+        # phi_h spans 2 pi (isotropy) and each phi_d bin stands for phi_d and phi_d + pi.
+        u = np.arange(RES_TH + 1) / RES_TH
+        th_edges = u**2 * HALF_PI
+        td_edges = np.arange(RES_TD + 1) / RES_TD * HALF_PI
+        w_h = np.cos(th_edges[:-1]) - np.cos(th_edges[1:])
+        w_d = 2.0 * (np.sin(td_edges[1:]) ** 2 - np.sin(td_edges[:-1]) ** 2)
+        w_p = 2.0 * np.pi / RES_PD
+        w = (2.0 * np.pi) * w_h[:, None, None] * w_d[None, :, None] * w_p
+        return np.broadcast_to(w, SHAPE).ravel().copy()
+
+    @property
+    def _valid(self) -> np.ndarray:
+        v = getattr(self, "_valid_cache", None)
+        if v is None:
+            v = self.raw.T >= 0.0
+            v.flags.writeable = False
+            self._valid_cache = v
+        return v
+
+    def replace(self, coefficients: np.ndarray) -> MerlBrdf:
+        c = np.asarray(coefficients, np.float64)
+        if c.shape != (N_BINS, 3):
+            raise ValueError(f"coefficients must have shape ({N_BINS}, 3), got {c.shape}")
+        raw = np.where(self.raw >= 0.0, c.T, self.raw)
+        return MerlBrdf(raw)
+
+    def evaluate(self, wi, wo, interpolation: str = "linear") -> np.ndarray:
+        wi = np.asarray(wi, np.float64)
+        wo = np.asarray(wo, np.float64)
+        shape = np.broadcast_shapes(wi.shape, wo.shape)
+        wi = np.broadcast_to(wi, shape).reshape(-1, 3)
+        wo = np.broadcast_to(wo, shape).reshape(-1, 3)
+        theta_h, _, theta_d, phi_d = half_diff_from_directions(wi, wo)
+        phi_d = fold_phi_d(phi_d)
+        values = self._values()
+        if interpolation == "nearest":
+            idx = flat_index(*_bins(theta_h, theta_d, phi_d))
+            out = values[:, idx].T
+            ok = self.raw[0, idx] >= 0.0
+            out = np.where(ok[:, None], out, 0.0)
+        elif interpolation == "linear":
+            out = self._trilinear(values, theta_h, theta_d, phi_d)
+        else:
+            raise ValueError(f"interpolation must be 'linear' or 'nearest', got {interpolation!r}")
+        above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+        out = np.where(above[:, None] & np.isfinite(out), out, 0.0)
+        return out.reshape(shape[:-1] + (3,))
+
+    def _values(self) -> np.ndarray:
+        v = getattr(self, "_values_cache", None)
+        if v is None:
+            v = np.where(self.raw >= 0.0, self.raw * SCALE[:, None], 0.0)
+            self._values_cache = v
+        return v
+
+    def _trilinear(self, values, theta_h, theta_d, phi_d):
+        with np.errstate(invalid="ignore"):
+            x = np.sqrt(np.clip(theta_h, 0.0, None) / HALF_PI) * RES_TH - 0.5
+            y = theta_d / HALF_PI * RES_TD - 0.5
+            z = phi_d / np.pi * RES_PD - 0.5
+        x = np.clip(np.nan_to_num(x), 0.0, RES_TH - 1.0)
+        y = np.clip(np.nan_to_num(y), 0.0, RES_TD - 1.0)
+        z = np.nan_to_num(z)
+        x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
+        y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)
+        z0 = np.floor(z).astype(np.intp)
+        fx, fy, fz = x - x0, y - y0, z - z0
+        measured = (self.raw[0] >= 0.0).astype(np.float64)
+        acc = np.zeros((theta_h.shape[0], 3))
+        wsum = np.zeros(theta_h.shape[0])
+        for dx in (0, 1):
+            wx = fx if dx else 1.0 - fx
+            for dy in (0, 1):
+                wy = fy if dy else 1.0 - fy
+                for dz in (0, 1):
+                    wz = fz if dz else 1.0 - fz
+                    idx = flat_index(x0 + dx, y0 + dy, np.mod(z0 + dz, RES_PD))
+                    w = wx * wy * wz * measured[idx]
+                    acc += w[:, None] * values[:, idx].T
+                    wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(wsum[:, None] > 0, acc / wsum[:, None], 0.0)
