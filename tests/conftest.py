@@ -38,3 +38,22 @@ def rgl_dir() -> Path:
 def nbrdf_tool() -> Path:
     need(DATA / "nbrdf" / "merl_nbrdf.npz")
     return need(SHARED / "tools" / "nbrdf_to_merl.py")
+
+
+@pytest.fixture(scope="session")
+def merl_from_nbrdf(nbrdf_tool, tmp_path_factory):
+    """Factory: path of a genuine MERL table rebuilt from the neural fit of a MERL material."""
+    import subprocess
+    import sys
+
+    folder = tmp_path_factory.mktemp("merl")
+    cache: dict[str, Path] = {}
+
+    def build(name: str) -> Path:
+        if name not in cache:
+            out = folder / f"{name}.binary"
+            subprocess.run([sys.executable, str(nbrdf_tool), name, str(out)], check=True)
+            cache[name] = out
+        return cache[name]
+
+    return build
