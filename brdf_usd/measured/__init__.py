@@ -52,4 +52,6 @@ def load(path: str | os.PathLike) -> MeasuredBrdf:
     return detect_format(path).read(path)
 
 
-__all__ = ["FORMATS", "MeasuredBrdf", "MerlBrdf", "RglBrdf", "detect_format", "format_class", "load"]
+__all__ = [
+    "FORMATS", "MeasuredBrdf", "MerlBrdf", "RglBrdf", "detect_format", "format_class", "load"
+]

@@ -5,13 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 
 from ..errors import ParameterValueError, UnknownParameterError, choices
 
-Value = Union[float, tuple[float, float, float]]
+Value = float | tuple[float, float, float]
 Params = dict[str, Value]
 
 
@@ -44,7 +44,7 @@ class Parameter:
         return 3 if self.kind == "colour" else 1
 
     def check(self, value, model: str = "") -> Value:
-        """``value`` as a float or a 3-tuple, or :class:`ParameterValueError` naming the parameter."""
+        """``value`` as a float or a 3-tuple; :class:`ParameterValueError` names the parameter."""
         where = f"{model} parameter {self.name!r}" if model else f"parameter {self.name!r}"
         try:
             arr = np.asarray(value, dtype=np.float64).ravel()
@@ -117,7 +117,9 @@ class Model:
     def defaults(self) -> Params:
         return {p.name: p.default for p in self.parameters}
 
-    def check(self, params: Mapping[str, Value] | None = None, base: Mapping | None = None) -> Params:
+    def check(
+        self, params: Mapping[str, Value] | None = None, base: Mapping | None = None
+    ) -> Params:
         """Complete, checked parameters: ``params`` over ``base`` over the defaults."""
         out = dict(self.defaults())
         for source in (base, params):
@@ -150,7 +152,7 @@ def identity_linear(names: tuple[str, ...]):
 
     def from_linear(params: Mapping[str, Value], x: np.ndarray) -> Params:
         out = dict(params)
-        for n, row in zip(names, np.asarray(x, float)):
+        for n, row in zip(names, np.asarray(x, float), strict=True):
             out[n] = tuple(float(v) for v in row)
         return out
 
