@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import struct
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +63,33 @@ def bin_centres() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     pd = (kp + 0.5) / RES_PD * np.pi
     th, td, pd = np.broadcast_arrays(th, td, pd)
     return th.ravel(), td.ravel(), pd.ravel()
+
+
+@lru_cache(maxsize=1)
+def bin_directions() -> tuple[np.ndarray, np.ndarray]:
+    """Direction pairs (wi, wo) at every bin centre, phi_h = 0; shared by all tables (cached)."""
+    th, td, pd = bin_centres()
+    wi, wo = directions_from_half_diff(th, np.zeros_like(th), td, pd)
+    wi.flags.writeable = False
+    wo.flags.writeable = False
+    return wi, wo
+
+
+@lru_cache(maxsize=1)
+def bin_weights() -> np.ndarray:
+    """Solid-angle measure dwi dwo (sr^2) of every bin, integrated exactly over the bin (cached)."""
+    # dwi dwo = 4 cos(td) sin(th) sin(td) dth dph dtd dpd, integrated exactly over each bin;
+    # phi_h spans 2 pi (isotropy) and each phi_d bin stands for phi_d and phi_d + pi.
+    u = np.arange(RES_TH + 1) / RES_TH
+    th_edges = u**2 * HALF_PI
+    td_edges = np.arange(RES_TD + 1) / RES_TD * HALF_PI
+    w_h = np.cos(th_edges[:-1]) - np.cos(th_edges[1:])
+    w_d = 2.0 * (np.sin(td_edges[1:]) ** 2 - np.sin(td_edges[:-1]) ** 2)
+    w_p = 2.0 * np.pi / RES_PD
+    w = (2.0 * np.pi) * w_h[:, None, None] * w_d[None, :, None] * w_p
+    w = np.broadcast_to(w, SHAPE).ravel().copy()
+    w.flags.writeable = False
+    return w
 
 
 class MerlBrdf(MeasuredBrdf):
@@ -141,36 +169,23 @@ class MerlBrdf(MeasuredBrdf):
 
     @property
     def valid(self) -> np.ndarray:
-        return self._valid
-
-    @property
-    def factors(self) -> np.ndarray:
-        return 1.0 / SCALE
-
-    def _directions(self):
-        th, td, pd = bin_centres()
-        return directions_from_half_diff(th, np.zeros_like(th), td, pd)
-
-    def _weights(self):
-        # dwi dwo = 4 cos(td) sin(th) sin(td) dth dph dtd dpd, integrated exactly over each bin;
-        # phi_h spans 2 pi (isotropy) and each phi_d bin stands for phi_d and phi_d + pi.
-        u = np.arange(RES_TH + 1) / RES_TH
-        th_edges = u**2 * HALF_PI
-        td_edges = np.arange(RES_TD + 1) / RES_TD * HALF_PI
-        w_h = np.cos(th_edges[:-1]) - np.cos(th_edges[1:])
-        w_d = 2.0 * (np.sin(td_edges[1:]) ** 2 - np.sin(td_edges[:-1]) ** 2)
-        w_p = 2.0 * np.pi / RES_PD
-        w = (2.0 * np.pi) * w_h[:, None, None] * w_d[None, :, None] * w_p
-        return np.broadcast_to(w, SHAPE).ravel().copy()
-
-    @property
-    def _valid(self) -> np.ndarray:
         v = getattr(self, "_valid_cache", None)
         if v is None:
             v = self.raw.T >= 0.0
             v.flags.writeable = False
             self._valid_cache = v
         return v
+
+    @property
+    def factors(self) -> np.ndarray:
+        return 1.0 / SCALE
+
+    def _directions(self):
+        return bin_directions()
+
+    def _weights(self):
+        return bin_weights()
+
 
     def replace(self, coefficients: np.ndarray) -> MerlBrdf:
         c = np.asarray(coefficients, np.float64)
@@ -199,7 +214,7 @@ class MerlBrdf(MeasuredBrdf):
             raise ValueError(f"interpolation must be 'linear' or 'nearest', got {interpolation!r}")
         above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
         out = np.where(above[:, None] & np.isfinite(out), out, 0.0)
-        return out.reshape(shape[:-1] + (3,))
+        return out.reshape((*shape[:-1], 3))
 
     def _values(self) -> np.ndarray:
         v = getattr(self, "_values_cache", None)
