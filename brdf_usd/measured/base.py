@@ -95,7 +95,8 @@ class MeasuredBrdf(ABC):
     ) -> np.ndarray:
         """rho(wi, wo) in 1/sr, (..., 3); ``interpolation`` is ``"linear"`` or ``"nearest"``.
 
-        Directions below the horizon and unmeasured regions evaluate to 0.
+        Directions below the horizon and unmeasured regions evaluate to 0; non-finite
+        directions (NaN/inf) evaluate to NaN.
         """
 
     # -- derived, cached -----------------------------------------------------------------

@@ -214,6 +214,8 @@ class MerlBrdf(MeasuredBrdf):
             raise ValueError(f"interpolation must be 'linear' or 'nearest', got {interpolation!r}")
         above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
         out = np.where(above[:, None] & np.isfinite(out), out, 0.0)
+        finite = np.isfinite(wi).all(axis=-1) & np.isfinite(wo).all(axis=-1)
+        out[~finite] = np.nan
         return out.reshape((*shape[:-1], 3))
 
     def _values(self) -> np.ndarray:
