@@ -1,0 +1,98 @@
+"""The ``usdBrdf`` codeless schemas: where their files live and their registration with USD.
+
+USD builds its schema registry once, on first use (opening a stage, applying an API schema);
+plugins registered afterwards are silently ignored by it. :func:`register` therefore runs when
+``brdf_usd`` is imported, and only imports ``pxr.Plug`` (cheap) to do so.
+
+The schema files are found with :mod:`importlib.resources` in an installed wheel
+(``brdf_usd/_data/schemas``, force-included by pyproject.toml) and fall back to the checkout's
+``schemas/`` folder for an editable install. DCCs that do not import ``brdf_usd`` pick the same
+folder up through ``PXR_PLUGINPATH_NAME`` (see :func:`schema_dir`).
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from ..errors import StageError
+
+#: Plugin name in plugInfo.json.
+PLUGIN = "usdBrdf"
+MEASURED_API = "MeasuredBrdfAPI"
+FIT_API = "BrdfFitAPI"
+EDIT_API = "BrdfEditAPI"
+
+# Attribute names of the USD contract (DESIGN.md).
+MEASURED_FILE = "brdf:measured:file"
+MEASURED_FORMAT = "brdf:measured:format"
+MEASURED_SHA = "brdf:measured:sha256"
+EDIT_MODEL = "brdf:edit:model"
+EDIT_BLEND = "brdf:edit:blend"
+EDIT_BLEND_MODE = "brdf:edit:blendMode"
+EDIT_BASE_METRIC = "brdf:edit:base:metric"
+EDIT_BASE_SHA = "brdf:edit:base:sha256"
+PUBLISHED_FILE = "brdf:published:file"
+PUBLISHED_SHA = "brdf:published:sha256"
+PUBLISHED_MTLX = "brdf:published:mtlx"
+#: Render context of the measured shader (``outputs:usdbrdf:surface``).
+RENDER_CONTEXT = "usdbrdf"
+
+_registered: list[str] = []
+
+
+def fit_attr(model: str, name: str) -> str:
+    """``brdf:fit:<model>:<name>`` (a fitted parameter, ``metric``, ``error`` or ``sha256``)."""
+    return f"brdf:fit:{model}:{name}"
+
+
+def edit_attr(name: str) -> str:
+    """``brdf:edit:<param>``: the delta of one parameter."""
+    return f"brdf:edit:{name}"
+
+
+def _data_dir(name: str) -> Path:
+    """A folder shipped in the wheel under ``brdf_usd/_data/<name>``, else the checkout's."""
+    try:
+        packaged = resources.files("brdf_usd") / "_data" / name
+        if packaged.is_dir():
+            return Path(str(packaged))
+    except (ModuleNotFoundError, TypeError):  # pragma: no cover - namespace/zip imports
+        pass
+    return Path(__file__).resolve().parent.parent.parent / name
+
+
+def schema_dir() -> Path:
+    """Folder holding ``plugInfo.json`` and ``generatedSchema.usda``.
+
+    Add it to ``PXR_PLUGINPATH_NAME`` for a DCC that does not import ``brdf_usd``::
+
+        export PXR_PLUGINPATH_NAME=$(python -c "import brdf_usd.usd.schema as s; print(s.schema_dir())")
+    """
+    return _data_dir("schemas")
+
+
+def pipeline_dir() -> Path:
+    """Folder holding the Pyblish plugins (add it to ``PYBLISHPLUGINPATH``)."""
+    return _data_dir("pipeline")
+
+
+def register() -> list[str]:
+    """Register the ``usdBrdf`` plugin with USD's plugin registry (idempotent).
+
+    Returns the names of the plugins this call registered (empty when already registered).
+    Raises :class:`~brdf_usd.errors.StageError` when the schema files are missing.
+    """
+    if _registered:
+        return []
+    folder = schema_dir()
+    info = folder / "plugInfo.json"
+    if not info.is_file():
+        raise StageError(f"usdBrdf schema: {info} is missing (broken installation)")
+    from pxr import Plug
+
+    plugins = Plug.Registry().RegisterPlugins(str(folder))
+    if not plugins and Plug.Registry().GetPluginWithName(PLUGIN) is None:
+        raise StageError(f"usdBrdf schema: USD did not register the plugin in {folder}")
+    _registered.append(str(folder))
+    return [p.name for p in plugins]
