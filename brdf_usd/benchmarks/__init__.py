@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from importlib import import_module
 
 #: Areas, in the order ``usdbrdf bench`` runs them; each is a module here with ``CASES``.
-AREAS = ("fit", "edit", "render", "usd")
+AREAS = ("measured", "fit", "edit", "render", "usd")
 
 
 @dataclass

@@ -70,3 +70,15 @@ def progress(iterable, total: int | None = None, desc: str = ""):
     from tqdm import tqdm
 
     return tqdm(iterable, total=total, desc=desc, leave=False, file=sys.stderr)
+
+
+def format_params(params: dict, indent: str = "  ") -> str:
+    """Parameters one per line, colours as r, g, b."""
+    lines = []
+    for name, value in params.items():
+        if isinstance(value, (tuple, list)):
+            text = ", ".join(f"{v:.4g}" for v in value)
+        else:
+            text = f"{value:.4g}"
+        lines.append(f"{indent}{name:<10} {text}")
+    return "\n".join(lines)

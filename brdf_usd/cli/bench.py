@@ -1,0 +1,70 @@
+"""``usdbrdf bench``: measure the README's performance figures."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json, progress
+
+
+def markdown(results) -> str:
+    """Results as the README's benchmark table."""
+    rows = [
+        "| figure | median | target | naive baseline | speed-up |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for r in results:
+        d = r.to_dict()
+        target = "" if d["target_ms"] is None else f"<= {d['target_ms']:g} ms"
+        base = "" if d["baseline_ms"] is None else f"{d['baseline_ms']:.4g} ms"
+        ratio = "" if d["ratio"] is None else f"{d['ratio']:.3g}x"
+        note = f" ({d['note']})" if d["note"] else ""
+        median = f"{d['median_ms']:.4g} ms"
+        rows.append(f"| {d['name']}{note} | {median} | {target} | {base} | {ratio} |")
+    return "\n".join(rows)
+
+
+@click.command(
+    "bench",
+    epilog="""\b
+Examples:
+  usdbrdf bench                       # every figure, as a table
+  usdbrdf bench --area edit --repeats 20 --json
+  usdbrdf bench --markdown            # rows for README.md
+""",
+)
+@click.option("--area", "areas", multiple=True,
+              type=click.Choice(["measured", "fit", "edit", "render", "usd"]),
+              help="Only these areas (repeatable); default all.")
+@click.option("--repeats", type=int, default=7, show_default=True,
+              help="Timed runs per figure (the median is reported).")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+@click.option("--markdown", "markdown_", is_flag=True, help="Print a markdown table for README.md.")
+def command(areas, repeats, as_json, markdown_):
+    """Benchmark fits, edits, previews and publishing: medians and ratios to naive baselines.
+
+    Machines are shared and noisy: compare the ratio against the baseline run in the same
+    process rather than absolute times across machines.
+    """
+    from ..benchmarks import AREAS, cases
+
+    results = []
+    selected = cases(tuple(areas) if areas else AREAS)
+    for case in progress(selected, total=len(selected), desc="bench"):
+        results.extend(case.run(repeats))
+    if as_json:
+        echo_json([r.to_dict() for r in results])
+        return
+    if markdown_:
+        click.echo(markdown(results))
+        return
+    for r in results:
+        d = r.to_dict()
+        verdict = {True: "ok", False: "SLOW", None: ""}[d["ok"]]
+        extra = ""
+        if d["ratio"] is not None:
+            extra = f"  ({d['ratio']:.3g}x vs naive {d['baseline_ms']:.4g} ms)"
+        target = "" if d["target_ms"] is None else f" / target {d['target_ms']:g} ms"
+        click.echo(f"{d['name']:<48} {d['median_ms']:>10.4g} ms{target} {verdict}{extra}")
+        if d["note"]:
+            click.echo(f"    {d['note']}")

@@ -1,0 +1,161 @@
+"""``usdbrdf edit``: edit fitted parameters and carry the edit into the measured data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ..errors import HashMismatchError, OutputError, ParameterValueError
+from .common import echo_json, format_params, is_stage, parse_assignments, parse_value
+
+
+def parse_blend(text: str | None) -> float | str:
+    """``auto`` or a float in [0, 1]; the error names the flag."""
+    if text is None:
+        return 0.0
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise ParameterValueError(
+            f"--blend {text!r}: expected 'auto' or a number in [0, 1]"
+        ) from None
+    if not 0.0 <= value <= 1.0:
+        raise ParameterValueError(f"--blend {text!r}: must be 'auto' or in [0, 1]")
+    return value
+
+
+def edited_parameters(model, fitted: dict, sets: dict, hue: dict, sat: dict, light: dict) -> dict:
+    """Fitted parameters with absolute ``--set`` values, then colour offsets applied, checked."""
+    from ..colour import adjust
+
+    params = dict(fitted)
+    for name, text in sets.items():
+        model.parameter(name)
+        params[name] = parse_value(text, name)
+    params = model.check(params)
+    for flag, table in (("--hue", hue), ("--saturation", sat), ("--lightness", light)):
+        for name, text in table.items():
+            spec = model.parameter(name)
+            if spec.kind != "colour":
+                raise ParameterValueError(
+                    f"{flag} {name}: {name!r} is a scalar; colour parameters of {model.name!r}: "
+                    f"{', '.join(model.colour_names)}"
+                )
+            value = parse_value(text, name)
+            if not isinstance(value, float):
+                raise ParameterValueError(f"{flag} {name}={text}: expected one number")
+    for name in {*hue, *sat, *light}:
+        params[name] = tuple(
+            float(v) for v in adjust(
+                params[name],
+                hue=float(hue.get(name, 0.0)),
+                saturation=float(sat.get(name, 0.0)),
+                lightness=float(light.get(name, 0.0)),
+            )
+        )
+    return model.check(params)
+
+
+@click.command(
+    "edit",
+    epilog="""\b
+Examples:
+  usdbrdf edit gold.binary --model ggx --set roughness=0.3 --hue specular=+120 -o gold_blue.binary
+  usdbrdf edit gold.binary --fit gold.fit.json --set specular=0.9,0.6,0.2 --blend auto -o out.binary
+  usdbrdf edit asset.usda --material /Looks/gold --set roughness=0.2 --hue specular=+60
+""",
+)
+@click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--model", help="Model to fit and edit (default ggx, or the --fit file's model).")
+@click.option("--metric", type=click.Choice(["log", "l2"]), default="log", show_default=True,
+              help="Metric of the fit made first when no --fit is given.")
+@click.option("--fit", "fit_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="A fit written by `usdbrdf fit -o` (skips fitting).")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="Set a parameter: roughness=0.3, specular=0.9,0.6,0.2.")
+@click.option("--hue", multiple=True, metavar="NAME=DEG",
+              help="Rotate a colour's hue in degrees: specular=+120.")
+@click.option("--saturation", multiple=True, metavar="NAME=D",
+              help="Offset a colour's saturation (chroma, relative): diffuse=-0.2.")
+@click.option("--lightness", multiple=True, metavar="NAME=D",
+              help="Offset a colour's lightness (perceptual): diffuse=+0.1.")
+@click.option("--blend", metavar="auto|B",
+              help="Blend toward the parametric result: 0 pure differential, 1 parametric, auto.")
+@click.option("--material", help="Stage only: the Material prim to edit.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
+              help="Edited measured file to write (same format as the input).")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, material,
+            output, as_json):
+    """Edit the fitted parameters of PATH and write the edited measurement.
+
+    The edit is differential: c -> max(0, c + s (rho(p_edit) - rho(p_fit))), so the measured
+    detail the model cannot capture stays. On a stage the edit is stored as deltas against the
+    fit in the edits layer (publish regenerates the table).
+    """
+    sets_d = parse_assignments(sets, "--set")
+    hue_d = parse_assignments(hue, "--hue")
+    sat_d = parse_assignments(saturation, "--saturation")
+    light_d = parse_assignments(lightness, "--lightness")
+    if is_stage(path):
+        from ..usd.cli import edit_stage_command
+
+        raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,
+                                            light_d, blend, as_json))
+    from ..edit import Editor
+    from ..files import sha256_file
+    from ..fit import Fit, fit
+    from ..measured import load
+    from ..models import MODELS
+
+    if output is None:
+        raise OutputError(f"{path}: give -o/--output for the edited file (the source is never "
+                          "modified)")
+    if output.resolve() == path.resolve():
+        raise OutputError(f"{output}: is the source file; write the edit to another path")
+    blend_v = parse_blend(blend)
+    measured = load(path)
+    if fit_file is not None:
+        try:
+            f = Fit.from_dict(json.loads(fit_file.read_text()))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ParameterValueError(
+                f"{fit_file}: not a fit written by `usdbrdf fit -o` ({exc})"
+            ) from None
+        if model and model != f.model:
+            raise ParameterValueError(f"{fit_file}: is a {f.model!r} fit, but --model is {model!r}")
+        if f.measured_sha256 and f.measured_sha256 != sha256_file(path):
+            raise HashMismatchError(f"{fit_file}: was made on another file than {path} "
+                                    "(sha256 differs); refit")
+    else:
+        f = fit(measured, model=model or "ggx", metric=metric)
+    m = MODELS[f.model]
+    params = edited_parameters(m, f.params, sets_d, hue_d, sat_d, light_d)
+    editor = Editor(measured, m, f.params)
+    clamped = editor.clamped_fraction(params)
+    edited = editor.apply(params, blend=blend_v)
+    edited.save(output)
+    blend_used = blend_v
+    if blend_v == "auto":
+        from ..edit import auto_blend
+
+        blend_used = auto_blend(clamped)
+    report = {
+        "input": str(path), "output": str(output), "model": f.model, "metric": f.metric,
+        "fit": f.params, "edited": params, "blend": blend_used,
+        "clamped_fraction": clamped,
+    }
+    if as_json:
+        echo_json(report)
+        return
+    click.echo(f"{path}: {f.model} fit ({f.metric}), edited:")
+    for name, value in params.items():
+        if value != f.params.get(name):
+            click.echo(format_params({name: f.params[name]}) + "  ->  " +
+                       format_params({name: value}, indent="").split(None, 1)[1])
+    click.echo(f"  blend {blend_used:.3g}, clamped coefficients {clamped:.2%}")
+    click.echo(f"wrote {output}")
