@@ -67,7 +67,7 @@ def schema_dir() -> Path:
 
     Add it to ``PXR_PLUGINPATH_NAME`` for a DCC that does not import ``brdf_usd``::
 
-        export PXR_PLUGINPATH_NAME=$(python -c "import brdf_usd.usd.schema as s; print(s.schema_dir())")
+        export PXR_PLUGINPATH_NAME=$(python -m brdf_usd.usd)
     """
     return _data_dir("schemas")
 
@@ -96,3 +96,4 @@ def register() -> list[str]:
         raise StageError(f"usdBrdf schema: USD did not register the plugin in {folder}")
     _registered.append(str(folder))
     return [p.name for p in plugins]
+

@@ -1,0 +1,358 @@
+"""Reading and authoring fits, edits and published state on measured materials.
+
+Everything this package authors goes to the stage's **edits layer**
+(``<root stem>.edits.usda`` beside the root layer), a sublayer of the root layer that is created
+and inserted (strongest) when missing, and written through an ``EditTarget``. The asset's own
+layers are never written, except for that one ``subLayers`` entry in the root layer. Provenance
+(source hash, tool version, time) goes to the prim's ``customData`` under ``usdbrdf``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import os
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import StageError, UnknownModelError, choices
+from . import schema as S
+
+#: Parameter values of a model: floats and 3-tuples.
+Params = dict
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def tool_version() -> str:
+    from .. import __version__
+
+    return f"brdf_usd {__version__}"
+
+
+# -- the edits layer -------------------------------------------------------------------------
+
+
+def edits_layer_path(stage) -> Path:
+    """Path of the edits layer of a stage: ``<root stem>.edits.usda`` beside the root layer."""
+    root = stage.GetRootLayer()
+    real = root.realPath
+    if not real:
+        raise StageError(f"{root.identifier}: the root layer is not a file; cannot add edits")
+    p = Path(real)
+    return p.with_name(f"{p.stem}.edits.usda")
+
+
+def _sublayer_ref(root_dir: Path, layer_path: Path) -> str:
+    rel = os.path.relpath(layer_path, root_dir)
+    return "./" + Path(rel).as_posix()
+
+
+def find_edits_layer(stage):
+    """The edits layer of a stage if it exists and is sublayered, else None."""
+    from pxr import Sdf
+
+    path = edits_layer_path(stage)
+    root = stage.GetRootLayer()
+    ref = _sublayer_ref(path.parent, path)
+    if ref not in list(root.subLayerPaths) and path.name not in list(root.subLayerPaths):
+        return None
+    return Sdf.Layer.FindOrOpen(str(path))
+
+
+def edits_layer(stage):
+    """The edits layer, created and sublayered (strongest) into the root layer when missing."""
+    from pxr import Sdf
+
+    layer = find_edits_layer(stage)
+    if layer is not None:
+        return layer
+    path = edits_layer_path(stage)
+    root = stage.GetRootLayer()
+    if root.identifier.endswith(".usdz") or not os.access(path.parent, os.W_OK):
+        raise StageError(f"{root.identifier}: cannot create the edits layer {path}")
+    layer = Sdf.Layer.FindOrOpen(str(path)) if path.exists() else None
+    if layer is None:
+        layer = Sdf.Layer.CreateNew(str(path))
+        if layer is None:
+            raise StageError(f"{root.identifier}: cannot create the edits layer {path}")
+        layer.documentation = (
+            f"Edits of {Path(root.realPath).name} by brdf_usd (fits, edits as deltas, "
+            "published state). Sublayered by the root layer."
+        )
+        layer.Save()
+    root.subLayerPaths.insert(0, _sublayer_ref(path.parent, path))
+    if not root.Save():
+        raise StageError(f"{root.identifier}: cannot save the root layer to add the edits layer")
+    return layer
+
+
+@contextlib.contextmanager
+def editing(stage) -> Iterator[object]:
+    """Author into the edits layer; on success save it if anything changed."""
+    from pxr import Usd
+
+    layer = edits_layer(stage)
+    with Usd.EditContext(stage, Usd.EditTarget(layer)):
+        yield layer
+    if layer.dirty and not layer.Save():
+        raise StageError(f"{layer.identifier}: cannot save the edits layer")
+
+
+def anchored(layer, path: str | os.PathLike) -> str:
+    """An asset path for ``path`` relative to ``layer``'s folder (``./...``)."""
+    base = Path(layer.realPath).parent
+    try:
+        rel = os.path.relpath(Path(path).resolve(), base.resolve())
+    except ValueError:  # another drive
+        return Path(path).resolve().as_posix()
+    return "./" + Path(rel).as_posix() if not rel.startswith("..") else Path(rel).as_posix()
+
+
+def set_provenance(prim, key: str, data: Mapping) -> None:
+    """``customData["usdbrdf"][key] = data`` plus tool and time."""
+    prim.SetCustomDataByKey(f"usdbrdf:{key}", {**data, "tool": tool_version(), "time": _now()})
+
+
+def provenance(prim, key: str) -> dict:
+    value = prim.GetCustomDataByKey(f"usdbrdf:{key}")
+    return dict(value) if value else {}
+
+
+# -- value conversion ------------------------------------------------------------------------
+
+
+def _to_usd(kind: str, value):
+    from pxr import Gf
+
+    if kind == "colour":
+        return Gf.Vec3f(*(float(v) for v in value))
+    return float(value)
+
+
+def _type(kind: str):
+    from pxr import Sdf
+
+    return Sdf.ValueTypeNames.Color3f if kind == "colour" else Sdf.ValueTypeNames.Float
+
+
+def _from_usd(value):
+    if value is None:
+        return None
+    try:
+        return tuple(float(v) for v in value)
+    except TypeError:
+        return float(value)
+
+
+def _model(name: str):
+    from ..models import MODELS
+
+    return MODELS[name]
+
+
+# -- fits ------------------------------------------------------------------------------------
+
+
+@dataclass
+class StageFit:
+    """A fit as stored on a Material (``BrdfFitAPI:<model>``)."""
+
+    model: str
+    metric: str
+    params: Params
+    error: float | None
+    sha256: str
+    errors: dict = field(default_factory=dict)
+    samples: int = 0
+    seconds: float = 0.0
+
+    def to_fit(self):
+        """The :class:`brdf_usd.fit.Fit` this stands for."""
+        from ..fit import Fit
+
+        return Fit(
+            model=self.model, metric=self.metric, params=dict(self.params),
+            errors=dict(self.errors) or ({self.metric: self.error} if self.error else {}),
+            samples=self.samples, seconds=self.seconds, measured_sha256=self.sha256 or None,
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            "model": self.model, "metric": self.metric, "params": self.params,
+            "error": self.error, "errors": self.errors, "sha256": self.sha256,
+        }
+
+
+def fit_models(prim) -> list[str]:
+    """Models with ``BrdfFitAPI:<model>`` applied, in order."""
+    prefix = S.FIT_API + ":"
+    return [s[len(prefix):] for s in prim.GetAppliedSchemas() if s.startswith(prefix)]
+
+
+def read_fit(prim, model: str) -> StageFit | None:
+    """The fit of ``model`` on a Material, or None when there is none."""
+    if model not in fit_models(prim):
+        return None
+    m = _model(model)
+    params = {}
+    for p in m.parameters:
+        attr = prim.GetAttribute(S.fit_attr(model, p.name))
+        value = _from_usd(attr.Get()) if attr else None
+        if value is None:
+            return None  # an incomplete fit is no fit
+        params[p.name] = value
+    metric = prim.GetAttribute(S.fit_attr(model, "metric")).Get()
+    error = prim.GetAttribute(S.fit_attr(model, "error")).Get()
+    sha = prim.GetAttribute(S.fit_attr(model, "sha256")).Get() or ""
+    info = provenance(prim, f"fit:{model}")
+    return StageFit(
+        model=model, metric=str(metric), params=params,
+        error=None if error is None else float(error), sha256=str(sha),
+        errors={k: float(v) for k, v in dict(info.get("errors", {})).items()},
+        samples=int(info.get("samples", 0)), seconds=float(info.get("seconds", 0.0)),
+    )
+
+
+def read_fits(prim) -> dict[str, StageFit]:
+    """Every complete fit on a Material, by model."""
+    out = {}
+    for model in fit_models(prim):
+        try:
+            f = read_fit(prim, model)
+        except UnknownModelError:
+            continue
+        if f is not None:
+            out[model] = f
+    return out
+
+
+def write_fit(prim, fit, sha256: str) -> None:
+    """Author ``BrdfFitAPI:<model>`` from a :class:`~brdf_usd.fit.Fit` (in the edit target)."""
+    from pxr import Sdf
+
+    m = _model(fit.model)
+    if fit.model not in fit_models(prim):
+        prim.ApplyAPI(S.FIT_API, fit.model)
+    for p in m.parameters:
+        attr = prim.CreateAttribute(S.fit_attr(fit.model, p.name), _type(p.kind))
+        attr.Set(_to_usd(p.kind, fit.params[p.name]))
+    prim.CreateAttribute(S.fit_attr(fit.model, "metric"), Sdf.ValueTypeNames.Token).Set(
+        fit.metric)
+    error = fit.errors.get(fit.metric)
+    if error is not None:
+        prim.CreateAttribute(S.fit_attr(fit.model, "error"), Sdf.ValueTypeNames.Float).Set(
+            float(error))
+    prim.CreateAttribute(S.fit_attr(fit.model, "sha256"), Sdf.ValueTypeNames.String).Set(sha256)
+    set_provenance(prim, f"fit:{fit.model}", {
+        "source_sha256": sha256, "errors": {k: float(v) for k, v in fit.errors.items()},
+        "samples": int(fit.samples), "seconds": float(fit.seconds),
+    })
+
+
+def write_measured_sha(prim, sha256: str) -> None:
+    """Record the hash of the measured content the fits are made on."""
+    from pxr import Sdf
+
+    attr = prim.GetAttribute(S.MEASURED_SHA)
+    if not attr:
+        attr = prim.CreateAttribute(S.MEASURED_SHA, Sdf.ValueTypeNames.String)
+    if attr.Get() != sha256:
+        attr.Set(sha256)
+
+
+# -- edits -----------------------------------------------------------------------------------
+
+
+@dataclass
+class StageEdit:
+    """An edit as stored on a Material (``BrdfEditAPI``): deltas against a base fit."""
+
+    model: str
+    deltas: dict
+    blend: float = 0.0
+    blend_mode: str = "fixed"
+    base_metric: str = "log"
+    base_sha256: str = ""
+
+    @property
+    def blend_value(self) -> float | str:
+        """What :func:`brdf_usd.edit.edit` takes: a float or ``"auto"``."""
+        return "auto" if self.blend_mode == "auto" else float(self.blend)
+
+    def to_dict(self) -> dict:
+        return {
+            "model": self.model, "deltas": self.deltas, "blend": self.blend_value,
+            "base": {"model": self.model, "metric": self.base_metric, "sha256": self.base_sha256},
+        }
+
+
+def has_edit(prim) -> bool:
+    return prim.HasAPI(S.EDIT_API) and bool(prim.GetAttribute(S.EDIT_MODEL).Get())
+
+
+def read_edit(prim) -> StageEdit | None:
+    """The edit on a Material, or None when it has none."""
+    if not has_edit(prim):
+        return None
+    model = str(prim.GetAttribute(S.EDIT_MODEL).Get())
+    m = _model(model)
+    deltas = {}
+    for p in m.parameters:
+        attr = prim.GetAttribute(S.edit_attr(p.name))
+        if attr and attr.HasAuthoredValue():
+            deltas[p.name] = _from_usd(attr.Get())
+    return StageEdit(
+        model=model, deltas=deltas,
+        blend=float(prim.GetAttribute(S.EDIT_BLEND).Get() or 0.0),
+        blend_mode=str(prim.GetAttribute(S.EDIT_BLEND_MODE).Get() or "fixed"),
+        base_metric=str(prim.GetAttribute(S.EDIT_BASE_METRIC).Get() or "log"),
+        base_sha256=str(prim.GetAttribute(S.EDIT_BASE_SHA).Get() or ""),
+    )
+
+
+def write_edit(prim, edit: StageEdit, base_params: Mapping | None = None) -> None:
+    """Author ``BrdfEditAPI`` (deltas, blend, base fit identity) in the edit target."""
+    from pxr import Sdf
+
+    m = _model(edit.model)
+    if not prim.HasAPI(S.EDIT_API):
+        prim.ApplyAPI(S.EDIT_API)
+    prim.GetAttribute(S.EDIT_MODEL).Set(edit.model)
+    prim.GetAttribute(S.EDIT_BLEND).Set(float(edit.blend))
+    prim.GetAttribute(S.EDIT_BLEND_MODE).Set(edit.blend_mode)
+    prim.GetAttribute(S.EDIT_BASE_METRIC).Set(edit.base_metric)
+    prim.GetAttribute(S.EDIT_BASE_SHA).Set(edit.base_sha256)
+    for p in m.parameters:
+        name = S.edit_attr(p.name)
+        if p.name in edit.deltas:
+            value = edit.deltas[p.name]
+            if isinstance(value, (tuple, list)):
+                attr = prim.CreateAttribute(name, Sdf.ValueTypeNames.Double3)
+                from pxr import Gf
+
+                attr.Set(Gf.Vec3d(*(float(v) for v in value)))
+            else:
+                prim.CreateAttribute(name, Sdf.ValueTypeNames.Double).Set(float(value))
+        else:
+            attr = prim.GetAttribute(name)
+            if attr and attr.HasAuthoredValue():
+                attr.Clear()
+    set_provenance(prim, "edit", {
+        "source_sha256": edit.base_sha256,
+        "base_params": {k: list(v) if isinstance(v, tuple) else v
+                        for k, v in dict(base_params or {}).items()},
+    })
+
+
+def check_models(names, where: str) -> None:
+    """Raise UnknownModelError for a name not in MODELS, listing the valid ones."""
+    from ..models import MODELS
+
+    for n in names:
+        if n not in MODELS:
+            raise UnknownModelError(f"{where}: unknown model {n!r}; valid models: "
+                                    f"{choices(MODELS)}")

@@ -1,0 +1,95 @@
+"""Stage commands behind ``usdbrdf fit|edit|inspect|validate`` (dispatched by brdf_usd/cli/).
+
+Each function prints its own output (text, or JSON with ``as_json``) and returns the exit code;
+bad input raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass (one line, exit 2).
+"""
+
+from __future__ import annotations
+
+import click
+
+from ..cli.common import echo_json, format_params
+from . import ops
+
+
+def fit_stage_command(stage_path: str, models: list[str], metric: str, force: bool,
+                      material: str | None, as_json: bool) -> int:
+    """Fit every measured material (or ``material``) of a stage; cached fits are reused."""
+    records = ops.fit_stage(stage_path, models or [ops.DEFAULT_MODEL], metric, force=force,
+                            material=material)
+    if as_json:
+        echo_json([r.to_dict() for r in records])
+        return 0
+    for r in records:
+        how = "reused (file unchanged)" if r.reused else "fitted"
+        error = f"{r.fit.error:.5g}" if r.fit.error is not None else "?"
+        click.echo(f"{r.material}: {r.model} {how}, {r.fit.metric} error {error}")
+        click.echo(format_params(r.fit.params))
+    return 0
+
+
+def edit_stage_command(stage_path: str, material: str | None, model: str | None,
+                       sets: dict[str, str], hue: dict[str, str], saturation: dict[str, str],
+                       lightness: dict[str, str], blend: str | None, as_json: bool) -> int:
+    """Store an edit of one material as deltas against its fit, in the stage's edits layer."""
+    r = ops.edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend)
+    if as_json:
+        echo_json(r.to_dict())
+        return 0
+    click.echo(f"{r.material}: {r.model} edit stored as deltas (blend {r.blend})")
+    for name, delta in r.deltas.items():
+        if isinstance(delta, tuple):
+            text = ", ".join(f"{v:+.4g}" for v in delta)
+        else:
+            text = f"{delta:+.4g}"
+        click.echo(f"  delta {name:<10} {text}")
+    click.echo("  edited parameters:")
+    click.echo(format_params(r.edited_params, indent="    "))
+    click.echo(f"run `usdbrdf publish {stage_path}` to regenerate the edited table")
+    return 0
+
+
+def inspect_stage_command(stage_path: str, as_json: bool) -> int:
+    """Describe the measured materials of a stage: files, fits, edits, published state."""
+    info = ops.describe_stage(stage_path)
+    if as_json:
+        echo_json(info)
+        return 0
+    click.echo(f"{info['stage']}: {len(info['materials'])} measured material(s); edits layer "
+               f"{info['edits_layer'] or '(none yet)'}")
+    for m in info["materials"]:
+        state = "ok" if m["sha256"] else "MISSING"
+        if m["sha256"] and m["recorded_sha256"] and m["sha256"] != m["recorded_sha256"]:
+            state = "CHANGED since fit"
+        click.echo(f"{m['path']}  {m['format']}  {m['file']} ({state})")
+        for model, f in m["fits"].items():
+            current = "" if f["current"] else "  [stale: refit]"
+            error = f"{f['error']:.5g}" if f["error"] is not None else "?"
+            click.echo(f"  fit {model} ({f['metric']} error {error}){current}")
+            click.echo(format_params(f["params"], indent="    "))
+        e = m["edit"]
+        if e:
+            click.echo(f"  edit {e['model']} (blend {e['blend']}): "
+                       + ", ".join(f"{k}={v}" for k, v in e["deltas"].items()))
+            if "problem" in e:
+                click.echo(f"    problem: {e['problem']}")
+        p = m["published"]
+        click.echo(f"  published {p['file']} ({'resolves' if p['resolved'] else 'MISSING'})"
+                   if p else "  not published")
+    return 0
+
+
+def validate_stage_command(stage_path: str, as_json: bool) -> int:
+    """Check schema, files and hashes, bounds and plausibility; exit 1 on any problem."""
+    result = ops.validate_stage(stage_path)
+    if as_json:
+        echo_json(result)
+        return 0 if result["ok"] else 1
+    for path, problems in result["materials"].items():
+        if problems:
+            for p in problems:
+                click.echo(f"FAIL {p}")
+        else:
+            click.echo(f"ok   {path}")
+    click.echo("stage is valid" if result["ok"] else "stage has problems")
+    return 0 if result["ok"] else 1

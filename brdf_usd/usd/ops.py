@@ -1,0 +1,338 @@
+"""Fit, edit and describe the measured materials of a stage (the work behind ``usdbrdf``).
+
+- :func:`fit_stage`: fit each measured material; a fit is reused while its ``sha256`` and the
+  recorded ``brdf:measured:sha256`` still match the file's content (refit on change or with
+  ``force``).
+- :func:`edit_stage`: store an edit as deltas against the current fit in ``BrdfEditAPI``
+  (edited parameters = fit + delta, so a refit after a re-measurement keeps the intent).
+- :func:`resolve_edit`: the edited parameters of a material from its current fit and deltas.
+- :func:`describe_stage` / :func:`validate_stage`: what ``inspect`` and ``validate`` report.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from ..errors import (
+    BrdfUsdError,
+    HashMismatchError,
+    ParameterValueError,
+    StageError,
+    choices,
+)
+from . import author as A
+from . import schema as S
+from .stage import MeasuredMaterial, open_stage, select_materials
+
+DEFAULT_MODEL = "ggx"
+
+
+def _load(material: MeasuredMaterial):
+    from ..measured import load
+
+    return load(material.require_file())
+
+
+# -- fit -------------------------------------------------------------------------------------
+
+
+def current_fit(material: MeasuredMaterial, model: str | None = None,
+                sha256: str | None = None) -> A.StageFit:
+    """The fit of ``model`` (default: the edit's model, else ggx, else the first fit) that
+    matches the measured file; :class:`HashMismatchError` when it is stale, :class:`StageError`
+    when there is none."""
+    prim = material.prim
+    fits = A.read_fits(prim)
+    if model is None:
+        edit = A.read_edit(prim)
+        if edit is not None:
+            model = edit.model
+        elif DEFAULT_MODEL in fits:
+            model = DEFAULT_MODEL
+        elif fits:
+            model = next(iter(fits))
+        else:
+            raise StageError(
+                f"{material.path}: has no fit; run `usdbrdf fit {_root(prim)}` first"
+            )
+    f = fits.get(model)
+    if f is None:
+        raise StageError(
+            f"{material.path}: has no {model!r} fit (fits: {choices(fits)}); run "
+            f"`usdbrdf fit {_root(prim)} --model {model}`"
+        )
+    sha = sha256 or material.sha256()
+    if f.sha256 != sha:
+        raise HashMismatchError(
+            f"{material.path}: measured file {material.file} changed since its {model!r} fit "
+            f"(sha256 {sha[:12]}, fit made on {f.sha256[:12] or 'unknown'}); refit with "
+            f"`usdbrdf fit {_root(prim)} --model {model}`"
+        )
+    return f
+
+
+def _root(prim) -> str:
+    return prim.GetStage().GetRootLayer().realPath
+
+
+@dataclass
+class FitRecord:
+    material: str
+    model: str
+    reused: bool
+    fit: A.StageFit
+
+    def to_dict(self) -> dict:
+        return {"material": self.material, "model": self.model, "reused": self.reused,
+                **self.fit.to_dict()}
+
+
+def fit_stage(stage_path: str | os.PathLike, models: list[str] | tuple[str, ...] = (DEFAULT_MODEL,),
+              metric: str = "log", *, force: bool = False,
+              material: str | None = None) -> list[FitRecord]:
+    """Fit every measured material (or one) of a stage and author the fits in the edits layer."""
+    from dataclasses import replace
+
+    from ..fit import METRICS, fit
+
+    models = list(models) or [DEFAULT_MODEL]
+    A.check_models(models, str(stage_path))
+    if metric not in METRICS:
+        raise ParameterValueError(f"unknown metric {metric!r}; valid metrics: {choices(METRICS)}")
+    stage = open_stage(stage_path)
+    materials = select_materials(stage, material)
+    records = []
+    todo = []
+    for m in materials:
+        sha = m.sha256()
+        fits = A.read_fits(m.prim)
+        for model in models:
+            f = fits.get(model)
+            if (not force and f is not None and f.sha256 == sha and f.metric == metric
+                    and m.recorded_sha256 == sha):
+                records.append(FitRecord(m.path, model, True, f))
+            else:
+                todo.append((m, sha, model))
+    if todo:
+        with A.editing(stage):
+            loaded: dict[str, object] = {}
+            for m, sha, model in todo:
+                measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
+                result = replace(fit(measured, model=model, metric=metric), measured_sha256=sha)
+                A.write_measured_sha(m.prim, sha)
+                A.write_fit(m.prim, result, sha)
+                records.append(FitRecord(m.path, model, False, A.read_fit(m.prim, model)))
+    order = {m.path: i for i, m in enumerate(materials)}
+    records.sort(key=lambda r: (order[r.material], models.index(r.model)))
+    return records
+
+
+# -- edit ------------------------------------------------------------------------------------
+
+
+def _parse_float(text: str, flag: str, name: str) -> float:
+    try:
+        return float(str(text).strip())
+    except ValueError:
+        raise ParameterValueError(f"{flag} {name}={text!r}: not a number") from None
+
+
+def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
+    """(base fit, edit, edited parameters) of a material; edit and params None if unedited.
+
+    The edited parameters are the current fit plus the stored deltas, checked against the
+    model's bounds (:class:`ParameterValueError` names the prim and parameter otherwise).
+    """
+    from ..edit import apply_deltas
+    from ..models import MODELS
+
+    edit = A.read_edit(material.prim)
+    base = current_fit(material, edit.model if edit else None, sha256)
+    if edit is None:
+        return base, None, None
+    model = MODELS[edit.model]
+    try:
+        params = model.check(apply_deltas(model, base.params, edit.deltas))
+    except BrdfUsdError as exc:
+        raise ParameterValueError(f"{material.path}: edit out of bounds: {exc}") from None
+    if edit.blend_mode == "fixed" and not 0.0 <= edit.blend <= 1.0:
+        raise ParameterValueError(
+            f"{material.path}: {S.EDIT_BLEND} = {edit.blend:g} is outside [0, 1]")
+    return base, edit, params
+
+
+@dataclass
+class EditRecord:
+    material: str
+    model: str
+    deltas: dict
+    fit_params: dict
+    edited_params: dict
+    blend: float | str
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"material": self.material, "model": self.model, "deltas": self.deltas,
+                "fit": self.fit_params, "edited": self.edited_params, "blend": self.blend}
+
+
+def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
+               model: str | None = None, sets: Mapping[str, str] | None = None,
+               hue: Mapping[str, str] | None = None,
+               saturation: Mapping[str, str] | None = None,
+               lightness: Mapping[str, str] | None = None,
+               blend: str | float | None = None) -> EditRecord:
+    """Store an edit of one material as deltas against its current fit (in the edits layer).
+
+    ``sets`` are absolute edited values (``"0.2"``, ``"0.9,0.6,0.2"``); ``hue``, ``saturation``
+    and ``lightness`` are offsets of colour parameters against the fit (``"+60"``). Deltas of
+    parameters not named keep their stored values, so edits accumulate over calls; naming a
+    parameter again replaces its delta (repeating a command changes nothing).
+    """
+    from ..edit import apply_deltas, edit_deltas
+    from ..models import MODELS
+
+    stage = open_stage(stage_path)
+    mats = select_materials(stage, material)
+    if material is None and len(mats) > 1:
+        raise StageError(
+            f"{stage_path}: give --material; measured materials: {choices(m.path for m in mats)}"
+        )
+    mat = mats[0]
+    old = A.read_edit(mat.prim)
+    if model is not None:
+        A.check_models([model], mat.path)
+    base = current_fit(mat, model or (old.model if old else None))
+    m = MODELS[base.model]
+    deltas = dict(old.deltas) if old is not None and old.model == base.model else {}
+    for name, text in (sets or {}).items():
+        p = m.parameter(name)
+        from ..cli.common import parse_value
+
+        value = p.check(parse_value(str(text), name), m.name)
+        d = edit_deltas(m, base.params, {**base.params, name: value})
+        if name in d:
+            deltas[name] = d[name]
+        else:
+            deltas.pop(name, None)
+    for index, (flag, items) in enumerate((("--hue", hue), ("--saturation", saturation),
+                                           ("--lightness", lightness))):
+        for name, text in (items or {}).items():
+            p = m.parameter(name)
+            if p.kind != "colour" or p.space != "perceptual":
+                raise ParameterValueError(
+                    f"{flag} {name}: not a colour parameter of {m.name!r}; colour parameters: "
+                    f"{choices(m.colour_names)}")
+            current = list(deltas.get(name, (0.0, 0.0, 0.0)))
+            current[index] = _parse_float(text, flag, name)
+            deltas[name] = tuple(current)
+    blend_mode, blend_v = (old.blend_mode, old.blend) if old else ("fixed", 0.0)
+    if blend is not None:
+        if str(blend).strip().lower() == "auto":
+            blend_mode, blend_v = "auto", 0.0
+        else:
+            blend_v = _parse_float(str(blend), "--blend", "blend")
+            if not 0.0 <= blend_v <= 1.0:
+                raise ParameterValueError(f"--blend {blend}: must be in [0, 1] or 'auto'")
+            blend_mode = "fixed"
+    try:
+        edited = m.check(apply_deltas(m, base.params, deltas))
+    except BrdfUsdError as exc:
+        raise ParameterValueError(f"{mat.path}: {exc}") from None
+    new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
+                      base_metric=base.metric, base_sha256=base.sha256)
+    with A.editing(stage):
+        A.write_edit(mat.prim, new, base.params)
+    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value)
+
+
+# -- inspect and validate ------------------------------------------------------------------
+
+
+def describe_material(m: MeasuredMaterial) -> dict:
+    """A JSON-ready description of one measured material."""
+    out: dict = {
+        "path": m.path, "file": m.asset, "resolved": str(m.file) if m.file else None,
+        "format": m.format, "recorded_sha256": m.recorded_sha256 or None,
+    }
+    try:
+        sha = m.sha256()
+    except (OSError, StageError):
+        sha = None
+    out["sha256"] = sha
+    out["fits"] = {k: {**f.to_dict(), "current": f.sha256 == sha}
+                   for k, f in A.read_fits(m.prim).items()}
+    edit = A.read_edit(m.prim)
+    out["edit"] = edit.to_dict() if edit else None
+    if edit is not None:
+        try:
+            _, _, params = resolve_edit(m, sha)
+            out["edit"]["edited"] = params
+        except BrdfUsdError as exc:
+            out["edit"]["problem"] = str(exc)
+    pub = m.prim.GetAttribute(S.PUBLISHED_FILE)
+    value = pub.Get() if pub else None
+    out["published"] = None
+    if value is not None and value.path:
+        out["published"] = {
+            "file": value.path, "resolved": value.resolvedPath or None,
+            "sha256": m.prim.GetAttribute(S.PUBLISHED_SHA).Get() or None,
+        }
+        mtlx = m.prim.GetAttribute(S.PUBLISHED_MTLX).Get()
+        if mtlx is not None and mtlx.path:
+            out["published"]["mtlx"] = mtlx.path
+    return out
+
+
+def describe_stage(stage_path: str | os.PathLike) -> dict:
+    stage = open_stage(stage_path)
+    layer = A.find_edits_layer(stage)
+    return {
+        "stage": str(stage_path),
+        "edits_layer": layer.realPath if layer is not None else None,
+        "materials": [describe_material(m) for m in select_materials(stage, None)],
+    }
+
+
+def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list[str]:
+    """Everything wrong with one material (schema, file, hashes, bounds, plausibility)."""
+    problems = []
+    if not m.asset:
+        return [f"{m.path}: {S.MEASURED_FILE} is not set"]
+    try:
+        m.require_file()
+        sha = m.sha256()
+    except StageError as exc:
+        return [str(exc)]
+    from ..measured import FORMATS
+
+    if m.format not in FORMATS:
+        problems.append(f"{m.path}: {S.MEASURED_FORMAT} {m.format!r} is not one of "
+                        f"{choices(FORMATS)}")
+    if m.recorded_sha256 and m.recorded_sha256 != sha:
+        problems.append(
+            f"{m.path}: measured file {m.file} does not match {S.MEASURED_SHA} "
+            f"({sha[:12]} != {m.recorded_sha256[:12]}); refit with `usdbrdf fit`")
+    try:
+        base, edit, params = resolve_edit(m, sha)
+    except BrdfUsdError as exc:
+        problems.append(str(exc))
+        return problems
+    if edit is not None and plausibility:
+        from ..physics import plausibility as check
+
+        report = check(edit.model, params)
+        if not report.ok:
+            problems.extend(f"{m.path}: edited {edit.model} parameters: {msg}"
+                            for msg in report.messages)
+    del base
+    return problems
+
+
+def validate_stage(stage_path: str | os.PathLike) -> dict:
+    """``{"ok": bool, "materials": {path: [problems]}}`` for every measured material."""
+    stage = open_stage(stage_path)
+    result = {m.path: material_problems(m) for m in select_materials(stage, None)}
+    return {"stage": str(stage_path), "ok": not any(result.values()), "materials": result}

@@ -1,0 +1,152 @@
+"""Opening stages and finding their measured materials.
+
+A measured material is a ``UsdShadeMaterial`` with ``MeasuredBrdfAPI`` applied, wherever its
+opinions come from (the root layer, sublayers, references or payloads: stages are opened with
+every payload loaded). ``brdf:measured:file`` is resolved through Ar relative to the layer that
+authored it, so a material referenced from another folder finds its table beside its own layer.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import PrimNotFoundError, StageError, choices
+from ..files import sha256_file
+from . import schema as S
+
+_SHA_CACHE: dict[tuple[str, int, int], str] = {}
+
+
+def open_stage(path: str | os.PathLike):
+    """Open a stage with every payload loaded; a missing or broken file names itself."""
+    from pxr import Tf, Usd
+
+    path = Path(path)
+    if not path.is_file():
+        raise StageError(f"{path}: stage does not exist")
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as exc:
+        first = str(exc).strip().splitlines()[-1].strip() if str(exc).strip() else "unknown error"
+        raise StageError(f"{path}: cannot open stage ({first})") from None
+    if stage is None:
+        raise StageError(f"{path}: cannot open stage")
+    return stage
+
+
+def measured_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 of a measured file, cached in-process while its size and mtime stay the same."""
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    sha = _SHA_CACHE.get(key)
+    if sha is None:
+        sha = _SHA_CACHE[key] = sha256_file(path)
+    return sha
+
+
+@dataclass
+class MeasuredMaterial:
+    """One measured material of a stage.
+
+    Attributes
+    ----------
+    prim : the ``Usd.Prim`` of the Material.
+    asset : ``brdf:measured:file`` as authored (``""`` when not set).
+    file : the file it resolves to, or None when it does not resolve.
+    layer : identifier of the layer whose opinion authored ``asset``.
+    format : ``brdf:measured:format``.
+    recorded_sha256 : ``brdf:measured:sha256`` (the content fits were made on; ``""`` if none).
+    """
+
+    prim: object
+    asset: str
+    file: Path | None
+    layer: str
+    format: str
+    recorded_sha256: str
+
+    @property
+    def path(self) -> str:
+        """The prim path as a string."""
+        return str(self.prim.GetPath())
+
+    @property
+    def name(self) -> str:
+        return self.prim.GetName()
+
+    def require_file(self) -> Path:
+        """The resolved measured file, or :class:`StageError` naming prim, asset and layer."""
+        if not self.asset:
+            raise StageError(f"{self.path}: {S.MEASURED_FILE} is not set")
+        if self.file is None or not self.file.is_file():
+            raise StageError(
+                f"{self.path}: measured file {self.asset!r} (authored in {self.layer}) "
+                "does not resolve to an existing file"
+            )
+        return self.file
+
+    def sha256(self) -> str:
+        """SHA-256 of the measured file's current content."""
+        return measured_sha256(self.require_file())
+
+
+def _material(prim) -> MeasuredMaterial:
+    attr = prim.GetAttribute(S.MEASURED_FILE)
+    value = attr.Get() if attr else None
+    asset = value.path if value is not None else ""
+    resolved = value.resolvedPath if value is not None else ""
+    layer = ""
+    if attr:
+        for spec in attr.GetPropertyStack():
+            if spec.HasDefaultValue():
+                layer = spec.layer.identifier
+                break
+    fmt_attr = prim.GetAttribute(S.MEASURED_FORMAT)
+    sha_attr = prim.GetAttribute(S.MEASURED_SHA)
+    return MeasuredMaterial(
+        prim=prim,
+        asset=asset,
+        file=Path(resolved) if resolved else None,
+        layer=layer,
+        format=str(fmt_attr.Get()) if fmt_attr and fmt_attr.Get() else "merl",
+        recorded_sha256=str(sha_attr.Get() or "") if sha_attr else "",
+    )
+
+
+def find_materials(stage) -> list[MeasuredMaterial]:
+    """Every Material with ``MeasuredBrdfAPI`` of a stage, in namespace order."""
+    from pxr import Usd, UsdShade
+
+    out = []
+    for prim in Usd.PrimRange.Stage(stage):
+        if prim.IsA(UsdShade.Material) and prim.HasAPI(S.MEASURED_API):
+            out.append(_material(prim))
+    return out
+
+
+def get_material(stage, prim_path: str) -> MeasuredMaterial:
+    """The measured material at ``prim_path``; the error lists the stage's measured materials."""
+    materials = find_materials(stage)
+    for m in materials:
+        if m.path == prim_path:
+            return m
+    where = stage.GetRootLayer().identifier
+    raise PrimNotFoundError(
+        f"{where}: {prim_path!r} is not a measured material; measured materials: "
+        f"{choices(m.path for m in materials)}"
+    )
+
+
+def select_materials(stage, prim_path: str | None) -> list[MeasuredMaterial]:
+    """All measured materials, or the one at ``prim_path``; none at all is a StageError."""
+    if prim_path:
+        return [get_material(stage, prim_path)]
+    materials = find_materials(stage)
+    if not materials:
+        raise StageError(
+            f"{stage.GetRootLayer().identifier}: no Material with {S.MEASURED_API} "
+            "(apply it and set brdf:measured:file)"
+        )
+    return materials
