@@ -1,0 +1,30 @@
+// What a preview shows, selected at compile time (brdf_usd.render.previews.Shading):
+//   SHADE_MEASURED  the measured table
+//   SHADE_ANALYTIC  the analytic model at u_fit
+//   SHADE_EDITED    the differential edit, as brdf_usd/edit.py applies it to the table:
+//                   max(0, measured + rho(u_edit) - rho(u_fit)) where measured, blended toward
+//                   rho(u_edit) by u_blend; 0 where nothing is measured.
+// A parameter change is a uniform update (u_fit, u_edit, u_blend), never a table rebuild.
+#include "common.glsl"
+#include MODEL_SOURCE
+#if defined(SHADE_MEASURED) || defined(SHADE_EDITED)
+#include "merl.glsl"
+#endif
+
+uniform vec3 u_fit[N_PARAMS];
+uniform vec3 u_edit[N_PARAMS];
+uniform float u_blend;
+
+vec3 shade_rho(vec3 wi, vec3 wo) {
+#if defined(SHADE_MEASURED)
+    return merl_lookup(wi, wo).rgb;
+#elif defined(SHADE_ANALYTIC)
+    return analytic_rho(u_fit, wi, wo);
+#else
+    vec4 m = merl_lookup(wi, wo);
+    if (m.a <= 0.0) return vec3(0.0);
+    vec3 re = analytic_rho(u_edit, wi, wo);
+    vec3 e = max(m.rgb + re - analytic_rho(u_fit, wi, wo), 0.0);
+    return mix(e, re, u_blend);
+#endif
+}

@@ -1,0 +1,452 @@
+"""GLSL previews of measured, fitted and edited BRDFs on a lookdev sphere (moderngl, EGL).
+
+The measured table goes to the GPU once, as an RGBA32F 3D texture in MERL's bin layout (other
+formats are resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
+model are compile-time variants; parameters and the blend are uniforms, so an edit re-renders
+without touching the table. :func:`brdf_usd.render.reference.render` is the numpy reference of
+the same picture (tests compare every pixel).
+"""
+
+from __future__ import annotations
+
+import sys
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterValueError, UnknownModelError, choices
+from .context import check_errors, get_context, park
+from .scene import Lights, Scene
+from .shaders import program
+
+#: What a preview can show.
+SHADES = ("measured", "analytic", "edited")
+#: Lights per render pass (uniform array size); more lights take more passes.
+MAX_LIGHTS = 16
+#: Parameter slots of the shaders (vec3 each; scalars are repeated).
+N_PARAMS = 5
+#: The uniform slot order of each model's GLSL (brdf_usd/render/glsl/<model>.glsl).
+GLSL_PARAMS: dict[str, tuple[str, ...]] = {
+    "ggx": ("diffuse", "specular", "roughness"),
+    "ashikhmin_shirley": ("diffuse", "specular", "exponent"),
+    "abc": ("diffuse", "A", "B", "C", "ior"),
+    "lambert": ("diffuse",),
+}
+INTERPOLATIONS = ("linear", "nearest")
+
+
+def get_model(name: str):
+    """The :class:`~brdf_usd.models.base.Model` of a name the shaders know."""
+    from ..models import LAMBERT, MODELS
+
+    if name not in GLSL_PARAMS:
+        raise UnknownModelError(
+            f"no GLSL preview for model {name!r}; valid models: {choices(GLSL_PARAMS)}"
+        )
+    return LAMBERT if name == "lambert" else MODELS[name]
+
+
+def pack_params(model: str, params: Mapping | None) -> np.ndarray:
+    """Checked parameters as the shaders' (N_PARAMS, 3) float32 slots."""
+    p = get_model(model).check(params or {})
+    out = np.zeros((N_PARAMS, 3), np.float32)
+    for i, name in enumerate(GLSL_PARAMS[model]):
+        out[i] = np.broadcast_to(np.asarray(p[name], np.float64), 3)
+    return out
+
+
+# -- the measured table as the GPU sees it -------------------------------------------------
+
+_merl_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_texel_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def merl_table(measured):
+    """``measured`` as a MERL table: itself for MERL, else resampled once at the MERL bins.
+
+    Uses ``brdf_usd.measured.convert.to_merl`` where it exists; otherwise evaluates the
+    format's own ``evaluate`` (linear) at the bin centres, bins below the horizon unmeasured.
+    """
+    from ..measured.merl import MerlBrdf
+
+    if isinstance(measured, MerlBrdf):
+        return measured
+    table = _merl_cache.get(measured)
+    if table is None:
+        try:
+            from ..measured.convert import to_merl
+        except ImportError:
+            to_merl = None
+        if to_merl is not None:
+            table = to_merl(measured)
+        else:
+            from ..measured.merl import bin_directions
+
+            wi, wo = bin_directions()
+            rho = measured.evaluate(wi, wo)
+            table = MerlBrdf.from_values(rho, (wi[:, 2] > 0) & (wo[:, 2] > 0))
+        _merl_cache[measured] = table
+    return table
+
+
+def table_texels(measured) -> np.ndarray:
+    """The 3D texture data (90 theta_h, 90 theta_d, 180 phi_d, 4) float32: (rho m, m).
+
+    m = 1 where MERL's red channel is measured (the mask the numpy lookup uses), rho in 1/sr
+    (0 in channels not measured). Cached per table.
+    """
+    from ..measured.merl import SCALE, SHAPE
+
+    table = merl_table(measured)
+    texels = _texel_cache.get(table)
+    if texels is None:
+        raw = table.raw
+        m = raw[0] >= 0.0
+        texels = np.empty((raw.shape[1], 4), np.float32)
+        texels[:, :3] = (np.where(raw >= 0.0, raw * SCALE[:, None], 0.0) * m).T
+        texels[:, 3] = m
+        texels = texels.reshape(*SHAPE, 4)
+        texels.flags.writeable = False
+        _texel_cache[table] = texels
+    return texels
+
+
+# -- what is shaded ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Shading:
+    """What a preview shows: ``shade`` (``"measured"``, ``"analytic"`` or ``"edited"``).
+
+    ``analytic`` shows ``model`` at ``fit_params``; ``edited`` shows the differential edit of
+    the measured table, max(0, measured + rho(edited_params) - rho(fit_params)) where measured,
+    blended toward rho(edited_params) by ``blend`` (0 where nothing is measured).
+    ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
+    :meth:`MeasuredBrdf.evaluate`.
+    """
+
+    shade: str = "analytic"
+    model: str = "ggx"
+    fit_params: Mapping | None = None
+    edited_params: Mapping | None = None
+    blend: float = 0.0
+    measured: object = field(default=None, repr=False, compare=False)
+    interpolation: str = "linear"
+
+    def __post_init__(self):
+        if self.shade not in SHADES:
+            raise ParameterValueError(f"shade {self.shade!r} unknown; valid: {choices(SHADES)}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ParameterValueError(
+                f"interpolation {self.interpolation!r} unknown; valid: {choices(INTERPOLATIONS)}"
+            )
+        if self.shade != "analytic" and self.measured is None:
+            raise ParameterValueError(f"shade {self.shade!r} needs a measured BRDF")
+        if not 0.0 <= float(self.blend) <= 1.0:
+            raise ParameterValueError(f"blend {self.blend!r} must be in [0, 1]")
+        get_model(self.model)
+
+    def defines(self, hardware_filter: bool = False) -> dict[str, object]:
+        """Preprocessor defines of the shader variant."""
+        d: dict[str, object] = {"SHADE_" + self.shade.upper(): None}
+        if self.interpolation == "nearest":
+            d["MERL_NEAREST"] = None
+        elif hardware_filter and self.shade != "analytic":
+            d["MERL_HW_FILTER"] = None
+        return d
+
+    def evaluate(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """The numpy evaluation of the same BRDF (float64, (..., 3)): the reference."""
+        model = get_model(self.model)
+        if self.shade == "analytic":
+            return model.evaluate(self.fit_params or {}, wi, wo)
+        table = merl_table(self.measured)
+        m = table.evaluate(wi, wo, self.interpolation)
+        if self.shade == "measured":
+            return m
+        re = model.evaluate(self.edited_params or {}, wi, wo)
+        rf = model.evaluate(self.fit_params or {}, wi, wo)
+        e = (1.0 - self.blend) * np.maximum(m + re - rf, 0.0) + self.blend * re
+        return np.where(measured_mask(table).evaluate(wi, wo, self.interpolation) > 0.5, e, 0.0)
+
+
+_mask_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def measured_mask(table):
+    """A MERL table that evaluates to 1 where ``table``'s lookup finds a measured bin, else 0."""
+    from ..measured.merl import SCALE, MerlBrdf
+
+    mask = _mask_cache.get(table)
+    if mask is None:
+        m = table.raw[0] >= 0.0
+        mask = MerlBrdf(np.where(m[None, :], 1.0 / SCALE[:, None], -1.0))
+        _mask_cache[table] = mask
+    return mask
+
+
+# -- the renderer --------------------------------------------------------------------------
+
+
+class Renderer:
+    """Renders :class:`Shading` on the lookdev sphere into a float framebuffer.
+
+    Parameters
+    ----------
+    width, height : image size in pixels (height defaults to width).
+    scene : camera, lights and background (:class:`~brdf_usd.render.scene.Scene`).
+    hardware_filter : take the measured table's trilinear weights from the texture unit (one
+        fetch per lookup) instead of computing them (eight fetches). ``None``: where
+        :func:`hardware_filter_exact` finds the unit's weights exact (llvmpipe), else not
+        (GPUs quantise them to ~8 bits, which would break the 1e-3 agreement with numpy).
+    """
+
+    def __init__(self, width: int = 512, height: int | None = None, scene: Scene | None = None,
+                 hardware_filter: bool | None = None):
+        height = width if height is None else height
+        if width < 1 or height < 1 or width > 8192 or height > 8192:
+            raise ParameterValueError(f"image size {width}x{height} must be within 1..8192")
+        self.width, self.height = int(width), int(height)
+        self.scene = scene or Scene()
+        self.ctx = get_context()
+        self._colour = self.ctx.texture((self.width, self.height), 4, dtype="f4")
+        self.fbo = self.ctx.framebuffer(color_attachments=[self._colour])
+        self._table = None
+        self._table_key = None
+        self._vaos: dict = {}
+        #: Whether the texture unit's trilinear weights are exact (then one fetch per lookup).
+        self.hardware_filter = hardware_filter_exact(self.ctx) if hardware_filter is None else (
+            bool(hardware_filter))
+
+    # -- resources ---------------------------------------------------------------------
+
+    def upload(self, measured) -> None:
+        """Put ``measured``'s table on the GPU (once; the same table again is free)."""
+        table = merl_table(measured)
+        if self._table_key is not None and self._table_key() is table:
+            return
+        texels = table_texels(table)
+        self.write_table(texels)
+        self._table_key = weakref.ref(table)
+
+    def write_table(self, texels: np.ndarray) -> None:
+        """Write prepared texels (:func:`table_texels`) to the table texture."""
+        size = (texels.shape[2], texels.shape[1], texels.shape[0])
+        if self._table is None or self._table.size != size:
+            if self._table is not None:
+                self._table.release()
+            self._table = self.ctx.texture3d(size, 4, dtype="f4")
+            # LINEAR for MERL_HW_FILTER (texelFetch ignores it); phi_d repeats, thetas clamp.
+            self._table.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
+            self._table.repeat_x = True
+            self._table.repeat_y = False
+            self._table.repeat_z = False
+        self._table.write(texels)
+
+    def _program(self, shading: Shading, fragment: str = "sphere.frag"):
+        defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS,
+                   **shading.defines(self.hardware_filter)}
+        aliases = {"MODEL_SOURCE": f"{shading.model}.glsl"}
+        prog = program(self.ctx, "fullscreen.vert", fragment, defines, aliases)
+        vao = self._vaos.get(id(prog))
+        if vao is None:
+            vao = self._vaos[id(prog)] = (prog, self.ctx.vertex_array(prog, []))
+        return vao
+
+    def _bind(self, prog, shading: Shading) -> None:
+        if shading.shade != "analytic":
+            self.upload(shading.measured)
+            self._table.use(0)
+            _set(prog, "u_table", 0)
+        _write(prog, "u_fit", pack_params(shading.model, shading.fit_params))
+        if shading.shade == "edited":
+            _write(prog, "u_edit", pack_params(shading.model, shading.edited_params))
+            _set(prog, "u_blend", float(shading.blend))
+
+    # -- rendering ---------------------------------------------------------------------
+
+    def draw(self, shading: Shading, lights: Lights | None = None, progress: bool | None = None):
+        """Render into the framebuffer (no read back); lights default to the scene's."""
+        lights = self.scene.lights if lights is None else lights
+        prog, vao = self._program(shading)
+        self._bind(prog, shading)
+        cam = self.scene.camera
+        right, up, forward = cam.basis(self.width, self.height)
+        _set(prog, "u_resolution", (float(self.width), float(self.height)))
+        _set(prog, "u_eye", tuple(cam.eye))
+        _set(prog, "u_right", tuple(right))
+        _set(prog, "u_up", tuple(up))
+        _set(prog, "u_forward", tuple(forward))
+        _set(prog, "u_background", tuple(float(v) for v in self.scene.background))
+        self.fbo.use()
+        self.ctx.viewport = (0, 0, self.width, self.height)
+        batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
+        for i, batch in enumerate(_progress(batches, progress)):
+            k = len(batch)
+            dirs = np.zeros((MAX_LIGHTS, 3), np.float32)
+            rad = np.zeros((MAX_LIGHTS, 3), np.float32)
+            dirs[:k], rad[:k] = batch.directions, batch.radiance
+            _write(prog, "u_light_dir", dirs)
+            _write(prog, "u_light_rad", rad)
+            _set(prog, "u_count", k)
+            _set(prog, "u_first", 1 if i == 0 else 0)
+            if i == 0:
+                self.ctx.disable(self.ctx.BLEND)
+            else:
+                self.ctx.enable(self.ctx.BLEND)
+                self.ctx.blend_func = self.ctx.ONE, self.ctx.ONE
+            vao.render(self.ctx.TRIANGLES, vertices=3)
+        self.ctx.disable(self.ctx.BLEND)
+
+    def read(self) -> np.ndarray:
+        """The framebuffer as float32 (H, W, 4), row 0 at the top; alpha = sphere coverage."""
+        data = self.fbo.read(components=4, dtype="f4")
+        img = np.frombuffer(data, np.float32).reshape(self.height, self.width, 4)
+        check_errors(self.ctx, "reading the preview back")
+        return img[::-1].copy()
+
+    def render(self, shading: Shading, lights: Lights | None = None,
+               progress: bool | None = None) -> np.ndarray:
+        """Render and read back: linear float32 (H, W, 4), row 0 at the top."""
+        self.draw(shading, lights, progress)
+        return self.read()
+
+    def probe(self, shading: Shading, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """The shaders' BRDF (float32 computed, returned float64 (N, 3)) at direction pairs."""
+        wi = np.asarray(wi, np.float32).reshape(-1, 3)
+        wo = np.asarray(wo, np.float32).reshape(-1, 3)
+        n = wi.shape[0]
+        w = min(n, 1024)
+        h = -(-n // w)
+        pad = np.zeros((w * h, 3), np.float32)
+        tex = []
+        for i, v in enumerate((wi, wo)):
+            data = pad.copy()
+            data[:n] = v
+            t = self.ctx.texture((w, h), 3, data, dtype="f4")
+            t.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            t.use(1 + i)
+            tex.append(t)
+        prog, vao = self._program(shading, "probe.frag")
+        self._bind(prog, shading)
+        _set(prog, "u_wi", 1)
+        _set(prog, "u_wo", 2)
+        out_tex = self.ctx.texture((w, h), 4, dtype="f4")
+        fbo = self.ctx.framebuffer(color_attachments=[out_tex])
+        try:
+            fbo.use()
+            self.ctx.viewport = (0, 0, w, h)
+            self.ctx.disable(self.ctx.BLEND)
+            vao.render(self.ctx.TRIANGLES, vertices=3)
+            data = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32)
+            check_errors(self.ctx, "probing the BRDF")
+        finally:
+            self.fbo.use()  # never leave a released framebuffer bound
+            fbo.release()
+            out_tex.release()
+            for t in tex:
+                t.release()
+        return data.reshape(-1, 4)[:n, :3].astype(np.float64)
+
+    @property
+    def device(self) -> str:
+        """The GL renderer (``GL_RENDERER``), to say which device made a figure."""
+        return str(self.ctx.info.get("GL_RENDERER", "unknown"))
+
+    def release(self) -> None:
+        """Free this renderer's GPU objects (the shared context and programs stay)."""
+        for _prog, vao in self._vaos.values():
+            vao.release()
+        self._vaos.clear()
+        park(self.ctx)
+        for obj in (self.fbo, self._colour, self._table):
+            if obj is not None:
+                obj.release()
+        self._table = None
+        self._table_key = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+_HW_TEST_VS = """#version 330
+void main() {
+    vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+_HW_TEST_FS = """#version 330
+uniform sampler3D u_t;
+out vec4 frag;
+void main() {
+    float f = (gl_FragCoord.x - 0.5) / 1023.0;
+    frag = vec4(texture(u_t, vec3((0.5 + f) / 2.0, 0.5, 0.5)).r - f, 0.0, 0.0, 1.0);
+}
+"""
+
+
+def hardware_filter_exact(ctx=None) -> bool:
+    """True when the texture unit's linear filtering weights are exact (float) on this device.
+
+    Samples a two-texel 0 -> 1 ramp at 1024 fractions and checks the result equals the fraction
+    within 1e-6 (llvmpipe: yes; GPUs with 8-bit filter weights: no). Cached per context.
+    """
+    ctx = ctx or get_context()
+    extra = ctx.extra if isinstance(ctx.extra, dict) else {}
+    if "brdf_usd_hw_filter" not in extra:
+        ramp = np.zeros((1, 1, 2, 4), np.float32)
+        ramp[0, 0, 1] = 1.0
+        objs = [ctx.texture3d((2, 1, 1), 4, ramp, dtype="f4"),
+                ctx.texture((1024, 1), 4, dtype="f4")]
+        objs[0].filter = (ctx.LINEAR, ctx.LINEAR)
+        objs[0].repeat_x = False
+        prog = ctx.program(vertex_shader=_HW_TEST_VS, fragment_shader=_HW_TEST_FS)
+        fbo = ctx.framebuffer(color_attachments=[objs[1]])
+        vao = ctx.vertex_array(prog, [])
+        try:
+            objs[0].use(0)
+            prog["u_t"].value = 0
+            fbo.use()
+            ctx.viewport = (0, 0, 1024, 1)
+            vao.render(ctx.TRIANGLES, vertices=3)
+            err = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32)[0::4]
+            check_errors(ctx, "testing texture filtering")
+            extra["brdf_usd_hw_filter"] = bool(np.abs(err).max() < 1e-6)
+        finally:
+            park(ctx)
+            for obj in (vao, fbo, prog, *objs):
+                obj.release()
+        ctx.extra = extra
+    return extra["brdf_usd_hw_filter"]
+
+
+def _set(prog, name: str, value) -> None:
+    """Set a uniform the compiler kept (unused ones are optimised away)."""
+    try:
+        prog[name].value = value
+    except KeyError:
+        pass
+
+
+def _write(prog, name: str, array: np.ndarray) -> None:
+    try:
+        u = prog[name]
+    except KeyError:
+        return
+    u.write(np.ascontiguousarray(array, np.float32)[: u.array_length].tobytes())
+
+
+def _progress(items: list, progress: bool | None):
+    """A tqdm bar over render passes on a terminal (or when asked), silent otherwise."""
+    if progress is None:
+        progress = len(items) > 1 and sys.stderr.isatty()
+    if not progress:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc="render passes", leave=False, file=sys.stderr)
