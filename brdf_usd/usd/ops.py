@@ -243,8 +243,9 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
         raise ParameterValueError(f"{mat.path}: {exc}") from None
     new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
                       base_metric=base.metric, base_sha256=base.sha256)
-    with A.editing(stage):
-        A.write_edit(mat.prim, new, base.params)
+    if new != old:
+        with A.editing(stage):
+            A.write_edit(mat.prim, new, base.params)
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value)
 
 

@@ -31,11 +31,12 @@ import contextlib
 import json
 import os
 import re
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BrdfUsdError, OutputError, ValidationError
+from ..errors import BrdfUsdError, ValidationError
 from ..files import atomic_write, sha256_bytes
 from . import author as A
 from . import fallbacks as F
@@ -197,17 +198,20 @@ def validate_item(item: Item) -> list[str]:
 
 
 def check_output(out: Path) -> list[str]:
-    """Problems writing into the output folder (created when missing), tried for real."""
+    """Problems writing into the output folder, tried for real (a temporary file is made and
+    removed in it, or in its nearest existing parent when it does not exist yet)."""
+    probe = out
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        return [f"{out}: cannot create the output folder ({probe} is not a folder)"]
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".usdbrdf-write-test.", dir=probe)
+        os.close(fd)
+        os.unlink(tmp)
     except OSError as exc:
-        return [f"{out}: cannot create the output folder ({exc.strerror})"]
-    try:
-        with atomic_write(out / ".usdbrdf-write-test") as f:
-            f.write(b"")
-        os.unlink(out / ".usdbrdf-write-test")
-    except (OutputError, OSError) as exc:
-        return [f"{out}: output folder is not writable ({exc})"]
+        what = "output folder" if probe == out else f"folder {probe} above the output folder"
+        return [f"{out}: the {what} is not writable ({exc.strerror})"]
     return []
 
 

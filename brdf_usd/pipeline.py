@@ -1,0 +1,80 @@
+"""Publish hooks for pipelines: a plain function, and the Pyblish plugins of ``pipeline/``.
+
+>>> from brdf_usd.pipeline import publish
+>>> report = publish("shot.usda", out="published")          # doctest: +SKIP
+>>> report.written                                          # doctest: +SKIP
+
+The Pyblish plugins (collect -> validate -> extract -> integrate, family ``usdbrdf.material``)
+live in the folder :func:`plugin_dir` returns; put it on ``PYBLISHPLUGINPATH`` or call
+:func:`register_pyblish`, then run ``pyblish.util.publish`` with ``context.data["usdbrdfStage"]``
+set (or ``$USDBRDF_STAGE``). :func:`publish_pyblish` does exactly that.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .usd.lock import DEFAULT_WAIT
+from .usd.publish import Report
+
+
+def plugin_dir() -> Path:
+    """The folder of the Pyblish plugins (in the wheel, or the checkout's ``pipeline/``)."""
+    from .usd.schema import pipeline_dir
+
+    return pipeline_dir()
+
+
+def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
+            wait: float = DEFAULT_WAIT, previews: bool = True) -> Report:
+    """Publish a stage without Pyblish: collect, validate, extract, integrate, under a lock.
+
+    Raises :class:`~brdf_usd.errors.ValidationError` (nothing written) when a material fails
+    validation, :class:`~brdf_usd.errors.PublishLockedError` when another publish of the stage
+    holds the lock for longer than ``wait`` seconds.
+    """
+    from .usd.publish import publish as run
+
+    return run(stage_path, out, wait=wait, with_previews=previews)
+
+
+def register_pyblish() -> Path:
+    """Register the plugin folder with Pyblish (idempotent); return it."""
+    import pyblish.api
+
+    folder = plugin_dir()
+    if str(folder) not in [os.path.normpath(p) for p in pyblish.api.registered_paths()]:
+        pyblish.api.register_plugin_path(str(folder))
+    return folder
+
+
+def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
+                    wait: float = DEFAULT_WAIT, previews: bool = True):
+    """Run ``pyblish.util.publish`` with the plugins on a stage; return the Pyblish context.
+
+    A failed plugin raises its error here (the first one, as a BrdfUsdError when it was one),
+    so a caller sees the same errors as with :func:`publish`.
+    """
+    import pyblish.api
+    import pyblish.util
+
+    from .errors import BrdfUsdError, ValidationError
+    from .usd.stage import open_stage
+
+    open_stage(stage_path)
+    register_pyblish()
+    context = pyblish.api.Context()
+    context.data["usdbrdfStage"] = str(stage_path)
+    if out is not None:
+        context.data["usdbrdfOut"] = str(out)
+    context.data["usdbrdfWait"] = wait
+    context.data["usdbrdfPreviews"] = previews
+    pyblish.util.publish(context)
+    errors = [r["error"] for r in context.data.get("results", []) if r.get("error")]
+    if errors:
+        first = errors[0]
+        if isinstance(first, BrdfUsdError):
+            raise first
+        raise ValidationError(f"{stage_path}: pyblish publish failed: {first}")
+    return context
