@@ -13,6 +13,7 @@ import sys
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -450,3 +451,98 @@ def _progress(items: list, progress: bool | None):
     from tqdm import tqdm
 
     return tqdm(items, desc="render passes", leave=False, file=sys.stderr)
+
+
+# -- preview files -------------------------------------------------------------------------
+
+#: Bumped when the picture a preview shows changes (part of content-addressed names).
+PREVIEW_VERSION = 1
+
+
+def write_material_preview(
+    measured,
+    out,
+    name: str = "material",
+    *,
+    model: str | None = None,
+    fit_params: Mapping | None = None,
+    edited_params: Mapping | None = None,
+    blend: float = 0.0,
+    size: int = 256,
+    exposure: float = 0.0,
+    scene: Scene | None = None,
+    renderer: Renderer | None = None,
+) -> Path:
+    """Render a material's preview: an sRGB PNG and its linear EXR master beside it.
+
+    Parameters
+    ----------
+    measured : a :class:`~brdf_usd.measured.base.MeasuredBrdf` or the path of a measured file
+        (for publish: the published, already edited table).
+    out : a folder, where the files get content-addressed names
+        ``<name>.preview.<key>.png/.exr`` (key: a hash of the table and of everything below, so
+        publishing twice with no change writes nothing new), or a ``.png`` path.
+    name : material name for the file name and the metadata.
+    model, fit_params, edited_params, blend : with ``model`` and ``edited_params``, show the
+        shader-side differential edit of ``measured`` against ``fit_params``; otherwise show
+        ``measured`` itself.
+    size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene.
+
+    Returns
+    -------
+    The PNG path (the EXR is the same path with ``.exr``).
+    """
+    import hashlib
+    import json
+
+    from ..files import sha256_bytes, sha256_file
+    from ..measured import load
+    from .images import write_image_pair
+
+    if isinstance(measured, (str, Path)):
+        src = Path(measured)
+        measured = load(src)
+        table_sha = sha256_file(src)
+    else:
+        table_sha = sha256_bytes(merl_table(measured).to_bytes())
+    if model is not None and edited_params is not None:
+        shading = Shading("edited", model, fit_params, edited_params, blend, measured)
+        params = {"fit": dict(fit_params or {}), "edited": dict(edited_params), "blend": blend}
+    else:
+        shading = Shading("measured", model or "ggx", None, None, 0.0, measured)
+        params = {}
+    scene = scene or Scene()
+    meta = {"material": name, "shade": shading.shade, "model": model or "",
+            "params": params, "measured_sha256": table_sha, "size": int(size)}
+    key_src = json.dumps({**meta, "exposure": float(exposure), "scene": repr(scene),
+                          "version": PREVIEW_VERSION}, sort_keys=True, default=str)
+    key = hashlib.sha256(key_src.encode()).hexdigest()[:16]
+    out = Path(out)
+    if out.suffix.lower() == ".png":
+        png = out
+    else:
+        if not out.is_dir():
+            from ..errors import OutputError
+
+            raise OutputError(f"{out}: preview folder does not exist")
+        png = out / f"{name}.preview.{key}.png"
+        if png.is_file() and png.with_suffix(".exr").is_file():
+            return png
+    own = renderer is None
+    renderer = renderer or Renderer(size, scene=scene)
+    try:
+        image = renderer.render(shading)
+        meta["renderer"] = renderer.device
+    finally:
+        if own:
+            renderer.release()
+    return write_image_pair(png, image, exposure, meta)[0]
+
+
+def link_preview(material_prim, image: str | Path) -> None:
+    """Link a preview image from a Material with ``UsdMedia.AssetPreviewsAPI`` (default
+    thumbnail); ``image`` as it should be authored (anchor it to the edited layer first)."""
+    from pxr import Sdf, UsdMedia
+
+    api = UsdMedia.AssetPreviewsAPI.Apply(material_prim)
+    api.SetDefaultThumbnails(UsdMedia.AssetPreviewsAPI.Thumbnails(Sdf.AssetPath(str(image))))

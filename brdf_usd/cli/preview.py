@@ -1,0 +1,153 @@
+"""``usdbrdf preview``: GLSL previews of measured, fitted and edited materials (EGL)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .common import echo_json, is_stage, parse_assignments, parse_value
+
+
+@click.command(
+    "preview",
+    epilog="""\b
+Examples:
+  usdbrdf preview gold.binary -o gold.png --size 512 --exposure 0.5
+  usdbrdf preview gold.binary -o gold.png --set roughness=0.15   # the edit, shader-side
+  usdbrdf preview gold.binary -o sheet.png --sheet --model abc    # measured|fit|edited|...
+  usdbrdf preview asset.usda -o looks.png --sheet                 # one row per material
+  usdbrdf preview asset.usda -o gold.png --material /Asset/Looks/gold --env studio.exr
+""",
+)
+@click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="PNG to write; the linear EXR master goes beside it (same name, .exr).")
+@click.option("--size", type=click.IntRange(8, 4096), default=512, show_default=True,
+              help="Image size in pixels (per tile for --sheet).")
+@click.option("--env", "env", type=click.Path(dir_okay=False, path_type=Path),
+              help="Light with a lat-long environment map (EXR/HDR) instead of the 3-light rig.")
+@click.option("--env-samples", type=click.IntRange(1, 65536), default=256, show_default=True,
+              help="Directions sampled from --env (16 per render pass).")
+@click.option("--sheet", is_flag=True,
+              help="Contact sheet: measured | analytic fit | edited measured | edited analytic "
+                   "| |residual|, one row per material; also writes <out>_slices.png.")
+@click.option("--material", help="Stage only: preview just this Material prim.")
+@click.option("--model", default=None,
+              help="Analytic model of the fit (file: default ggx; stage: the edit's model).")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="Edited parameter for a file's preview (repeatable); colours as r,g,b.")
+@click.option("--blend", type=click.FloatRange(0.0, 1.0), default=None,
+              help="Blend of the edit toward the edited analytic model (file: default 0).")
+@click.option("--exposure", type=float, default=0.0, show_default=True,
+              help="Exposure of the PNG in stops (the EXR stays linear as rendered).")
+@click.option("--json", "as_json", is_flag=True, help="Print the written files as JSON.")
+def command(path, output, size, env, env_samples, sheet, material, model, sets, blend,
+            exposure, as_json):
+    """Render previews of PATH (a MERL .binary, an RGL .bsdf, or a USD stage) to OUTPUT.
+
+    A lookdev sphere under the default key/fill/rim rig (or --env) on a neutral background,
+    rendered by GLSL on a headless EGL context. A file shows its measurement (or, with --set,
+    its differential edit against a fit made here); a stage shows each measured Material as
+    edited (fit + stored deltas), its fit taken from the stage (or made here if it has none).
+    """
+    from ..render.scene import Scene, environment_lights, read_environment
+
+    scene = Scene()
+    if env is not None:
+        scene = Scene(lights=environment_lights(read_environment(env), env_samples))
+    rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
+        path, model, sets, blend, need_fit=sheet or bool(sets))
+    written = _write(rows, output, size, exposure, scene, sheet)
+    if as_json:
+        echo_json({"written": [str(p) for p in written]})
+    else:
+        for p in written:
+            click.echo(str(p))
+
+
+def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool):
+    from ..measured import load
+    from ..render.previews import get_model
+    from ..render.sheet import SheetRow
+
+    measured = load(path)
+    model = model or "ggx"
+    m = get_model(model)
+    name = path.stem
+    if not need_fit:
+        return [SheetRow(name, measured, model, m.defaults(), None)]
+    from ..fit import fit
+
+    f = fit(measured, model=model)
+    edits = {k: parse_value(v, k) for k, v in parse_assignments(tuple(sets)).items()}
+    edited = m.check(edits, base=f.params) if edits else None
+    return [SheetRow(name, measured, model, f.params, edited, float(blend or 0.0))]
+
+
+def _stage_rows(path: Path, material: str | None, model: str | None):
+    """One row per measured Material: the stage's fit and edit (through brdf_usd.usd)."""
+    from ..errors import StageError
+    from ..measured import load
+    from ..render.sheet import SheetRow
+    from ..usd.ops import current_fit, resolve_edit
+    from ..usd.stage import open_stage, select_materials
+
+    stage = open_stage(path)
+    rows = []
+    for mat in select_materials(stage, material):
+        measured = load(mat.require_file())
+        try:
+            if model is None:
+                base, edit, params = resolve_edit(mat)
+            else:
+                base, edit, params = current_fit(mat, model), None, None
+            fit_model, fit_params = base.model, dict(base.params)
+        except StageError:  # no fit on the stage: fit here, write nothing
+            from ..fit import fit
+
+            f = fit(measured, model=model or "ggx")
+            edit, params, fit_model, fit_params = None, None, f.model, dict(f.params)
+        b = 0.0
+        if edit is not None:
+            b = edit.blend_value
+            if b == "auto":
+                from ..edit import Editor, auto_blend
+
+                b = auto_blend(Editor(measured, fit_model, fit_params).clamped_fraction(params))
+        rows.append(SheetRow(mat.path, measured, fit_model, fit_params, params, float(b)))
+    return rows
+
+
+def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool) -> list[Path]:
+    from ..render.images import write_image_pair
+    from ..render.previews import Renderer, Shading
+    from ..render.sheet import contact_sheet, slice_sheet
+
+    if output.suffix.lower() != ".png":
+        output = output.with_suffix(".png")
+    renderer = Renderer(size, scene=scene)
+    try:
+        if sheet:
+            image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer)
+            written = list(write_image_pair(output, image, 0.0, meta))
+            slices, smeta = slice_sheet(rows)
+            slices_out = output.with_name(output.stem + "_slices.png")
+            written += list(write_image_pair(slices_out, slices, 0.0, smeta))
+            return written
+        written = []
+        for row in rows:
+            if row.edited_params is not None:
+                shading = Shading("edited", row.model, row.fit_params, row.edited_params,
+                                  row.blend, row.measured)
+            else:
+                shading = Shading("measured", row.model, None, None, 0.0, row.measured)
+            out = output if len(rows) == 1 else output.with_name(
+                f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
+            meta = {"material": row.name, "shade": shading.shade, "model": row.model,
+                    "params": {"fit": row.fit_params, "edited": row.edited_params,
+                               "blend": row.blend}, "renderer": renderer.device}
+            written += list(write_image_pair(out, renderer.render(shading), exposure, meta))
+        return written
+    finally:
+        renderer.release()

@@ -1,0 +1,202 @@
+"""Contact sheets like the paper's Figure 1, and BRDF slice images.
+
+One row per material, five columns: measured | analytic fit | edited measured | edited analytic
+| |residual|, where the residual is |measured - analytic fit| (what the fit misses and the
+differential edit keeps), in false colour with its scale bar. Slices show rho over theta_h
+(x, 0 -> 90 degrees) and theta_d (y, 0 at the top -> 90 degrees) at phi_d = 90 degrees,
+computed with the numpy BRDFs (no OpenGL needed).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .images import draw_text, write_image_pair
+from .previews import Renderer, Shading
+from .scene import Scene
+
+COLUMNS = ("measured", "analytic fit", "edited measured", "edited analytic", "|residual|")
+
+# Anchor colours (display sRGB, 0..255) of the false-colour map, dark -> bright (inferno-like).
+_MAP = np.array([
+    [0, 0, 4], [40, 11, 84], [101, 21, 110], [159, 42, 99], [212, 72, 66], [245, 125, 21],
+    [250, 193, 39], [252, 255, 164],
+], np.float64) / 255.0
+
+
+@dataclass(frozen=True)
+class SheetRow:
+    """One material of a sheet: its measured BRDF, fit and edit."""
+
+    name: str
+    measured: object
+    model: str
+    fit_params: Mapping
+    edited_params: Mapping | None = None
+    blend: float = 0.0
+
+    def shadings(self, interpolation: str = "linear") -> list[Shading]:
+        """Measured, analytic fit, edited measured, edited analytic."""
+        edited = self.edited_params or self.fit_params
+        return [
+            Shading("measured", self.model, self.fit_params, None, 0.0, self.measured,
+                    interpolation),
+            Shading("analytic", self.model, self.fit_params),
+            Shading("edited", self.model, self.fit_params, edited, self.blend, self.measured,
+                    interpolation),
+            Shading("analytic", self.model, edited),
+        ]
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 decoding (display sRGB -> linear), for colours made in display space."""
+    v = np.asarray(v, np.float64)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def false_colour(values: np.ndarray, vmax: float) -> np.ndarray:
+    """Values (...,) in [0, vmax] to linear RGB (..., 3) of the false-colour map."""
+    t = np.clip(np.nan_to_num(np.asarray(values, np.float64) / max(vmax, 1e-30)), 0.0, 1.0)
+    x = t * (len(_MAP) - 1)
+    i = np.minimum(np.floor(x).astype(int), len(_MAP) - 2)
+    f = (x - i)[..., None]
+    return srgb_to_linear(_MAP[i] * (1.0 - f) + _MAP[i + 1] * f)
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """Rec.709 luminance of linear RGB (..., 3)."""
+    return np.asarray(rgb)[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def robust_max(arrays: Sequence[np.ndarray], q: float = 99.5) -> float:
+    """The ``q``-th percentile of the non-zero values of ``arrays`` (a spike does not set the
+    scale; larger values saturate at the top of the map)."""
+    v = np.concatenate([np.asarray(a, np.float64).ravel() for a in arrays])
+    v = v[np.isfinite(v) & (v > 0)]
+    return float(np.percentile(v, q)) if v.size else 1e-6
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.3g}"
+
+
+def _grid(tiles: list[list[np.ndarray]], names: Sequence[str], titles: Sequence[str],
+          vmax: float, bar_label: str) -> np.ndarray:
+    """Lay tiles out (rows x 5 linear RGB tiles) with titles, row names and the scale bar."""
+    size = tiles[0][0].shape[0]
+    font = max(10, size // 16)
+    gap = max(2, size // 64)
+    strip = font + 2 * gap
+    bar_w = max(24, size // 3)
+    cols = len(titles)
+    width = cols * size + (cols + 1) * gap + bar_w
+    height = strip + len(tiles) * (strip + size + gap) + gap
+    sheet = np.full((height, width, 3), 0.02, np.float32)
+    for c, title in enumerate(titles):
+        sheet = draw_text(sheet, gap + c * (size + gap) + gap, gap, title, font)
+    for r, (row, name) in enumerate(zip(tiles, names, strict=True)):
+        y = strip + r * (strip + size + gap)
+        sheet = draw_text(sheet, 2 * gap, y + gap, name, font, (0.9, 0.9, 0.6))
+        for c, tile in enumerate(row):
+            x = gap + c * (size + gap)
+            sheet[y + strip : y + strip + size, x : x + size] = tile[..., :3]
+    # The scale bar of the residual column: vmax at the top, 0 at the bottom.
+    x = cols * (size + gap) + gap
+    y0 = strip + strip
+    bar_h = max(16, height - y0 - 2 * gap - font)
+    ramp = false_colour(np.linspace(vmax, 0.0, bar_h), vmax)
+    sheet[y0 : y0 + bar_h, x : x + bar_w // 3] = ramp[:, None, :]
+    sheet = draw_text(sheet, x + bar_w // 3 + 2, y0, _fmt(vmax), max(8, font - 2))
+    sheet = draw_text(sheet, x + bar_w // 3 + 2, y0 + bar_h - font, "0", max(8, font - 2))
+    sheet = draw_text(sheet, x, height - font - gap, bar_label, max(8, font - 2))
+    return sheet
+
+
+def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0.0,
+                  scene: Scene | None = None, interpolation: str = "linear",
+                  renderer: Renderer | None = None) -> tuple[np.ndarray, dict]:
+    """The sheet as linear RGB (H, W, 3) and its metadata (scale of the residual map).
+
+    The residual map's scale is the 99.5th percentile of the residuals (:func:`robust_max`).
+
+    Renders are scaled by 2^exposure; labels and the false-colour map are made so that the
+    sRGB PNG of the sheet (written with exposure 0) shows them as drawn.
+    """
+    own = renderer is None
+    renderer = renderer or Renderer(size, scene=scene)
+    try:
+        renders = [[renderer.render(s)[..., :3] for s in row.shadings(interpolation)]
+                   for row in rows]
+    finally:
+        if own:
+            renderer.release()
+    residuals = [np.abs(luminance(r[0]) - luminance(r[1])) for r in renders]
+    vmax = robust_max(residuals)
+    k = np.float32(2.0**exposure)
+    tiles = [[t * k for t in r] + [false_colour(res, vmax)]
+             for r, res in zip(renders, residuals, strict=True)]
+    names = [f"{row.name} ({row.model})" for row in rows]
+    sheet = _grid(tiles, names, COLUMNS, vmax, "radiance")
+    return sheet, {"residual_max": vmax, "exposure": float(exposure),
+                   "materials": [row.name for row in rows], "columns": list(COLUMNS)}
+
+
+def write_contact_sheet(out_path: str | os.PathLike, rows: Sequence[SheetRow], size: int = 256,
+                        exposure: float = 0.0, scene: Scene | None = None) -> tuple[Path, Path]:
+    """Render and write a contact sheet: the PNG at ``out_path`` and the EXR beside it."""
+    sheet, meta = contact_sheet(rows, size, exposure, scene)
+    return write_image_pair(out_path, sheet, 0.0, meta)
+
+
+# -- BRDF slices ---------------------------------------------------------------------------
+
+
+def slice_directions(size: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """(wi, wo) (size, size, 3) of the slice: column = theta_h, row = theta_d, phi_d = 90 deg."""
+    from ..measured.coordinates import directions_from_half_diff
+
+    t = (np.arange(size) + 0.5) / size * (np.pi / 2)
+    th, td = np.meshgrid(t, t, indexing="xy")
+    return directions_from_half_diff(th, np.zeros_like(th), td, np.full_like(th, np.pi / 2))
+
+
+def brdf_slice(shading: Shading, size: int = 128) -> np.ndarray:
+    """rho (size, size, 3) in 1/sr on the slice (see :func:`slice_directions`)."""
+    wi, wo = slice_directions(size)
+    return shading.evaluate(wi, wo)
+
+
+def slice_sheet(rows: Sequence[SheetRow], size: int = 128,
+                interpolation: str = "linear") -> tuple[np.ndarray, dict]:
+    """Slices of each row's five columns, log-scaled: log10(1 + rho) / log10(1 + rho_max).
+
+    rho_max is the 99th percentile of the measured and fitted slices of all rows; the residual
+    column maps |luminance(measured) - luminance(fit)| with the same log scale.
+    """
+    slices = [[brdf_slice(s, size) for s in row.shadings(interpolation)] for row in rows]
+    rmax = robust_max([s[0] for s in slices] + [s[1] for s in slices], 99.0)
+    scale = np.log10(1.0 + rmax)
+
+    def tone(rho):
+        return srgb_to_linear(np.clip(np.log10(1.0 + np.maximum(rho, 0.0)) / scale, 0.0, 1.0))
+
+    tiles = []
+    for s in slices:
+        res = np.abs(luminance(s[0]) - luminance(s[1]))
+        tiles.append([tone(t) for t in s] + [false_colour(np.log10(1.0 + res), scale)])
+    names = [f"{row.name} ({row.model})   x: theta_h 0-90, y: theta_d 0-90, phi_d = 90"
+             for row in rows]
+    sheet = _grid(tiles, names, COLUMNS, rmax, "1/sr log")
+    return sheet, {"rho_max": rmax, "materials": [row.name for row in rows]}
+
+
+def write_slice_sheet(out_path: str | os.PathLike, rows: Sequence[SheetRow],
+                      size: int = 128) -> tuple[Path, Path]:
+    """Write the slice sheet: the PNG at ``out_path`` and the EXR beside it."""
+    sheet, meta = slice_sheet(rows, size)
+    return write_image_pair(out_path, sheet, 0.0, meta)
