@@ -1,0 +1,455 @@
+"""The differential edit of a measured BRDF, the large-edit blend, and edit deltas for USD.
+
+The edit
+--------
+With the fitted parameters ``p_fit``, the edited ones ``p_edit`` and a measured BRDF in its own
+basis (coefficients ``c``, factors ``s``, sample directions, see
+:mod:`brdf_usd.measured.base`), every *measured* coefficient becomes::
+
+    u = c + s * (rho(p_edit; wi, wo) - rho(p_fit; wi, wo))
+    d = max(min(0, c), u)                                   # the differential result
+
+Unmeasured coefficients (``valid`` False) are never touched. The clamp is at ``min(0, c)``
+rather than 0: an edit never creates a negative coefficient, and coefficients that are already
+negative in the source (measurement noise, as in some RGL files) keep their value unless the
+edit raises them, so an edit that changes nothing changes nothing. ``p_edit == p_fit`` (with no
+blend) returns a bit-identical table.
+
+Large edits
+-----------
+Lobe-narrowing edits make ``u`` cross zero away from the new peak; the clamp then discards
+energy and the detail of the measurement no longer carries the edit. The result is blended
+toward the parametric table ``s * rho(p_edit)`` on the measured coefficients::
+
+    result = (1 - b) * d + b * s * rho(p_edit)              # b = 0 differential, 1 parametric
+
+``blend="auto"`` picks ``b = auto_blend(f)`` from the clamped fraction ``f``
+(:meth:`Editor.clamped_fraction`): the energy the clamp removes, relative to the energy of the
+measurement, both measured with the projected-solid-angle weight ``W_k = w_k cos_i cos_o`` (the
+measure of directional albedo) in BRDF units, summed over the measured coefficients and
+channels::
+
+    f = sum_k W_k max(0, min(0, c_k) - u_k) / s_k  /  sum_k W_k |c_k| / s_k
+    b = clip((f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START), 0, 1)
+
+so no clamping gives ``b = 0``, and ``b`` grows monotonically with the clamped energy.
+
+Speed
+-----
+:class:`Editor` caches what does not change between edits: the coefficients in channel-major
+layout, factors, the fitted table as the residual ``c - s rho(p_fit)``, the projected weights,
+and the model's linear basis at the fitted nonlinear parameters. An edit of the model's linear
+(colour) parameters only is ``c + s * sum_k basis_k (x_edit - x_fit)_k``, without evaluating the
+model. Hot loops run in numba kernels (:mod:`brdf_usd._edit_kernels`, loaded on first use) where
+one exists for the model (GGX); every other model uses the same formulas in numpy.
+
+Edit deltas (USD ``BrdfEditAPI``)
+---------------------------------
+:func:`edit_deltas` stores an edit against the fit it was made on, each parameter in its own
+edit space: scalars in ``"linear"`` space as differences, in ``"log"`` space as ``ln(edited /
+base)`` (roughness x0.5 stays x0.5 on a new fit); colours in ``"perceptual"`` space as
+``(dhue_deg, dsaturation, dlightness)`` offsets (:func:`brdf_usd.colour.hsl_offsets`).
+:func:`apply_deltas` applies them to a (possibly new) base and raises
+:class:`~brdf_usd.errors.ParameterValueError` naming the parameter when the result leaves its
+bounds (scalars are never clipped, so a validation step can report it). A colour offset is a
+perceptual edit: its lightness must stay within the greys inside the bounds (else the same
+error), while chroma that a hue rotation or saturation offset pushes out of gamut is reduced at
+constant hue and lightness, as :func:`brdf_usd.colour.adjust` does (an in-gamut edited colour
+round-trips exactly, so ``apply_deltas(base, edit_deltas(base, edited)) == edited``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterValueError, UnknownParameterError, choices
+from .measured.base import MeasuredBrdf
+from .models import MODELS
+from .models.base import Model, Params, Value
+
+#: Clamped fraction at which ``blend="auto"`` starts to blend toward the parametric result.
+AUTO_BLEND_START = 0.02
+#: Clamped fraction at which ``blend="auto"`` is fully parametric.
+AUTO_BLEND_FULL = 0.25
+#: Parameters that differ from the fit by less than this (relative) count as unchanged when
+#: deciding whether an edit touches only the linear (colour) parameters.
+_SAME_RTOL = 1e-12
+#: Values within this relative distance of a bound are put on it by :func:`apply_deltas`
+#: (rounding of the log and colour-space round trips).
+_BOUND_SNAP = 1e-9
+
+
+# -- blend ------------------------------------------------------------------------------------
+
+
+def auto_blend(clamped_fraction: float) -> float:
+    """The blend ``b`` of ``blend="auto"`` for a clamped fraction (module docstring)."""
+    f = float(clamped_fraction)
+    if math.isnan(f):
+        raise ParameterValueError("clamped fraction is NaN")
+    b = (f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START)
+    return float(min(1.0, max(0.0, b)))
+
+
+def check_blend(blend: Any) -> float | str:
+    """``blend`` as a float in [0, 1] or ``"auto"``; :class:`ParameterValueError` otherwise."""
+    if isinstance(blend, str):
+        text = blend.strip().lower()
+        if text == "auto":
+            return "auto"
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterValueError(
+                f"blend {blend!r}: expected 'auto' or a number in [0, 1]"
+            ) from None
+    elif isinstance(blend, (bool, np.bool_)) or not isinstance(blend, (int, float, np.number)):
+        raise ParameterValueError(f"blend {blend!r}: expected 'auto' or a number in [0, 1]")
+    else:
+        value = float(blend)
+    if not (0.0 <= value <= 1.0):  # also rejects NaN
+        raise ParameterValueError(f"blend {blend!r}: must be 'auto' or a number in [0, 1]")
+    return value
+
+
+def _model(model: str | Model) -> Model:
+    return model if isinstance(model, Model) else MODELS[model]
+
+
+def _same(a: Value, b: Value, rtol: float = 0.0) -> bool:
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= rtol * np.abs(b)))
+
+
+# -- the editor -------------------------------------------------------------------------------
+
+
+class Editor:
+    """Edits of one measured BRDF against one fit, with everything that does not change cached.
+
+    Parameters
+    ----------
+    measured : the measured BRDF (any format of the protocol).
+    model : a model name of :data:`brdf_usd.MODELS` or a :class:`~brdf_usd.models.base.Model`.
+    fit_params : the fitted parameters (missing ones take the model's defaults).
+    kernels : use the numba kernels where one exists for the model (default); ``False`` forces
+        the numpy formulas (the reference the kernels are tested against).
+    parallel : run the numba kernels on all cores (default) or on one.
+
+    Construction evaluates the model once at every sample direction (``rho(p_fit)``) and its
+    linear basis; :meth:`apply` then costs one pass over the coefficients.
+    """
+
+    def __init__(
+        self,
+        measured: MeasuredBrdf,
+        model: str | Model,
+        fit_params: Mapping[str, Value],
+        *,
+        kernels: bool = True,
+        parallel: bool = True,
+    ):
+        self.measured = measured
+        self.model = _model(model)
+        self.fit_params: Params = self.model.check(fit_params)
+        self.parallel = bool(parallel)
+        m = self.model
+        c = np.asarray(measured.coefficients, np.float64)
+        n = c.shape[0]
+        self._c = np.ascontiguousarray(c.T)  # (3, N), a view for channel-major formats (MERL)
+        self._valid = np.ascontiguousarray(np.broadcast_to(measured.valid, (n, 3)).T)
+        s = np.asarray(measured.factors, np.float64)
+        self._s = np.broadcast_to(s, (n, 3)).T  # (3, N), stride 0 where s is per channel
+        if s.ndim < 2 or s.shape[0] == 1:  # per channel: (3, 1) for the kernels
+            self._s_compact = np.ascontiguousarray(np.broadcast_to(s, (1, 3)).T)
+        else:
+            self._s_compact = np.ascontiguousarray(self._s)
+        self._has_negative = bool(np.any((self._c < 0.0) & self._valid))
+        wi, wo = measured.directions
+        self._wi, self._wo = wi, wo
+        cos = np.clip(wi[:, 2], 0.0, None) * np.clip(wo[:, 2], 0.0, None)
+        self._W = np.ascontiguousarray(np.asarray(measured.weights, np.float64) * cos)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            energy = np.where(self._valid, self._W * np.abs(self._c) / self._s, 0.0)
+        self._energy = float(np.sum(energy))
+        rho_fit = m.evaluate(self.fit_params, wi, wo).T  # (3, N)
+        self._resid = np.ascontiguousarray(self._c - self._s * rho_fit)
+        del rho_fit
+        basis, _ = m.linear_basis(self.fit_params, wi, wo)
+        self._basis = np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T)
+        self._x_fit = np.asarray(m.to_linear(self.fit_params), np.float64)
+        self._fast = None
+        if kernels:
+            try:
+                from . import _edit_kernels
+            except ImportError:  # numba missing: the numpy formulas do the same work
+                _edit_kernels = None
+            if _edit_kernels is not None:
+                self._fast = _edit_kernels.fast_model(m, wi, wo)
+        self._last_fraction: tuple[Params, float] | None = None
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def edited(self, params: Mapping[str, Value]) -> Params:
+        """Complete checked edited parameters: ``params`` over the fit."""
+        return self.model.check(params, base=self.fit_params)
+
+    def _linear_delta(self, p: Params) -> np.ndarray | None:
+        """``x_edit - x_fit`` (K, 3) when ``p`` differs from the fit in linear parameters only."""
+        m = self.model
+        x = np.asarray(m.to_linear(p), np.float64)
+        back = m.from_linear(self.fit_params, x)
+        if all(_same(back[k], p[k], _SAME_RTOL) for k in p):
+            return x - self._x_fit
+        return None
+
+    # -- the passes ---------------------------------------------------------------------------
+
+    def _unclamped(self, p: Params):
+        """(u (3, N), how: 'linear' with dx or 'full' with s rho(p_edit) (3, N)), numpy."""
+        dx = self._linear_delta(p)
+        if dx is not None:
+            return self._c + self._s * (dx.T @ self._basis), ("linear", dx)
+        rho = self.model.evaluate(p, self._wi, self._wo).T
+        par = self._s * rho
+        return self._resid + par, ("full", par)
+
+    def _floor(self) -> np.ndarray | float:
+        return np.minimum(self._c, 0.0) if self._has_negative else 0.0
+
+    def clamped_fraction(self, params: Mapping[str, Value]) -> float:
+        """Fraction f of the measurement's energy the clamp of the differential edit removes.
+
+        See the module docstring for the formula; 0 when nothing is clamped.
+        """
+        p = self.edited(params)
+        if self._last_fraction is not None and self._last_fraction[0] == p:
+            return self._last_fraction[1]
+        if p == self.fit_params:
+            f = 0.0
+        else:
+            removed = self._removed(p)
+            if self._energy > 0:
+                f = min(1.0, removed / self._energy)
+            else:
+                f = 0.0 if removed <= 0 else 1.0
+        self._last_fraction = (p, f)
+        return f
+
+    def _removed(self, p: Params) -> float:
+        """sum_k W_k max(0, floor_k - u_k) / s_k over measured coefficients."""
+        if self._fast is not None:
+            r = self._fast.removed(self, p, self._linear_delta(p))
+            if r is not None:
+                return r
+        u, _ = self._unclamped(p)
+        gap = np.maximum(self._floor() - u, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = np.where(self._valid, gap * self._W / self._s, 0.0)
+        return float(np.sum(r))
+
+    def coefficients(self, params: Mapping[str, Value], blend: float | str = 0.0) -> np.ndarray:
+        """The edited coefficients (N, 3) (a transposed channel-major array); see :meth:`apply`."""
+        p = self.edited(params)
+        b = check_blend(blend)
+        if b == "auto":
+            b = auto_blend(self.clamped_fraction(p))
+        if p == self.fit_params and b == 0.0:
+            return self._c.T
+        if b == 1.0:
+            par = self._s * self.model.evaluate(p, self._wi, self._wo).T
+            return np.where(self._valid, par, self._c).T
+        if self._fast is not None:
+            out = self._fast.apply(self, p, self._linear_delta(p), b)
+            if out is not None:
+                return out.T
+        u, (how, extra) = self._unclamped(p)
+        out = np.maximum(u, self._floor())
+        if b > 0.0:
+            if how == "linear":
+                par = (self._c - self._resid) + (u - self._c)  # s rho_fit + s d_rho
+            else:
+                par = extra
+            out = (1.0 - b) * out + b * par
+        return np.where(self._valid, out, self._c).T
+
+    def apply(self, params: Mapping[str, Value], blend: float | str = 0.0) -> MeasuredBrdf:
+        """The edited BRDF (same format and sampling; unmeasured coefficients untouched).
+
+        Parameters
+        ----------
+        params : edited parameters; those not given keep their fitted values.
+        blend : in [0, 1] (0 differential, 1 parametric) or ``"auto"`` (:func:`auto_blend`).
+        """
+        return self.measured.replace(self.coefficients(params, blend))
+
+
+def edit(
+    measured: MeasuredBrdf, fit: Any, params: Mapping[str, Value], blend: float | str = 0.0
+) -> MeasuredBrdf:
+    """Edit a measured BRDF differentially against its fit (the package's ``brdf_usd.edit``).
+
+    Parameters
+    ----------
+    measured : the measured BRDF.
+    fit : a :class:`brdf_usd.fit.Fit` (any object with ``.model`` and ``.params``).
+    params : the edited parameters; those not given keep their fitted values.
+    blend : in [0, 1] or ``"auto"``; see the module docstring.
+
+    Returns
+    -------
+    A new measured BRDF of the same format; ``measured`` is not modified.
+    """
+    try:
+        model, fit_params = fit.model, fit.params
+    except AttributeError:
+        raise ParameterValueError(
+            f"fit {fit!r}: expected a Fit (with .model and .params), e.g. from brdf_usd.fit()"
+        ) from None
+    check_blend(blend)
+    return Editor(measured, model, fit_params).apply(params, blend)
+
+
+# -- edit deltas ------------------------------------------------------------------------------
+
+
+def _colour_bounds(spec) -> tuple[float, float]:
+    lo, hi = spec.bounds
+    return max(0.0, float(lo)), float(hi)
+
+
+def edit_deltas(
+    model: str | Model, base_params: Mapping[str, Value], edited_params: Mapping[str, Value]
+) -> dict[str, Value]:
+    """The edit as deltas in each parameter's edit space, for the parameters that changed.
+
+    ``"linear"``: ``edited - base``; ``"log"``: ``ln(edited / base)``; ``"perceptual"``
+    colours: ``(dhue_deg, dsaturation, dlightness)`` (:func:`brdf_usd.colour.hsl_offsets`).
+    Colour parameters in a linear or log space get per-channel 3-tuples. Parameters equal to
+    their base value are left out (a missing delta is 0). ``edited_params`` may be partial.
+    """
+    m = _model(model)
+    base = m.check(base_params)
+    edited = m.check(edited_params, base=base)
+    out: dict[str, Value] = {}
+    for spec in m.parameters:
+        b, e = base[spec.name], edited[spec.name]
+        if b == e:
+            continue
+        out[spec.name] = _delta(m, spec, b, e)
+    return out
+
+
+def _delta(m: Model, spec, b: Value, e: Value) -> Value:
+    bv = np.atleast_1d(np.asarray(b, np.float64))
+    ev = np.atleast_1d(np.asarray(e, np.float64))
+    if spec.space == "perceptual" and spec.kind == "colour":
+        from .colour import hsl_offsets
+
+        return tuple(float(v) for v in hsl_offsets(bv, ev))
+    if spec.space == "log":
+        if np.any(bv <= 0) or np.any(ev <= 0):
+            raise ParameterValueError(
+                f"{m.name} parameter {spec.name!r}: a log-space delta needs positive values, "
+                f"got base {b!r} and edited {e!r}"
+            )
+        d = np.log(ev / bv)
+    else:
+        d = ev - bv
+    return tuple(float(v) for v in d) if spec.kind == "colour" else float(d[0])
+
+
+def apply_deltas(
+    model: str | Model, base_params: Mapping[str, Value], deltas: Mapping[str, Any]
+) -> Params:
+    """Edited parameters = base + deltas (each in its parameter's edit space).
+
+    Raises
+    ------
+    UnknownParameterError : a delta names no parameter of the model (the valid ones listed).
+    ParameterValueError : a delta is malformed, or the result is outside the parameter's
+        bounds (named, with the base and the delta); results within 1e-9 (relative) of a bound
+        are put on it. Colours: the lightness must stay within the in-bounds greys; chroma out
+        of gamut is reduced (module docstring).
+    """
+    m = _model(model)
+    base = m.check(base_params)
+    out = dict(base)
+    for name, delta in deltas.items():
+        if name not in m.by_name:
+            raise UnknownParameterError(
+                f"edit delta for {name!r}: model {m.name!r} has no such parameter; valid "
+                f"parameters: {choices(m.names)}"
+            )
+        spec = m.by_name[name]
+        value = _apply_one(m, spec, base[name], delta)
+        try:
+            out[name] = spec.check(value, m.name)
+        except ParameterValueError as exc:
+            raise ParameterValueError(
+                f"{exc} (base {_fmt(base[name])} with edit delta {_fmt(delta)})"
+            ) from None
+    return out
+
+
+def _fmt(v: Any) -> str:
+    try:
+        return ",".join(f"{x:g}" for x in np.atleast_1d(np.asarray(v, np.float64)))
+    except (TypeError, ValueError):
+        return repr(v)
+
+
+def _apply_one(m: Model, spec, b: Value, delta: Any) -> np.ndarray:
+    where = f"{m.name} parameter {spec.name!r}"
+    perceptual = spec.space == "perceptual" and spec.kind == "colour"
+    want = 3 if (perceptual or spec.kind == "colour") else 1
+    try:
+        d = np.asarray(delta, np.float64).ravel()
+    except (TypeError, ValueError):
+        d = np.array([])
+    if spec.kind == "colour" and not perceptual and d.size == 1:
+        d = np.repeat(d, 3)
+    if d.size != want or not np.all(np.isfinite(d)):
+        shape = "(dhue_deg, dsaturation, dlightness)" if perceptual else (
+            "3 floats" if want == 3 else "one float")
+        raise ParameterValueError(f"{where}: edit delta {delta!r} is not {shape} (finite)")
+    bv = np.asarray(b, np.float64)
+    if perceptual:
+        from .colour import adjust, lightness_range, rgb_to_lch
+
+        bounds = _colour_bounds(spec)
+        lo_l, hi_l = lightness_range(bounds)
+        light = float(rgb_to_lch(bv)[0]) + d[2]
+        if not (lo_l - _BOUND_SNAP <= light <= hi_l + _BOUND_SNAP):
+            raise ParameterValueError(
+                f"{where}: base {_fmt(b)} with edit delta {_fmt(delta)} has Oklab lightness "
+                f"{light:.6g}, outside [{lo_l:.6g}, {hi_l:.6g}] (the greys inside its bounds "
+                f"[{spec.bounds[0]}, {spec.bounds[1]}])"
+            )
+        v = adjust(bv, hue=d[0], saturation=d[1], lightness=d[2], bounds=bounds, gamut="map")
+    elif spec.space == "log":
+        v = bv * np.exp(d if spec.kind == "colour" else d[0])
+    else:
+        v = bv + (d if spec.kind == "colour" else d[0])
+    lo, hi = spec.bounds
+    tol = _BOUND_SNAP * max(1.0, abs(lo), abs(hi))
+    v = np.where(np.abs(v - lo) <= tol, lo, v)
+    v = np.where(np.abs(v - hi) <= tol, hi, v)
+    return v
+
+
+__all__ = [
+    "AUTO_BLEND_FULL",
+    "AUTO_BLEND_START",
+    "Editor",
+    "apply_deltas",
+    "auto_blend",
+    "check_blend",
+    "edit",
+    "edit_deltas",
+]

@@ -1,0 +1,436 @@
+"""The differential edit, the large-edit blend and edit deltas (brdf_usd.edit)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from brdf_usd.edit import (
+    AUTO_BLEND_FULL,
+    AUTO_BLEND_START,
+    Editor,
+    apply_deltas,
+    auto_blend,
+    check_blend,
+    edit,
+    edit_deltas,
+)
+from brdf_usd.errors import ParameterValueError, UnknownParameterError
+from brdf_usd.measured.base import MeasuredBrdf
+from brdf_usd.measured.coordinates import spherical_to_direction
+from brdf_usd.measured.merl import N_BINS, MerlBrdf
+from brdf_usd.models import MODELS
+from brdf_usd.models.base import Model, Parameter
+
+GGX = MODELS["ggx"]
+
+
+class TableBrdf(MeasuredBrdf):
+    """A minimal format of the protocol: explicit direction pairs, per-sample factors (N, 3)."""
+
+    format = "table"
+    extensions = (".table",)
+
+    def __init__(self, wi, wo, coefficients, valid, factors, weights=None):
+        self._wi = np.asarray(wi, float)
+        self._wo = np.asarray(wo, float)
+        self._c = np.array(coefficients, float)
+        self._c.flags.writeable = False
+        self._v = np.broadcast_to(np.asarray(valid, bool), self._c.shape).copy()
+        self._s = np.asarray(factors, float)
+        self._w = np.ones(len(self._c)) if weights is None else np.asarray(weights, float)
+
+    @classmethod
+    def sniff(cls, head):
+        return False
+
+    @classmethod
+    def read(cls, path):
+        raise NotImplementedError
+
+    def to_bytes(self):
+        return self._c.tobytes() + self._v.tobytes()
+
+    @property
+    def coefficients(self):
+        return self._c
+
+    @property
+    def valid(self):
+        return self._v
+
+    @property
+    def factors(self):
+        return self._s
+
+    def _directions(self):
+        return self._wi.copy(), self._wo.copy()
+
+    def _weights(self):
+        return self._w.copy()
+
+    def replace(self, coefficients):
+        c = np.where(self._v, np.asarray(coefficients, float), self._c)
+        return TableBrdf(self._wi, self._wo, c, self._v, self._s, self._w)
+
+    def evaluate(self, wi, wo, interpolation="linear"):
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class FitLike:
+    """What edit() needs of a fit (brdf_usd.fit.Fit has more)."""
+
+    model: str
+    params: dict
+
+
+def random_pairs(n, seed=0):
+    rng = np.random.default_rng(seed)
+    wi = spherical_to_direction(np.arccos(rng.uniform(0.05, 1, n)), rng.uniform(0, 2 * np.pi, n))
+    wo = spherical_to_direction(np.arccos(rng.uniform(0.05, 1, n)), rng.uniform(0, 2 * np.pi, n))
+    return wi, wo
+
+
+# -- hand-worked single coefficients ------------------------------------------------------------
+
+NORMAL = np.array([[0.0, 0.0, 1.0]])
+
+
+def ggx_at_normal(diffuse, specular, roughness):
+    """GGX at wi = wo = n, by hand: cos_h = cos_d = 1, G1 = 1, F = F0,
+    D = 1 / (pi alpha^2), rho = diffuse / pi + F0 / (4 pi alpha^2), alpha = roughness^2."""
+    alpha = roughness**2
+    return np.asarray(diffuse) / math.pi + np.asarray(specular) / (4 * math.pi * alpha**2)
+
+
+def test_single_coefficient_edit_by_hand():
+    fitp = {"diffuse": (0.2, 0.3, 0.4), "specular": (0.5, 0.5, 0.5), "roughness": 0.5}
+    # roughness 0.5: rho = (d + 4 F0) / pi = (2.2, 2.3, 2.4) / pi; roughness 1: (d + F0/4) / pi
+    assert np.allclose(ggx_at_normal(**fitp), np.array([2.2, 2.3, 2.4]) / math.pi)
+    s = np.array([[2.0, 3.0, 4.0]])
+    c = np.array([[1.6, 0.5, 3.0]])  # R and B above the fitted value, G below: G clamps
+    m = TableBrdf(NORMAL, NORMAL, c, True, s)
+    edited = {"roughness": 1.0, "specular": (0.5, 0.5, 0.9)}
+    rho_e = np.array([0.2 + 0.125, 0.3 + 0.125, 0.4 + 0.225]) / math.pi
+    rho_f = np.array([2.2, 2.3, 2.4]) / math.pi
+    want = np.maximum(0.0, c + s * (rho_e - rho_f))
+    assert want[0, 1] == 0.0 and want[0, 0] > 0 and want[0, 2] > 0
+    for kernels in (True, False):
+        out = Editor(m, "ggx", fitp, kernels=kernels).apply(edited)
+        assert np.allclose(out.coefficients, want, rtol=1e-12, atol=1e-15)
+    # Through the front function with a fit object, missing parameters keep the fit's values.
+    out = edit(m, FitLike("ggx", fitp), {"roughness": 1.0})
+    rho_e = np.array([0.325, 0.425, 0.525]) / math.pi
+    assert np.allclose(out.coefficients, np.maximum(0, c + s * (rho_e - rho_f)), rtol=1e-12)
+
+
+def test_colour_only_edit_by_hand():
+    fitp = {"diffuse": (0.2, 0.3, 0.4), "specular": (0.5, 0.5, 0.5), "roughness": 0.5}
+    s = np.array([[2.0, 3.0, 4.0]])
+    c = np.array([[1.6, 2.5, 3.0]])
+    m = TableBrdf(NORMAL, NORMAL, c, True, s)
+    # At the normal the diffuse basis is 1/pi and the specular one 1/(4 pi alpha^2) = 4/pi.
+    ed = {"diffuse": (0.1, 0.3, 0.6), "specular": (0.6, 0.4, 0.5)}
+    d_rho = (np.array([-0.1, 0.0, 0.2]) + 4 * np.array([0.1, -0.1, 0.0])) / math.pi
+    for kernels in (True, False):
+        out = Editor(m, "ggx", fitp, kernels=kernels).apply(ed)
+        assert np.allclose(out.coefficients, np.maximum(0, c + s * d_rho), rtol=1e-12)
+
+
+def test_edit_matches_independent_ggx_vectors(vectors):
+    cases = [c for c in json.loads((vectors / "models.json").read_text())["cases"]
+             if c["model"] == "ggx"]
+    fit_case, edit_case = cases[0], cases[1]  # roughness 0.35 -> 0.08, diffuse -> 0
+    wi, wo = np.array(fit_case["wi"]), np.array(fit_case["wo"])
+    rho_f, rho_e = np.array(fit_case["rho"]), np.array(edit_case["rho"])
+    rng = np.random.default_rng(3)
+    n = len(wi)
+    s = rng.uniform(0.5, 3.0, (n, 3))
+    c = s * rho_f * rng.uniform(0.7, 1.3, (n, 3))  # "measured": the fit with detail
+    valid = rng.uniform(size=(n, 3)) > 0.15
+    m = TableBrdf(wi, wo, c, valid, s)
+    want = np.where(valid, np.maximum(0.0, c + s * (rho_e - rho_f)), c)
+    assert np.any(valid & (want == 0.0))  # the narrowing edit clamps some coefficients
+    for kernels in (True, False):
+        out = Editor(m, "ggx", fit_case["params"], kernels=kernels).apply(edit_case["params"])
+        assert np.allclose(out.coefficients, want, rtol=1e-6, atol=1e-9)
+
+
+# -- invariants -------------------------------------------------------------------------------
+
+
+def small_table(seed=0, negatives=False, model=GGX, params=None):
+    wi, wo = random_pairs(400, seed)
+    rng = np.random.default_rng(seed)
+    truth = params or {"diffuse": (0.3, 0.2, 0.1), "specular": (0.6, 0.5, 0.4), "roughness": 0.3}
+    s = rng.uniform(0.5, 2.0, (400, 1))
+    c = s * model.evaluate(truth, wi, wo) * rng.uniform(0.8, 1.2, (400, 3))
+    if negatives:
+        c[:40] = -rng.uniform(0.001, 0.01, (40, 3))
+    valid = rng.uniform(size=(400, 3)) > 0.1
+    c = np.where(valid, c, 99.0)  # unmeasured entries hold something an edit must not touch
+    return TableBrdf(wi, wo, c, valid, s, rng.uniform(0.1, 1.0, 400)), truth
+
+
+@pytest.mark.parametrize("kernels", [True, False])
+def test_unmeasured_coefficients_untouched(kernels):
+    m, truth = small_table()
+    for params, blend in (({"roughness": 0.1}, 0.0), ({"specular": (1, 0, 0)}, 0.5),
+                          ({"roughness": 0.8}, 1.0), ({"roughness": 0.05}, "auto")):
+        out = Editor(m, "ggx", truth, kernels=kernels).coefficients(params, blend)
+        assert np.array_equal(out[~m.valid], m.coefficients[~m.valid])
+
+
+def test_identity_edit_is_bit_identical():
+    m, truth = small_table(negatives=True)
+    for params in ({}, dict(truth), {"roughness": truth["roughness"]}):
+        assert edit(m, FitLike("ggx", truth), params).to_bytes() == m.to_bytes()
+        assert Editor(m, "ggx", truth).apply(params, "auto").to_bytes() == m.to_bytes()
+
+
+def test_negative_source_coefficients_are_kept_not_zeroed():
+    m, truth = small_table(negatives=True)
+    neg = m.valid & (m.coefficients < 0)
+    assert neg.sum() > 50
+    ed = Editor(m, "ggx", truth)
+    # A lowering edit: negatives stay where they were (clamped at min(0, c)), others >= 0.
+    low = ed.coefficients({"diffuse": (0, 0, 0), "specular": (0, 0, 0)})
+    assert np.array_equal(low[neg], m.coefficients[neg])
+    assert np.all(low[m.valid & ~neg] >= 0.0)
+    # A raising edit moves them by s * d_rho as any other coefficient.
+    up = {"diffuse": (0.9, 0.9, 0.9)}
+    d_rho = GGX.evaluate({**truth, **up}, *m.directions) - GGX.evaluate(truth, *m.directions)
+    want = m.coefficients + np.broadcast_to(m.factors, m.coefficients.shape) * d_rho
+    assert np.allclose(ed.coefficients(up)[neg], want[neg], rtol=1e-12)
+
+
+@pytest.mark.parametrize("kernels", [True, False])
+def test_blend_endpoints_and_midpoint(kernels):
+    m, truth = small_table()
+    fitp = {**truth, "roughness": 0.35}
+    ed = Editor(m, "ggx", fitp, kernels=kernels)
+    p = {"roughness": 0.12, "specular": (0.8, 0.3, 0.2)}
+    s = np.broadcast_to(m.factors, m.coefficients.shape)
+    parametric = np.where(m.valid, s * GGX.evaluate({**fitp, **p}, *m.directions),
+                          m.coefficients)
+    one = ed.apply(p, 1.0)
+    assert one.to_bytes() == m.replace(parametric).to_bytes()  # exactly the parametric table
+    d = ed.coefficients(p, 0.0)
+    half = ed.coefficients(p, 0.25)
+    assert np.allclose(half[m.valid], (0.75 * d + 0.25 * parametric)[m.valid], rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_every_model_kernels_agree_with_numpy_and_formula(name):
+    model = MODELS[name]
+    fitp = model.defaults()
+    m, _ = small_table(model=model, params=fitp)
+    wi, wo = m.directions
+    scalars = {p.name: p.check(min(p.bounds[1], p.default * 1.7)) for p in model.parameters
+               if p.kind == "scalar"}
+    colours = {p.name: p.check(np.clip(np.asarray(p.default) * (0.6, 1.1, 1.3), *p.bounds))
+               for p in model.parameters if p.kind == "colour"}
+    s = np.broadcast_to(m.factors, m.coefficients.shape)
+    for p in (scalars, colours, {**scalars, **colours}):
+        q = model.check(p, base=fitp)
+        want = np.maximum(0.0, m.coefficients + s * (model.evaluate(q, wi, wo)
+                                                     - model.evaluate(fitp, wi, wo)))
+        want = np.where(m.valid, want, m.coefficients)
+        fast = Editor(m, model, fitp).coefficients(p)
+        slow = Editor(m, model, fitp, kernels=False).coefficients(p)
+        assert np.allclose(fast, want, rtol=1e-10, atol=1e-12)
+        assert np.allclose(slow, want, rtol=1e-10, atol=1e-12)
+
+
+# -- the automatic blend ----------------------------------------------------------------------
+
+
+def test_auto_blend_rule():
+    assert auto_blend(0.0) == 0.0
+    assert auto_blend(AUTO_BLEND_START) == 0.0
+    assert auto_blend(AUTO_BLEND_FULL) == 1.0
+    assert auto_blend(1.0) == 1.0
+    mid = 0.5 * (AUTO_BLEND_START + AUTO_BLEND_FULL)
+    assert auto_blend(mid) == pytest.approx(0.5)
+    f = np.linspace(0, 1, 201)
+    b = np.array([auto_blend(x) for x in f])
+    assert np.all(np.diff(b) >= 0) and np.all((b >= 0) & (b <= 1))
+
+
+@pytest.fixture(scope="module")
+def merl_case():
+    """A MERL table: GGX with measured-like detail (5% noise, structured), unmeasured bins
+    below the horizon and in holes; the "fit" is slightly off, as any real fit is."""
+    m0 = MerlBrdf(np.zeros((3, N_BINS)))
+    wi, wo = m0.directions
+    truth = {"diffuse": (0.1, 0.05, 0.03), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+    rng = np.random.default_rng(7)
+    rho = GGX.evaluate(truth, wi, wo) * (1 + 0.05 * rng.standard_normal((N_BINS, 3)))
+    valid = (wi[:, 2] > 0) & (wo[:, 2] > 0) & (rng.uniform(size=N_BINS) > 0.02)
+    m = MerlBrdf.from_values(np.clip(rho, 0, None), valid)
+    fitp = {"diffuse": (0.1, 0.05, 0.03), "specular": (0.85, 0.6, 0.32), "roughness": 0.32}
+    return m, fitp
+
+
+def test_clamped_fraction_zero_positive_and_monotone(merl_case):
+    m, fitp = merl_case
+    ed = Editor(m, "ggx", fitp)
+    assert ed.clamped_fraction({}) == 0.0
+    # Raising every colour only adds energy: nothing is clamped.
+    assert ed.clamped_fraction({"diffuse": (0.2, 0.1, 0.1), "specular": (1, 0.7, 0.4)}) == 0.0
+    fractions = [ed.clamped_fraction({"roughness": r}) for r in (0.3, 0.2, 0.12, 0.06, 0.03)]
+    assert fractions[-1] > AUTO_BLEND_START  # a strong narrowing edit blends
+    assert np.all(np.diff(fractions) > 0)
+    assert auto_blend(fractions[-1]) > 0.0
+    # numpy reference of the documented rule
+    p = GGX.check({"roughness": 0.06}, base=fitp)
+    wi, wo = m.directions
+    s = m.factors
+    u = m.coefficients + s * (GGX.evaluate(p, wi, wo) - GGX.evaluate(fitp, wi, wo))
+    W = (m.weights * wi[:, 2].clip(0) * wo[:, 2].clip(0))[:, None]
+    removed = np.sum(np.where(m.valid, W * np.maximum(0, -u) / s, 0))
+    energy = np.sum(np.where(m.valid, W * np.abs(m.coefficients) / s, 0))
+    assert fractions[3] == pytest.approx(removed / energy, rel=1e-9)
+    # "auto" is the fixed blend it picks.
+    a = ed.apply({"roughness": 0.03}, "auto")
+    b = ed.apply({"roughness": 0.03}, auto_blend(fractions[-1]))
+    assert a.to_bytes() == b.to_bytes()
+
+
+def test_merl_edit_identity_formula_and_parallel(merl_case):
+    m, fitp = merl_case
+    ed = Editor(m, "ggx", fitp)
+    assert ed.apply({}).to_bytes() == m.to_bytes()
+    assert ed.apply(dict(fitp)).to_bytes() == m.to_bytes()
+    p = {"roughness": 0.2, "specular": (0.3, 0.6, 0.9)}
+    out = ed.apply(p)
+    assert isinstance(out, MerlBrdf) and out.format == "merl"
+    raw, raw0 = out.raw, m.raw
+    assert np.array_equal(raw[raw0 < 0], raw0[raw0 < 0])  # unmeasured stay -1
+    idx = np.random.default_rng(1).choice(N_BINS, 5000, replace=False)
+    wi, wo = (d[idx] for d in m.directions)
+    q = GGX.check(p, base=fitp)
+    c = m.coefficients[idx]
+    want = np.maximum(0, c + m.factors * (GGX.evaluate(q, wi, wo) - GGX.evaluate(fitp, wi, wo)))
+    want = np.where(m.valid[idx], want, c)
+    assert np.allclose(out.coefficients[idx], want, rtol=1e-10, atol=1e-12)
+    serial = Editor(m, "ggx", fitp, parallel=False)
+    for params in (p, {"specular": (0.3, 0.6, 0.9)}):
+        assert np.array_equal(serial.coefficients(params), ed.coefficients(params))
+    assert serial.clamped_fraction({"roughness": 0.05}) == pytest.approx(
+        ed.clamped_fraction({"roughness": 0.05}), rel=1e-12)
+
+
+@pytest.mark.realdata
+def test_real_merl_material_hue_edit(merl_from_nbrdf):
+    from brdf_usd.colour import hue_rotate
+    from brdf_usd.measured import load
+
+    m = load(merl_from_nbrdf("gold-metallic-paint"))
+    fitp = {"diffuse": (0.01, 0.006, 0.0005), "specular": (0.6, 0.45, 0.15), "roughness": 0.3}
+    ed = Editor(m, "ggx", fitp)
+    assert ed.apply({}).to_bytes() == m.to_bytes()
+    spec = tuple(hue_rotate(fitp["specular"], 180.0))
+    out = ed.apply({"specular": spec})
+    assert np.array_equal(out.raw[m.raw < 0], m.raw[m.raw < 0])
+    assert np.all(out.raw[m.raw >= 0] >= 0)
+    # The rotation moved the specular colour toward blue: blue gains where the lobe is strong.
+    valid = m.valid.all(axis=1)
+    gain = (out.coefficients - m.coefficients)[valid] / m.factors
+    assert gain[:, 2].sum() > 0 > gain[:, 0].sum()
+
+
+# -- bad input --------------------------------------------------------------------------------
+
+
+def test_bad_input_names_the_problem():
+    m, truth = small_table()
+    ed = Editor(m, "ggx", truth)
+    with pytest.raises(UnknownParameterError, match="'diffuse', 'specular' or 'roughness'"):
+        ed.apply({"glossiness": 0.2})
+    with pytest.raises(UnknownParameterError, match="glossiness"):
+        edit(m, FitLike("ggx", truth), {"glossiness": 0.2})
+    with pytest.raises(ParameterValueError, match=r"roughness.*outside its bounds"):
+        ed.apply({"roughness": 1.5})
+    with pytest.raises(ParameterValueError, match="specular"):
+        ed.apply({"specular": (0.1, 0.2)})
+    for blend in (1.5, -0.1, float("nan"), "sometimes", True, None, [0.5]):
+        with pytest.raises(ParameterValueError, match="'auto' or a number in \\[0, 1\\]"):
+            ed.apply({"roughness": 0.2}, blend)
+        with pytest.raises(ParameterValueError, match="blend"):
+            edit(m, FitLike("ggx", truth), {"roughness": 0.2}, blend)
+    with pytest.raises(ParameterValueError, match="expected a Fit"):
+        edit(m, {"roughness": 0.3}, {"roughness": 0.2})
+    assert check_blend("0.25") == 0.25 and check_blend(" AUTO ") == "auto" and check_blend(1) == 1.0
+
+
+# -- edit deltas ------------------------------------------------------------------------------
+
+BASE = {"diffuse": (0.3, 0.2, 0.1), "specular": (0.7, 0.5, 0.3), "roughness": 0.4}
+
+
+def test_deltas_round_trip_and_spaces():
+    from brdf_usd.colour import hue_rotate
+
+    edited = {"diffuse": (0.1, 0.2, 0.3), "specular": tuple(hue_rotate(BASE["specular"], 200)),
+              "roughness": 0.2}
+    d = edit_deltas("ggx", BASE, edited)
+    assert set(d) == {"diffuse", "specular", "roughness"}
+    assert d["roughness"] == pytest.approx(math.log(0.5))
+    assert d["specular"][0] == pytest.approx(-160.0, abs=1e-6)
+    assert abs(d["specular"][1]) < 1e-9 and abs(d["specular"][2]) < 1e-12
+    back = apply_deltas("ggx", BASE, d)
+    for k in edited:
+        assert np.allclose(back[k], edited[k], rtol=1e-12, atol=1e-12)
+    # Unchanged parameters carry no delta, and no delta means the base.
+    assert edit_deltas("ggx", BASE, {"roughness": 0.2}) == {"roughness": d["roughness"]}
+    assert apply_deltas("ggx", BASE, {}) == GGX.check(BASE)
+
+
+def test_intent_carries_over_to_a_new_base():
+    from brdf_usd.colour import rgb_to_lch
+
+    edited = {"roughness": 0.2, "specular": (0.7, 0.45, 0.35)}
+    d = edit_deltas(GGX, BASE, edited)
+    new_base = {"diffuse": (0.25, 0.2, 0.2), "specular": (0.5, 0.5, 0.6), "roughness": 0.6}
+    out = apply_deltas(GGX, new_base, d)
+    assert out["roughness"] == pytest.approx(0.3)  # x0.5 stays x0.5
+    before, after = rgb_to_lch(BASE["specular"]), rgb_to_lch(edited["specular"])
+    new0, new1 = rgb_to_lch(new_base["specular"]), rgb_to_lch(out["specular"])
+    turn = lambda a, b: (b - a + 180) % 360 - 180  # noqa: E731
+    assert turn(new0[2], new1[2]) == pytest.approx(turn(before[2], after[2]), abs=1e-6)
+    assert new1[0] - new0[0] == pytest.approx(after[0] - before[0], abs=1e-12)
+    assert out["diffuse"] == new_base["diffuse"]
+
+
+def test_linear_space_deltas_are_additive():
+    toy = Model("toy", (GGX.parameters[0], GGX.parameters[1],
+                        Parameter("roughness", "scalar", (0.01, 1.0), 0.3, "linear")),
+                GGX.rho, GGX.basis, GGX.to_linear, GGX.from_linear)
+    d = edit_deltas(toy, BASE, {"roughness": 0.5})
+    assert d == {"roughness": pytest.approx(0.1)}
+    assert apply_deltas(toy, {"roughness": 0.7}, d)["roughness"] == pytest.approx(0.8)
+
+
+def test_apply_deltas_out_of_bounds_and_bad_deltas():
+    with pytest.raises(ParameterValueError, match=r"roughness.*bounds.*delta"):
+        apply_deltas("ggx", {"roughness": 0.6}, {"roughness": math.log(2.0)})
+    with pytest.raises(ParameterValueError, match=r"diffuse.*lightness"):
+        apply_deltas("ggx", {"diffuse": (0.9, 0.9, 0.9)}, {"diffuse": (0.0, 0.0, 0.2)})
+    with pytest.raises(UnknownParameterError, match="'diffuse', 'specular' or 'roughness'"):
+        apply_deltas("ggx", BASE, {"gloss": 0.1})
+    with pytest.raises(ParameterValueError, match=r"specular.*dhue_deg"):
+        apply_deltas("ggx", BASE, {"specular": (10.0, 0.0)})
+    with pytest.raises(ParameterValueError, match="roughness"):
+        apply_deltas("ggx", BASE, {"roughness": "half"})
+    # On a bound exactly (after a log round trip) is inside.
+    d = edit_deltas("ggx", {"roughness": 0.3}, {"roughness": 1.0})
+    assert apply_deltas("ggx", {"roughness": 0.3}, d)["roughness"] == 1.0
+    # A hue rotation that leaves the gamut keeps hue and lightness (chroma gives way).
+    out = apply_deltas("ggx", BASE, {"specular": (150.0, 0.0, 0.0)})
+    assert all(0.0 <= v <= 1.0 for v in out["specular"])
