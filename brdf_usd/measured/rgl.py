@@ -607,14 +607,14 @@ class RglBrdf(MeasuredBrdf):
         wo = np.broadcast_to(wo, shape).reshape(-1, 3)
         out = np.zeros((wi.shape[0], 3))
         measured = np.zeros(wi.shape[0], bool)
+        finite = np.isfinite(wi).all(axis=1) & np.isfinite(wo).all(axis=1)
         with np.errstate(invalid="ignore"):
-            above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+            above = finite & (wi[:, 2] > 0) & (wo[:, 2] > 0)
         idx = np.flatnonzero(above)
         if idx.size:
             value, measured[idx] = self._brdf_cos(wi[idx], wo[idx], interpolation)
             out[idx] = value / wo[idx, 2:3]
-        nan = np.isnan(wi).any(axis=1) | np.isnan(wo).any(axis=1)
-        out[nan] = np.nan
+        out[np.isnan(wi).any(axis=1) | np.isnan(wo).any(axis=1)] = np.nan
         return out.reshape((*shape[:-1], 3)), measured.reshape(shape[:-1])
 
     def _lookup_points(self, wi: np.ndarray, wo: np.ndarray):
