@@ -46,7 +46,10 @@ def _write(buf, path: Path, dtype, metadata: Mapping | None) -> Path:
     for key, value in (metadata or {}).items():
         name = key if ":" in key else ATTR_PREFIX + key
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            buf.specmod().attribute(name, float(value))
+            if path.suffix.lower() == ".png":  # PNG keeps text chunks only
+                buf.specmod().attribute(name, repr(float(value)))
+            else:
+                buf.specmod().attribute(name, float(value))
         elif isinstance(value, str):
             buf.specmod().attribute(name, value)
         else:
@@ -192,7 +195,7 @@ def draw_text(image: np.ndarray, x: int, y: int, text: str, size: int = 12,
     Returns a new float32 image.
     """
     oiio = _oiio()
-    img = np.ascontiguousarray(np.asarray(image, np.float32))
+    img = np.array(image, np.float32)  # a copy: the input stays as it was
     colour = [float(c) for c in colour][: img.shape[2]]
     if bitmap is None:
         bitmap = os.environ.get("BRDF_USD_BITMAP_FONT", "") == "1"
