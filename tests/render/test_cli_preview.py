@@ -1,0 +1,80 @@
+"""``usdbrdf preview`` on measured files and stages, in-process and as a subprocess."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from brdf_usd.cli import main
+from brdf_usd.render import images
+
+
+@pytest.fixture(scope="module")
+def table_file(tmp_path_factory, analytic_table):
+    path = tmp_path_factory.mktemp("cli") / "ripple.binary"
+    analytic_table.save(path)
+    return path
+
+
+def test_preview_file(gl, table_file, tmp_path, capsys):
+    out = tmp_path / "p.png"
+    assert main(["preview", str(table_file), "-o", str(out), "--size", "32",
+                 "--exposure", "1"]) == 0
+    assert capsys.readouterr().out.split() == [str(out), str(out.with_suffix(".exr"))]
+    px, attrs = images.read_image(out.with_suffix(".exr"))
+    assert px.shape == (32, 32, 4) and attrs["brdf_usd:shade"] == "measured"
+    assert attrs["brdf_usd:material"] == "ripple"
+    assert float(images.read_image(out)[1]["brdf_usd:exposure"]) == 1.0
+
+
+def test_preview_sheet_with_edit(gl, table_file, tmp_path):
+    out = tmp_path / "s.png"
+    assert main(["preview", str(table_file), "-o", str(out), "--size", "24", "--sheet",
+                 "--set", "roughness=0.2", "--json"]) == 0
+    for p in (out, out.with_suffix(".exr"), tmp_path / "s_slices.png"):
+        assert p.is_file()
+
+
+def test_preview_env(gl, table_file, tmp_path):
+    env = tmp_path / "env.exr"
+    images.write_exr(env, np.ones((16, 32, 3), np.float32))
+    out = tmp_path / "e.png"
+    assert main(["preview", str(table_file), "-o", str(out), "--size", "16", "--env", str(env),
+                 "--env-samples", "64"]) == 0
+    px, _ = images.read_image(out.with_suffix(".exr"))
+    assert np.all(px[px[..., 3] > 0, :3] > 0)
+
+
+def test_bad_input_is_one_line(gl, table_file, tmp_path):
+    for args, needle in (
+        ([str(tmp_path / "none.binary")], "none.binary"),
+        ([str(table_file), "--env", str(tmp_path / "x.png")], "valid extensions"),
+        ([str(table_file), "--model", "phong", "--sheet"], "valid models"),
+    ):
+        r = subprocess.run([sys.executable, "-c", "import sys; from brdf_usd.cli import main; "
+                            "sys.exit(main(sys.argv[1:]))", "preview", *args, "-o",
+                            str(tmp_path / "o.png"), "--size", "8"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_preview_stage(gl, tmp_path, analytic_table):
+    """A stage's measured materials: their fit and edit from the stage."""
+    build = pytest.importorskip("brdf_usd.usd.build")
+    table = tmp_path / "ripple.binary"
+    analytic_table.save(table)
+    stage = build.build_demo_asset(tmp_path / "asset", {"ripple": table, "other": table})
+    out = tmp_path / "looks.png"
+    assert main(["preview", str(stage), "-o", str(out), "--size", "16", "--sheet"]) == 0
+    _, attrs = images.read_image(out.with_suffix(".exr"))
+    assert len(eval(attrs["brdf_usd:materials"])) == 2  # JSON list of two prim paths
+    out1 = tmp_path / "one.png"
+    prims = eval(attrs["brdf_usd:materials"])
+    assert main(["preview", str(stage), "-o", str(out1), "--size", "16", "--material",
+                 prims[0]]) == 0
+    assert out1.is_file()
