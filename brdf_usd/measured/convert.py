@@ -1,0 +1,93 @@
+"""Conversion between measured formats: RGL -> MERL by resampling, MERL -> MERL and RGL -> RGL
+by re-saving (the same sampling, e.g. after an edit).
+
+An RGL file's sampling (its VNDF warp) belongs to its own measurement, so RGL output is only
+written from RGL input; any format resamples to MERL at the MERL bin centres.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError, UnknownFormatError, choices
+from .base import MeasuredBrdf
+from .merl import MerlBrdf, bin_directions
+from .rgl import RglBrdf
+
+#: Output format by extension.
+OUTPUT_EXTENSIONS = {".binary": "merl", ".merl": "merl", ".bsdf": "rgl"}
+
+
+def to_merl(measured: MeasuredBrdf) -> MerlBrdf:
+    """Resample a measured BRDF at the MERL bin centres with ``measured.evaluate``.
+
+    Bins whose directions are below the horizon, or (RGL) whose nearest sample is not
+    measured, become unmeasured (raw -1). A MERL table is returned as it is.
+    """
+    if isinstance(measured, MerlBrdf):
+        return measured
+    wi, wo = bin_directions()
+    if isinstance(measured, RglBrdf):
+        rho, ok = measured.evaluate_measured(wi, wo)
+    else:
+        rho = measured.evaluate(wi, wo)
+        ok = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    ok &= np.isfinite(rho).all(axis=1)
+    return MerlBrdf.from_values(np.where(ok[:, None], rho, 0.0), ok)
+
+
+def output_format(path: str | os.PathLike) -> str:
+    """The output format named by a path's extension; the error lists the valid ones."""
+    ext = Path(path).suffix.lower()
+    try:
+        return OUTPUT_EXTENSIONS[ext]
+    except KeyError:
+        raise UnknownFormatError(
+            f"{path}: no measured format writes {ext or 'files without an extension'!r}; "
+            f"valid output extensions: {choices(OUTPUT_EXTENSIONS)}"
+        ) from None
+
+
+def convert(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
+    """Convert the measured file ``in_path`` to ``out_path``, the format from its extension.
+
+    RGL -> MERL resamples (:func:`to_merl`); MERL -> MERL and RGL -> RGL re-save. The output is
+    written atomically once everything is computed (never a partial file) and the input is
+    never modified. Returns a summary (formats, sizes, measured fraction, seconds).
+    """
+    from . import load
+
+    t0 = time.perf_counter()
+    in_path, out_path = Path(in_path), Path(out_path)
+    fmt = output_format(out_path)
+    if out_path.exists() and in_path.exists() and out_path.resolve() == in_path.resolve():
+        raise OutputError(f"{out_path}: is the input file; the source measured file is never "
+                          f"modified, choose another output path")
+    measured = load(in_path)
+    if fmt == "rgl" and not isinstance(measured, RglBrdf):
+        raise OutputError(
+            f"{out_path}: cannot write {measured.format} data as an RGL tensor file (its "
+            f"sampling comes from its own measurement); valid outputs for {in_path.name}: "
+            f"{choices(e for e, f in OUTPUT_EXTENSIONS.items() if f == 'merl')}"
+        )
+    result = to_merl(measured) if fmt == "merl" else measured
+    result.save(out_path)
+    measured_fraction = float(np.mean(result.valid[:, 0]))
+    return {
+        "input": str(in_path),
+        "input_format": measured.format,
+        "output": str(out_path),
+        "output_format": result.format,
+        "coefficients": len(result),
+        "measured_fraction": measured_fraction,
+        "bytes": out_path.stat().st_size,
+        "resampled": result is not measured,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+__all__ = ["OUTPUT_EXTENSIONS", "convert", "output_format", "to_merl"]
