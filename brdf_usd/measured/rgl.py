@@ -161,6 +161,36 @@ def field_array(data: bytes, field: TensorField) -> np.ndarray:
     return a.reshape(field.shape)
 
 
+def tensor_file(fields: dict[str, np.ndarray]) -> bytes:
+    """The bytes of a tensor file holding ``fields`` (name -> array or str), in order.
+
+    Laid out as the RGL tools write it: header, field table, then each field's data aligned to
+    8 bytes (zero padding). Arrays must have one of the dtypes of :data:`DTYPES`.
+    """
+    codes = {dt: code for code, dt in DTYPES.items()}
+    arrays = {}
+    for name, v in fields.items():
+        a = np.frombuffer(v.encode(), np.uint8) if isinstance(v, str) else np.asarray(v)
+        a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+        if a.dtype not in codes:
+            raise ValueError(f"field {name!r}: unsupported dtype {a.dtype}")
+        arrays[name] = a
+    head = bytearray(HEADER.pack(MAGIC, *VERSION, len(arrays)))
+    slots = {}
+    for name, a in arrays.items():
+        label = name.encode()
+        head += struct.pack("<H", len(label)) + label + struct.pack("<HB", a.ndim, codes[a.dtype])
+        slots[name] = len(head)
+        head += struct.pack("<Q", 0) + struct.pack(f"<{a.ndim}Q", *a.shape)
+    out = head
+    for name, a in arrays.items():
+        pos = (len(out) + 7) // 8 * 8
+        out += bytes(pos - len(out))
+        out[slots[name]:slots[name] + 8] = struct.pack("<Q", pos)
+        out += a.tobytes()
+    return bytes(out)
+
+
 # -- the warps (Mitsuba's Marginal2D, vectorized) -----------------------------------------------
 
 

@@ -415,3 +415,13 @@ def test_missing_file_and_folder(tmp_path):
         RglBrdf.read(tmp_path / "none.bsdf")
     with pytest.raises(FormatError, match="folder"):
         RglBrdf.read(tmp_path)
+
+
+def test_tensor_file_writer_lays_out_files_as_the_rgl_tools(files, loaded):
+    from brdf_usd.measured.rgl import field_array, tensor_file
+
+    assert tensor_file(synthetic_fields()) == tensor_bytes(synthetic_fields())
+    src = files["chm_orange_rgb"].read_bytes()
+    fields = parse_fields(src)
+    again = tensor_file({name: field_array(src, f) for name, f in fields.items()})
+    assert again == src
