@@ -425,3 +425,22 @@ def test_tensor_file_writer_lays_out_files_as_the_rgl_tools(files, loaded):
     fields = parse_fields(src)
     again = tensor_file({name: field_array(src, f) for name, f in fields.items()})
     assert again == src
+
+
+def test_numba_kernel_matches_the_numpy_reconstruction(loaded, monkeypatch):
+    import brdf_usd.measured.rgl as rgl
+
+    m = loaded["ilm_solo_m_68_rgb"]
+    rng = np.random.default_rng(11)
+    n = 30000
+    wi = unit(np.arccos(rng.uniform(-0.1, 1, n)), rng.uniform(-np.pi, np.pi, n))
+    wo = unit(np.arccos(rng.uniform(-0.1, 1, n)), rng.uniform(-np.pi, np.pi, n))
+    wi[:10] = np.nan
+    for mode in ("linear", "nearest"):
+        monkeypatch.setattr(rgl, "NUMBA_MIN_PAIRS", 1)
+        fast, fast_ok = m.evaluate_measured(wi, wo, mode)
+        monkeypatch.setattr(rgl, "NUMBA_MIN_PAIRS", 10**12)
+        ref, ref_ok = m.evaluate_measured(wi, wo, mode)
+        np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-12 * np.nanmax(ref))
+        assert np.array_equal(fast_ok, ref_ok)
+        assert np.isnan(fast[:10]).all() and (fast[10:] >= 0).all()
