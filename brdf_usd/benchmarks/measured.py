@@ -6,8 +6,9 @@ positive rgb), so the cases run anywhere. Figures (medians):
 
 - ``measured: RGL -> MERL evaluation`` (target 3 s): parse the file and evaluate rho and the
   measured mask at the 1,458,000 MERL bin centres (``evaluate_measured``), as
-  ``usdbrdf convert`` does. Baseline, timed in the same run: the same evaluation as a naive
-  per-pair Python loop (``evaluate`` called once per pair on 2,000 pairs, scaled to the table).
+  ``usdbrdf convert`` does, with the numba kernel. Baseline, timed in the same run: the
+  vectorized numpy path of the same evaluation; ``per_pair_loop_ms`` is a naive per-pair
+  Python loop (``evaluate`` once per pair on 2,000 pairs, scaled to the table).
 - ``measured: RGL coefficient view`` (target 1 s): parse, then directions, factors, valid and
   weights of the 8,192 samples (forward warp and the solid-angle lattice).
 """
@@ -90,20 +91,27 @@ def run_convert(repeats: int) -> list[Result]:
     def once():
         RglBrdf(data).evaluate_measured(wi, wo)
 
-    t = median_time(once, max(1, min(repeats, 3)))
+    reps = max(1, min(repeats, 3))
+    t = median_time(once, reps)
+    from ..measured import rgl
+
+    kept = rgl.NUMBA_MIN_PAIRS
+    rgl.NUMBA_MIN_PAIRS = 1 << 62  # the vectorized numpy path
+    try:
+        numpy_t = median_time(once, reps, warmup=0)
+    finally:
+        rgl.NUMBA_MIN_PAIRS = kept
     m = RglBrdf(data)
-    m.evaluate(wi[:10], wo[:10])
     n = 2000
     idx = np.random.default_rng(1).integers(0, len(wi), n)
     t0 = time.perf_counter()
     for i in idx:
         m.evaluate(wi[i], wo[i])
-    naive = (time.perf_counter() - t0) / n * len(wi)
-    return [Result("measured: RGL -> MERL evaluation", t, CONVERT_TARGET_S, naive,
-                   max(1, min(repeats, 3)),
-                   note="parse + evaluate_measured at 1,458,000 bin centres vs a per-pair loop "
-                        "(2,000 pairs, scaled)",
-                   extra={"pairs": len(wi)})]
+    loop = (time.perf_counter() - t0) / n * len(wi)
+    return [Result("measured: RGL -> MERL evaluation", t, CONVERT_TARGET_S, numpy_t, reps,
+                   note="parse + evaluate_measured at 1,458,000 bin centres (numba kernel) vs "
+                        "the vectorized numpy path",
+                   extra={"pairs": len(wi), "per_pair_loop_ms": round(loop * 1e3, 1)})]
 
 
 def run_view(repeats: int) -> list[Result]:
