@@ -63,6 +63,7 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
         formats[name] = (dst.name, "rgl" if src.suffix == ".bsdf" else "merl")
 
     looks = Usd.Stage.CreateNew(str(folder / "asset" / "looks.usda"))
+    _metadata(looks)
     root = UsdGeom.Scope.Define(looks, "/Looks").GetPrim()
     looks.SetDefaultPrim(root)
     for name, (file, fmt) in formats.items():
@@ -70,6 +71,7 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
     looks.GetRootLayer().Save()
 
     geo = Usd.Stage.CreateNew(str(folder / "asset" / "geo.usda"))
+    _metadata(geo)
     g = UsdGeom.Xform.Define(geo, "/Geo")
     geo.SetDefaultPrim(g.GetPrim())
     for i, name in enumerate(formats):
@@ -78,9 +80,9 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
     geo.GetRootLayer().Save()
 
     shot = Usd.Stage.CreateNew(str(folder / "shot.usda"))
+    _metadata(shot)
     world = UsdGeom.Xform.Define(shot, "/World").GetPrim()
     shot.SetDefaultPrim(world)
-    UsdGeom.SetStageUpAxis(shot, UsdGeom.Tokens.y)
     lk = shot.DefinePrim("/World/Looks")
     lk.GetReferences().AddReference("./asset/looks.usda")
     gp = shot.DefinePrim("/World/Geo")
@@ -92,3 +94,10 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
             UsdShade.Material(shot.GetPrimAtPath(f"/World/Looks/{name}")))
     shot.GetRootLayer().Save()
     return folder / "shot.usda"
+
+
+def _metadata(stage) -> None:
+    from pxr import UsdGeom
+
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)

@@ -33,6 +33,9 @@ def open_stage(path: str | os.PathLike):
         raise StageError(f"{path}: cannot open stage ({first})") from None
     if stage is None:
         raise StageError(f"{path}: cannot open stage")
+    # Layers still open elsewhere in this process are shared, not re-read: pick up changes
+    # another process saved meanwhile (only layers whose file changed are reloaded).
+    stage.Reload()
     return stage
 
 

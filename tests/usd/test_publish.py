@@ -1,0 +1,236 @@
+"""Publish: content-addressed tables, fallbacks, idempotence, and the reliability cases."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brdf_usd.errors import PublishLockedError, ValidationError
+from brdf_usd.files import sha256_file
+from brdf_usd.usd import author as A
+from brdf_usd.usd import ops
+from brdf_usd.usd.lock import stage_lock
+from brdf_usd.usd.publish import publish
+from brdf_usd.usd.stage import get_material, open_stage
+
+from .assets import GOLD, PLASTIC, ROOT, run_python, tree
+
+PUBLISH = "import json, sys; from brdf_usd.pipeline import publish; " \
+          "print(json.dumps(publish(sys.argv[1] if len(sys.argv) > 1 else %r).to_dict()))"
+
+
+def _validation_errors(stage_path):
+    from pxr import Usd, UsdValidation
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    stage = Usd.Stage.Open(str(stage_path))
+    found = UsdValidation.ValidationContext(validators).Validate(stage)
+    return [(e.GetName(), e.GetMessage()) for e in found]
+
+
+def _edited(asset):
+    ops.edit_stage(asset, GOLD, sets={"roughness": "0.2"}, hue={"specular": "+60"})
+    return asset
+
+
+def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
+    import MaterialX as mx
+    from pxr import UsdShade, UsdUtils
+
+    from brdf_usd.edit import edit
+    from brdf_usd.measured import load
+
+    _edited(asset)
+    source = asset.parent / "asset" / "tables" / "gold.binary"
+    source_sha = sha256_file(source)
+    report = publish(asset)
+    assert report.ok and report.unresolved == []
+    gold, plastic = report.materials
+    table = Path(gold["file"])
+    # content-addressed <material>.<hash>.<ext> in the output folder, next to the stage
+    assert table.parent == asset.parent / "published"
+    assert table.name == f"gold.{sha256_file(table)[:16]}.binary"
+    assert sha256_file(table) == gold["sha256"]
+    assert sha256_file(source) == source_sha  # the source is never touched
+    # the table is the differential edit of the measurement (independent recomputation)
+    stage = open_stage(asset)
+    m = get_material(stage, GOLD)
+    base, _, params = ops.resolve_edit(m)
+    expected = edit(load(source), base.to_fit(), params, 0.0)
+    assert load(table).to_bytes() == expected.to_bytes()
+    # unedited materials publish their measured file as it is
+    assert Path(plastic["file"]) == asset.parent / "asset" / "tables" / "red_plastic.binary"
+
+    prim = stage.GetPrimAtPath(GOLD)
+    assert Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath) == table
+    assert prim.GetAttribute("brdf:published:sha256").Get() == gold["sha256"]
+    mat = UsdShade.Material(prim)
+    measured_shader = mat.ComputeSurfaceSource("usdbrdf")[0]
+    assert measured_shader.GetPrim().GetName() == "MeasuredBrdf"
+    assert Path(measured_shader.GetInput("file").Get().resolvedPath) == table
+    preview = mat.ComputeSurfaceSource()[0]
+    assert preview.GetIdAttr().Get() == "UsdPreviewSurface"
+    assert np.allclose(preview.GetInput("specularColor").Get(), params["specular"], atol=1e-6)
+    assert preview.GetInput("roughness").Get() == pytest.approx(0.2, rel=1e-6)
+    openpbr = mat.ComputeSurfaceSource("mtlx")[0]
+    assert openpbr.GetIdAttr().Get() == "ND_open_pbr_surface_surfaceshader"
+    assert openpbr.GetInput("specular_roughness").Get() == pytest.approx(0.2, rel=1e-6)
+    # the sidecar MaterialX document passes MaterialX's own validation
+    sidecar = Path(prim.GetAttribute("brdf:published:mtlx").Get().resolvedPath)
+    doc = mx.createDocument()
+    mx.readFromXmlFile(doc, str(sidecar))
+    lib = mx.createDocument()
+    mx.loadLibraries(mx.getDefaultDataLibraryFolders(), mx.getDefaultDataSearchPath(), lib)
+    doc.setDataLibrary(lib)
+    assert doc.validate()[0]
+    assert doc.getNodes()[0].getCategory() == "open_pbr_surface"
+    # every dependency of the published stage resolves
+    _layers, assets, unresolved = UsdUtils.ComputeAllDependencies(str(asset))
+    assert unresolved == []
+    assert str(table) in {str(Path(a).resolve()) for a in assets}
+    # the stage is valid USD: USD's validators find nothing but the shader ids that only a
+    # renderer registers (usd-core ships no usdMtlx; usdbrdf_measured is ours)
+    errors = [e for e in _validation_errors(asset) if e[0] != "MissingShaderIdInRegistry"]
+    assert errors == []
+    assert stage.GetRootLayer().subLayerPaths[0] == "./shot.edits.usda"
+
+
+def test_publishing_again_writes_nothing_new(asset):
+    _edited(asset)
+    first = publish(asset)
+    assert len(first.written) == 3  # gold table + 2 sidecars
+    before = tree(asset.parent)
+    second = publish(asset)
+    assert second.written == []
+    assert tree(asset.parent) == before  # no file written, not even the edits layer
+    assert [m["file"] for m in second.materials] == [m["file"] for m in first.materials]
+
+
+def test_out_of_bounds_edits_fail_validation_and_nothing_is_written(asset):
+    from pxr import Usd
+
+    _edited(asset)
+    stage = open_stage(asset)
+    layer = A.find_edits_layer(stage)
+    with Usd.EditContext(stage, layer):
+        stage.GetPrimAtPath(GOLD).GetAttribute("brdf:edit:roughness").Set(5.0)  # x e^5
+    layer.Save()
+    del stage, layer
+    result = ops.validate_stage(asset)
+    assert not result["ok"]
+    assert "roughness" in result["materials"][GOLD][0]
+    before = tree(asset.parent)
+    with pytest.raises(ValidationError, match="roughness"):
+        publish(asset)
+    assert tree(asset.parent) == before
+    assert not (asset.parent / "published").exists()
+
+
+def test_implausible_edit_fails_validation(asset):
+    ops.edit_stage(asset, PLASTIC, sets={"roughness": "0.05"})  # GGX + Lambert > 1 at grazing
+    problems = ops.validate_stage(asset)["materials"][PLASTIC]
+    assert any("albedo" in p for p in problems)
+    with pytest.raises(ValidationError, match="albedo"):
+        publish(asset)
+
+
+def test_read_only_output_folder(asset):
+    import shutil
+    import subprocess
+    import sys
+
+    _edited(asset)
+    out = asset.parent / "ro"
+    out.mkdir()
+    out.chmod(0o555)
+    cmd = [sys.executable, "-c", "from brdf_usd.cli import run; run()", "publish", str(asset),
+           "--out", str(out)]
+    if os.geteuid() == 0:  # root writes anywhere: drop the capabilities that allow it
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root without setpriv: a read-only folder cannot be made")
+        cmd = ["setpriv", "--bounding-set=-dac_override,-dac_read_search,-fowner",
+               "--inh-caps=-all", "--", *cmd]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 2, r.stderr
+    assert "not writable" in r.stderr and str(out) in r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(out.iterdir()) == []
+    assert not (asset.parent / "published").exists()
+
+
+def test_killed_publish_leaves_no_partial_file_and_the_next_succeeds(asset):
+    import subprocess
+    import sys
+
+    _edited(asset)
+    out = asset.parent / "published"
+    proc = subprocess.Popen([sys.executable, "-c", PUBLISH % str(asset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    deadline = time.monotonic() + 120
+    killed = False
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_dir() and any(p.name.endswith(".tmp") for p in out.iterdir()):
+            proc.send_signal(signal.SIGKILL)  # mid-way through writing the table
+            killed = True
+            break
+        time.sleep(0.002)
+    proc.wait()
+    assert killed, "the publish finished before it could be killed"
+    for p in out.iterdir():
+        if not p.name.startswith("."):  # every file under a published name is complete
+            assert p.name.split(".")[1] == sha256_file(p)[:16]
+    report = publish(asset)
+    assert report.ok
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]  # leftovers removed
+    stage = open_stage(asset)
+    prim = stage.GetPrimAtPath(GOLD)
+    table = Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath)
+    assert sha256_file(table) == prim.GetAttribute("brdf:published:sha256").Get()
+
+
+def test_two_publishes_at_once_are_serialised_by_the_lock(asset):
+    import subprocess
+    import sys
+
+    _edited(asset)
+    procs = [subprocess.Popen([sys.executable, "-c", PUBLISH % str(asset)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT) for _ in range(2)]
+    results = [p.communicate(timeout=180) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [r[1] for r in results]
+    reports = [json.loads(r[0]) for r in results]
+    # one did the work; the other waited for the lock and found nothing left to do
+    assert sorted(len(r["written"]) for r in reports) == [0, 3]
+    assert reports[0]["materials"][0]["file"] == reports[1]["materials"][0]["file"]
+    out = asset.parent / "published"
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    stage = open_stage(asset)
+    prim = stage.GetPrimAtPath(GOLD)
+    table = Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath)
+    assert sha256_file(table) == prim.GetAttribute("brdf:published:sha256").Get()
+
+
+def test_a_held_lock_times_out_with_a_clear_error(asset):
+    with stage_lock(asset), pytest.raises(PublishLockedError, match="another publish"):
+        publish(asset, wait=0.2)
+
+
+def test_missing_table_stops_publish_naming_prim_and_path(asset):
+    (asset.parent / "asset" / "tables" / "red_plastic.binary").unlink()
+    with pytest.raises(ValidationError) as exc:
+        publish(asset)
+    assert PLASTIC in str(exc.value) and "./tables/red_plastic.binary" in str(exc.value)
+    assert not (asset.parent / "published").exists()
+
+
+def test_import_is_fast_enough():
+    r = run_python("import time; t = time.perf_counter(); import brdf_usd; "
+                   "print(time.perf_counter() - t)")
+    assert r.returncode == 0, r.stderr
+    assert float(r.stdout) < 2.0  # the figure (<= 0.5 s) is a bench case; this catches regressions
