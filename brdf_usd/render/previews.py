@@ -9,6 +9,7 @@ the same picture (tests compare every pixel).
 
 from __future__ import annotations
 
+import math
 import sys
 import weakref
 from collections.abc import Mapping
@@ -250,7 +251,8 @@ class Renderer:
         defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS,
                    **shading.defines(self.hardware_filter)}
         aliases = {"MODEL_SOURCE": f"{shading.model}.glsl"}
-        prog = program(self.ctx, "fullscreen.vert", fragment, defines, aliases)
+        vertex = "sphere.vert" if fragment == "sphere.frag" else "fullscreen.vert"
+        prog = program(self.ctx, vertex, fragment, defines, aliases)
         vao = self._vaos.get(id(prog))
         if vao is None:
             vao = self._vaos[id(prog)] = (prog, self.ctx.vertex_array(prog, []))
@@ -281,8 +283,11 @@ class Renderer:
         _set(prog, "u_up", tuple(up))
         _set(prog, "u_forward", tuple(forward))
         _set(prog, "u_background", tuple(float(v) for v in self.scene.background))
+        _set(prog, "u_extent", self._extent())
         self.fbo.use()
         self.ctx.viewport = (0, 0, self.width, self.height)
+        bg = tuple(float(v) for v in self.scene.background)
+        self.fbo.clear(*bg, 0.0)
         batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
         for i, batch in enumerate(_progress(batches, progress)):
             k = len(batch)
@@ -298,8 +303,19 @@ class Renderer:
             else:
                 self.ctx.enable(self.ctx.BLEND)
                 self.ctx.blend_func = self.ctx.ONE, self.ctx.ONE
-            vao.render(self.ctx.TRIANGLES, vertices=3)
+            vao.render(self.ctx.TRIANGLES, vertices=6)
         self.ctx.disable(self.ctx.BLEND)
+
+    def _extent(self) -> tuple[float, float]:
+        """NDC half-size of the quad over the sphere's silhouette (2 pixels of margin).
+
+        The unit sphere seen from distance D subtends a cone of half-angle asin(1/D) around
+        the optical axis, a circle of radius tan(asin(1/D)) on the image plane.
+        """
+        cam = self.scene.camera
+        r = math.tan(math.asin(1.0 / cam.distance)) / math.tan(math.radians(cam.fov_deg) / 2)
+        return (min(1.0, r * self.height / self.width + 4.0 / self.width),
+                min(1.0, r + 4.0 / self.height))
 
     def read(self) -> np.ndarray:
         """The framebuffer as float32 (H, W, 4), row 0 at the top; alpha = sphere coverage."""
