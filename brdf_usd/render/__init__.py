@@ -3,5 +3,34 @@
 Nothing here creates an OpenGL context at import time; :func:`context.get_context` does on
 first use and raises :class:`~brdf_usd.errors.RenderError` (saying what to install) when EGL is
 unusable. Images go through OpenImageIO (:mod:`.images`), contact sheets and BRDF slices are
-in :mod:`.sheet`.
+in :mod:`.sheet`, the numpy reference renderer in :mod:`.reference`.
+
+>>> from brdf_usd.render import Renderer, Shading                     # doctest: +SKIP
+>>> with Renderer(512) as r:                                          # doctest: +SKIP
+...     image = r.render(Shading("edited", "ggx", fit, edited, 0.0, measured))
 """
+
+from __future__ import annotations
+
+from importlib import import_module
+
+_LAZY = {
+    "Renderer": "previews", "Shading": "previews", "write_material_preview": "previews",
+    "link_preview": "previews", "Scene": "scene", "Camera": "scene", "Lights": "scene",
+    "LOOKDEV_RIG": "scene", "environment_lights": "scene", "read_environment": "scene",
+    "get_context": "context", "egl_status": "context", "SheetRow": "sheet",
+    "contact_sheet": "sheet", "slice_sheet": "sheet",
+}
+
+
+def __getattr__(name: str):
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'brdf_usd.render' has no attribute {name!r}") from None
+    value = getattr(import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+__all__ = sorted(_LAZY)

@@ -189,3 +189,15 @@ def test_measured_table_matches_its_texels(gl, analytic_table):
     k = flat_index(ih, jd, kp)
     np.testing.assert_allclose(tex[ih, jd, kp, :3], analytic_table.samples[k], rtol=1e-6)
     assert tex[ih, jd, kp, 3] == 1
+
+
+def test_non_square_image(gl, analytic_table):
+    s = Shading("edited", "ggx", FIT, EDIT, 0.0, analytic_table)
+    with Renderer(40, 24) as r:
+        img = r.render(s)
+    assert img.shape == (24, 40, 4)
+    assert_pixels_equal(img, reference.render(s, 40, 24))
+    cover = img[..., 3] > 0
+    cols = np.flatnonzero(cover.any(0))
+    assert abs((cols[0] + cols[-1]) / 2 - 19.5) <= 0.5  # centred, not stretched
+    assert cols[-1] - cols[0] + 1 == pytest.approx(np.flatnonzero(cover.any(1)).size, abs=1)
