@@ -70,8 +70,13 @@ MAX_FILE_BYTES = 1 << 30
 LUMINANCE_WEIGHTS = np.array([0.212671, 0.715160, 0.072169])
 
 HALF_PI = np.pi / 2
+#: Cached per-sample geometry that does not depend on the rgb values (shared by ``replace``).
+_GEOMETRY_KEYS = ("t", "x", "y", "s", "u", "pdf", "h", "wi", "wo", "mask", "factors", "valid")
 #: Lattice steps per grid step used to measure the solid angle of each sample's cell.
 SUBCELLS = 4
+#: Samples whose wo grazes the horizon closer than this (cos theta_o) are unmeasured: there
+#: rho = c / s is undefined (on the real files: ~30 grazing-incidence samples per file).
+COS_MIN = 1e-6
 #: Largest incident elevation of a sample direction (just above the horizon).
 THETA_I_MAX = HALF_PI - 1e-12
 
@@ -526,7 +531,7 @@ class RglBrdf(MeasuredBrdf):
                     s = cos_o * 4.0 * sigma / ndf
             else:
                 s = cos_o.copy()
-            s = np.where(np.isfinite(s) & (s > 0) & (cos_o > 0), s, 0.0)[:, None]
+            s = np.where(np.isfinite(s) & (s > 0) & (cos_o > COS_MIN), s, 0.0)[:, None]
             s.flags.writeable = False
             self._cache["factors"] = s
         return self._cache["factors"]
@@ -607,7 +612,16 @@ class RglBrdf(MeasuredBrdf):
         buf = bytearray(self._data)
         _write_field(buf, self._fields["rgb"], rgb)
         _write_field(buf, self._fields["luminance"], lum.reshape(self.luminance.shape))
-        return RglBrdf(bytes(buf), path=None)
+        out = RglBrdf(bytes(buf), path=None)
+        # same sampling: share the geometry (warp, directions, factors, mask, weights)
+        out._vndf = self._vndf
+        for key in _GEOMETRY_KEYS:
+            if key in self._cache:
+                out._cache[key] = self._cache[key]
+        for name in ("directions", "weights"):
+            if name in self.__dict__:
+                out.__dict__[name] = self.__dict__[name]
+        return out
 
     # -- evaluation ----------------------------------------------------------------------
 

@@ -444,3 +444,14 @@ def test_numba_kernel_matches_the_numpy_reconstruction(loaded, monkeypatch):
         np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-12 * np.nanmax(ref))
         assert np.array_equal(fast_ok, ref_ok)
         assert np.isnan(fast[:10]).all() and (fast[10:] >= 0).all()
+
+
+def test_replace_shares_the_sampling_geometry(loaded):
+    m = loaded["cm_military_green_rgb"]
+    e = m.replace(m.coefficients * 2.0)
+    fresh = RglBrdf(e.to_bytes())
+    for a, b in ((e.weights, fresh.weights), (e.factors, fresh.factors), (e.valid, fresh.valid),
+                 (e.directions[1], fresh.directions[1])):
+        assert np.array_equal(a, b)
+    # samples grazing the horizon (cos theta_o ~ 0) are unmeasured: c / s would be unbounded
+    assert np.nanmax(m.samples) < 1e4
