@@ -400,6 +400,7 @@ class RglBrdf(MeasuredBrdf):
     extensions = (".bsdf",)
 
     def __init__(self, data: bytes, path: str | os.PathLike | None = None):
+        """Parse and check a tensor file's bytes; ``path`` (if any) names it in errors."""
         self.path = Path(path) if path is not None else None
         where = str(path) if path is not None else "RGL tensor file"
         data = bytes(data)
@@ -810,6 +811,10 @@ def _check_fields(data: bytes, fields: dict[str, TensorField], where: str) -> di
                           f"{np.round(th, 4).tolist()}")
     if (arrays["vndf"] < 0).any() or (arrays["ndf"] < 0).any() or (arrays["sigma"] <= 0).any():
         raise FormatError(f"{where}: vndf and ndf must be >= 0 and sigma > 0")
+    empty = np.flatnonzero(arrays["vndf"].reshape(n_t, -1).sum(axis=1, dtype=np.float64) <= 0)
+    if empty.size:
+        raise FormatError(f"{where}: field 'vndf' is all zero for theta_i slice(s) "
+                          f"{empty.tolist()}; the warp needs a positive density")
     return arrays
 
 

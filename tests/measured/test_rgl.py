@@ -455,3 +455,10 @@ def test_replace_shares_the_sampling_geometry(loaded):
         assert np.array_equal(a, b)
     # samples grazing the horizon (cos theta_o ~ 0) are unmeasured: c / s would be unbounded
     assert np.nanmax(m.samples) < 1e4
+
+
+def test_a_vndf_slice_without_mass_is_refused(tmp_path):
+    f = synthetic_fields()
+    f["vndf"][0, 1] = 0.0
+    with pytest.raises(FormatError, match=r"'vndf' is all zero for theta_i slice\(s\) \[1\]"):
+        RglBrdf.read(write(tmp_path, tensor_bytes(f)))
