@@ -192,6 +192,7 @@ class Editor:
             if _edit_kernels is not None:
                 self._fast = _edit_kernels.fast_model(m, wi, wo)
         self._last_fraction: tuple[Params, float] | None = None
+        self._buffer: np.ndarray | None = None
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -254,29 +255,37 @@ class Editor:
         return float(np.sum(r))
 
     def coefficients(self, params: Mapping[str, Value], blend: float | str = 0.0) -> np.ndarray:
-        """The edited coefficients (N, 3) (a transposed channel-major array); see :meth:`apply`."""
+        """The edited coefficients (N, 3) (a transposed channel-major array); see :meth:`apply`.
+
+        Unmeasured entries hold the source's values. When nothing changes this is the source's
+        own (read-only) coefficient array; otherwise a new array.
+        """
+        return self._coefficients(params, blend, None).T
+
+    def _coefficients(self, params, blend, out: np.ndarray | None) -> np.ndarray:
+        """The edited coefficients, channel-major (3, N); written into ``out`` where possible."""
         p = self.edited(params)
         b = check_blend(blend)
         if b == "auto":
             b = auto_blend(self.clamped_fraction(p))
         if p == self.fit_params and b == 0.0:
-            return self._c.T
+            return self._c
         if b == 1.0:
             par = self._s * self.model.evaluate(p, self._wi, self._wo).T
-            return np.where(self._valid, par, self._c).T
+            return np.where(self._valid, par, self._c)
         if self._fast is not None:
-            out = self._fast.apply(self, p, self._linear_delta(p), b)
-            if out is not None:
-                return out.T
+            res = self._fast.apply(self, p, self._linear_delta(p), b, out)
+            if res is not None:
+                return res
         u, (how, extra) = self._unclamped(p)
-        out = np.maximum(u, self._floor())
+        res = np.maximum(u, self._floor())
         if b > 0.0:
             if how == "linear":
                 par = (self._c - self._resid) + (u - self._c)  # s rho_fit + s d_rho
             else:
                 par = extra
-            out = (1.0 - b) * out + b * par
-        return np.where(self._valid, out, self._c).T
+            res = (1.0 - b) * res + b * par
+        return np.where(self._valid, res, self._c)
 
     def apply(self, params: Mapping[str, Value], blend: float | str = 0.0) -> MeasuredBrdf:
         """The edited BRDF (same format and sampling; unmeasured coefficients untouched).
@@ -286,7 +295,15 @@ class Editor:
         params : edited parameters; those not given keep their fitted values.
         blend : in [0, 1] (0 differential, 1 parametric) or ``"auto"`` (:func:`auto_blend`).
         """
-        return self.measured.replace(self.coefficients(params, blend))
+        # The kernels write into a buffer kept between edits (a fresh 35 MB array costs its
+        # page faults every time); it is dropped if the format's replace() adopted it.
+        buf, self._buffer = self._buffer, None
+        res = self._coefficients(params, blend, buf)
+        result = self.measured.replace(res.T)
+        if (res is not self._c and res.base is None and res.shape == self._c.shape
+                and not np.may_share_memory(result.coefficients, res)):
+            self._buffer = res
+        return result
 
 
 def edit(

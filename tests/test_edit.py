@@ -319,6 +319,11 @@ def test_merl_edit_identity_formula_and_parallel(merl_case):
     want = np.maximum(0, c + m.factors * (GGX.evaluate(q, wi, wo) - GGX.evaluate(fitp, wi, wo)))
     want = np.where(m.valid[idx], want, c)
     assert np.allclose(out.coefficients[idx], want, rtol=1e-10, atol=1e-12)
+    # Results are independent of later edits (the editor reuses its work buffer).
+    kept = out.to_bytes()
+    ed.apply({"roughness": 0.5})
+    ed.apply({"specular": (0.1, 0.1, 0.1)})
+    assert out.to_bytes() == kept
     serial = Editor(m, "ggx", fitp, parallel=False)
     for params in (p, {"specular": (0.3, 0.6, 0.9)}):
         assert np.array_equal(serial.coefficients(params), ed.coefficients(params))

@@ -1,0 +1,143 @@
+"""Benchmarks of the differential edit on a full MERL table (1,458,000 bins x 3).
+
+The table is built synthetically (``MerlBrdf.from_values`` of a GGX evaluation with 5% noise and
+unmeasured bins below the horizon), so the cases run anywhere. Each figure is a median; the
+naive baseline is timed in the same run: evaluate the model twice at every sample direction with
+numpy, apply ``max(0, c + s (rho_e - rho_f))`` and build the table with ``replace``.
+
+Figures (``Result.extra`` holds the parts):
+
+- ``edit: full MERL edit`` (roughness and colours changed; target 30 ms): ``Editor.apply``,
+  which returns a new :class:`MerlBrdf`. ``coefficients_ms`` is the edit's own pass
+  (``Editor.coefficients``), ``replace_ms`` the format's ``replace`` (a ``np.where`` over the
+  raw table) that any edit pays to build the result.
+- ``edit: colour-only MERL edit`` (target 5 ms): the same, editing colours only
+  (``c + s sum_k basis_k dx_k``, no model evaluation).
+- ``... (one core)`` the same with ``parallel=False``.
+- ``edit: auto-blend full MERL edit``: ``blend="auto"`` (one extra read-only pass for the
+  clamped fraction).
+- ``edit: Editor construction``: evaluates rho(p_fit) and the linear basis once (not part of
+  the per-edit figures). ``memcpy_ms`` in every result is one copy of the raw table
+  (35 MB), the machine's memory floor at the time of the run.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import Case, Result, median_time
+
+FULL_TARGET_S = 0.030
+COLOUR_TARGET_S = 0.005
+
+FIT = {"diffuse": (0.1, 0.05, 0.03), "specular": (0.85, 0.6, 0.32), "roughness": 0.32}
+FULL_EDIT = {"roughness": 0.2, "specular": (0.3, 0.6, 0.9)}
+COLOUR_EDIT = {"diffuse": (0.05, 0.08, 0.12), "specular": (0.3, 0.6, 0.9)}
+
+_cache: dict = {}
+
+
+def table():
+    """The synthetic MERL table (built once per process)."""
+    if "table" not in _cache:
+        from ..measured.merl import N_BINS, MerlBrdf
+        from ..models import MODELS
+
+        m0 = MerlBrdf(np.zeros((3, N_BINS)))
+        wi, wo = m0.directions
+        truth = {"diffuse": (0.1, 0.05, 0.03), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+        rng = np.random.default_rng(0)
+        rho = MODELS["ggx"].evaluate(truth, wi, wo) * (1 + 0.05 * rng.standard_normal((N_BINS, 3)))
+        valid = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+        _cache["table"] = MerlBrdf.from_values(np.clip(rho, 0.0, None), valid)
+    return _cache["table"]
+
+
+def naive_edit(measured, model, fit_params, params):
+    """The baseline: two numpy evaluations and the formula, then ``replace``."""
+    wi, wo = measured.directions
+    p = model.check(params, base=fit_params)
+    d = model.evaluate(p, wi, wo) - model.evaluate(fit_params, wi, wo)
+    c = measured.coefficients
+    out = np.where(measured.valid, np.maximum(0.0, c + measured.factors * d), c)
+    return measured.replace(out)
+
+
+def _memcpy_ms(m) -> float:
+    raw = np.asarray(m.coefficients).T
+    return round(median_time(lambda: raw.copy(), 5) * 1e3, 3)
+
+
+def _edit_results(repeats: int, params: dict, label: str, target: float) -> list[Result]:
+    from ..edit import Editor
+    from ..models import MODELS
+
+    m = table()
+    model = MODELS["ggx"]
+    base = median_time(lambda: naive_edit(m, model, FIT, params), max(3, repeats // 4))
+    results = []
+    for parallel, suffix in ((True, ""), (False, " (one core)")):
+        ed = Editor(m, model, FIT, parallel=parallel)
+        t = median_time(lambda: ed.apply(params), repeats, warmup=2)  # noqa: B023
+        coeffs = median_time(lambda: ed.coefficients(params), repeats)  # noqa: B023
+        c = ed.coefficients(params)
+        rep = median_time(lambda: m.replace(c), repeats)  # noqa: B023
+        results.append(Result(
+            f"edit: {label} MERL edit{suffix}", t, target, base, repeats,
+            note="Editor.apply (new MerlBrdf) vs naive numpy (2 evaluations + formula)",
+            extra={"coefficients_ms": round(coeffs * 1e3, 3), "replace_ms": round(rep * 1e3, 3),
+                   "memcpy_ms": _memcpy_ms(m)},
+        ))
+    return results
+
+
+def run_full(repeats: int) -> list[Result]:
+    return _edit_results(repeats, FULL_EDIT, "full", FULL_TARGET_S)
+
+
+def run_colour(repeats: int) -> list[Result]:
+    return _edit_results(repeats, COLOUR_EDIT, "colour-only", COLOUR_TARGET_S)
+
+
+def run_auto(repeats: int) -> list[Result]:
+    from ..edit import Editor
+
+    m = table()
+    ed = Editor(m, "ggx", FIT)
+    params = {"roughness": 0.05}
+
+    def once():
+        ed._last_fraction = None  # the editor remembers the last fraction; time the pass too
+        ed.apply(params, "auto")
+
+    t = median_time(once, repeats, warmup=2)
+    f = ed.clamped_fraction(params)
+    return [Result("edit: auto-blend full MERL edit", t, None, None, repeats,
+                   note="blend='auto': clamped-fraction pass + edit pass",
+                   extra={"clamped_fraction": round(f, 4), "memcpy_ms": _memcpy_ms(m)})]
+
+
+def run_construct(repeats: int) -> list[Result]:
+    from ..edit import Editor
+
+    m = table()
+    _ = m.directions, m.weights  # cached per process by the MERL format, not part of it
+    n = max(1, min(3, repeats))
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        Editor(m, "ggx", FIT)
+        times.append(time.perf_counter() - t0)
+    times.sort()
+    return [Result("edit: Editor construction", times[len(times) // 2], None, None, n,
+                   note="evaluates rho(p_fit), the linear basis and the kernel geometry once")]
+
+
+CASES = [
+    Case("edit-full", run_full),
+    Case("edit-colour", run_colour),
+    Case("edit-auto", run_auto),
+    Case("edit-construct", run_construct),
+]
