@@ -19,6 +19,9 @@ is BRDF * cos(theta_o); dividing by cos(theta_o) gives rho.
 In the coefficient view c = an ``rgb`` sample (N = T R^2 samples, k = (t R + y) R + x), the
 sample's direction pair is (wi from theta_i[t] at phi_i = 0, wo = reflect(wi, h)) with h the
 forward VNDF warp of its grid position (x, y) / (R - 1), and s = cos(theta_o) 4 sigma(wi) / ndf(h).
+A sample is measured where the file's ``valid`` bit mask says so (it marks the samples whose wo
+is above the horizon) and wo is above the horizon; its weight is the solid angle dwi dwo of the
+part of the (theta_i ring) x (visible hemisphere) that it stands for.
 
 The writer keeps the source bytes and rewrites only the ``rgb`` and ``luminance`` payloads, so an
 unedited file is written back byte for byte.
@@ -32,7 +35,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from ..errors import FormatError, choices
 from .base import MeasuredBrdf
@@ -561,6 +563,8 @@ class RglBrdf(MeasuredBrdf):
         # sin(theta_h) 4 (wi . h) / pdf over the cell without its singularities where the VNDF
         # vanishes; the node rule (Jacobian at the node x cell area) underestimates oblique
         # incidence by up to ~40% on the real files.
+        from scipy.ndimage import distance_transform_edt
+
         th = self.theta_i
         edges = np.concatenate([[0.0], 0.5 * (th[1:] + th[:-1]), [HALF_PI]])
         dwi = 2.0 * np.pi * (np.cos(edges[:-1]) - np.cos(edges[1:]))
