@@ -462,3 +462,17 @@ def test_a_vndf_slice_without_mass_is_refused(tmp_path):
     f["vndf"][0, 1] = 0.0
     with pytest.raises(FormatError, match=r"'vndf' is all zero for theta_i slice\(s\) \[1\]"):
         RglBrdf.read(write(tmp_path, tensor_bytes(f)))
+
+
+def test_reconstruction_matches_mitsuba_3(rgl_dir):
+    # Reference values from Mitsuba 3.9.1's own 'measured' BSDF (scalar_rgb, float32) at 200
+    # random pairs per material; Mitsuba leaves negative rgb unclamped, so compare max(ref, 0).
+    import json
+    from pathlib import Path
+
+    ref = json.loads((Path(__file__).parent / "data" / "mitsuba_measured.json").read_text())
+    for name, v in ref["materials"].items():
+        m = RglBrdf.read(rgl_dir / f"{name}.bsdf")
+        want = np.maximum(np.array(v["rho"]), 0.0)
+        got = m.evaluate(np.array(v["wi"]), np.array(v["wo"]))
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6 * want.max(), err_msg=name)
