@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -20,6 +19,7 @@ from brdf_usd.edit import (
     edit_deltas,
 )
 from brdf_usd.errors import ParameterValueError, UnknownParameterError
+from brdf_usd.fit import Fit
 from brdf_usd.measured.base import MeasuredBrdf
 from brdf_usd.measured.coordinates import spherical_to_direction
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
@@ -81,12 +81,9 @@ class TableBrdf(MeasuredBrdf):
         raise NotImplementedError
 
 
-@dataclass(frozen=True)
-class FitLike:
-    """What edit() needs of a fit (brdf_usd.fit.Fit has more)."""
-
-    model: str
-    params: dict
+def make_fit(model: str, params: dict) -> Fit:
+    """A fit as brdf_usd.fit() returns it, built directly (errors and timings are not used)."""
+    return Fit(model=model, metric="log", params=dict(params), errors={}, samples=0, seconds=0.0)
 
 
 def random_pairs(n, seed=0):
@@ -124,7 +121,7 @@ def test_single_coefficient_edit_by_hand():
         out = Editor(m, "ggx", fitp, kernels=kernels).apply(edited)
         assert np.allclose(out.coefficients, want, rtol=1e-12, atol=1e-15)
     # Through the front function with a fit object, missing parameters keep the fit's values.
-    out = edit(m, FitLike("ggx", fitp), {"roughness": 1.0})
+    out = edit(m, make_fit("ggx", fitp), {"roughness": 1.0})
     rho_e = np.array([0.325, 0.425, 0.525]) / math.pi
     assert np.allclose(out.coefficients, np.maximum(0, c + s * (rho_e - rho_f)), rtol=1e-12)
 
@@ -189,7 +186,7 @@ def test_unmeasured_coefficients_untouched(kernels):
 def test_identity_edit_is_bit_identical():
     m, truth = small_table(negatives=True)
     for params in ({}, dict(truth), {"roughness": truth["roughness"]}):
-        assert edit(m, FitLike("ggx", truth), params).to_bytes() == m.to_bytes()
+        assert edit(m, make_fit("ggx", truth), params).to_bytes() == m.to_bytes()
         assert Editor(m, "ggx", truth).apply(params, "auto").to_bytes() == m.to_bytes()
 
 
@@ -350,6 +347,32 @@ def test_real_merl_material_hue_edit(merl_from_nbrdf):
     assert gain[:, 2].sum() > 0 > gain[:, 0].sum()
 
 
+@pytest.mark.realdata
+def test_real_rgl_file_with_negative_noise(rgl_dir):
+    from brdf_usd.measured import load
+
+    m = load(rgl_dir / "chm_mint_rgb.bsdf")
+    neg = m.valid & (m.coefficients < 0)
+    assert neg.any()  # this file holds negative measurement noise
+    fitp = {"diffuse": (0.2, 0.5, 0.4), "specular": (0.05, 0.05, 0.05), "roughness": 0.2}
+    ed = Editor(m, "ggx", fitp)
+    assert ed.apply({}).to_bytes() == m.to_bytes()
+    assert ed.apply({"roughness": 0.2}, "auto").to_bytes() == m.to_bytes()
+    for p in ({"roughness": 0.1}, {"diffuse": (0.3, 0.2, 0.4)}, {"diffuse": (0, 0, 0)}):
+        out = ed.apply(p)
+        assert type(out) is type(m)
+        got = out.coefficients
+        assert np.array_equal(got[~m.valid], m.coefficients[~m.valid])
+        assert np.all(got[neg] >= m.coefficients[neg])  # never below min(0, c)
+        assert np.all(got[m.valid & ~neg] >= 0)
+        slow = Editor(m, "ggx", fitp, kernels=False).coefficients(p)
+        # (c - s rho_f) + s rho_e against c + s (rho_e - rho_f): rounding of the larger terms;
+        # the file stores float32, so the table itself agrees to float32 precision.
+        assert np.allclose(ed.coefficients(p), slow, rtol=1e-10,
+                           atol=1e-10 * np.abs(m.coefficients).max())
+        assert np.allclose(got, slow, rtol=2e-7, atol=1e-12)
+
+
 # -- bad input --------------------------------------------------------------------------------
 
 
@@ -359,7 +382,7 @@ def test_bad_input_names_the_problem():
     with pytest.raises(UnknownParameterError, match="'diffuse', 'specular' or 'roughness'"):
         ed.apply({"glossiness": 0.2})
     with pytest.raises(UnknownParameterError, match="glossiness"):
-        edit(m, FitLike("ggx", truth), {"glossiness": 0.2})
+        edit(m, make_fit("ggx", truth), {"glossiness": 0.2})
     with pytest.raises(ParameterValueError, match=r"roughness.*outside its bounds"):
         ed.apply({"roughness": 1.5})
     with pytest.raises(ParameterValueError, match="specular"):
@@ -368,7 +391,7 @@ def test_bad_input_names_the_problem():
         with pytest.raises(ParameterValueError, match="'auto' or a number in \\[0, 1\\]"):
             ed.apply({"roughness": 0.2}, blend)
         with pytest.raises(ParameterValueError, match="blend"):
-            edit(m, FitLike("ggx", truth), {"roughness": 0.2}, blend)
+            edit(m, make_fit("ggx", truth), {"roughness": 0.2}, blend)
     with pytest.raises(ParameterValueError, match="expected a Fit"):
         edit(m, {"roughness": 0.3}, {"roughness": 0.2})
     assert check_blend("0.25") == 0.25 and check_blend(" AUTO ") == "auto" and check_blend(1) == 1.0
