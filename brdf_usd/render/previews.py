@@ -1,7 +1,8 @@
 """GLSL previews of measured, fitted and edited BRDFs on a lookdev sphere (moderngl, EGL).
 
-The measured table goes to the GPU once, as an RGBA32F 3D texture in MERL's bin layout (other
-formats are resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
+The measured table goes to the GPU once: MERL as an RGBA32F 3D texture in its bin layout, RGL
+as its own small tables with the format's warp evaluated in GLSL (rgl.glsl; any other format is
+resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
 model are compile-time variants; parameters and the blend are uniforms, so an edit re-renders
 without touching the table. :func:`brdf_usd.render.reference.render` is the numpy reference of
 the same picture (tests compare every pixel).
@@ -65,6 +66,39 @@ _merl_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _texel_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+#: Most theta_i slices an RGL file may have for the GLSL lookup (uniform array size).
+RGL_MAX_THETA = 32
+
+
+def is_rgl(measured) -> bool:
+    """True for an RGL tensor file small enough for the GLSL warp (else it is resampled)."""
+    from ..measured.rgl import RglBrdf
+
+    return isinstance(measured, RglBrdf) and len(measured.theta_i) <= RGL_MAX_THETA
+
+
+def rgl_arrays(measured) -> dict[str, np.ndarray]:
+    """The float32 textures of rgl.glsl (layouts in its header), cached per file."""
+    arrays = _texel_cache.get(measured)
+    if arrays is None:
+        v = measured.vndf
+        s = v.data.shape[0]
+        h, w = v.shape
+        t, r, _ = measured.shape
+        rgb = np.moveaxis(np.asarray(measured.rgb[0], np.float32), 1, -1)  # (T, R, R, 3)
+        arrays = {
+            "vndf": v.data.reshape(s * h, w).astype(np.float32),
+            "cond": v.cond.reshape(s * h, w).astype(np.float32),
+            "marg": v.marg.astype(np.float32),
+            "rgb": np.ascontiguousarray(rgb.reshape(t * r, r, 3)),
+            "mask": measured.mask.reshape(t * r, r).astype(np.float32),
+            "ndf": np.asarray(measured._ndf, np.float32),
+            "sigma": np.asarray(measured._sigma, np.float32),
+        }
+        _texel_cache[measured] = arrays
+    return arrays
+
+
 def merl_table(measured):
     """``measured`` as a MERL table: itself for MERL, else resampled once at the MERL bins.
 
@@ -124,7 +158,8 @@ class Shading:
 
     ``analytic`` shows ``model`` at ``fit_params``; ``edited`` shows the differential edit of
     the measured table, max(0, measured + rho(edited_params) - rho(fit_params)) where measured,
-    blended toward rho(edited_params) by ``blend`` (0 where nothing is measured).
+    blended toward rho(edited_params) by ``blend`` (left as it is where nothing is measured,
+    as the edit leaves unmeasured coefficients; 0 for MERL).
     ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
     :meth:`MeasuredBrdf.evaluate`.
     """
@@ -150,28 +185,52 @@ class Shading:
             raise ParameterValueError(f"blend {self.blend!r} must be in [0, 1]")
         get_model(self.model)
 
+    @property
+    def rgl(self) -> bool:
+        """Whether the measured lookup is the RGL warp (rgl.glsl) rather than MERL bins."""
+        return self.shade != "analytic" and is_rgl(self.measured)
+
     def defines(self, hardware_filter: bool = False) -> dict[str, object]:
         """Preprocessor defines of the shader variant."""
         d: dict[str, object] = {"SHADE_" + self.shade.upper(): None}
+        if self.rgl:
+            d["FORMAT_RGL"] = None
+            d["RGL_MAX_THETA"] = RGL_MAX_THETA
         if self.interpolation == "nearest":
             d["MERL_NEAREST"] = None
-        elif hardware_filter and self.shade != "analytic":
+        elif hardware_filter and self.shade != "analytic" and not self.rgl:
             d["MERL_HW_FILTER"] = None
         return d
 
+    def lookup(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rho (..., 3), measured (...,) bool) of the measured BRDF as the shaders look it up.
+
+        MERL (and formats resampled to MERL bins): the table's ``evaluate`` and whether any
+        measured bin contributes; RGL: ``RglBrdf.evaluate_measured`` (the nearest sample's
+        mask).
+        """
+        if self.rgl:
+            return self.measured.evaluate_measured(wi, wo, self.interpolation)
+        table = merl_table(self.measured)
+        m = table.evaluate(wi, wo, self.interpolation)
+        return m, measured_mask(table).evaluate(wi, wo, self.interpolation)[..., 0] > 0.5
+
     def evaluate(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """The numpy evaluation of the same BRDF (float64, (..., 3)): the reference."""
+        """The numpy evaluation of the same BRDF (float64, (..., 3)): the reference.
+
+        Where the lookup finds nothing measured, the edit leaves the measured value as it is
+        (as :func:`brdf_usd.edit.edit` leaves unmeasured coefficients; 0 for MERL).
+        """
         model = get_model(self.model)
         if self.shade == "analytic":
             return model.evaluate(self.fit_params or {}, wi, wo)
-        table = merl_table(self.measured)
-        m = table.evaluate(wi, wo, self.interpolation)
+        m, measured = self.lookup(wi, wo)
         if self.shade == "measured":
             return m
         re = model.evaluate(self.edited_params or {}, wi, wo)
         rf = model.evaluate(self.fit_params or {}, wi, wo)
         e = (1.0 - self.blend) * np.maximum(m + re - rf, 0.0) + self.blend * re
-        return np.where(measured_mask(table).evaluate(wi, wo, self.interpolation) > 0.5, e, 0.0)
+        return np.where(measured[..., None], e, m)
 
 
 _mask_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -217,6 +276,9 @@ class Renderer:
         self.fbo = self.ctx.framebuffer(color_attachments=[self._colour])
         self._table = None
         self._table_key = None
+        self._rgl: dict = {}
+        self._rgl_key = None
+        self._rgl_uniforms = None
         self._vaos: dict = {}
         #: Whether the texture unit's trilinear weights are exact (then one fetch per lookup).
         self.hardware_filter = hardware_filter_exact(self.ctx) if hardware_filter is None else (
@@ -226,12 +288,32 @@ class Renderer:
 
     def upload(self, measured) -> None:
         """Put ``measured``'s table on the GPU (once; the same table again is free)."""
+        if is_rgl(measured):
+            self._upload_rgl(measured)
+            return
         table = merl_table(measured)
         if self._table_key is not None and self._table_key() is table:
             return
         texels = table_texels(table)
         self.write_table(texels)
         self._table_key = weakref.ref(table)
+
+    def _upload_rgl(self, measured) -> None:
+        if self._rgl_key is not None and self._rgl_key() is measured:
+            return
+        for tex in self._rgl.values():
+            tex.release()
+        self._rgl = {}
+        for name, a in rgl_arrays(measured).items():
+            comps = a.shape[2] if a.ndim == 3 else 1
+            tex = self.ctx.texture((a.shape[1], a.shape[0]), comps, np.ascontiguousarray(a),
+                                   dtype="f4")
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            self._rgl[name] = tex
+        theta = np.zeros(RGL_MAX_THETA, np.float32)
+        theta[: len(measured.theta_i)] = measured.theta_i
+        self._rgl_uniforms = (theta, len(measured.theta_i), int(measured.jacobian))
+        self._rgl_key = weakref.ref(measured)
 
     def write_table(self, texels: np.ndarray) -> None:
         """Write prepared texels (:func:`table_texels`) to the table texture."""
@@ -259,7 +341,16 @@ class Renderer:
         return vao
 
     def _bind(self, prog, shading: Shading) -> None:
-        if shading.shade != "analytic":
+        if shading.rgl:
+            self.upload(shading.measured)
+            for unit, (name, tex) in enumerate(self._rgl.items(), start=3):
+                tex.use(unit)
+                _set(prog, f"u_rgl_{name}", unit)
+            theta, nt, jacobian = self._rgl_uniforms
+            _write(prog, "u_rgl_theta", theta)
+            _set(prog, "u_rgl_nt", nt)
+            _set(prog, "u_rgl_jacobian", jacobian)
+        elif shading.shade != "analytic":
             self.upload(shading.measured)
             self._table.use(0)
             _set(prog, "u_table", 0)
@@ -378,11 +469,13 @@ class Renderer:
             vao.release()
         self._vaos.clear()
         park(self.ctx)
-        for obj in (self.fbo, self._colour, self._table):
+        for obj in (self.fbo, self._colour, self._table, *self._rgl.values()):
             if obj is not None:
                 obj.release()
         self._table = None
         self._table_key = None
+        self._rgl = {}
+        self._rgl_key = None
 
     def __enter__(self):
         return self
@@ -520,7 +613,7 @@ def write_material_preview(
         measured = load(src)
         table_sha = sha256_file(src)
     else:
-        table_sha = sha256_bytes(merl_table(measured).to_bytes())
+        table_sha = sha256_bytes(measured.to_bytes())
     if model is not None and edited_params is not None:
         shading = Shading("edited", model, fit_params, edited_params, blend, measured)
         params = {"fit": dict(fit_params or {}), "edited": dict(edited_params), "blend": blend}

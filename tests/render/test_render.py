@@ -201,3 +201,23 @@ def test_non_square_image(gl, analytic_table):
     cols = np.flatnonzero(cover.any(0))
     assert abs((cols[0] + cols[-1]) / 2 - 19.5) <= 0.5  # centred, not stretched
     assert cols[-1] - cols[0] + 1 == pytest.approx(np.flatnonzero(cover.any(1)).size, abs=1)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", ["chm_orange_rgb", "ilm_solo_m_68_rgb"])
+def test_rgl_warp_in_glsl_matches_numpy(gl, rgl_dir, name):
+    """RGL files render through their own warp in GLSL (no resampling), pixel for pixel as
+    RglBrdf.evaluate_measured: measured, edited (left as measured outside the measured domain)
+    and nearest."""
+    from brdf_usd.measured import load
+
+    from ..conftest import need
+
+    measured = load(need(rgl_dir / f"{name}.bsdf"))
+    with Renderer(SIZE) as r:
+        for shading in (Shading("measured", measured=measured),
+                        Shading("edited", "ggx", FIT, EDIT, 0.2, measured),
+                        Shading("measured", measured=measured, interpolation="nearest")):
+            assert shading.rgl
+            assert_pixels_equal(r.render(shading), reference.render(shading, SIZE))
+        assert sum(t.size[0] * t.size[1] for t in r._rgl.values()) * 12 < 4e6  # small tables

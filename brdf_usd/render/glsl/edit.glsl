@@ -3,12 +3,19 @@
 //   SHADE_ANALYTIC  the analytic model at u_fit
 //   SHADE_EDITED    the differential edit, as brdf_usd/edit.py applies it to the table:
 //                   max(0, measured + rho(u_edit) - rho(u_fit)) where measured, blended toward
-//                   rho(u_edit) by u_blend; 0 where nothing is measured.
+//                   rho(u_edit) by u_blend; left as it is where nothing is measured.
 // A parameter change is a uniform update (u_fit, u_edit, u_blend), never a table rebuild.
+// The measured lookup is MERL's (merl.glsl) or, with FORMAT_RGL, the RGL warp (rgl.glsl).
 #include "common.glsl"
 #include MODEL_SOURCE
 #if defined(SHADE_MEASURED) || defined(SHADE_EDITED)
+#ifdef FORMAT_RGL
+#include "rgl.glsl"
+#define measured_lookup rgl_lookup
+#else
 #include "merl.glsl"
+#define measured_lookup merl_lookup
+#endif
 #endif
 
 uniform vec3 u_fit[N_PARAMS];
@@ -17,12 +24,12 @@ uniform float u_blend;
 
 vec3 shade_rho(vec3 wi, vec3 wo) {
 #if defined(SHADE_MEASURED)
-    return merl_lookup(wi, wo).rgb;
+    return measured_lookup(wi, wo).rgb;
 #elif defined(SHADE_ANALYTIC)
     return analytic_rho(u_fit, wi, wo);
 #else
-    vec4 m = merl_lookup(wi, wo);
-    if (m.a <= 0.0) return vec3(0.0);
+    vec4 m = measured_lookup(wi, wo);
+    if (m.a <= 0.0) return m.rgb;  // nothing measured: left as it is (0 for MERL)
     vec3 re = analytic_rho(u_edit, wi, wo);
     vec3 e = max(m.rgb + re - analytic_rho(u_fit, wi, wo), 0.0);
     return mix(e, re, u_blend);
