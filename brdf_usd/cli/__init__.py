@@ -72,11 +72,17 @@ def main(argv: list[str] | None = None) -> int:
     except click.exceptions.Abort:
         click.echo("usdbrdf: aborted", err=True)
         return 130
+    except click.UsageError as exc:  # bad arguments: one line too, with where to look
+        where = f"{exc.ctx.command_path} --help" if exc.ctx else "usdbrdf --help"
+        click.echo(f"usdbrdf: error: {exc.format_message()} (see '{where}')", err=True)
+        return 2
     except click.ClickException as exc:
-        exc.show()
+        click.echo(f"usdbrdf: error: {exc.format_message()}", err=True)
         return exc.exit_code
     except click.exceptions.Exit as exc:
         return exc.exit_code
+    except SystemExit as exc:  # a command's own exit code (e.g. validate: 1 = not plausible)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except KeyboardInterrupt:
         click.echo("usdbrdf: interrupted", err=True)
         return 130

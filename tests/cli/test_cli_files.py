@@ -15,7 +15,7 @@ from brdf_usd.cli import COMMANDS, main
 from brdf_usd.files import sha256_file
 from brdf_usd.measured.synthetic import synthetic_merl
 
-TRUTH = {"diffuse": (0.1, 0.05, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+TRUTH = {"diffuse": (0.05, 0.03, 0.01), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
 
 
 @pytest.fixture(scope="module")
