@@ -253,15 +253,21 @@ def write_fit(prim, fit, sha256: str) -> None:
     })
 
 
-def write_measured_sha(prim, sha256: str) -> None:
-    """Record the hash of the measured content the fits are made on."""
-    from pxr import Sdf
+def write_measured_sha(prim, sha256: str, stat: list[int] | None = None) -> None:
+    """Record the hash of the measured content the fits are made on, and the file's stat
+    (``customData["usdbrdf"]["measured"]``) so that an unchanged file is not re-hashed."""
+    from pxr import Sdf, Vt
 
     attr = prim.GetAttribute(S.MEASURED_SHA)
     if not attr:
         attr = prim.CreateAttribute(S.MEASURED_SHA, Sdf.ValueTypeNames.String)
     if attr.Get() != sha256:
         attr.Set(sha256)
+    if stat is not None:
+        value = {"sha256": sha256, "stat": Vt.Int64Array([int(v) for v in stat])}
+        old = prim.GetCustomDataByKey("usdbrdf:measured")
+        if not old or old.get("sha256") != sha256 or list(old.get("stat", [])) != list(stat):
+            prim.SetCustomDataByKey("usdbrdf:measured", value)
 
 
 # -- edits -----------------------------------------------------------------------------------

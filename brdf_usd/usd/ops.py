@@ -24,7 +24,7 @@ from ..errors import (
 )
 from . import author as A
 from . import schema as S
-from .stage import MeasuredMaterial, open_stage, select_materials
+from .stage import MeasuredMaterial, file_stat, open_stage, select_materials
 
 DEFAULT_MODEL = "ggx"
 
@@ -121,7 +121,7 @@ def fit_stage(stage_path: str | os.PathLike, models: list[str] | tuple[str, ...]
             for m, sha, model in todo:
                 measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
                 result = replace(fit(measured, model=model, metric=metric), measured_sha256=sha)
-                A.write_measured_sha(m.prim, sha)
+                A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
                 A.write_fit(m.prim, result, sha)
                 records.append(FitRecord(m.path, model, False, A.read_fit(m.prim, model)))
     order = {m.path: i for i, m in enumerate(materials)}

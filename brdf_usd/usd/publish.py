@@ -186,9 +186,12 @@ def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None)
 
 
 def validate_item(item: Item) -> list[str]:
-    """Problems of one item (bounds, hashes and files come from collect; plausibility here)."""
+    """Problems of one item (bounds, hashes and files come from collect; plausibility here,
+    skipped for a recipe that was published before, since it passed then)."""
     problems = list(item.problems)
-    if not problems and item.edited:
+    published = A.provenance(item.material.prim, "published").get("recipe") if item.recipe else None
+    if not problems and item.edited and published != item.recipe:
+        # (the same recipe passed this check when it was published: it is deterministic)
         from ..physics import plausibility
 
         report = plausibility(item.model, item.params)

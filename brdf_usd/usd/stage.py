@@ -39,10 +39,26 @@ def open_stage(path: str | os.PathLike):
     return stage
 
 
-def measured_sha256(path: str | os.PathLike) -> str:
-    """SHA-256 of a measured file, cached in-process while its size and mtime stay the same."""
+def file_stat(path: str | os.PathLike) -> list[int]:
+    """``[size, mtime_ns, ctime_ns, inode]``: what changes whenever a file's content may have.
+
+    ``ctime`` cannot be set back by tools that preserve mtimes (``cp -p``, ``shutil.copy2``), and
+    a replaced file has another inode, so an unchanged stat means unchanged content.
+    """
     st = os.stat(path)
-    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    return [int(st.st_size), int(st.st_mtime_ns), int(st.st_ctime_ns), int(st.st_ino)]
+
+
+def measured_sha256(path: str | os.PathLike, known: tuple[list, str] | None = None) -> str:
+    """SHA-256 of a measured file.
+
+    Cached in-process by path and :func:`file_stat`; ``known = (stat, sha256)`` recorded
+    earlier (on the stage) is trusted while the file's stat is still exactly that.
+    """
+    stat = file_stat(path)
+    if known is not None and known[1] and list(known[0]) == stat:
+        return known[1]
+    key = (str(Path(path).resolve()), *stat)
     sha = _SHA_CACHE.get(key)
     if sha is None:
         sha = _SHA_CACHE[key] = sha256_file(path)
@@ -91,8 +107,13 @@ class MeasuredMaterial:
         return self.file
 
     def sha256(self) -> str:
-        """SHA-256 of the measured file's current content."""
-        return measured_sha256(self.require_file())
+        """SHA-256 of the measured file's current content (the stat recorded with
+        ``brdf:measured:sha256`` spares re-hashing a file that has not changed)."""
+        known = None
+        info = self.prim.GetCustomDataByKey("usdbrdf:measured")
+        if info and self.recorded_sha256 and info.get("sha256") == self.recorded_sha256:
+            known = (list(info.get("stat", [])), self.recorded_sha256)
+        return measured_sha256(self.require_file(), known)
 
 
 def _material(prim) -> MeasuredMaterial:

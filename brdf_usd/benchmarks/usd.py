@@ -1,0 +1,143 @@
+"""Benchmarks of the USD pipeline: publish of a 10-material stage, and ``import brdf_usd``.
+
+The stage is the demo layout (a shot referencing a looks layer, geometry as a payload) with 10
+full MERL tables (35 MB each) in a temporary folder: one synthetic table
+(:func:`brdf_usd.measured.synthetic.synthetic_merl`) and nine scaled copies of it, so each
+has its own content and hash. Fits are cached on the stage: the first table is fitted once and
+the others get that fit with colours scaled like the table (a publish benchmark, not a fit one).
+Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
+
+- ``usd: publish 10 MERL, fits cached, unchanged`` (target 3 s): ``usdbrdf publish`` of the
+  stage after a first publish: collect (hashes from the recorded stat), validate, extract
+  (recipes unchanged, nothing recomputed) and integrate (nothing re-authored). Baseline: the
+  same publish into a fresh output folder, regenerating all 10 edited tables.
+- ``usd: publish 10 MERL, fits cached, all edited`` (target 3 s): that cold publish itself;
+  ``extra`` splits it into collect/validate/extract/integrate.
+- ``usd: import brdf_usd`` (target 0.5 s): in a fresh interpreter (minus the interpreter's own
+  start-up, timed alongside). Baseline: importing the USD layer eagerly
+  (``brdf_usd.usd.publish`` with fit, edit, physics and pxr.Usd).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from . import Case, Result, median_time
+
+PUBLISH_TARGET_S = 3.0
+IMPORT_TARGET_S = 0.5
+N_MATERIALS = 10
+
+_cache: dict = {}
+
+
+def build_stage(folder: Path, n: int = N_MATERIALS) -> Path:
+    """The benchmark stage in ``folder`` (fits cached, every material edited)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ..fit import fit
+    from ..measured.merl import MerlBrdf
+    from ..measured.synthetic import synthetic_merl
+    from ..usd import author as A
+    from ..usd import ops
+    from ..usd.build import build_demo_asset
+    from ..usd.stage import file_stat, open_stage, select_materials
+
+    base, _ = synthetic_merl(seed=0, preset="gold")
+    src = folder / "source"
+    src.mkdir(parents=True)
+    scales = [1.0 - 0.04 * k for k in range(n)]
+    tables = {}
+    for k, scale in enumerate(scales):
+        raw = np.where(base.raw >= 0, base.raw * scale, base.raw)
+        tables[f"mat{k:02d}"] = MerlBrdf(raw).save(src / f"mat{k:02d}.binary")
+    stage_path = build_demo_asset(folder / "asset", tables)
+    f0 = fit(base, "ggx", "log")
+    stage = open_stage(stage_path)
+    with A.editing(stage):
+        for m, scale in zip(select_materials(stage, None), scales, strict=True):
+            params = dict(f0.params)
+            for name in ("diffuse", "specular"):
+                params[name] = tuple(float(v) * scale for v in params[name])
+            sha = m.sha256()
+            A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
+            A.write_fit(m.prim, replace(f0, params=params, measured_sha256=sha), sha)
+    del stage
+    for m in [f"/World/Looks/mat{k:02d}" for k in range(n)]:
+        rough = f0.params["roughness"] * 0.8
+        ops.edit_stage(stage_path, m, "ggx", sets={"roughness": f"{rough:.6g}"},
+                       hue={"specular": "+30"})
+    return stage_path
+
+
+def _stage() -> Path:
+    if "stage" not in _cache:
+        folder = Path(tempfile.mkdtemp(prefix="usdbrdf-bench-"))
+        _cache["folder"] = folder
+        _cache["stage"] = build_stage(folder)
+    return _cache["stage"]
+
+
+def _publish(repeats: int) -> list[Result]:
+    from ..usd.publish import publish
+
+    stage = _stage()
+    outs = []
+
+    def cold():
+        out = _cache["folder"] / f"out{len(outs)}"
+        outs.append(out)
+        return publish(stage, out, with_previews=False)
+
+    cold_reports = []
+    times = []
+    for _ in range(max(1, min(repeats, 3))):
+        t0 = time.perf_counter()
+        cold_reports.append(cold())
+        times.append(time.perf_counter() - t0)
+        if len(outs) > 1:  # keep the disk use at two output folders (~700 MB)
+            shutil.rmtree(outs[-2], ignore_errors=True)
+    cold_s = sorted(times)[len(times) // 2]
+    last = outs[-1]
+    warm_s = median_time(lambda: publish(stage, last, with_previews=False), repeats, warmup=1)
+    again = publish(stage, last, with_previews=False)
+    parts = cold_reports[-1].seconds
+    shutil.rmtree(_cache.pop("folder"), ignore_errors=True)
+    _cache.pop("stage", None)
+    return [
+        Result("usd: publish 10 MERL, fits cached, unchanged", warm_s, PUBLISH_TARGET_S,
+               baseline_s=cold_s, repeats=repeats,
+               note="republish with nothing changed; baseline regenerates all 10 tables",
+               extra={"written": len(again.written)}),
+        Result("usd: publish 10 MERL, fits cached, all edited", cold_s, PUBLISH_TARGET_S,
+               repeats=len(times), note="cold publish: 10 edited tables regenerated",
+               extra={f"{k}_ms": round(v * 1e3, 1) for k, v in parts.items()}),
+    ]
+
+
+def _import_time(code: str, repeats: int) -> float:
+    times = []
+    for _ in range(max(1, repeats)):
+        r = subprocess.run([sys.executable, "-c", f"import time; t = time.perf_counter(); {code};"
+                            " print(time.perf_counter() - t)"], capture_output=True, text=True,
+                           check=True)
+        times.append(float(r.stdout.strip()))
+    return sorted(times)[len(times) // 2]
+
+
+def _import(repeats: int) -> list[Result]:
+    ours = _import_time("import brdf_usd", repeats)
+    eager = _import_time("import brdf_usd.usd.publish, brdf_usd.fit, brdf_usd.edit, "
+                         "brdf_usd.physics; from pxr import Usd", repeats)
+    return [Result("usd: import brdf_usd", ours, IMPORT_TARGET_S, baseline_s=eager,
+                   repeats=repeats, note="fresh interpreter; baseline imports eagerly")]
+
+
+CASES = [Case("usd: publish", _publish), Case("usd: import", _import)]
