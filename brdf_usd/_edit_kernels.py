@@ -17,6 +17,7 @@ the parallel drivers split the samples into chunks over threads (``prange``).
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
@@ -246,7 +247,7 @@ def _ggx_removed_par(geo, kd, f0, a2, c, s, valid, resid, neg, W):
     return part.sum()
 
 
-def ggx_geometry(wi: np.ndarray, wo: np.ndarray, dtype=np.float64) -> np.ndarray:
+def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(7, N) per-sample rows: sin^2 h, cos^2 h, cos_i, cos_o, Schlick weight, above-horizon
     (1 or 0) and the diffuse factor (1/pi or 0)."""
     from .models.base import local_frame, schlick_weight
@@ -261,7 +262,7 @@ def ggx_geometry(wi: np.ndarray, wo: np.ndarray, dtype=np.float64) -> np.ndarray
     geo[5] = above
     geo[6] = np.where(above, _INV_PI, 0.0)
     geo = np.nan_to_num(geo, nan=0.0, posinf=0.0)
-    return np.ascontiguousarray(geo, dtype=dtype)
+    return np.ascontiguousarray(geo)
 
 
 # -- the editor's fast path -------------------------------------------------------------------
@@ -270,8 +271,17 @@ def ggx_geometry(wi: np.ndarray, wo: np.ndarray, dtype=np.float64) -> np.ndarray
 class FastPath:
     """Kernels bound to one editor's model; methods return None where no kernel applies."""
 
-    def __init__(self, model, wi, wo, dtype=np.float64):
-        self.ggx = ggx_geometry(wi, wo, dtype) if model.rho is _ggx._rho else None
+    def __init__(self, model, wi, wo):
+        self._is_ggx = model.rho is _ggx._rho
+        self._wi, self._wo = wi, wo
+
+    def prepare(self) -> None:
+        _ = self.ggx
+
+    @cached_property
+    def ggx(self) -> np.ndarray | None:
+        """The GGX kernels' per-sample geometry (computed on first use), None for other models."""
+        return ggx_geometry(self._wi, self._wo) if self._is_ggx else None
 
     @staticmethod
     def _args(ed):
@@ -309,11 +319,11 @@ class FastPath:
         if out is None:
             out = np.empty_like(c)
         if dx is not None:
+            resid = ed._resid if b > 0.0 else c  # the residual only enters the blend
             if ed.parallel:
-                _lin_apply_par(c, s, valid, ed._basis, dx, ed._resid, neg, b, out)
+                _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out)
             else:
-                _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, ed._resid, neg, b,
-                                 out)
+                _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out)
             return out
         kd, f0, a2 = self._ggx_params(p)
         if ed.parallel:
@@ -324,6 +334,6 @@ class FastPath:
         return out
 
 
-def fast_model(model, wi, wo, dtype=np.float64) -> FastPath:
+def fast_model(model, wi, wo) -> FastPath:
     """The kernels for one model at the given sample directions."""
-    return FastPath(model, wi, wo, dtype)
+    return FastPath(model, wi, wo)

@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -140,9 +141,11 @@ class Editor:
     kernels : use the numba kernels where one exists for the model (default); ``False`` forces
         the numpy formulas (the reference the kernels are tested against).
     parallel : run the numba kernels on all cores (default) or on one.
+    prepare : compute every cache at construction (default, for interactive edits: the model
+        is evaluated once at every sample direction, ``rho(p_fit)``, with its linear basis);
+        ``False`` computes each cache on first need (one-shot edits, as :func:`edit`).
 
-    Construction evaluates the model once at every sample direction (``rho(p_fit)``) and its
-    linear basis; :meth:`apply` then costs one pass over the coefficients.
+    :meth:`apply` then costs one pass over the coefficients.
     """
 
     def __init__(
@@ -153,6 +156,7 @@ class Editor:
         *,
         kernels: bool = True,
         parallel: bool = True,
+        prepare: bool = True,
     ):
         self.measured = measured
         self.model = _model(model)
@@ -177,11 +181,6 @@ class Editor:
         with np.errstate(invalid="ignore", divide="ignore"):
             energy = np.where(self._valid, self._W * np.abs(self._c) / self._s, 0.0)
         self._energy = float(np.sum(energy))
-        rho_fit = m.evaluate(self.fit_params, wi, wo).T  # (3, N)
-        self._resid = np.ascontiguousarray(self._c - self._s * rho_fit)
-        del rho_fit
-        basis, _ = m.linear_basis(self.fit_params, wi, wo)
-        self._basis = np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T)
         self._x_fit = np.asarray(m.to_linear(self.fit_params), np.float64)
         self._fast = None
         if kernels:
@@ -193,6 +192,28 @@ class Editor:
                 self._fast = _edit_kernels.fast_model(m, wi, wo)
         self._last_fraction: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
+        if prepare:
+            self.prepare()
+
+    def prepare(self) -> Editor:
+        """Compute every cache now (rho(p_fit), the linear basis, the kernels' geometry)."""
+        _ = self._resid, self._basis
+        if self._fast is not None:
+            self._fast.prepare()
+        return self
+
+    @cached_property
+    def _resid(self) -> np.ndarray:
+        """c - s rho(p_fit), (3, N): the fitted table, kept as the residual the edit adds to."""
+        rho_fit = self.model.evaluate(self.fit_params, self._wi, self._wo).T
+        return np.ascontiguousarray(self._c - self._s * rho_fit)
+
+    @cached_property
+    def _basis(self) -> np.ndarray:
+        """The model's linear basis at the fitted nonlinear parameters, (K, N)."""
+        basis, _ = self.model.linear_basis(self.fit_params, self._wi, self._wo)
+        n = self._c.shape[1]
+        return np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T)
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -329,7 +350,7 @@ def edit(
             f"fit {fit!r}: expected a Fit (with .model and .params), e.g. from brdf_usd.fit()"
         ) from None
     check_blend(blend)
-    return Editor(measured, model, fit_params).apply(params, blend)
+    return Editor(measured, model, fit_params, prepare=False).apply(params, blend)
 
 
 # -- edit deltas ------------------------------------------------------------------------------
