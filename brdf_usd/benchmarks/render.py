@@ -10,6 +10,7 @@ noise, holes), trilinear lookup; figures for the analytic model are given beside
 from __future__ import annotations
 
 import os
+import statistics
 import time
 from functools import lru_cache
 
@@ -37,6 +38,20 @@ def _lights(n: int):
     d = rng.normal(size=(n, 3))
     d[:, 2] = np.abs(d[:, 2])  # in front of the sphere, so every light shades pixels
     return Lights(d, np.full((n, 3), 3.0 / n))
+
+
+def _cpu_ms(fn, repeats: int) -> float:
+    """Median process CPU time (all threads, llvmpipe's included) of ``fn()`` in ms.
+
+    On a shared machine the wall time grows with other users' load; CPU time does not, and
+    CPU time / cores estimates the wall time of an idle machine.
+    """
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return round(statistics.median(times) * 1e3, 3)
 
 
 def _env_note(r) -> str:
@@ -69,7 +84,7 @@ def _renders(repeats: int) -> list[Result]:
                 out.append(Result(
                     f"render {SIZE}x{SIZE}, {n} light{'s' if n > 1 else ''}, {shade}", t, target,
                     base, repeats, f"{dev}; baseline numpy reference",
-                    {"device": r.device}))
+                    {"device": r.device, "cpu_ms": _cpu_ms(frame, repeats)}))
     return out
 
 
@@ -98,7 +113,7 @@ def _param_change(repeats: int) -> list[Result]:
         return [Result(f"parameter change -> new frame read back ({SIZE}x{SIZE}, 3 lights)",
                        t, 0.050, base, repeats,
                        f"{_env_note(r)}; baseline rebuilds the edited table and uploads it",
-                       {"device": r.device})]
+                       {"device": r.device, "cpu_ms": _cpu_ms(change, repeats)})]
 
 
 def _upload(repeats: int) -> list[Result]:
@@ -126,7 +141,7 @@ def _upload(repeats: int) -> list[Result]:
         mb = texels.nbytes / 1e6
         return [Result(f"table upload (MERL, RGBA32F 3D texture, {mb:.1f} MB)", t, 0.015, base,
                        repeats, f"{_env_note(r)}; baseline includes texel preparation",
-                       {"device": r.device})]
+                       {"device": r.device, "cpu_ms": _cpu_ms(upload, repeats)})]
 
 
 CASES = [
