@@ -27,8 +27,8 @@ Examples:
               help="Image size in pixels (per tile for --sheet).")
 @click.option("--env", "env", type=click.Path(dir_okay=False, path_type=Path),
               help="Light with a lat-long environment map (EXR/HDR) instead of the 3-light rig.")
-@click.option("--env-samples", type=click.IntRange(1, 65536), default=256, show_default=True,
-              help="Directions sampled from --env (16 per render pass).")
+@click.option("--env-samples", type=click.IntRange(1, 65536), default=1024, show_default=True,
+              help="Directions sampled from --env (16 per pass; glossy materials need more).")
 @click.option("--sheet", is_flag=True,
               help="Contact sheet: measured | analytic fit | edited measured | edited analytic "
                    "| |residual|, one row per material; also writes <out>_slices.png.")

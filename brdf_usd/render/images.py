@@ -99,7 +99,8 @@ def to_display(image: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     rgb = np.asarray(image, np.float32)[..., :3] * np.float32(2.0**exposure)
     src = _buf(np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0))
     out = oiio.ImageBufAlgo.colorconvert(src, LINEAR, DISPLAY)
-    if out.has_error:
+    if out.has_error:  # $OCIO names a config without these spaces: OIIO's built-in one
+        out.geterror()
         out = oiio.ImageBufAlgo.colorconvert(src, LINEAR, DISPLAY, colorconfig="ocio://default")
     if out.has_error:
         raise RenderError(
