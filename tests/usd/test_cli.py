@@ -1,0 +1,92 @@
+"""The stage commands (brdf_usd.usd.cli) in-process and ``usdbrdf`` as a subprocess."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from brdf_usd.usd import cli as C
+from brdf_usd.usd import ops
+
+from .assets import GOLD, PLASTIC, ROOT, usdbrdf
+
+
+def test_fit_command_reuses_cached_fits(asset, capsys):
+    assert C.fit_stage_command(str(asset), ["ggx"], "log", False, None, True) == 0
+    records = json.loads(capsys.readouterr().out)
+    assert [(r["material"], r["reused"]) for r in records] == [(GOLD, True), (PLASTIC, True)]
+    assert C.fit_stage_command(str(asset), ["ggx"], "log", False, GOLD, False) == 0
+    assert "reused (file unchanged)" in capsys.readouterr().out
+
+
+def test_edit_inspect_validate_commands(asset, capsys):
+    assert C.edit_stage_command(str(asset), GOLD, None, {"roughness": "0.2"},
+                                {"specular": "+60"}, {}, {}, "0.25", True) == 0
+    edit = json.loads(capsys.readouterr().out)
+    assert edit["blend"] == 0.25 and edit["deltas"]["specular"] == [60.0, 0.0, 0.0]
+    assert C.inspect_stage_command(str(asset), True) == 0
+    info = json.loads(capsys.readouterr().out)
+    gold = info["materials"][0]
+    assert gold["path"] == GOLD and gold["fits"]["ggx"]["current"]
+    assert gold["edit"]["edited"]["roughness"] == pytest.approx(0.2)
+    assert gold["published"] is None
+    assert info["edits_layer"].endswith("shot.edits.usda")
+    assert C.validate_stage_command(str(asset), False) == 0
+    assert "stage is valid" in capsys.readouterr().out
+    assert C.inspect_stage_command(str(asset), False) == 0
+    text = capsys.readouterr().out
+    assert "fit ggx" in text and "not published" in text
+
+
+def test_validate_fails_with_exit_1_on_a_problem(asset, capsys):
+    (asset.parent / "asset" / "tables" / "gold.binary").unlink()
+    assert C.validate_stage_command(str(asset), True) == 1
+    result = json.loads(capsys.readouterr().out)
+    assert not result["ok"] and "gold.binary" in result["materials"][GOLD][0]
+
+
+def test_cli_errors_are_one_line_exit_2(asset):
+    r = usdbrdf("edit", str(asset), "--material", "/World/Looks/silver", "--set",
+                "roughness=0.2", cwd=ROOT)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "/World/Looks/silver" in r.stderr and GOLD in r.stderr and PLASTIC in r.stderr
+    r = usdbrdf("publish", str(asset.parent / "missing.usda"), cwd=ROOT)
+    assert r.returncode == 2 and "missing.usda" in r.stderr and "does not exist" in r.stderr
+
+
+def test_demo_on_an_existing_asset_edits_and_publishes(asset):
+    # `usdbrdf demo DIR` builds and fits when DIR is new; here the fitted asset is given, so the
+    # run checks the rest of the job (cached fits, the hue edit, publish) quickly.
+    folder = asset.parent
+    r = usdbrdf("demo", str(folder), "--json", "--no-previews", cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    assert [f["reused"] for f in result["fits"]] == [True, True]
+    assert result["edit"]["material"] == GOLD
+    assert result["edit"]["deltas"]["specular"][0] in (120.0, 60.0, 30.0)
+    pub = result["publish"]
+    assert pub["ok"] and len(pub["written"]) == 4  # two edited tables and two sidecars
+    assert validity(asset)
+    again = usdbrdf("demo", str(folder), "--no-previews", cwd=ROOT)
+    assert again.returncode == 0, again.stderr
+    assert "0 file(s) written (nothing changed)" in again.stdout
+    assert str(folder / "shot.usda") in again.stdout
+
+
+def validity(stage) -> bool:
+    return ops.validate_stage(stage)["ok"]
+
+
+def test_demo_folder_layout(tmp_path, tables):
+    # The layout the demo builds, from given measured files (what --data does), without fitting.
+    from brdf_usd.cli.demo import demo_tables
+
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(tables["gold"], data / "gold-metallic.binary")
+    (data / "notes.txt").write_text("not a table")
+    found = demo_tables(tmp_path / "demo", data)
+    assert list(found) == ["gold_metallic"]
