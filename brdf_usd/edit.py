@@ -176,11 +176,6 @@ class Editor:
         self._has_negative = bool(np.any((self._c < 0.0) & self._valid))
         wi, wo = measured.directions
         self._wi, self._wo = wi, wo
-        cos = np.clip(wi[:, 2], 0.0, None) * np.clip(wo[:, 2], 0.0, None)
-        self._W = np.ascontiguousarray(np.asarray(measured.weights, np.float64) * cos)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            energy = np.where(self._valid, self._W * np.abs(self._c) / self._s, 0.0)
-        self._energy = float(np.sum(energy))
         self._x_fit = np.asarray(m.to_linear(self.fit_params), np.float64)
         self._fast = None
         if kernels:
@@ -197,10 +192,24 @@ class Editor:
 
     def prepare(self) -> Editor:
         """Compute every cache now (rho(p_fit), the linear basis, the kernels' geometry)."""
-        _ = self._resid, self._basis
+        _ = self._resid, self._basis, self._W, self._energy
         if self._fast is not None:
             self._fast.prepare()
         return self
+
+    @cached_property
+    def _W(self) -> np.ndarray:
+        """Projected-solid-angle weights w cos_i cos_o (N,) of the clamped fraction."""
+        wi, wo = self._wi, self._wo
+        cos = np.clip(wi[:, 2], 0.0, None) * np.clip(wo[:, 2], 0.0, None)
+        return np.ascontiguousarray(np.asarray(self.measured.weights, np.float64) * cos)
+
+    @cached_property
+    def _energy(self) -> float:
+        """sum_k W_k |c_k| / s_k over the measured coefficients (with s > 0)."""
+        ok = self._valid & (self._s > 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(np.sum(np.where(ok, self._W * np.abs(self._c) / self._s, 0.0)))
 
     @cached_property
     def _resid(self) -> np.ndarray:

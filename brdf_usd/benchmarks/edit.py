@@ -16,6 +16,8 @@ Figures (``Result.extra`` holds the parts):
 - ``... (one core)`` the same with ``parallel=False``.
 - ``edit: auto-blend full MERL edit``: ``blend="auto"`` (one extra read-only pass for the
   clamped fraction).
+- ``edit: one-shot brdf_usd.edit (full)``: the front function, which builds its Editor lazily
+  (rho(p_fit) and the GGX geometry, not the basis) for one edit, against the same baseline.
 - ``edit: Editor construction``: evaluates rho(p_fit) and the linear basis once (not part of
   the per-edit figures). ``memcpy_ms`` in every result is one copy of the raw table
   (35 MB), the machine's memory floor at the time of the run.
@@ -119,6 +121,20 @@ def run_auto(repeats: int) -> list[Result]:
                    extra={"clamped_fraction": round(f, 4), "memcpy_ms": _memcpy_ms(m)})]
 
 
+def run_oneshot(repeats: int) -> list[Result]:
+    from ..edit import edit
+    from ..fit import Fit
+    from ..models import MODELS
+
+    m = table()
+    fit = Fit("ggx", "log", dict(FIT), {}, 0, 0.0)
+    n = max(3, repeats // 4)
+    base = median_time(lambda: naive_edit(m, MODELS["ggx"], FIT, FULL_EDIT), n)
+    t = median_time(lambda: edit(m, fit, FULL_EDIT), n)
+    return [Result("edit: one-shot brdf_usd.edit (full)", t, None, base, n,
+                   note="edit(measured, fit, params): builds an Editor lazily, one edit")]
+
+
 def run_construct(repeats: int) -> list[Result]:
     from ..edit import Editor
 
@@ -139,5 +155,6 @@ CASES = [
     Case("edit-full", run_full),
     Case("edit-colour", run_colour),
     Case("edit-auto", run_auto),
+    Case("edit-oneshot", run_oneshot),
     Case("edit-construct", run_construct),
 ]
