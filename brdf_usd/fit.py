@@ -424,19 +424,33 @@ class _Projection:
     def __init__(self, prob: _Problem, d: _Data, W: np.ndarray):
         self.prob, self.d, self.W = prob, d, W  # W (n, 3)
 
-    def solve(self, b: np.ndarray, o: np.ndarray) -> np.ndarray:
-        r = self.d.y - o
+    def solve(self, b: np.ndarray, o: np.ndarray, W=None, y=None) -> np.ndarray:
+        """x (K, 3) minimising sum W (b x + o - y)^2 within the bounds of x."""
+        W = self.W if W is None else W
+        r = (self.d.y if y is None else y) - o
         K = b.shape[1]
-        G = ((b[:, :, None] * b[:, None, :]).reshape(-1, K * K).T @ self.W).T.reshape(3, K, K)
-        g = (b.T @ (self.W * r)).T
+        G = ((b[:, :, None] * b[:, None, :]).reshape(-1, K * K).T @ W).T.reshape(3, K, K)
+        g = (b.T @ (W * r)).T
         x = _box_lsq(G, g, self.prob.x_lo.T, self.prob.x_hi.T)
         return x.T  # (K, 3)
 
-    def value(self, u: np.ndarray) -> tuple[float, np.ndarray]:
+    def value(self, u: np.ndarray, metric: str = "l2") -> tuple[float, np.ndarray]:
+        """(objective, x) at scalars ``u``: the projected L2 objective, or for "log" the log
+        metric after one Gauss-Newton step of the colours from the projected solution."""
         b, o = self.prob.basis(u, self.d)
         x = self.solve(b, o)
-        r = b @ x + o - self.d.y
-        return float(np.sum(self.W * r * r)), x
+        if metric == "l2":
+            r = b @ x + o - self.d.y
+            return float(np.sum(self.W * r * r)), x
+        d = self.d
+        ci = d.ci[:, None]
+        rho = np.maximum(b @ x + o, 0.0)
+        s = ci / (1.0 + ci * rho)
+        r = np.log1p(ci * rho) - d.log_measured
+        x = self.solve(b, o, d.w * s * s, rho - r / s)
+        rho = np.maximum(b @ x + o, 0.0)
+        r = np.log1p(ci * rho) - d.log_measured
+        return float(np.sum(d.w * r * r)), x
 
 
 def _starts(prob: _Problem, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -458,6 +472,8 @@ def _starts(prob: _Problem, n: int, rng: np.random.Generator) -> np.ndarray:
 def _pick(starts: np.ndarray, values: np.ndarray, k: int) -> list[int]:
     """The ``k`` best starts, for one scalar only the grid's local minima (distinct basins)."""
     order = [int(i) for i in np.argsort(values)]
+    if k >= len(values):
+        return order  # every start (the thorough search)
     if starts.shape[1] == 1 and len(values) > 2:
         v = np.concatenate([[np.inf], values, [np.inf]])
         local = set(np.flatnonzero((v[1:-1] <= v[:-2]) & (v[1:-1] <= v[2:])).tolist())
@@ -537,7 +553,7 @@ def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
         W = c.w * (c.ci[:, None] / (1.0 + c.ci[:, None] * c.y)) ** 2
     proj = _Projection(prob, c, W)
     starts = _starts(prob, n_starts, rng)
-    found = [proj.value(u) for u in starts]
+    found = [proj.value(u, metric) for u in starts]
     values = np.array([f for f, _ in found])
     best = None
     for i in _pick(starts, values, polish):
@@ -601,11 +617,33 @@ def fit(
 
 def thorough_fit(
     measured: MeasuredBrdf, model: str = "ggx", metric: str = "log", *,
-    cutoff_deg: float = 80.0, seed: int = 0, n_starts: int = 64,
+    cutoff_deg: float = 80.0, seed: int = 0, n_starts: int = 32, target: int = 0,
 ) -> Fit:
-    """A slow reference search: all samples, many starts, many polished, long refinement."""
-    return _run(measured, model, metric, cutoff_deg, seed, target=0, n_starts=n_starts,
-                polish=8, max_nfev=200, coarse=0)
+    """A slow reference search: every sample (``target=0``; else that many), a long refinement
+    from *every* start (no ranking), to check that :func:`fit` finds the optimum."""
+    return _run(measured, model, metric, cutoff_deg, seed, target=target, n_starts=n_starts,
+                polish=10**9, max_nfev=200, coarse=0)
+
+
+def error_table(paths, models=("ggx", "ashikhmin_shirley", "abc")) -> str:
+    """A markdown table of fit errors: per material and model, the log error of the log fit and
+    the L2 error of the L2 fit (``python -m brdf_usd.fit --table FILE...`` prints it)."""
+    from pathlib import Path
+
+    from .measured import load
+
+    head = "| material | " + " | ".join(f"{m} log | {m} L2" for m in models) + " |"
+    rule = "|---|" + "---:|---:|" * len(models)
+    rows = [head, rule]
+    for path in paths:
+        measured = load(path)
+        cells = []
+        for m in models:
+            cells.append(f"{fit(measured, m, 'log').errors['log']:.4f}")
+            cells.append(f"{fit(measured, m, 'l2').errors['l2']:.4f}")
+        name = Path(path).name.split(".")[0].removesuffix("_rgb")
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 def _kernel(name: str) -> Callable | None:
@@ -624,3 +662,12 @@ class _CallableModule(type(__import__("sys"))):
 
 
 __import__("sys").modules[__name__].__class__ = _CallableModule
+
+
+if __name__ == "__main__":  # python -m brdf_usd.fit --table FILE...
+    import sys
+
+    args = sys.argv[1:]
+    if not args or args[0] != "--table" or len(args) < 2:
+        sys.exit("usage: python -m brdf_usd.fit --table FILE [FILE...]")
+    print(error_table(args[1:]))

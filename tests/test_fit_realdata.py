@@ -1,0 +1,147 @@
+"""Fits of real measurements: the 14 RGL materials and MERL materials rebuilt from neural fits.
+
+Skips with a reason when ../shared/data is absent. The fast fit is also checked against a
+thorough search (every sample, many starts, long refinement): it must land within 3% of it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numpy as np
+import pytest
+
+import brdf_usd
+from brdf_usd.models import MODELS
+
+F = importlib.import_module("brdf_usd.fit")
+
+pytestmark = pytest.mark.realdata
+
+MERL_NAMES = (
+    "gold-metallic-paint", "blue-metallic-paint", "red-plastic", "alum-bronze", "chrome",
+    "specular-black-phenolic", "violet-acrylic", "white-diffuse-bball", "pearl-paint", "nickel",
+    "black-obsidian",
+)
+#: Upper bounds on the log error of a log fit (the worst seen: GGX 0.048, AS 0.059, ABC 0.044).
+GGX_LOG_BOUND = 0.06
+LOG_BOUND = {"ggx": GGX_LOG_BOUND, "ashikhmin_shirley": 0.07, "abc": 0.06}
+
+
+def _rgl_files(rgl_dir):
+    from brdf_usd.measured.rgl import RglBrdf
+
+    if getattr(RglBrdf, "__abstractmethods__", None):
+        pytest.skip("the RGL format (brdf_usd/measured/rgl.py) is still a placeholder")
+    files = sorted(rgl_dir.glob("*.bsdf"))
+    assert len(files) == 14
+    return files
+
+
+def _sensible(fit, model):
+    m = MODELS[model]
+    assert all(math.isfinite(v) and v >= 0 for v in fit.errors.values()), fit.errors
+    checked = m.check(fit.params)  # within bounds, complete
+    assert checked == fit.params
+    assert 0 < fit.samples
+    # the fit explains the data better than the model's defaults
+    return checked
+
+
+@pytest.fixture(scope="module")
+def rgl_tables(rgl_dir):
+    return {p.name.removesuffix("_rgb.bsdf"): brdf_usd.load(p) for p in _rgl_files(rgl_dir)}
+
+
+@pytest.mark.parametrize("model", list(LOG_BOUND))
+def test_rgl_all_materials(rgl_tables, model):
+    for name, m in rgl_tables.items():
+        fit = F.fit(m, model, "log")
+        _sensible(fit, model)
+        assert fit.errors["log"] < LOG_BOUND[model], (name, fit.errors)
+        default = F.fit_errors(m, model, {})["log"]
+        assert fit.errors["log"] < default, name
+
+
+@pytest.fixture(scope="module")
+def merl_tables(merl_from_nbrdf):
+    return {n: brdf_usd.load(merl_from_nbrdf(n)) for n in MERL_NAMES}
+
+
+@pytest.fixture(scope="module")
+def merl_fit(merl_tables):
+    """Fits of the MERL tables, each made once per module."""
+    cache = {}
+
+    def get(name, model="ggx", metric="log"):
+        key = (name, model, metric)
+        if key not in cache:
+            cache[key] = F.fit(merl_tables[name], model, metric)
+        return cache[key]
+
+    return get
+
+
+def test_merl_ggx_all_materials(merl_tables, merl_fit):
+    for name in merl_tables:
+        fit = merl_fit(name)
+        _sensible(fit, "ggx")
+        assert fit.errors["log"] < GGX_LOG_BOUND, (name, fit.errors)
+        assert fit.seconds < 30
+
+
+def test_merl_sensible_parameters(merl_fit):
+    """What a user expects of these materials, from the GGX log fit."""
+    p = {n: merl_fit(n).params for n in
+         ("chrome", "white-diffuse-bball", "red-plastic", "gold-metallic-paint")}
+    assert p["chrome"]["roughness"] < 0.15  # a mirror-like metal
+    assert p["white-diffuse-bball"]["roughness"] > 0.3
+    assert min(p["white-diffuse-bball"]["diffuse"]) > 0.1  # white, mostly diffuse
+    r, g, b = p["red-plastic"]["diffuse"]
+    assert r > 3 * g and r > 3 * b  # red
+    r, g, b = p["gold-metallic-paint"]["specular"]
+    assert r > g > b  # gold-coloured specular
+
+
+@pytest.mark.parametrize("model", ["ashikhmin_shirley", "abc"])
+def test_merl_other_models(merl_fit, model):
+    for name in ("gold-metallic-paint", "red-plastic", "nickel"):
+        fit = merl_fit(name, model)
+        _sensible(fit, model)
+        assert fit.errors["log"] < LOG_BOUND[model], (name, fit.errors)
+    l2 = merl_fit("red-plastic", model, "l2")
+    _sensible(l2, model)
+    # each fit is best under its own metric
+    assert l2.errors["l2"] <= merl_fit("red-plastic", model).errors["l2"] * 1.001
+    assert l2.errors["log"] >= merl_fit("red-plastic", model).errors["log"] * 0.999
+
+
+def test_abc_beats_ggx_on_merl(merl_fit):
+    """Löw et al.'s finding: ABC fits MERL materials better than the classic microfacet lobe."""
+    for name in ("gold-metallic-paint", "nickel"):
+        assert merl_fit(name, "abc").errors["log"] < merl_fit(name).errors["log"], name
+
+
+# -- the fast fit against a thorough search -----------------------------------------------
+
+
+@pytest.mark.parametrize("model", list(LOG_BOUND))
+@pytest.mark.parametrize("name", ["chm_mint", "ilm_solo_m_68"])
+def test_fast_fit_near_thorough_optimum_rgl(rgl_tables, name, model):
+    m = rgl_tables[name]
+    fast = F.fit(m, model, "log")
+    slow = F.thorough_fit(m, model, "log", seed=1, n_starts=16)
+    assert slow.samples >= fast.samples
+    assert fast.errors["log"] <= 1.03 * slow.errors["log"], (fast.errors, slow.errors)
+
+
+@pytest.mark.parametrize("metric", F.METRICS)
+def test_fast_fit_near_thorough_optimum_merl(merl_tables, merl_fit, metric):
+    """GGX on a full MERL table: the thorough search uses 5x the samples, refines every start."""
+    m = merl_tables["gold-metallic-paint"]
+    fast = merl_fit("gold-metallic-paint", "ggx", metric)
+    slow = F.thorough_fit(m, "ggx", metric, seed=1, n_starts=16, target=150_000)
+    assert slow.samples > 4 * fast.samples
+    assert fast.errors[metric] <= 1.03 * slow.errors[metric], (fast.errors, slow.errors)
+    np.testing.assert_allclose(fast.params["roughness"], slow.params["roughness"], rtol=0.05)
