@@ -281,7 +281,7 @@ def plausibility(
     safe = np.where(finite, a, -np.inf)
     arg = np.argmax(safe, axis=0)
     max_a = safe[arg, np.arange(3)]
-    deg = np.degrees(theta[arg])
+    deg = np.round(np.degrees(theta[arg]), 9)
     messages = []
     names = "rgb"
     if not finite.all():
@@ -306,7 +306,7 @@ def plausibility(
         reciprocity_error=rec,
         ok=not messages,
         messages=tuple(messages),
-        theta_i_deg=tuple(float(v) for v in np.degrees(theta)),
+        theta_i_deg=tuple(float(v) for v in np.round(np.degrees(theta), 9)),
     )
 
 
