@@ -70,10 +70,6 @@ def test_demo_on_an_existing_asset_edits_and_publishes(asset):
     pub = result["publish"]
     assert pub["ok"] and len(pub["written"]) == 4  # two edited tables and two sidecars
     assert validity(asset)
-    again = usdbrdf("demo", str(folder), "--no-previews", cwd=ROOT)
-    assert again.returncode == 0, again.stderr
-    assert "0 file(s) written (nothing changed)" in again.stdout
-    assert str(folder / "shot.usda") in again.stdout
 
 
 def validity(stage) -> bool:

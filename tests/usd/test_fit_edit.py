@@ -116,7 +116,7 @@ def test_refit_after_remeasurement_keeps_the_artists_intent(asset, tables):
     assert (dh, ds, dl) == pytest.approx((60.0, 0.0, 0.0), abs=1e-6)
     assert params["diffuse"] == fit_b.params["diffuse"]
     # and the published table is the new measurement edited toward those parameters
-    report = publish(asset)
+    report = publish(asset, with_previews=False)
     (gold,) = [m for m in report.materials if m["material"] == GOLD]
     measured_b = load(tables["gold_b"])
     expected = edit(measured_b, fit_b.to_fit(), params, 0.0)

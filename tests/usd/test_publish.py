@@ -22,7 +22,7 @@ from brdf_usd.usd.stage import get_material, open_stage
 from .assets import GOLD, PLASTIC, ROOT, run_python, tree
 
 PUBLISH = "import json, sys; from brdf_usd.pipeline import publish; " \
-          "print(json.dumps(publish(sys.argv[1] if len(sys.argv) > 1 else %r).to_dict()))"
+          "print(json.dumps(publish(%r, previews=False).to_dict()))"
 
 
 def _validation_errors(stage_path):
@@ -49,7 +49,7 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
     _edited(asset)
     source = asset.parent / "asset" / "tables" / "gold.binary"
     source_sha = sha256_file(source)
-    report = publish(asset)
+    report = publish(asset, with_previews=False)
     assert report.ok and report.unresolved == []
     gold, plastic = report.materials
     table = Path(gold["file"])
@@ -103,10 +103,10 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
 
 def test_publishing_again_writes_nothing_new(asset):
     _edited(asset)
-    first = publish(asset)
+    first = publish(asset, with_previews=False)
     assert len(first.written) == 3  # gold table + 2 sidecars
     before = tree(asset.parent)
-    second = publish(asset)
+    second = publish(asset, with_previews=False)
     assert second.written == []
     assert tree(asset.parent) == before  # no file written, not even the edits layer
     assert [m["file"] for m in second.materials] == [m["file"] for m in first.materials]
@@ -127,7 +127,7 @@ def test_out_of_bounds_edits_fail_validation_and_nothing_is_written(asset):
     assert "roughness" in result["materials"][GOLD][0]
     before = tree(asset.parent)
     with pytest.raises(ValidationError, match="roughness"):
-        publish(asset)
+        publish(asset, with_previews=False)
     assert tree(asset.parent) == before
     assert not (asset.parent / "published").exists()
 
@@ -137,7 +137,7 @@ def test_implausible_edit_fails_validation(asset):
     problems = ops.validate_stage(asset)["materials"][PLASTIC]
     assert any("albedo" in p for p in problems)
     with pytest.raises(ValidationError, match="albedo"):
-        publish(asset)
+        publish(asset, with_previews=False)
 
 
 def test_read_only_output_folder(asset):
@@ -185,7 +185,7 @@ def test_killed_publish_leaves_no_partial_file_and_the_next_succeeds(asset):
     for p in out.iterdir():
         if not p.name.startswith("."):  # every file under a published name is complete
             assert p.name.split(".")[1] == sha256_file(p)[:16]
-    report = publish(asset)
+    report = publish(asset, with_previews=False)
     assert report.ok
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]  # leftovers removed
     stage = open_stage(asset)
@@ -218,13 +218,13 @@ def test_two_publishes_at_once_are_serialised_by_the_lock(asset):
 
 def test_a_held_lock_times_out_with_a_clear_error(asset):
     with stage_lock(asset), pytest.raises(PublishLockedError, match="another publish"):
-        publish(asset, wait=0.2)
+        publish(asset, wait=0.2, with_previews=False)
 
 
 def test_missing_table_stops_publish_naming_prim_and_path(asset):
     (asset.parent / "asset" / "tables" / "red_plastic.binary").unlink()
     with pytest.raises(ValidationError) as exc:
-        publish(asset)
+        publish(asset, with_previews=False)
     assert PLASTIC in str(exc.value) and "./tables/red_plastic.binary" in str(exc.value)
     assert not (asset.parent / "published").exists()
 
@@ -234,3 +234,26 @@ def test_import_is_fast_enough():
                    "print(time.perf_counter() - t)")
     assert r.returncode == 0, r.stderr
     assert float(r.stdout) < 2.0  # the figure (<= 0.5 s) is a bench case; this catches regressions
+
+
+@pytest.mark.gl
+def test_publish_writes_previews_linked_from_each_material(asset):
+    from pxr import UsdMedia
+
+    from brdf_usd.render.context import egl_status
+
+    ok, why = egl_status()
+    if not ok:
+        pytest.skip(f"no EGL context: {why}")
+    _edited(asset)
+    report = publish(asset)
+    stage = open_stage(asset)
+    for m in report.materials:
+        png = Path(m["preview"])
+        assert png.is_file() and png.parent == asset.parent / "published"
+        api = UsdMedia.AssetPreviewsAPI(stage.GetPrimAtPath(m["material"]))
+        thumb = api.GetDefaultThumbnails().defaultImage
+        assert Path(thumb.resolvedPath) == png
+    before = tree(asset.parent)
+    assert publish(asset).written == []
+    assert tree(asset.parent) == before  # previews are content-addressed too
