@@ -86,3 +86,25 @@ def test_demo_folder_layout(tmp_path, tables):
     (data / "notes.txt").write_text("not a table")
     found = demo_tables(tmp_path / "demo", data)
     assert list(found) == ["gold_metallic"]
+
+
+@pytest.mark.realdata
+def test_demo_with_real_rgl_data_publishes_in_the_source_format(rgl_dir, tmp_path):
+    from brdf_usd.cli.demo import run_demo
+    from brdf_usd.files import sha256_file
+    from brdf_usd.measured import load
+
+    data = tmp_path / "data"
+    data.mkdir()
+    src = data / "chm_orange_rgb.bsdf"
+    shutil.copy(rgl_dir / "chm_orange_rgb.bsdf", src)
+    before = sha256_file(src)
+    result = run_demo(tmp_path / "demo", data, previews=False)
+    (m,) = result["publish"]["materials"]
+    assert m["edited"] and m["file"].endswith(".bsdf")
+    published = load(m["file"])
+    assert published.format == "rgl"
+    assert sha256_file(m["file"]) != before  # edited
+    assert sha256_file(src) == before and sha256_file(
+        tmp_path / "demo" / "asset" / "tables" / "chm_orange_rgb.bsdf") == before
+    assert result["publish"]["unresolved"] == []
