@@ -44,7 +44,9 @@ RhoFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: measurement noise and interpolation error of tabulated data.
 ALBEDO_TOLERANCE = 1.0 + 0.01
 #: A relative RMS difference between rho(wi, wo) and rho(wo, wi) above this is non-reciprocal.
-RECIPROCITY_TOLERANCE = 0.05
+#: Measurements are not exactly reciprocal: the 14 RGL files in ../shared/data/rgl give 0 to
+#: 0.066 (chm_orange); MERL tables are reciprocal by construction (phi_d folding).
+RECIPROCITY_TOLERANCE = 0.10
 #: Incident angles (radians) :func:`plausibility` checks by default: 0 to 85 degrees by 5.
 THETA_I = np.radians(np.arange(0.0, 86.0, 5.0))
 

@@ -196,3 +196,30 @@ def test_measured_albedo_of_a_tabulated_model_matches_the_model():
     theta = np.radians([0.0, 30.0, 60.0, 80.0])
     np.testing.assert_allclose(measured_albedo(table, theta), model_albedo(model, p, theta),
                                rtol=0.02)
+
+
+@pytest.mark.realdata
+def test_real_merl_gold_paint_albedo_agrees_with_its_published_abc_fit(merl_from_nbrdf):
+    from brdf_usd import load
+
+    measured = load(merl_from_nbrdf("gold-metallic-paint"))
+    report = plausibility(measured)
+    assert report.ok and report.reciprocity_error < 1e-12
+    # Löw et al.'s ABC fit of the same material (an independent side): same energy.
+    fit = {"diffuse": (0.009164, 0.005649, 0.000424), "A": (1.68563, 1.147257, 0.418757),
+           "B": 53.738525, "C": 1.51173, "ior": 9.031934}
+    theta = np.radians([0.0, 30.0, 60.0])
+    np.testing.assert_allclose(measured_albedo(measured, theta), model_albedo("abc", fit, theta),
+                               atol=0.02)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", ["chm_orange_rgb", "irid_flake_paint1_rgb", "vch_silk_blue_rgb"])
+def test_real_rgl_measurements_are_reciprocal_within_tolerance(rgl_dir, name):
+    from brdf_usd import load
+
+    measured = load(rgl_dir / f"{name}.bsdf")
+    err = reciprocity_error(measured)
+    assert 0.0 <= err < RECIPROCITY_TOLERANCE
+    a = measured_albedo(measured, np.radians([0.0, 40.0, 80.0]))
+    assert np.all(a > 0.01) and np.all(a < 1.0)
