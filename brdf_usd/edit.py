@@ -61,6 +61,8 @@ round-trips exactly, so ``apply_deltas(base, edit_deltas(base, edited)) == edite
 from __future__ import annotations
 
 import math
+import sys
+import types
 from collections.abc import Mapping
 from functools import cached_property
 from typing import Any
@@ -489,6 +491,17 @@ def _apply_one(m: Model, spec, b: Value, delta: Any) -> np.ndarray:
     v = np.where(np.abs(v - hi) <= tol, hi, v)
     return v
 
+
+class _CallableModule(types.ModuleType):
+    """``brdf_usd.edit`` is both this module and the front function :func:`edit`: importing the
+    submodule makes the package attribute the module, so the module forwards calls to
+    :func:`edit` and ``brdf_usd.edit(measured, fit, params)`` works either way."""
+
+    def __call__(self, measured, fit, params, blend=0.0):
+        return edit(measured, fit, params, blend)
+
+
+sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = [
     "AUTO_BLEND_FULL",

@@ -120,10 +120,15 @@ def test_single_coefficient_edit_by_hand():
     for kernels in (True, False):
         out = Editor(m, "ggx", fitp, kernels=kernels).apply(edited)
         assert np.allclose(out.coefficients, want, rtol=1e-12, atol=1e-15)
-    # Through the front function with a fit object, missing parameters keep the fit's values.
-    out = edit(m, make_fit("ggx", fitp), {"roughness": 1.0})
+    # Through the front function with a fit object, missing parameters keep the fit's values;
+    # brdf_usd.edit is callable even though importing brdf_usd.edit (the module) rebinds it.
+    import brdf_usd
+    import brdf_usd.edit
+
     rho_e = np.array([0.325, 0.425, 0.525]) / math.pi
-    assert np.allclose(out.coefficients, np.maximum(0, c + s * (rho_e - rho_f)), rtol=1e-12)
+    for front in (edit, brdf_usd.edit):
+        out = front(m, make_fit("ggx", fitp), {"roughness": 1.0})
+        assert np.allclose(out.coefficients, np.maximum(0, c + s * (rho_e - rho_f)), rtol=1e-12)
 
 
 def test_colour_only_edit_by_hand():
