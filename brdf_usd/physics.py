@@ -40,8 +40,8 @@ from .errors import ParameterValueError
 RhoFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 #: A directional albedo above this, in any channel at any incident angle, is implausible.
-#: 1 % over 1 covers the quadrature error (< 0.1 %, see the module docstring) and the
-#: measurement noise and interpolation error of tabulated data.
+#: 1 % over 1 covers the quadrature error (< 0.5 %, typically 0.03 %, see the module
+#: docstring) and the measurement noise and interpolation error of tabulated data.
 ALBEDO_TOLERANCE = 1.0 + 0.01
 #: A relative RMS difference between rho(wi, wo) and rho(wo, wi) above this is non-reciprocal.
 #: Measurements are not exactly reciprocal: the 14 RGL files in ../shared/data/rgl give 0 to
@@ -57,6 +57,7 @@ N_AZIMUTH = 64
 ALPHA0 = 1e-5
 #: Smallest aspect ratio of the azimuth map (cos(theta_i) otherwise, see the code).
 K_MIN = 0.05
+#: Inversion of the azimuth map: bisection steps, then Newton steps inside the bracket.
 BISECTIONS = 8
 NEWTON_STEPS = 3
 
@@ -87,7 +88,7 @@ def hemisphere_quadrature(
     return _quadrature(theta.tobytes(), int(n_alpha), int(n_azimuth))
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=4)
 def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     theta = np.frombuffer(theta_bytes, np.float64)
     wi = incident_directions(theta)
