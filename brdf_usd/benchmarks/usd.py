@@ -11,8 +11,10 @@ Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
   stage after a first publish: collect (hashes from the recorded stat), validate, extract
   (recipes unchanged, nothing recomputed) and integrate (nothing re-authored). Baseline: the
   same publish into a fresh output folder, regenerating all 10 edited tables.
-- ``usd: publish 10 MERL, fits cached, all edited`` (target 3 s): that cold publish itself;
-  ``extra`` splits it into collect/validate/extract/integrate.
+- ``usd: publish 10 MERL, fits cached, all edited`` (target 3 s): that cold publish itself
+  (the stage as never published, a new output folder); ``extra`` splits it into
+  collect/validate/extract/integrate. Its cost is the differential edit engine's: building an
+  :class:`~brdf_usd.edit.Editor` per table (two model evaluations over 1.46 M bins) dominates.
 - ``usd: import brdf_usd`` (target 0.5 s): in a fresh interpreter (minus the interpreter's own
   start-up, timed alongside). Baseline: importing the USD layer eagerly
   (``brdf_usd.usd.publish`` with fit, edit, physics and pxr.Usd).
@@ -89,9 +91,13 @@ def _publish(repeats: int) -> list[Result]:
     from ..usd.publish import publish
 
     stage = _stage()
+    edits = stage.with_name(f"{stage.stem}.edits.usda")
+    unpublished = edits.read_bytes()
     outs = []
 
     def cold():
+        # as never published: the edits layer as it was, a new output folder
+        edits.write_bytes(unpublished)
         out = _cache["folder"] / f"out{len(outs)}"
         outs.append(out)
         return publish(stage, out, with_previews=False)
