@@ -23,6 +23,12 @@ class _Registry(Mapping):
                 f"unknown model {name!r}; valid models: {choices(self._models)}"
             ) from None
 
+    def __contains__(self, name: object) -> bool:
+        return name in self._models
+
+    def get(self, name: str, default=None):
+        return self._models.get(name, default)
+
     def __iter__(self):
         return iter(self._models)
 

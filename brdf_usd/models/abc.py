@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import INV_PI, Model, Parameter, identity_linear, local_frame
+from .base import INV_PI, Model, Parameter, finite_mask, identity_linear, local_frame
 from .lambert import DIFFUSE
 
 PARAMETERS = (
@@ -62,9 +62,6 @@ def dielectric_fresnel(cos_d: np.ndarray, ior: float) -> np.ndarray:
     return np.nan_to_num(f, nan=0.0)
 
 
-def _finite(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    return np.isfinite(wi).all(axis=-1) & np.isfinite(wo).all(axis=-1)
-
 
 def _specular_shape(p, wi, wo):
     """(F D' G / (pi cos_i cos_o) on the upper hemisphere, above mask, finite mask)."""
@@ -76,7 +73,7 @@ def _specular_shape(p, wi, wo):
         g = np.minimum(1.0, 2.0 * ch * np.minimum(cos_i, cos_o) / cos_d)
         k = dielectric_fresnel(cos_d, float(p["ior"])) * d * g * INV_PI / (cos_i * cos_o)
     k = np.nan_to_num(np.where(above, k, 0.0), nan=0.0, posinf=0.0)
-    return k, above, _finite(wi, wo)
+    return k, above, finite_mask(wi, wo)
 
 
 def _rho(p, wi, wo):

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .base import Model, Parameter, Params, Value, local_frame, schlick_weight
+from .base import Model, Parameter, Params, Value, finite_mask, local_frame, schlick_weight
 from .lambert import DIFFUSE
 
 PARAMETERS = (
@@ -60,7 +60,7 @@ def _terms(p, wi, wo):
     k1 = np.where(above, k1, 0.0)
     k2 = np.nan_to_num(np.where(above, k2, 0.0), nan=0.0, posinf=0.0)
     w = np.where(above, schlick_weight(np.nan_to_num(cos_d, nan=1.0)), 0.0)
-    return k1, k2, w, _finite(wi, wo)
+    return k1, k2, w, finite_mask(wi, wo)
 
 
 def _rho(p, wi, wo):

@@ -172,6 +172,11 @@ def local_frame(wi: np.ndarray, wo: np.ndarray):
     return cos_i, cos_o, h, cos_h, cos_d, above
 
 
+def finite_mask(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """True where both directions are finite; models return NaN elsewhere."""
+    return np.isfinite(wi).all(axis=-1) & np.isfinite(wo).all(axis=-1)
+
+
 def schlick_weight(cos_d: np.ndarray) -> np.ndarray:
     """(1 - cos_d)^5, the Schlick Fresnel blend weight."""
     m = np.clip(1.0 - cos_d, 0.0, 1.0)

@@ -10,7 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import INV_PI, Model, Parameter, identity_linear, local_frame, schlick_weight
+from .base import (
+    INV_PI,
+    Model,
+    Parameter,
+    finite_mask,
+    identity_linear,
+    local_frame,
+    schlick_weight,
+)
 from .lambert import DIFFUSE
 
 PARAMETERS = (
@@ -56,7 +64,8 @@ def _rho(p, wi, wo):
     k, w, above = _specular_terms(p, wi, wo)
     f0 = np.asarray(p["specular"], np.float64)
     diffuse = np.where(above[..., None], np.asarray(p["diffuse"], np.float64) * INV_PI, 0.0)
-    return diffuse + k[..., None] * (f0 + (1.0 - f0) * w[..., None])
+    out = diffuse + k[..., None] * (f0 + (1.0 - f0) * w[..., None])
+    return np.where(finite_mask(wi, wo)[..., None], out, np.nan)
 
 
 def _basis(p, wi, wo):

@@ -43,11 +43,6 @@ def test_linear_structure():
     check_linear_round_trip(LAMBERT, PARAMS)
 
 
-_FINITE_MASK = pytest.mark.xfail(
-    strict=True,
-    reason="lambert.py masks only z > 0, so (nan or inf, 0, 1) counts as above the horizon; "
-    "needs an isfinite mask (reported to the owner of lambert.py)",
-)
 
 
 @pytest.mark.parametrize(
@@ -55,8 +50,8 @@ _FINITE_MASK = pytest.mark.xfail(
     [
         [0.0, 0.0, np.nan],
         [0.0, 0.0, -np.inf],
-        pytest.param([np.nan, 0.0, 1.0], marks=_FINITE_MASK),
-        pytest.param([np.inf, 0.0, 1.0], marks=_FINITE_MASK),
+        [np.nan, 0.0, 1.0],
+        [np.inf, 0.0, 1.0],
     ],
 )
 def test_non_finite_direction_gives_nan_or_zero(bad):

@@ -91,12 +91,6 @@ def test_lambert_is_available_but_not_in_the_fitted_registry():
     assert "lambert" not in tuple(MODELS)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="models/__init__.py _Registry raises UnknownModelError (not a KeyError) from "
-    "__getitem__, so Mapping's `in` and .get() raise instead of answering; needs a __contains__ "
-    "(reported to the owner of models/__init__.py)",
-)
 def test_membership_and_get_answer_without_raising():
     assert "ggx" in MODELS
     assert "phong" not in MODELS
