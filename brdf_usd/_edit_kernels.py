@@ -6,9 +6,9 @@ Each kernel fuses one edit into a single pass over the channel-major (3, N) arra
 
 - the *linear* kernels edit the model's linear (colour) parameters only:
   ``u = c + s * sum_k basis_k dx_k``, for every model;
-- the *GGX* kernels evaluate GGX at the edited parameters from cached per-sample geometry
-  (``sin^2 theta_h`` from the half vector, so narrow lobes do not suffer the cancellation of
-  ``1 - cos^2``) and apply ``u = (c - s rho_fit) + s rho_edit``.
+- the *lobe* kernels evaluate GGX or Ashikhmin-Shirley at the edited parameters from cached
+  per-sample geometry and apply ``u = (c - s rho_fit) + s rho_edit``; other models (ABC) use
+  the numpy path for edits of their nonlinear parameters.
 
 Every kernel is a serial ``*_range`` function over samples ``[start, stop)`` (cached on disk);
 the parallel drivers split the samples into chunks over threads (``prange``).
@@ -155,19 +155,26 @@ def _lin_removed_par(c, s, valid, basis, dx, neg, W):
     return part.sum()
 
 
-# -- GGX edits --------------------------------------------------------------------------------
+# -- full edits of lobe models (GGX, Ashikhmin-Shirley) ----------------------------------------
 #
-# geo rows: sin^2 h, cos^2 h, cos_i, cos_o, Schlick weight w, above (1 or 0), diffuse factor
-# (1/pi or 0). With S_v = sqrt(a2 + (1 - a2) cos_v^2), G1(v) / (2 cos_v) = 1 / (cos_v + S_v), so
-# D G1(wi) G1(wo) / (4 cos_i cos_o) = a2 / (pi t^2 (cos_i + S_i)(cos_o + S_o)) with
-# t = sin^2 h + a2 cos^2 h: one division and no 1/cos at grazing angles. Per block of samples:
-# t1 = k (1 - w), t2 = k w, then per channel rho = dif kd + t1 f0 + t2.
+# Both models are, per channel, rho = dif kd + t1 f0 + t2 with per-sample shapes: ``dif`` the
+# diffuse shape (geo row 0, independent of the parameters), and t1 = k (1 - w), t2 = k w from the
+# specular shape k and the Schlick weight w, recomputed per block at the edited nonlinear
+# parameter q. GGX (kind 0): kd = diffuse, f0 = specular, q = alpha^2 = roughness^4, rows
+# 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o, w, above; with S_v = sqrt(q + (1 - q) cos_v^2),
+# G1(v) / (2 cos_v) = 1 / (cos_v + S_v), so D G1(wi) G1(wo) / (4 cos_i cos_o)
+# = q / (pi t^2 (cos_i + S_i)(cos_o + S_o)), t = sin^2 h + q cos^2 h: one division, no 1/cos
+# at grazing angles and no 1 - cos^2 cancellation for narrow lobes. Ashikhmin-Shirley (kind 1):
+# kd = Rd (1 - Rs), f0 = Rs, q = n, rows K1 (the coupled diffuse shape), ln cos_h,
+# 1 / (cos_d max(cos_i, cos_o)), w; k = (n + 1) / (8 pi) exp(n ln cos_h) / (cos_d max(...)).
+
+GGX, ASHIKHMIN_SHIRLEY = 0, 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _ggx_terms(lo, hi, geo, a2, t1, t2):
-    s2, c2, gci, gco = geo[0, lo:hi], geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
-    gw, above = geo[4, lo:hi], geo[5, lo:hi]
+    s2, c2, gci, gco = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi], geo[4, lo:hi]
+    gw, above = geo[5, lo:hi], geo[6, lo:hi]
     b = 1.0 - a2
     num = a2 / math.pi
     for i in range(s2.shape[0]):
@@ -181,14 +188,33 @@ def _ggx_terms(lo, hi, geo, a2, t1, t2):
         t2[i] = k * w
 
 
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _as_terms(lo, hi, geo, n, t1, t2):
+    logch, inv, gw = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
+    norm = (n + 1.0) / (8.0 * math.pi)
+    for i in range(logch.shape[0]):
+        k = norm * math.exp(n * logch[i]) * inv[i]
+        w = gw[i]
+        t1[i] = k * (1.0 - w)
+        t2[i] = k * w
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ggx_rho(dif, t1, t2, kdc, f0c, m, rho):
+def _terms(kind, lo, hi, geo, q, t1, t2):
+    if kind == GGX:
+        _ggx_terms(lo, hi, geo, q, t1, t2)
+    else:
+        _as_terms(lo, hi, geo, q, t1, t2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
     for i in range(m):
         rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ggx_apply_range(start, stop, geo, kd, f0, a2, c, s, valid, resid, neg, b, out):
+def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out):
     per_channel = s.shape[1] == 1
     t1 = np.empty(_BLOCK)
     t2 = np.empty(_BLOCK)
@@ -196,18 +222,18 @@ def _ggx_apply_range(start, stop, geo, kd, f0, a2, c, s, valid, resid, neg, b, o
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
         m = hi - lo
-        _ggx_terms(lo, hi, geo, a2, t1, t2)
-        dif = geo[6, lo:hi]
+        _terms(kind, lo, hi, geo, q, t1, t2)
+        dif = geo[0, lo:hi]
         for ch in range(3):
             cc, vv, rr, oo = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi], out[ch, lo:hi]
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
-            _ggx_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
             _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
             _finish(cc, rr, vv, par[:m], par[:m], neg, b, oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ggx_removed_range(start, stop, geo, kd, f0, a2, c, s, valid, resid, neg, W):
+def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
     per_channel = s.shape[1] == 1
     t1 = np.empty(_BLOCK)
     t2 = np.empty(_BLOCK)
@@ -216,82 +242,118 @@ def _ggx_removed_range(start, stop, geo, kd, f0, a2, c, s, valid, resid, neg, W)
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
         m = hi - lo
-        _ggx_terms(lo, hi, geo, a2, t1, t2)
-        dif = geo[6, lo:hi]
+        _terms(kind, lo, hi, geo, q, t1, t2)
+        dif = geo[0, lo:hi]
         for ch in range(3):
             cc, vv, rr = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi]
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
-            _ggx_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
             _scale(par, ss, per_channel, m)
             tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
     return tot
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _ggx_apply_par(geo, kd, f0, a2, c, s, valid, resid, neg, b, out):
+def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     for j in prange(chunks):
-        _ggx_apply_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), geo, kd, f0, a2, c, s, valid,
-                         resid, neg, b, out)
+        _lobe_apply_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), kind, geo, kd, f0, q, c, s,
+                          valid, resid, neg, b, out)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _ggx_removed_par(geo, kd, f0, a2, c, s, valid, resid, neg, W):
+def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     part = np.zeros(chunks)
     for j in prange(chunks):
-        part[j] = _ggx_removed_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), geo, kd, f0, a2, c,
-                                     s, valid, resid, neg, W)
+        part[j] = _lobe_removed_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), kind, geo, kd, f0,
+                                      q, c, s, valid, resid, neg, W)
     return part.sum()
 
 
 def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """(7, N) per-sample rows: sin^2 h, cos^2 h, cos_i, cos_o, Schlick weight, above-horizon
-    (1 or 0) and the diffuse factor (1/pi or 0)."""
+    """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o, Schlick
+    weight, above the horizon (1 or 0)."""
     from .models.base import local_frame, schlick_weight
 
     cos_i, cos_o, h, cos_h, cos_d, above = local_frame(wi, wo)
     geo = np.empty((7, cos_i.shape[0]), np.float64)
-    geo[0] = h[..., 0] ** 2 + h[..., 1] ** 2
-    geo[1] = cos_h**2
-    geo[2] = np.clip(cos_i, 0.0, 1.0)
-    geo[3] = np.clip(cos_o, 0.0, 1.0)
-    geo[4] = schlick_weight(cos_d)
-    geo[5] = above
-    geo[6] = np.where(above, _INV_PI, 0.0)
-    geo = np.nan_to_num(geo, nan=0.0, posinf=0.0)
+    geo[0] = np.where(above, _INV_PI, 0.0)
+    geo[1] = h[..., 0] ** 2 + h[..., 1] ** 2
+    geo[2] = cos_h**2
+    geo[3] = np.clip(cos_i, 0.0, 1.0)
+    geo[4] = np.clip(cos_o, 0.0, 1.0)
+    geo[5] = schlick_weight(cos_d)
+    geo[6] = above
+    return np.ascontiguousarray(np.nan_to_num(geo, nan=0.0, posinf=0.0))
+
+
+def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
+    and the Schlick weight, all 0 (ln: -inf) below the horizon."""
+    from .models.ashikhmin_shirley import DIFFUSE_NORM
+    from .models.base import local_frame, schlick_weight
+
+    cos_i, cos_o, _, cos_h, cos_d, above = local_frame(wi, wo)
+    geo = np.empty((4, cos_i.shape[0]), np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ci = np.clip(cos_i, 0.0, 1.0)
+        co = np.clip(cos_o, 0.0, 1.0)
+        k1 = DIFFUSE_NORM * (1.0 - (1.0 - 0.5 * ci) ** 5) * (1.0 - (1.0 - 0.5 * co) ** 5)
+        geo[0] = np.where(above, k1, 0.0)
+        geo[1] = np.where(above, np.log(np.clip(cos_h, 0.0, 1.0)), -np.inf)
+        inv = 1.0 / (cos_d * np.maximum(cos_i, cos_o))
+        geo[2] = np.where(above & np.isfinite(inv), inv, 0.0)
+    geo[3] = np.where(above, schlick_weight(np.nan_to_num(cos_d, nan=1.0)), 0.0)
+    geo[0] = np.nan_to_num(geo[0], nan=0.0)
+    geo[1] = np.nan_to_num(geo[1], nan=-np.inf)
     return np.ascontiguousarray(geo)
 
 
 # -- the editor's fast path -------------------------------------------------------------------
 
 
+def _kind(model) -> int | None:
+    from .models import ashikhmin_shirley as _as
+
+    if model.rho is _ggx._rho:
+        return GGX
+    if model.rho is _as._rho:
+        return ASHIKHMIN_SHIRLEY
+    return None
+
+
 class FastPath:
     """Kernels bound to one editor's model; methods return None where no kernel applies."""
 
     def __init__(self, model, wi, wo):
-        self._is_ggx = model.rho is _ggx._rho
+        self.kind = _kind(model)
         self._wi, self._wo = wi, wo
 
     def prepare(self) -> None:
-        _ = self.ggx
+        _ = self.geometry
 
     @cached_property
-    def ggx(self) -> np.ndarray | None:
-        """The GGX kernels' per-sample geometry (computed on first use), None for other models."""
-        return ggx_geometry(self._wi, self._wo) if self._is_ggx else None
+    def geometry(self) -> np.ndarray | None:
+        """The full-edit kernels' per-sample rows (computed on first use); None without one."""
+        if self.kind == GGX:
+            return ggx_geometry(self._wi, self._wo)
+        if self.kind == ASHIKHMIN_SHIRLEY:
+            return as_geometry(self._wi, self._wo)
+        return None
 
     @staticmethod
     def _args(ed):
         return ed._c, ed._s_compact, ed._valid
 
-    def _ggx_params(self, p):
-        kd = np.asarray(p["diffuse"], np.float64)
+    def _lobe_params(self, p):
+        """(kd, f0, q) of the lobe kernels for checked parameters ``p``."""
         f0 = np.asarray(p["specular"], np.float64)
-        a2 = float(p["roughness"]) ** 4
-        return kd, f0, a2
+        if self.kind == GGX:
+            return np.asarray(p["diffuse"], np.float64), f0, float(p["roughness"]) ** 4
+        return np.asarray(p["diffuse"], np.float64) * (1.0 - f0), f0, float(p["exponent"])
 
     def removed(self, ed, p, dx) -> float | None:
         c, s, valid = self._args(ed)
@@ -301,20 +363,21 @@ class FastPath:
                 return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W))
             return float(_lin_removed_range(0, c.shape[1], c, s, valid, ed._basis, dx, neg,
                                             ed._W))
-        if self.ggx is not None:
-            kd, f0, a2 = self._ggx_params(p)
-            if ed.parallel:
-                return float(_ggx_removed_par(self.ggx, kd, f0, a2, c, s, valid, ed._resid, neg,
-                                              ed._W))
-            return float(_ggx_removed_range(0, c.shape[1], self.ggx, kd, f0, a2, c, s, valid,
-                                            ed._resid, neg, ed._W))
-        return None
+        geo = self.geometry
+        if geo is None:
+            return None
+        kd, f0, q = self._lobe_params(p)
+        if ed.parallel:
+            return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid, ed._resid,
+                                           neg, ed._W))
+        return float(_lobe_removed_range(0, c.shape[1], self.kind, geo, kd, f0, q, c, s, valid,
+                                         ed._resid, neg, ed._W))
 
     def apply(self, ed, p, dx, b: float, out: np.ndarray | None = None) -> np.ndarray | None:
         """The edited (3, N) coefficients, written into ``out`` when given."""
         c, s, valid = self._args(ed)
         neg = ed._has_negative
-        if dx is None and self.ggx is None:
+        if dx is None and self.geometry is None:
             return None
         if out is None:
             out = np.empty_like(c)
@@ -325,12 +388,13 @@ class FastPath:
             else:
                 _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out)
             return out
-        kd, f0, a2 = self._ggx_params(p)
+        kd, f0, q = self._lobe_params(p)
         if ed.parallel:
-            _ggx_apply_par(self.ggx, kd, f0, a2, c, s, valid, ed._resid, neg, b, out)
+            _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg, b,
+                            out)
         else:
-            _ggx_apply_range(0, c.shape[1], self.ggx, kd, f0, a2, c, s, valid, ed._resid, neg, b,
-                             out)
+            _lobe_apply_range(0, c.shape[1], self.kind, self.geometry, kd, f0, q, c, s, valid,
+                              ed._resid, neg, b, out)
         return out
 
 
