@@ -6,9 +6,9 @@ Each kernel fuses one edit into a single pass over the channel-major (3, N) arra
 
 - the *linear* kernels edit the model's linear (colour) parameters only:
   ``u = c + s * sum_k basis_k dx_k``, for every model;
-- the *lobe* kernels evaluate GGX or Ashikhmin-Shirley at the edited parameters from cached
-  per-sample geometry and apply ``u = (c - s rho_fit) + s rho_edit``; other models (ABC) use
-  the numpy path for edits of their nonlinear parameters.
+- the *lobe* kernels evaluate GGX, Ashikhmin-Shirley or ABC at the edited parameters from
+  cached per-sample geometry and apply ``u = (c - s rho_fit) + s rho_edit``; any other model
+  uses the numpy path for edits of its nonlinear parameters.
 
 Every kernel is a serial ``*_range`` function over samples ``[start, stop)`` (cached on disk);
 the parallel drivers split the samples into chunks over threads (``prange``).
@@ -155,7 +155,7 @@ def _lin_removed_par(c, s, valid, basis, dx, neg, W):
     return part.sum()
 
 
-# -- full edits of lobe models (GGX, Ashikhmin-Shirley) ----------------------------------------
+# -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
 #
 # Both models are, per channel, rho = dif kd + t1 f0 + t2 with per-sample shapes: ``dif`` the
 # diffuse shape (geo row 0, independent of the parameters), and t1 = k (1 - w), t2 = k w from the
@@ -167,12 +167,16 @@ def _lin_removed_par(c, s, valid, basis, dx, neg, W):
 # at grazing angles and no 1 - cos^2 cancellation for narrow lobes. Ashikhmin-Shirley (kind 1):
 # kd = Rd (1 - Rs), f0 = Rs, q = n, rows K1 (the coupled diffuse shape), ln cos_h,
 # 1 / (cos_d max(cos_i, cos_o)), w; k = (n + 1) / (8 pi) exp(n ln cos_h) / (cos_d max(...)).
+# ABC (kind 2): kd = diffuse, f0 = A, q = (B, C, ior), rows 1/pi or 0, 1 - cos_h,
+# G / (pi cos_i cos_o), wi.h; t1 = k = F(wi.h; ior) (1 + B (1 - cos_h))^-C G / (pi cos_i cos_o),
+# t2 = 0.
 
-GGX, ASHIKHMIN_SHIRLEY = 0, 1
+GGX, ASHIKHMIN_SHIRLEY, ABC = 0, 1, 2
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _ggx_terms(lo, hi, geo, a2, t1, t2):
+def _ggx_terms(lo, hi, geo, q, t1, t2):
+    a2 = q[0]
     s2, c2, gci, gco = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi], geo[4, lo:hi]
     gw, above = geo[5, lo:hi], geo[6, lo:hi]
     b = 1.0 - a2
@@ -189,7 +193,8 @@ def _ggx_terms(lo, hi, geo, a2, t1, t2):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _as_terms(lo, hi, geo, n, t1, t2):
+def _as_terms(lo, hi, geo, q, t1, t2):
+    n = q[0]
     logch, inv, gw = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
     norm = (n + 1.0) / (8.0 * math.pi)
     for i in range(logch.shape[0]):
@@ -199,12 +204,31 @@ def _as_terms(lo, hi, geo, n, t1, t2):
         t2[i] = k * w
 
 
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _abc_terms(lo, hi, geo, q, t1, t2):
+    b, c, ior = q[0], q[1], q[2]
+    omc, gfac, cd = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
+    e2 = ior * ior - 1.0
+    for i in range(omc.shape[0]):
+        x = cd[i]
+        g = math.sqrt(e2 + x * x)
+        a = (g - x) / (g + x)
+        r = (x * (g + x) - 1.0) / (x * (g - x) + 1.0)
+        f = 0.5 * a * a * (1.0 + r * r)
+        if f != f:  # ior = 1 and wi.h = 0: 0/0, no index contrast, no reflection
+            f = 0.0
+        t1[i] = f * math.exp(-c * math.log1p(b * omc[i])) * gfac[i]
+        t2[i] = 0.0
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _terms(kind, lo, hi, geo, q, t1, t2):
     if kind == GGX:
         _ggx_terms(lo, hi, geo, q, t1, t2)
-    else:
+    elif kind == ASHIKHMIN_SHIRLEY:
         _as_terms(lo, hi, geo, q, t1, t2)
+    else:
+        _abc_terms(lo, hi, geo, q, t1, t2)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -290,6 +314,24 @@ def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.nan_to_num(geo, nan=0.0, posinf=0.0))
 
 
+def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(4, N) rows of the ABC kernels: 1/pi, 1 - cos_h, G / (pi cos_i cos_o) and wi.h, with the
+    factors 0 below the horizon."""
+    from .models.base import local_frame
+
+    cos_i, cos_o, _, cos_h, cos_d, above = local_frame(wi, wo)
+    geo = np.empty((4, cos_i.shape[0]), np.float64)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        ch = np.clip(cos_h, 0.0, 1.0)
+        g = np.minimum(1.0, 2.0 * ch * np.minimum(cos_i, cos_o) / cos_d)
+        gfac = g * _INV_PI / (cos_i * cos_o)
+    geo[0] = np.where(above, _INV_PI, 0.0)
+    geo[1] = 1.0 - ch
+    geo[2] = np.where(above, gfac, 0.0)
+    geo[3] = np.clip(cos_d, 0.0, 1.0)
+    return np.ascontiguousarray(np.nan_to_num(geo, nan=0.0, posinf=0.0))
+
+
 def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
     and the Schlick weight, all 0 (ln: -inf) below the horizon."""
@@ -316,13 +358,10 @@ def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 
 
 def _kind(model) -> int | None:
+    from .models import abc as _abc
     from .models import ashikhmin_shirley as _as
 
-    if model.rho is _ggx._rho:
-        return GGX
-    if model.rho is _as._rho:
-        return ASHIKHMIN_SHIRLEY
-    return None
+    return {_ggx._rho: GGX, _as._rho: ASHIKHMIN_SHIRLEY, _abc._rho: ABC}.get(model.rho)
 
 
 class FastPath:
@@ -342,6 +381,8 @@ class FastPath:
             return ggx_geometry(self._wi, self._wo)
         if self.kind == ASHIKHMIN_SHIRLEY:
             return as_geometry(self._wi, self._wo)
+        if self.kind == ABC:
+            return abc_geometry(self._wi, self._wo)
         return None
 
     @staticmethod
@@ -350,10 +391,14 @@ class FastPath:
 
     def _lobe_params(self, p):
         """(kd, f0, q) of the lobe kernels for checked parameters ``p``."""
-        f0 = np.asarray(p["specular"], np.float64)
+        kd = np.asarray(p["diffuse"], np.float64)
         if self.kind == GGX:
-            return np.asarray(p["diffuse"], np.float64), f0, float(p["roughness"]) ** 4
-        return np.asarray(p["diffuse"], np.float64) * (1.0 - f0), f0, float(p["exponent"])
+            return kd, np.asarray(p["specular"], np.float64), np.array([p["roughness"] ** 4])
+        if self.kind == ASHIKHMIN_SHIRLEY:
+            f0 = np.asarray(p["specular"], np.float64)
+            return kd * (1.0 - f0), f0, np.array([p["exponent"]], np.float64)
+        q = np.array([p["B"], p["C"], p["ior"]], np.float64)
+        return kd, np.asarray(p["A"], np.float64), q
 
     def removed(self, ed, p, dx) -> float | None:
         c, s, valid = self._args(ed)

@@ -41,8 +41,8 @@ layout, factors, the fitted table as the residual ``c - s rho(p_fit)``, the proj
 and the model's linear basis at the fitted nonlinear parameters. An edit of the model's linear
 (colour) parameters only is ``c + s * sum_k basis_k (x_edit - x_fit)_k``, without evaluating the
 model. Hot loops run in numba kernels (:mod:`brdf_usd._edit_kernels`, loaded on first use):
-colour-only edits for every model, full edits for GGX and Ashikhmin-Shirley; full edits of
-other models (ABC) use the same formulas in numpy (one model evaluation per edit, as the fitted
+colour-only edits for every model, full edits for GGX, Ashikhmin-Shirley and ABC; full edits
+of any other model use the same formulas in numpy (one model evaluation per edit, as the fitted
 table is cached). float64 throughout: a float32 basis saved under 7% of a colour edit (the
 passes are memory-bound), not worth its rounding.
 
