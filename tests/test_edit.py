@@ -448,6 +448,19 @@ def test_linear_space_deltas_are_additive():
     d = edit_deltas(toy, BASE, {"roughness": 0.5})
     assert d == {"roughness": pytest.approx(0.1)}
     assert apply_deltas(toy, {"roughness": 0.7}, d)["roughness"] == pytest.approx(0.8)
+    # Colours in a linear or log space: per-channel differences or log ratios.
+    lin = Parameter("diffuse", "colour", (0.0, 1.0), (0.5,) * 3, "linear")
+    log = Parameter("specular", "colour", (0.001, 1.0), (0.04,) * 3, "log")
+    toy = Model("toy", (lin, log, GGX.parameters[2]), GGX.rho, GGX.basis, GGX.to_linear,
+                GGX.from_linear)
+    d = edit_deltas(toy, BASE, {"diffuse": (0.4, 0.2, 0.0), "specular": (0.35, 0.5, 0.6)})
+    assert np.allclose(d["diffuse"], (0.1, 0.0, -0.1))
+    assert np.allclose(d["specular"], np.log([0.5, 1.0, 2.0]))
+    out = apply_deltas(toy, {"diffuse": (0.5, 0.5, 0.5), "specular": (0.2, 0.2, 0.2)}, d)
+    assert np.allclose(out["diffuse"], (0.6, 0.5, 0.4))
+    assert np.allclose(out["specular"], (0.1, 0.2, 0.4))
+    with pytest.raises(ParameterValueError, match="specular"):
+        apply_deltas(toy, {"specular": (0.6, 0.6, 0.6)}, d)  # 1.2 > 1
 
 
 def test_apply_deltas_out_of_bounds_and_bad_deltas():
