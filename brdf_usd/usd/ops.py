@@ -24,6 +24,7 @@ from ..errors import (
 )
 from . import author as A
 from . import schema as S
+from .lock import stage_lock
 from .stage import MeasuredMaterial, file_stat, open_stage, select_materials
 
 DEFAULT_MODEL = "ggx"
@@ -92,15 +93,26 @@ class FitRecord:
 def fit_stage(stage_path: str | os.PathLike, models: list[str] | tuple[str, ...] = (DEFAULT_MODEL,),
               metric: str = "log", *, force: bool = False,
               material: str | None = None) -> list[FitRecord]:
-    """Fit every measured material (or one) of a stage and author the fits in the edits layer."""
-    from dataclasses import replace
+    """Fit every measured material (or one) of a stage and author the fits in the edits layer.
 
-    from ..fit import METRICS, fit
+    Runs under the stage's publish lock, so a concurrent publish or edit never loses it.
+    """
+    from ..fit import METRICS
 
     models = list(models) or [DEFAULT_MODEL]
     A.check_models(models, str(stage_path))
     if metric not in METRICS:
         raise ParameterValueError(f"unknown metric {metric!r}; valid metrics: {choices(METRICS)}")
+    open_stage(stage_path)  # a missing stage is a StageError before any lock file is made
+    with stage_lock(stage_path):  # no publish or edit of this stage meanwhile
+        return _fit_stage(stage_path, models, metric, force, material)
+
+
+def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
+    from dataclasses import replace
+
+    from ..fit import fit
+
     stage = open_stage(stage_path)
     materials = select_materials(stage, material)
     records = []
@@ -189,8 +201,15 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
     ``sets`` are absolute edited values (``"0.2"``, ``"0.9,0.6,0.2"``); ``hue``, ``saturation``
     and ``lightness`` are offsets of colour parameters against the fit (``"+60"``). Deltas of
     parameters not named keep their stored values, so edits accumulate over calls; naming a
-    parameter again replaces its delta (repeating a command changes nothing).
+    parameter again replaces its delta (repeating a command changes nothing). Runs under the
+    stage's publish lock.
     """
+    open_stage(stage_path)
+    with stage_lock(stage_path):  # no publish or fit of this stage meanwhile
+        return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend)
+
+
+def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend):
     from ..edit import apply_deltas, edit_deltas
     from ..models import MODELS
 
