@@ -257,3 +257,23 @@ def test_publish_writes_previews_linked_from_each_material(asset):
     before = tree(asset.parent)
     assert publish(asset).written == []
     assert tree(asset.parent) == before  # previews are content-addressed too
+
+
+def test_an_edit_waits_for_a_running_publish(asset):
+    import subprocess
+    import sys
+
+    edits = asset.with_name("shot.edits.usda")
+    code = ("import sys; from brdf_usd.usd import ops; "
+            f"ops.edit_stage({str(asset)!r}, {GOLD!r}, sets={{'roughness': '0.21'}})")
+    with stage_lock(asset):  # a publish holds the stage
+        before = edits.read_bytes()
+        proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        assert proc.poll() is None  # still waiting
+        assert edits.read_bytes() == before
+    assert proc.wait(timeout=120) == 0, proc.stderr.read()
+    stage = open_stage(asset)
+    edit = A.read_edit(stage.GetPrimAtPath(GOLD))
+    assert edit is not None and "roughness" in edit.deltas
