@@ -264,14 +264,16 @@ def test_an_edit_waits_for_a_running_publish(asset):
     import sys
 
     edits = asset.with_name("shot.edits.usda")
-    code = ("import sys; from brdf_usd.usd import ops; "
+    code = ("from brdf_usd.usd import ops; import brdf_usd.edit, brdf_usd.fit; "
+            "print('ready', flush=True); "
             f"ops.edit_stage({str(asset)!r}, {GOLD!r}, sets={{'roughness': '0.21'}})")
     with stage_lock(asset):  # a publish holds the stage
         before = edits.read_bytes()
-        proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT,
+        proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
-        assert proc.poll() is None  # still waiting
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(1.5)
+        assert proc.poll() is None  # still waiting for the lock
         assert edits.read_bytes() == before
     assert proc.wait(timeout=120) == 0, proc.stderr.read()
     stage = open_stage(asset)
