@@ -349,7 +349,8 @@ def edit(
     Parameters
     ----------
     measured : the measured BRDF.
-    fit : a :class:`brdf_usd.fit.Fit` (any object with ``.model`` and ``.params``).
+    fit : a :class:`brdf_usd.fit.Fit` (any object with ``.model`` and ``.params``) or its
+        ``to_dict()``.
     params : the edited parameters; those not given keep their fitted values.
     blend : in [0, 1] or ``"auto"``; see the module docstring.
 
@@ -358,10 +359,14 @@ def edit(
     A new measured BRDF of the same format; ``measured`` is not modified.
     """
     try:
-        model, fit_params = fit.model, fit.params
-    except AttributeError:
+        if isinstance(fit, Mapping):  # Fit.to_dict(), e.g. read back from JSON
+            model, fit_params = fit["model"], fit["params"]
+        else:
+            model, fit_params = fit.model, fit.params
+    except (AttributeError, KeyError, TypeError):
         raise ParameterValueError(
-            f"fit {fit!r}: expected a Fit (with .model and .params), e.g. from brdf_usd.fit()"
+            f"fit {fit!r}: expected a Fit (with .model and .params, e.g. from brdf_usd.fit()) "
+            "or its to_dict()"
         ) from None
     check_blend(blend)
     return Editor(measured, model, fit_params, prepare=False).apply(params, blend)

@@ -399,6 +399,11 @@ def test_bad_input_names_the_problem():
             edit(m, make_fit("ggx", truth), {"roughness": 0.2}, blend)
     with pytest.raises(ParameterValueError, match="expected a Fit"):
         edit(m, {"roughness": 0.3}, {"roughness": 0.2})
+    with pytest.raises(ParameterValueError, match="expected a Fit"):
+        edit(m, None, {"roughness": 0.2})
+    as_dict = make_fit("ggx", truth).to_dict()
+    want = ed.apply({"roughness": 0.2}).to_bytes()
+    assert edit(m, as_dict, {"roughness": 0.2}).to_bytes() == want
     assert check_blend("0.25") == 0.25 and check_blend(" AUTO ") == "auto" and check_blend(1) == 1.0
 
 
