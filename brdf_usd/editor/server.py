@@ -1,0 +1,782 @@
+"""The interactive editor of ``usdbrdf edit STAGE``: a local web page over a stage's materials.
+
+A stdlib :class:`~http.server.ThreadingHTTPServer` bound to 127.0.0.1 (a free port unless one
+is given) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside this module)
+and a small JSON API. Everything it does goes through the pieces the CLI uses: discovery and
+fits from :mod:`brdf_usd.usd`, edits as deltas (:func:`brdf_usd.edit.edit_deltas` /
+:func:`~brdf_usd.edit.apply_deltas`), the clamped share from :class:`brdf_usd.edit.Editor`,
+GLSL previews (:mod:`brdf_usd.render`, in a child process, see :mod:`.render_worker`), the
+albedo check of :mod:`brdf_usd.physics`, and Save is :func:`brdf_usd.usd.ops.edit_stage`
+itself, so a save equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands
+in the stage's edits layer (never the asset's own layers).
+
+API (JSON in and out; errors are ``{"error": message}``):
+
+``GET /api/materials``
+    ``{"stage", "edits_layer", "materials": [{"path", "name", "file", "format", "models",
+    "stale_models", "edited", "edit_model", "problem"}]}`` (``models``: fits that match the
+    measured file).
+``GET /api/material?prim=PATH[&model=NAME]``
+    The material, its fit (``model`` default: the edit's model, else ggx, else the first),
+    ``parameters`` (the model's spec with the slider of each: ``"linear"``, ``"log"``, ``"hsl"``
+    for perceptual colours with offset ranges, ``"rgb"`` for other colours) and ``stored``: the
+    edit stored on the stage as a request *state* (below).
+``POST /api/preview``
+    A state -> ``{"images": {"edited", "analytic", "measured"}`` (PNG data URLs: the measured
+    table edited, the model at the edited parameters, the measurement as it is),
+    ``"edited"`` (parameters), ``"deltas"``, ``"swatches"``, ``"clamped_fraction"``,
+    ``"blend"`` (the one used), ``"plausibility"`` (``{"edited": report, "model": report}``,
+    directional albedo of the edited measurement and of the model), ``"seconds"}``.
+``POST /api/save``
+    A state -> stored through :func:`~brdf_usd.usd.ops.edit_stage`; the reply has the stored
+    ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state.
+``POST /api/quit``
+    Stops the editor (:func:`run_editor` returns 0).
+
+A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
+colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
+"lightness": {colour: offset}, "blend": number | "auto", "size": pixels}``: ``set`` values are
+absolute, ``hue``/``saturation``/``lightness`` offsets against the fit (the stored colour
+deltas); what it does not name keeps the stored edit's value, as on the command line.
+
+A bad request (unknown prim, model, parameter or key, a value out of bounds, malformed JSON)
+answers HTTP 400 with the package's error message (it names the prim or parameter and lists the
+valid choices); an unexpected failure answers 500 with a one-line message; the server keeps
+running either way. POSTs must be ``application/json`` and the Host header must be this server's
+(a web page elsewhere cannot drive it, nor can a rebound DNS name).
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import json
+import math
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+from ..errors import (
+    BrdfUsdError,
+    OutputError,
+    ParameterValueError,
+    RenderError,
+    UnknownParameterError,
+    choices,
+)
+
+#: Preview size in pixels, and the sizes a request may ask for.
+DEFAULT_SIZE = 192
+SIZE_RANGE = (32, 512)
+#: Incident angles (degrees) of the live albedo check: every 10 degrees from 0 to 80 (the
+#: ``usdbrdf validate`` check uses every 5 degrees to 85).
+ALBEDO_THETA_DEG = tuple(range(0, 81, 10))
+#: Keys a request state may have.
+STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "size")
+#: The colour offsets of a state, in the order of a stored (dhue, dsat, dlight) delta.
+OFFSETS = ("hue", "saturation", "lightness")
+#: Largest request body accepted.
+MAX_BODY = 1 << 20
+#: The page's files, beside this module.
+STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/index.html": ("index.html", "text/html; charset=utf-8"),
+    "/editor.js": ("editor.js", "text/javascript; charset=utf-8"),
+    "/editor.css": ("editor.css", "text/css; charset=utf-8"),
+}
+#: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
+MAX_CHROMA = 0.4
+
+
+def static_file(name: str) -> bytes:
+    """The bytes of one of the page's files (package data beside this module)."""
+    from importlib import resources
+
+    try:
+        return (resources.files(__package__) / name).read_bytes()
+    except (ModuleNotFoundError, TypeError, FileNotFoundError):  # pragma: no cover
+        return (Path(__file__).with_name(name)).read_bytes()
+
+
+def srgb_hex(rgb) -> str:
+    """A linear Rec.709 colour as a display ``#rrggbb`` (sRGB transfer, clipped to [0, 1])."""
+    out = []
+    for v in rgb:
+        v = min(1.0, max(0.0, float(v))) if math.isfinite(float(v)) else 0.0
+        s = 12.92 * v if v <= 0.0031308 else 1.055 * v ** (1 / 2.4) - 0.055
+        out.append(round(s * 255))
+    return "#" + "".join(f"{c:02x}" for c in out)
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterValueError(f"{where}: {value!r} is not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterValueError(f"{where}: {value!r} is not finite")
+    return v
+
+
+def _mapping(value: Any, key: str) -> Mapping:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ParameterValueError(f"{key!r} must be an object of parameter names to values, "
+                                  f"got {value!r}")
+    return value
+
+
+def _as_text(value) -> str:
+    """A value as ``usdbrdf edit`` takes it on the command line (exact: repr of floats)."""
+    if isinstance(value, (tuple, list)):
+        return ",".join(repr(float(v)) for v in value)
+    return repr(float(value))
+
+
+def _jsonable(value):
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, Path):
+        return str(value)
+    try:
+        import numpy as np
+
+        if isinstance(value, np.generic):
+            return value.item()
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+class _Request:
+    """A checked state: the material, its base fit, the deltas and edited parameters."""
+
+    def __init__(self, material, sha256, base, model, deltas, edited, blend, size):
+        self.material = material
+        self.sha256 = sha256
+        self.base = base
+        self.model = model
+        self.deltas = deltas
+        self.edited = edited
+        self.blend = blend
+        self.size = size
+
+
+class EditorSession:
+    """The work behind the API, on one stage (call it from one thread at a time).
+
+    Parameters
+    ----------
+    stage_path : the stage (its measured materials need fits: ``usdbrdf fit STAGE``).
+    size : default preview size in pixels.
+    """
+
+    def __init__(self, stage_path: str, size: int = DEFAULT_SIZE):
+        from ..usd.stage import open_stage, select_materials
+
+        self.stage_path = str(stage_path)
+        self.size = int(size)
+        select_materials(open_stage(self.stage_path), None)  # a StageError names the problem
+        from .render_worker import RenderProcess
+
+        self.renderer = RenderProcess(self.size)
+        self._measured: dict[tuple[str, str], object] = {}
+        self._editor: tuple[tuple, object] | None = None
+        self._originals: dict[tuple, str] = {}
+        self._held = None
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def warm(self, prim: str | None = None) -> None:
+        """Do the first-use work (imports, the table, the editor's caches) of one material's
+        stored state ahead of the page's first preview; failures wait for the real request."""
+        with contextlib.suppress(BrdfUsdError):
+            from ..usd.stage import find_materials
+
+            prim = prim or next(
+                (m.path for m in find_materials(self._stage()) if m.asset), None)
+            if prim is None:
+                return
+            stored = self.material(prim)["stored"]
+            req = self.request(stored)
+            self._editor_for(req).clamped_fraction(req.edited)
+            from ..colour import rgb_to_lch
+            from ..physics import hemisphere_quadrature
+
+            rgb_to_lch((0.5, 0.5, 0.5))
+            hemisphere_quadrature([math.radians(t) for t in ALBEDO_THETA_DEG])
+
+    # -- reading ---------------------------------------------------------------------------
+
+    def _stage(self):
+        """The stage, reopened (other processes' saves picked up) and held: the prims of the
+        materials handed out expire with it."""
+        from ..usd.stage import open_stage
+
+        self._held = open_stage(self.stage_path)
+        return self._held
+
+    def _material(self, prim: Any):
+        from ..usd.stage import find_materials, get_material
+
+        stage = self._stage()
+        if not prim or not isinstance(prim, str):
+            raise ParameterValueError(
+                f"give 'prim', one of the measured materials of {self.stage_path}: "
+                f"{choices(m.path for m in find_materials(stage))}")
+        return get_material(stage, prim)
+
+    def materials(self) -> dict:
+        """``GET /api/materials``."""
+        from ..usd import author as A
+        from ..usd.stage import find_materials
+
+        stage = self._stage()
+        layer = A.find_edits_layer(stage)
+        out = []
+        for m in find_materials(stage):
+            item: dict = {"path": m.path, "name": m.name, "file": m.asset, "format": m.format,
+                          "models": [], "stale_models": [], "edited": False, "edit_model": None,
+                          "problem": None}
+            try:
+                sha = m.sha256()
+            except BrdfUsdError as exc:
+                item["problem"] = str(exc)
+                out.append(item)
+                continue
+            fits = A.read_fits(m.prim)
+            item["models"] = [k for k, f in fits.items() if f.sha256 == sha]
+            item["stale_models"] = [k for k, f in fits.items() if f.sha256 != sha]
+            edit = A.read_edit(m.prim)
+            if edit is not None:
+                item["edited"], item["edit_model"] = True, edit.model
+            if not item["models"]:
+                item["problem"] = (f"{m.path}: no fit matches its measured file; run "
+                                   f"`usdbrdf fit {self.stage_path}`")
+            out.append(item)
+        return {"stage": self.stage_path,
+                "edits_layer": layer.realPath if layer is not None else None,
+                "materials": out}
+
+    def material(self, prim: Any, model: str | None = None) -> dict:
+        """``GET /api/material``."""
+        from ..colour import lightness_range, rgb_to_lch
+        from ..models import MODELS
+        from ..usd import author as A
+        from ..usd import ops
+
+        mat = self._material(prim)
+        sha = mat.sha256()
+        if model is not None:
+            A.check_models([model], mat.path)
+        base = ops.current_fit(mat, model or None, sha)
+        m = MODELS[base.model]
+        fits = A.read_fits(mat.prim)
+        edit = A.read_edit(mat.prim)
+        stored, problem = self._stored_state(mat, base, edit)
+        params = []
+        for p in m.parameters:
+            item = {"name": p.name, "kind": p.kind, "space": p.space,
+                    "bounds": list(p.bounds), "default": p.default, "doc": p.doc,
+                    "fit": base.params[p.name]}
+            if p.kind == "colour" and p.space == "perceptual":
+                L, C, _ = (float(v) for v in rgb_to_lch(base.params[p.name]))
+                lo_l, hi_l = lightness_range((max(0.0, p.bounds[0]), p.bounds[1]))
+                hi_l = min(hi_l, max(1.0, 2.0 * L))
+                ranges = {"hue": [-180.0, 180.0],
+                          "saturation": [-C, max(MAX_CHROMA, 2.0 * C) - C],
+                          "lightness": [lo_l - L, hi_l - L]}
+                for key in OFFSETS:
+                    v = stored[key].get(p.name, 0.0)
+                    ranges[key] = [min(ranges[key][0], v), max(ranges[key][1], v)]
+                item.update(control="hsl", ranges=ranges, fit_hex=srgb_hex(base.params[p.name]))
+            elif p.kind == "colour":
+                item.update(control="rgb", fit_hex=srgb_hex(base.params[p.name]))
+            else:
+                item.update(control="log" if p.space == "log" else "linear")
+            params.append(item)
+        return {
+            "path": mat.path, "name": mat.name, "file": mat.asset, "format": mat.format,
+            "sha256": sha, "model": base.model,
+            "models": [k for k, f in fits.items() if f.sha256 == sha],
+            "fit": {"model": base.model, "metric": base.metric, "error": base.error,
+                    "params": base.params},
+            "parameters": params, "stored": stored, "has_edit": edit is not None,
+            "edit_model": edit.model if edit is not None else None, "problem": problem,
+        }
+
+    def _stored_state(self, mat, base, edit) -> tuple[dict, str | None]:
+        """The stored edit as a state (the fit itself when there is none for this model)."""
+        from ..edit import apply_deltas
+        from ..models import MODELS
+
+        m = MODELS[base.model]
+        same = edit is not None and edit.model == base.model
+        deltas = dict(edit.deltas) if same else {}
+        state: dict = {"prim": mat.path, "model": base.model, "set": {},
+                       **{k: {} for k in OFFSETS},
+                       "blend": edit.blend_value if same else 0.0}
+        problem = None
+        for p in m.parameters:
+            if p.kind == "colour" and p.space == "perceptual":
+                d = deltas.get(p.name, (0.0, 0.0, 0.0))
+                for key, v in zip(OFFSETS, d, strict=True):
+                    state[key][p.name] = float(v)
+                continue
+            try:
+                value = apply_deltas(m, base.params, {p.name: deltas[p.name]})[p.name] \
+                    if p.name in deltas else base.params[p.name]
+            except BrdfUsdError as exc:
+                problem = f"{mat.path}: the stored edit is out of bounds on this fit ({exc})"
+                value = base.params[p.name]
+            state["set"][p.name] = list(value) if isinstance(value, tuple) else value
+        return state, problem
+
+    # -- a state ---------------------------------------------------------------------------
+
+    def request(self, body: Any) -> _Request:
+        """Check a state and resolve its edited parameters as ``ops.edit_stage`` does."""
+        from ..edit import apply_deltas, check_blend, edit_deltas
+        from ..models import MODELS
+        from ..usd import author as A
+        from ..usd import ops
+
+        if not isinstance(body, Mapping):
+            raise ParameterValueError(f"the request must be a JSON object with keys "
+                                      f"{choices(STATE_KEYS)}, got {type(body).__name__}")
+        unknown = [k for k in body if k not in STATE_KEYS]
+        if unknown:
+            raise ParameterValueError(
+                f"unknown request key {unknown[0]!r}; valid keys: {choices(STATE_KEYS)}")
+        mat = self._material(body.get("prim"))
+        sha = mat.sha256()
+        model = body.get("model")
+        if model is not None:
+            if not isinstance(model, str):
+                raise ParameterValueError(f"'model' must be a model name, got {model!r}")
+            A.check_models([model], mat.path)
+        old = A.read_edit(mat.prim)
+        base = ops.current_fit(mat, model or (old.model if old else None), sha)
+        m = MODELS[base.model]
+        deltas = dict(old.deltas) if old is not None and old.model == base.model else {}
+        for name, value in _mapping(body.get("set"), "set").items():
+            p = m.parameter(name)
+            where = f"set {name}"
+            if isinstance(value, (list, tuple)):
+                value = [_number(v, where) for v in value]
+            else:
+                value = _number(value, where)
+            value = p.check(value, m.name)
+            d = edit_deltas(m, base.params, {**base.params, name: value})
+            if name in d:
+                deltas[name] = d[name]
+            else:
+                deltas.pop(name, None)
+        for index, key in enumerate(OFFSETS):
+            for name, value in _mapping(body.get(key), key).items():
+                p = m.parameter(name)
+                if p.kind != "colour" or p.space != "perceptual":
+                    raise ParameterValueError(
+                        f"{key} {name}: not a colour parameter of {m.name!r}; colour "
+                        f"parameters: {choices(m.colour_names)}")
+                current = list(deltas.get(name, (0.0, 0.0, 0.0)))
+                current[index] = _number(value, f"{key} {name}")
+                deltas[name] = tuple(current)
+        for name in [k for k, d in deltas.items() if isinstance(d, tuple) and not any(d)]:
+            del deltas[name]  # an all-zero offset is no edit (as save stores it)
+        if "blend" in body:
+            blend = check_blend(body["blend"])
+        else:
+            blend = old.blend_value if old is not None and old.model == base.model else 0.0
+        size = body.get("size", self.size)
+        if (isinstance(size, bool) or not isinstance(size, int)
+                or not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]):
+            raise ParameterValueError(
+                f"'size' {size!r} must be a whole number of pixels in [{SIZE_RANGE[0]}, "
+                f"{SIZE_RANGE[1]}]")
+        try:
+            edited = m.check(apply_deltas(m, base.params, deltas))
+        except UnknownParameterError:
+            raise
+        except BrdfUsdError as exc:
+            raise ParameterValueError(f"{mat.path}: {exc}") from None
+        return _Request(mat, sha, base, m, deltas, edited, blend, size)
+
+    def _editor_for(self, req: _Request):
+        """The :class:`~brdf_usd.edit.Editor` of the material and fit (the latest one kept)."""
+        from ..edit import Editor
+        from ..measured import load
+
+        file = str(req.material.require_file())
+        key = (file, req.sha256, req.model.name, json.dumps(req.base.params, sort_keys=True))
+        if self._editor is not None and self._editor[0] == key:
+            return self._editor[1]
+        measured = self._measured.get((file, req.sha256))
+        if measured is None:
+            self._measured.clear()
+            measured = self._measured[(file, req.sha256)] = load(file)
+        self._editor = None  # let the old caches go before building the new ones
+        editor = Editor(measured, req.model, req.base.params, prepare=False)
+        self._editor = (key, editor)
+        return editor
+
+    def preview(self, body: Any) -> dict:
+        """``POST /api/preview``."""
+        from ..edit import auto_blend
+        from ..physics import plausibility
+        from ..render.previews import Shading
+
+        t0 = time.perf_counter()
+        req = self.request(body)
+        editor = self._editor_for(req)
+        fraction = editor.clamped_fraction(req.edited)
+        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
+        name = req.model.name
+        shading = Shading("edited", name, req.base.params, req.edited, blend, editor.measured)
+        theta = [math.radians(t) for t in ALBEDO_THETA_DEG]
+        edited_report = plausibility(shading.evaluate, theta_i=theta, reciprocity=False)
+        model_report = plausibility(name, req.edited, theta_i=theta, reciprocity=False)
+        file = str(req.material.require_file())
+        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
+        render_error = None
+        original_key = (file, req.sha256, req.size)
+        shadings = [("edited", name, req.base.params, req.edited, blend),
+                    ("analytic", name, req.edited, None, 0.0)]
+        if original_key not in self._originals:
+            shadings.append(("measured", name, None, None, 0.0))
+        try:
+            pngs, _device = self.renderer.render({
+                "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
+                "shadings": shadings})
+        except RenderError as exc:
+            render_error = str(exc)
+        else:
+            urls = ["data:image/png;base64," + base64.b64encode(p).decode("ascii")
+                    for p in pngs]
+            images["edited"], images["analytic"] = urls[0], urls[1]
+            if len(urls) > 2:
+                if len(self._originals) > 8:
+                    self._originals.clear()
+                self._originals[original_key] = urls[2]
+            images["measured"] = self._originals.get(original_key)
+        swatches = {p.name: {"fit": srgb_hex(req.base.params[p.name]),
+                             "edited": srgb_hex(req.edited[p.name])}
+                    for p in req.model.parameters if p.kind == "colour"}
+        return {
+            "prim": req.material.path, "model": name, "images": images,
+            "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
+            "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
+            "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
+            "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
+                             "ok": edited_report.ok and model_report.ok},
+            "size": req.size, "seconds": time.perf_counter() - t0,
+        }
+
+    def save(self, body: Any) -> dict:
+        """``POST /api/save``: the whole state through :func:`brdf_usd.usd.ops.edit_stage`."""
+        from ..usd import author as A
+        from ..usd import ops
+
+        req = self.request(body)  # every check before anything is written
+        m = req.model
+        sets, offsets = {}, {k: {} for k in OFFSETS}
+        for p in m.parameters:
+            if p.kind == "colour" and p.space == "perceptual" and p.name in req.deltas:
+                for key, v in zip(OFFSETS, req.deltas[p.name], strict=True):
+                    offsets[key][p.name] = _as_text(v)
+            else:  # the edited value (the fit's own value clears a stored delta)
+                sets[p.name] = _as_text(req.edited[p.name])
+        blend = "auto" if req.blend == "auto" else _as_text(req.blend)
+        record = ops.edit_stage(self.stage_path, req.material.path, m.name, sets,
+                                offsets["hue"], offsets["saturation"], offsets["lightness"],
+                                blend)
+        layer = A.find_edits_layer(self._stage())
+        after = self.material(req.material.path, m.name)
+        return {"saved": True, **record.to_dict(),
+                "edits_layer": layer.realPath if layer is not None else None,
+                "stored": after["stored"]}
+
+
+# -- HTTP ------------------------------------------------------------------------------------
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server_version = "usdbrdf-editor"
+    protocol_version = "HTTP/1.1"
+
+    # the EditorServer this handler serves (set on the subclass made per server)
+    editor: EditorServer
+
+    def log_message(self, format: str, *args) -> None:
+        if self.editor.verbose:
+            sys.stderr.write(f"editor: {self.address_string()} {format % args}\n")
+
+    # -- responses -------------------------------------------------------------------------
+
+    def _send(self, status: int, body: bytes, content_type: str) -> None:
+        self.send_response(status)
+        self.send_header("Content-Type", content_type)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def _json(self, status: int, data: Any) -> None:
+        body = json.dumps(data, default=_jsonable, allow_nan=False).encode()
+        self._send(status, body, "application/json")
+
+    def _error(self, status: int, message: str) -> None:
+        self._json(status, {"error": message, "status": status})
+
+    # -- checks ----------------------------------------------------------------------------
+
+    def _host_ok(self) -> bool:
+        host = (self.headers.get("Host") or "").strip().lower()
+        port = self.editor.port
+        return host in {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}",
+                        f"{self.editor.host}:{port}"}
+
+    def _body(self) -> Any:
+        ctype = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
+        if ctype != "application/json":
+            raise ParameterValueError(
+                f"POST {self.path}: Content-Type must be application/json, got {ctype or None!r}")
+        try:
+            length = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            raise ParameterValueError("Content-Length is not a number") from None
+        if length > MAX_BODY:
+            raise ParameterValueError(f"request body of {length} bytes is over {MAX_BODY}")
+        raw = self.rfile.read(length) if length > 0 else b""
+        if not raw.strip():
+            return {}
+        try:
+            return json.loads(raw, parse_constant=_reject_constant)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ParameterValueError(f"POST {self.path}: the body is not valid JSON ({exc})"
+                                      ) from None
+
+    # -- routing ---------------------------------------------------------------------------
+
+    def do_HEAD(self) -> None:
+        self.do_GET()
+
+    def do_GET(self) -> None:
+        self._dispatch("GET")
+
+    def do_POST(self) -> None:
+        self._dispatch("POST")
+
+    def _dispatch(self, method: str) -> None:
+        if not self._host_ok():
+            self._error(HTTPStatus.FORBIDDEN, f"Host {self.headers.get('Host')!r} is not this "
+                        f"editor ({self.editor.url})")
+            return
+        url = urlsplit(self.path)
+        route = ROUTES.get(url.path)
+        if route is None and method in ("GET", "HEAD") and url.path in STATIC:
+            name, ctype = STATIC[url.path]
+            self._send(HTTPStatus.OK, static_file(name), ctype)
+            return
+        if route is None:
+            valid = sorted({*ROUTES, *STATIC})
+            self._error(HTTPStatus.NOT_FOUND, f"no such page {url.path!r}; valid: {choices(valid)}")
+            return
+        want, action = route
+        if (method if method != "HEAD" else "GET") != want:
+            self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{url.path} takes {want}, not {method}")
+            return
+        try:
+            if want == "POST":
+                data = action(self, self._body())
+            else:
+                query = {k: v[-1] for k, v in parse_qs(url.query).items()}
+                data = action(self, query)
+        except BrdfUsdError as exc:
+            self._error(HTTPStatus.BAD_REQUEST, str(exc))
+        except Exception as exc:  # a bug: one line to the page, the traceback to stderr
+            traceback.print_exc(file=sys.stderr)
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
+                        f"internal error: {type(exc).__name__}: {exc}")
+        else:
+            self._json(HTTPStatus.OK, data)
+
+    # -- API -------------------------------------------------------------------------------
+
+    def api_materials(self, query: dict) -> dict:
+        return self.editor.call(self.editor.session.materials)
+
+    def api_material(self, query: dict) -> dict:
+        unknown = [k for k in query if k not in ("prim", "model")]
+        if unknown:
+            raise ParameterValueError(f"unknown query parameter {unknown[0]!r}; valid: "
+                                      f"{choices(('prim', 'model'))}")
+        return self.editor.call(self.editor.session.material, query.get("prim"),
+                                query.get("model") or None)
+
+    def api_preview(self, body: Any) -> dict:
+        return self.editor.call(self.editor.session.preview, body)
+
+    def api_save(self, body: Any) -> dict:
+        return self.editor.call(self.editor.session.save, body)
+
+    def api_quit(self, body: Any) -> dict:
+        self.editor.quit_requested.set()
+        return {"quitting": True}
+
+
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+ROUTES = {
+    "/api/materials": ("GET", _Handler.api_materials),
+    "/api/material": ("GET", _Handler.api_material),
+    "/api/preview": ("POST", _Handler.api_preview),
+    "/api/save": ("POST", _Handler.api_save),
+    "/api/quit": ("POST", _Handler.api_quit),
+}
+
+
+class _HTTPServer(ThreadingHTTPServer):
+    daemon_threads = True
+    allow_reuse_address = False
+
+
+class EditorServer:
+    """The editor's web server on one stage (for :func:`run_editor` and tests).
+
+    Parameters
+    ----------
+    stage_path : the stage; a missing stage or one without measured materials is a
+        :class:`~brdf_usd.errors.StageError` here, before anything listens.
+    material : a measured material's prim path the page opens first (checked likewise).
+    port : 0 for a free port.
+    host : the interface (127.0.0.1: only this machine).
+    size : preview size in pixels.
+    verbose : log each request to stderr.
+
+    >>> with EditorServer("shot.usda") as server:                 # doctest: +SKIP
+    ...     print(server.url)
+    """
+
+    def __init__(self, stage_path: str, material: str | None = None, port: int = 0,
+                 host: str = "127.0.0.1", size: int = DEFAULT_SIZE, verbose: bool = False):
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ParameterValueError(f"port {port!r} must be 0 (any free port) to 65535")
+        if not SIZE_RANGE[0] <= int(size) <= SIZE_RANGE[1]:
+            raise ParameterValueError(f"preview size {size} must be in [{SIZE_RANGE[0]}, "
+                                      f"{SIZE_RANGE[1]}]")
+        self.session = EditorSession(stage_path, size)
+        if material is not None:
+            from ..usd.stage import get_material
+
+            get_material(self.session._stage(), material)
+        self.material = material
+        self.host = host
+        self.verbose = verbose
+        self.quit_requested = threading.Event()
+        self._want_port = int(port)
+        self._httpd: _HTTPServer | None = None
+        self._thread: threading.Thread | None = None
+        self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
+
+    @property
+    def port(self) -> int:
+        if self._httpd is None:
+            raise OutputError("the editor server is not started")
+        return int(self._httpd.server_address[1])
+
+    @property
+    def url(self) -> str:
+        """The page's address (with ``?prim=`` when a material was given)."""
+        from urllib.parse import quote
+
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        url = f"http://{host}:{self.port}/"
+        if self.material:
+            url += "?prim=" + quote(self.material, safe="/")
+        return url
+
+    def call(self, fn, *args):
+        """Run ``fn(*args)`` on the editor's one work thread (stage and caches are not
+        thread-safe); exceptions pass through."""
+        return self._work.submit(fn, *args).result()
+
+    def start(self) -> EditorServer:
+        """Listen and serve on a background thread; returns ``self``."""
+        if self._httpd is not None:
+            return self
+        handler = type("Handler", (_Handler,), {"editor": self})
+        try:
+            self._httpd = _HTTPServer((self.host, self._want_port), handler)
+        except OSError as exc:
+            raise OutputError(
+                f"editor: cannot listen on {self.host}:{self._want_port} ({exc.strerror}); "
+                "give another port, or 0 for a free one") from None
+        self.session.renderer.start()
+        self._work.submit(self.session.warm, self.material)
+        self._thread = threading.Thread(target=self._httpd.serve_forever,
+                                        name="usdbrdf-editor-http", daemon=True)
+        self._thread.start()
+        return self
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until ``POST /api/quit`` (True) or ``timeout`` seconds (False)."""
+        return self.quit_requested.wait(timeout)
+
+    def stop(self) -> None:
+        """Stop serving and release the renderer; safe to call twice."""
+        if self._httpd is not None:
+            self._httpd.shutdown()
+            self._httpd.server_close()
+            self._httpd = None
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
+        self._work.shutdown(wait=True)
+        self.session.close()
+
+    def __enter__(self) -> EditorServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def run_editor(stage_path: str, material: str | None = None, port: int = 0,
+               open_browser: bool = True, host: str = "127.0.0.1") -> int:
+    """Serve the editor of a stage until Ctrl-C or ``POST /api/quit``; returns the exit code.
+
+    Prints the page's URL (and opens it in the default browser with ``open_browser``). A bad
+    stage, material or port raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass before
+    anything listens (the CLI prints it as one line, exit 2).
+    """
+    server = EditorServer(stage_path, material, port, host).start()
+    try:
+        print(f"usdbrdf editor: {server.url}  (Ctrl-C to stop)", flush=True)
+        if open_browser:
+            import webbrowser
+
+            with contextlib.suppress(Exception):
+                webbrowser.open(server.url)
+        while not server.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        print("", flush=True)
+    finally:
+        server.stop()
+    return 0
