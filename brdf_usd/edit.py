@@ -32,7 +32,12 @@ channels::
     f = sum_k W_k max(0, min(0, c_k) - u_k) / s_k  /  sum_k W_k |c_k| / s_k
     b = clip((f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START), 0, 1)
 
-so no clamping gives ``b = 0``, and ``b`` grows monotonically with the clamped energy.
+so no clamping gives ``b = 0``, and ``b`` grows monotonically with the clamped energy. For
+scale, on MERL materials rebuilt from their neural fits (``../shared/tools/nbrdf_to_merl.py``)
+with their GGX log fits: roughness x0.8 clamps f <= 0.02 (b = 0) for gold-metallic-paint,
+blue-metallic-paint, alum-bronze and red-plastic; x0.5 clamps 0.12, 0.16, 0.14 and 0.003
+(b = 0.42, 0.60, 0.54, 0); x0.3 clamps 0.19, 0.25, 0.24, 0.009 (b = 0.72, 1, 0.93, 0). A
+diffuse floor absorbs a narrowing lobe; a metal's tail does not.
 
 Speed
 -----
