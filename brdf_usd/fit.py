@@ -567,7 +567,7 @@ def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
 
 
 def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
-         polish=3, max_nfev=40, coarse=COARSE_SAMPLES) -> Fit:
+         polish=6, max_nfev=40, coarse=COARSE_SAMPLES) -> Fit:
     t0 = time.perf_counter()
     metric = _check_metric(metric)
     m = MODELS[model] if isinstance(model, str) else model
@@ -577,7 +577,7 @@ def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
     d = _subsample(full, rng, target) if target else full
     prob = _Problem(m)
     x, u = _solve(prob, d, metric, rng, n_starts=n_starts, polish=polish, max_nfev=max_nfev,
-                  coarse=coarse if len(d) > 2 * coarse else 0)
+                  coarse=coarse if len(d) > 1.5 * coarse else 0)
     params = prob.params(x, u)
     if prob.kernel is not None:
         errors = _errors_fused(prob, params, full)

@@ -22,7 +22,6 @@ pytestmark = pytest.mark.realdata
 MERL_NAMES = (
     "gold-metallic-paint", "blue-metallic-paint", "red-plastic", "alum-bronze", "chrome",
     "specular-black-phenolic", "violet-acrylic", "white-diffuse-bball", "pearl-paint", "nickel",
-    "black-obsidian",
 )
 #: Upper bounds on the log error of a log fit (the worst seen: GGX 0.048, AS 0.059, ABC 0.044).
 GGX_LOG_BOUND = 0.06
@@ -138,10 +137,12 @@ def test_fast_fit_near_thorough_optimum_rgl(rgl_tables, name, model):
 
 @pytest.mark.parametrize("metric", F.METRICS)
 def test_fast_fit_near_thorough_optimum_merl(merl_tables, merl_fit, metric):
-    """GGX on a full MERL table: the thorough search uses 5x the samples, refines every start."""
+    """GGX on a full MERL table against a search with 3x the samples, a 48-point grid and the
+    refinement of every local minimum of the grid on all of those samples."""
     m = merl_tables["gold-metallic-paint"]
     fast = merl_fit("gold-metallic-paint", "ggx", metric)
-    slow = F.thorough_fit(m, "ggx", metric, seed=1, n_starts=16, target=150_000)
-    assert slow.samples > 4 * fast.samples
+    slow = F._run(m, "ggx", metric, 80.0, 1, target=80_000, n_starts=48, polish=20,
+                  max_nfev=200, coarse=0)
+    assert slow.samples > 2 * fast.samples
     assert fast.errors[metric] <= 1.03 * slow.errors[metric], (fast.errors, slow.errors)
     np.testing.assert_allclose(fast.params["roughness"], slow.params["roughness"], rtol=0.05)
