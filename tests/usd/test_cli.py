@@ -108,3 +108,20 @@ def test_demo_with_real_rgl_data_publishes_in_the_source_format(rgl_dir, tmp_pat
     assert sha256_file(src) == before and sha256_file(
         tmp_path / "demo" / "asset" / "tables" / "chm_orange_rgb.bsdf") == before
     assert result["publish"]["unresolved"] == []
+
+
+def test_stage_paths_dispatched_by_the_cli(asset, capsys):
+    from brdf_usd.cli import main
+
+    assert main(["fit", str(asset), "--model", "ggx", "--json"]) == 0
+    assert all(r["reused"] for r in json.loads(capsys.readouterr().out))
+    assert main(["edit", str(asset), "--material", GOLD, "--hue", "specular=+30",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["deltas"]["specular"][0] == 30.0
+    assert main(["inspect", str(asset), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["materials"][0]["edit"]["model"] == "ggx"
+    assert main(["validate", str(asset)]) == 0
+    assert main(["publish", str(asset), "--no-previews", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["edit", str(asset), "--material", "/Nope", "--set", "roughness=0.2"]) == 2
+    assert "/Nope" in capsys.readouterr().err
