@@ -17,6 +17,7 @@ the parallel drivers split the samples into chunks over threads (``prange``).
 from __future__ import annotations
 
 import math
+import threading
 from functools import cached_property
 
 import numpy as np
@@ -25,6 +26,9 @@ from numba import njit, prange
 from .models import ggx as _ggx
 
 _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
+# One parallel launch at a time: each uses every core already, and numba's fallback threading
+# layer (workqueue) must not be entered from two threads at once (the editor server is threaded).
+_PAR_LOCK = threading.Lock()
 _BLOCK = 1024  # samples per block inside a task (temporaries stay in L1)
 # Reassociation and reciprocal approximations only: NaN and inf keep their IEEE meaning.
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -405,7 +409,8 @@ class FastPath:
         neg = ed._has_negative
         if dx is not None:
             if ed.parallel:
-                return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W))
+                with _PAR_LOCK:
+                    return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W))
             return float(_lin_removed_range(0, c.shape[1], c, s, valid, ed._basis, dx, neg,
                                             ed._W))
         geo = self.geometry
@@ -413,8 +418,9 @@ class FastPath:
             return None
         kd, f0, q = self._lobe_params(p)
         if ed.parallel:
-            return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid, ed._resid,
-                                           neg, ed._W))
+            with _PAR_LOCK:
+                return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
+                                               ed._resid, neg, ed._W))
         return float(_lobe_removed_range(0, c.shape[1], self.kind, geo, kd, f0, q, c, s, valid,
                                          ed._resid, neg, ed._W))
 
@@ -429,14 +435,16 @@ class FastPath:
         if dx is not None:
             resid = ed._resid if b > 0.0 else c  # the residual only enters the blend
             if ed.parallel:
-                _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out)
+                with _PAR_LOCK:
+                    _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out)
             else:
                 _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out)
             return out
         kd, f0, q = self._lobe_params(p)
         if ed.parallel:
-            _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg, b,
-                            out)
+            with _PAR_LOCK:
+                _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg,
+                                b, out)
         else:
             _lobe_apply_range(0, c.shape[1], self.kind, self.geometry, kd, f0, q, c, s, valid,
                               ed._resid, neg, b, out)

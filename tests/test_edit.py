@@ -249,6 +249,18 @@ def test_every_model_kernels_agree_with_numpy_and_formula(name):
         assert np.allclose(slow, want, rtol=1e-10, atol=1e-12)
 
 
+def test_concurrent_edits_from_threads():
+    from concurrent.futures import ThreadPoolExecutor
+
+    m, truth = small_table()
+    ed = Editor(m, "ggx", truth)
+    params = [{"roughness": r, "specular": (r, 0.5, 0.2)} for r in (0.1, 0.2, 0.4, 0.6)] * 3
+    want = [ed.apply(p).to_bytes() for p in params]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda p: ed.apply(p).to_bytes(), params))
+    assert got == want
+
+
 # -- the automatic blend ----------------------------------------------------------------------
 
 
