@@ -29,6 +29,8 @@ _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
 # One parallel launch at a time: each uses every core already, and numba's fallback threading
 # layer (workqueue) must not be entered from two threads at once (the editor server is threaded).
 _PAR_LOCK = threading.Lock()
+# Tables smaller than this run serially: waking the threads costs more than the pass.
+_PAR_MIN = 4 * _CHUNK
 _BLOCK = 1024  # samples per block inside a task (temporaries stay in L1)
 # Reassociation and reciprocal approximations only: NaN and inf keep their IEEE meaning.
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -393,6 +395,10 @@ class FastPath:
     def _args(ed):
         return ed._c, ed._s_compact, ed._valid
 
+    @staticmethod
+    def _parallel(ed) -> bool:
+        return ed.parallel and ed._c.shape[1] >= _PAR_MIN
+
     def _lobe_params(self, p):
         """(kd, f0, q) of the lobe kernels for checked parameters ``p``."""
         kd = np.asarray(p["diffuse"], np.float64)
@@ -408,7 +414,7 @@ class FastPath:
         c, s, valid = self._args(ed)
         neg = ed._has_negative
         if dx is not None:
-            if ed.parallel:
+            if self._parallel(ed):
                 with _PAR_LOCK:
                     return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W))
             return float(_lin_removed_range(0, c.shape[1], c, s, valid, ed._basis, dx, neg,
@@ -417,7 +423,7 @@ class FastPath:
         if geo is None:
             return None
         kd, f0, q = self._lobe_params(p)
-        if ed.parallel:
+        if self._parallel(ed):
             with _PAR_LOCK:
                 return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
                                                ed._resid, neg, ed._W))
@@ -434,14 +440,14 @@ class FastPath:
             out = np.empty_like(c)
         if dx is not None:
             resid = ed._resid if b > 0.0 else c  # the residual only enters the blend
-            if ed.parallel:
+            if self._parallel(ed):
                 with _PAR_LOCK:
                     _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out)
             else:
                 _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out)
             return out
         kd, f0, q = self._lobe_params(p)
-        if ed.parallel:
+        if self._parallel(ed):
             with _PAR_LOCK:
                 _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg,
                                 b, out)

@@ -249,18 +249,6 @@ def test_every_model_kernels_agree_with_numpy_and_formula(name):
         assert np.allclose(slow, want, rtol=1e-10, atol=1e-12)
 
 
-def test_concurrent_edits_from_threads():
-    from concurrent.futures import ThreadPoolExecutor
-
-    m, truth = small_table()
-    ed = Editor(m, "ggx", truth)
-    params = [{"roughness": r, "specular": (r, 0.5, 0.2)} for r in (0.1, 0.2, 0.4, 0.6)] * 3
-    want = [ed.apply(p).to_bytes() for p in params]
-    with ThreadPoolExecutor(4) as pool:
-        got = list(pool.map(lambda p: ed.apply(p).to_bytes(), params))
-    assert got == want
-
-
 # -- the automatic blend ----------------------------------------------------------------------
 
 
@@ -343,6 +331,19 @@ def test_merl_edit_identity_formula_and_parallel(merl_case):
         assert np.array_equal(serial.coefficients(params), ed.coefficients(params))
     assert serial.clamped_fraction({"roughness": 0.05}) == pytest.approx(
         ed.clamped_fraction({"roughness": 0.05}), rel=1e-12)
+
+
+def test_concurrent_edits_from_threads(merl_case):
+    from concurrent.futures import ThreadPoolExecutor
+
+    m, fitp = merl_case
+    ed = Editor(m, "ggx", fitp)  # a full table: the parallel kernels
+    params = [{"roughness": r, "specular": (r, 0.5, 0.2)} for r in (0.1, 0.4)]
+    params += [{"specular": (0.2, 0.3, r)} for r in (0.1, 0.4)]
+    want = [ed.apply(p).to_bytes() for p in params]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda p: ed.apply(p).to_bytes(), params * 2))
+    assert got == want * 2
 
 
 @pytest.mark.realdata
