@@ -181,7 +181,10 @@ async function preview() {
   try {
     const r = await api("/api/preview", asked);
     if (asked.prim !== material.path) return;
-    for (const k of ["edited", "analytic", "measured"]) if (r.images[k]) $(`img-${k}`).src = r.images[k];
+    for (const k of ["edited", "analytic", "measured"]) {
+      const img = $(`img-${k}`);
+      if (r.images[k]) { img.src = r.images[k]; img.width = img.height = r.size; }
+    }
     for (const [name, sw] of Object.entries(r.swatches)) {
       const s = document.getElementById(`sw-${name}`);
       if (s) s.style.background = sw.edited;

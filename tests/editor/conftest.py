@@ -1,0 +1,130 @@
+"""Fixtures of the editor tests: a real fitted asset on disk and editor servers over copies.
+
+The asset is the demo layout of :func:`brdf_usd.usd.build.build_demo_asset` with three
+synthetic measured tables: ``gold`` fitted by the real solver (``ops.fit_stage``, GGX) plus an
+Ashikhmin-Shirley fit authored through ``author.write_fit``, ``red_plastic`` with a GGX fit
+authored from its generator's parameters, and ``blue_satin`` whose only fit was made on other
+content (stale). Built once per session; each test that writes gets its own copy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+GOLD = "/World/Looks/gold"
+PLASTIC = "/World/Looks/red_plastic"
+SATIN = "/World/Looks/blue_satin"
+
+
+def _author_fit(stage, prim_path: str, model: str, params: dict, sha: str | None = None):
+    from brdf_usd.fit import Fit
+    from brdf_usd.usd import author as A
+    from brdf_usd.usd.stage import file_stat, get_material
+
+    m = get_material(stage, prim_path)
+    real = m.sha256()
+    fit = Fit(model=model, metric="log", params=params, errors={"log": 0.01}, samples=0,
+              seconds=0.0, measured_sha256=sha or real)
+    with A.editing(stage):
+        A.write_measured_sha(m.prim, real, file_stat(m.require_file()))
+        A.write_fit(m.prim, fit, sha or real)
+
+
+@pytest.fixture(scope="session")
+def editor_asset(tmp_path_factory) -> Path:
+    """Folder of the fitted asset (``shot.usda`` in it)."""
+    from brdf_usd.measured.synthetic import SYNTHETIC_MATERIALS, synthetic_merl
+    from brdf_usd.usd import ops
+    from brdf_usd.usd.build import build_demo_asset
+    from brdf_usd.usd.stage import open_stage
+
+    tables = tmp_path_factory.mktemp("editor_tables")
+    paths = {}
+    for seed, name in enumerate(("gold", "red_plastic", "blue_satin")):
+        table, _ = synthetic_merl(seed=seed, preset=name)
+        paths[name] = table.save(tables / f"{name}.binary")
+    folder = tmp_path_factory.mktemp("editor_asset")
+    stage_path = build_demo_asset(folder, paths)
+    ops.fit_stage(stage_path, ["ggx"], "log", material=GOLD)
+    stage = open_stage(stage_path)
+    plastic = {k: SYNTHETIC_MATERIALS["red_plastic"][k] for k in ("diffuse", "specular",
+                                                                   "roughness")}
+    _author_fit(stage, PLASTIC, "ggx", plastic)
+    _author_fit(stage, GOLD, "ashikhmin_shirley",
+                {"diffuse": (0.0, 0.0, 0.0), "specular": (0.95, 0.64, 0.27), "exponent": 30.0})
+    _author_fit(stage, SATIN, "ggx", {"diffuse": (0.05, 0.09, 0.35), "roughness": 0.55,
+                                      "specular": (0.08, 0.09, 0.12)}, sha="0" * 64)
+    return folder
+
+
+def copy_asset(src: Path, dst: Path) -> Path:
+    """A copy of the asset folder (layers copied, tables hard-linked); returns its stage."""
+
+    def link_or_copy(a, b):
+        if a.endswith(".binary"):
+            try:
+                os.link(a, b)
+                return b
+            except OSError:
+                pass
+        return shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, copy_function=link_or_copy)
+    return dst / "shot.usda"
+
+
+@pytest.fixture
+def stage_copy(editor_asset, tmp_path) -> Path:
+    return copy_asset(editor_asset, tmp_path / "asset")
+
+
+@pytest.fixture(scope="module")
+def server(editor_asset, tmp_path_factory):
+    """An editor server over a copy of the asset shared by a module's read-only tests."""
+    from brdf_usd.editor import EditorServer
+
+    stage = copy_asset(editor_asset, tmp_path_factory.mktemp("shared") / "asset")
+    with EditorServer(str(stage), size=64) as s:
+        yield s
+
+
+class Client:
+    """urllib against an editor server: ``(status, decoded JSON)`` of each call."""
+
+    def __init__(self, url: str):
+        self.base = url.split("?")[0].rstrip("/")
+
+    def call(self, path: str, body=None, *, raw: bytes | None = None,
+             headers: dict | None = None, method: str | None = None):
+        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+        hdrs = {"Content-Type": "application/json"} if data is not None else {}
+        hdrs.update(headers or {})
+        req = urllib.request.Request(self.base + path, data=data, headers=hdrs, method=method)
+        try:
+            with urllib.request.urlopen(req, timeout=120) as r:
+                return r.status, r.headers.get("Content-Type"), r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, e.headers.get("Content-Type"), e.read()
+
+    def json(self, path: str, body=None, **kw):
+        status, ctype, data = self.call(path, body, **kw)
+        assert ctype == "application/json", (path, ctype, data[:200])
+        return status, json.loads(data)
+
+    def get(self, path: str):
+        return self.json(path)
+
+    def post(self, path: str, body=None, **kw):
+        return self.json(path, body if body is not None or "raw" in kw else {}, **kw)
+
+
+@pytest.fixture(scope="module")
+def client(server) -> Client:
+    return Client(server.url)
