@@ -86,11 +86,13 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
         coeffs = median_time(lambda: ed.coefficients(params), repeats)  # noqa: B023
         c = ed.coefficients(params)
         rep = median_time(lambda: m.replace(c), repeats)  # noqa: B023
+        mc = _memcpy_ms(m)
         results.append(Result(
             f"edit: {label} MERL edit{suffix}", t, target, base, repeats,
-            note="Editor.apply (new MerlBrdf) vs naive numpy (2 evaluations + formula)",
+            note=f"Editor.apply: edit pass {coeffs * 1e3:.3g} ms + MerlBrdf.replace "
+                 f"{rep * 1e3:.3g} ms; one 35 MB copy {mc:.3g} ms",
             extra={"coefficients_ms": round(coeffs * 1e3, 3), "replace_ms": round(rep * 1e3, 3),
-                   "memcpy_ms": _memcpy_ms(m)},
+                   "memcpy_ms": mc},
         ))
     return results
 
