@@ -12,6 +12,13 @@ Each kernel fuses one edit into a single pass over the channel-major (3, N) arra
 
 Every kernel is a serial ``*_range`` function over samples ``[start, stop)`` (cached on disk);
 the parallel drivers split the samples into chunks over threads (``prange``).
+
+A lobe kernel is chosen by the identity of the model's ``rho`` function, so it only runs for the
+exact formula it restates; ``tests/test_edit.py`` checks every registered model's kernels against
+``Model.evaluate``. Profiling notes: the passes are memory-bound (a colour edit costs about two
+copies of the table, a GGX edit about three); the numpy error model is what lets LLVM vectorise
+the loops (Python's raises on division by zero), and blocks of 1024 samples keep the per-sample
+shapes in L1 while the three channels are written.
 """
 
 from __future__ import annotations
