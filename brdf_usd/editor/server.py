@@ -194,6 +194,7 @@ class EditorSession:
         self._editor: tuple[tuple, object] | None = None
         self._originals: dict[tuple, str] = {}
         self._held = None
+        self._nodes: tuple | None = None
 
     def close(self) -> None:
         self.renderer.close()
@@ -219,18 +220,20 @@ class EditorSession:
 
     # -- reading ---------------------------------------------------------------------------
 
-    def _stage(self):
-        """The stage, reopened (other processes' saves picked up) and held: the prims of the
-        materials handed out expire with it."""
+    def _stage(self, fresh: bool = True):
+        """The stage, held (the prims handed out expire with it); ``fresh``: reopened, so that
+        other processes' saves are picked up (previews reuse the last one: a slider move does
+        not recompose the stage)."""
         from ..usd.stage import open_stage
 
-        self._held = open_stage(self.stage_path)
+        if fresh or self._held is None:
+            self._held = open_stage(self.stage_path)
         return self._held
 
-    def _material(self, prim: Any):
+    def _material(self, prim: Any, fresh: bool = True):
         from ..usd.stage import find_materials, get_material
 
-        stage = self._stage()
+        stage = self._stage(fresh)
         if not prim or not isinstance(prim, str):
             raise ParameterValueError(
                 f"give 'prim', one of the measured materials of {self.stage_path}: "
@@ -345,7 +348,7 @@ class EditorSession:
 
     # -- a state ---------------------------------------------------------------------------
 
-    def request(self, body: Any) -> _Request:
+    def request(self, body: Any, fresh: bool = True) -> _Request:
         """Check a state and resolve its edited parameters as ``ops.edit_stage`` does."""
         from ..edit import apply_deltas, check_blend, edit_deltas
         from ..models import MODELS
@@ -359,7 +362,7 @@ class EditorSession:
         if unknown:
             raise ParameterValueError(
                 f"unknown request key {unknown[0]!r}; valid keys: {choices(STATE_KEYS)}")
-        mat = self._material(body.get("prim"))
+        mat = self._material(body.get("prim"), fresh)
         sha = mat.sha256()
         model = body.get("model")
         if model is not None:
@@ -431,6 +434,32 @@ class EditorSession:
         self._editor = (key, editor)
         return editor
 
+    def _edited_rho(self, req: _Request, shading):
+        """``shading.evaluate`` (the preview's edit of the measured lookup) with the lookup and
+        rho(p_fit) kept for the last direction set asked (the albedo's fixed quadrature
+        nodes), so that a slider move costs one model evaluation."""
+        import numpy as np
+
+        key = (shading.model, json.dumps(req.base.params, sort_keys=True))
+        model = req.model
+
+        def rho(wi, wo):
+            wi, wo = np.asarray(wi), np.asarray(wo)
+            c = self._nodes
+            if not (c is not None and c[0] == key and c[1].shape == wi.shape
+                    and c[2].shape == wo.shape and np.array_equal(c[1], wi)
+                    and np.array_equal(c[2], wo) and c[6] is shading.measured):
+                m, measured = shading.lookup(wi, wo)
+                rf = model.evaluate(shading.fit_params, wi, wo)
+                c = self._nodes = (key, wi.copy(), wo.copy(), m, measured, rf, shading.measured)
+            m, measured, rf = c[3], c[4], c[5]
+            re = model.evaluate(shading.edited_params, wi, wo)
+            b = float(shading.blend)
+            e = (1.0 - b) * np.maximum(m + re - rf, 0.0) + b * re
+            return np.where(measured[..., None], e, m)
+
+        return rho
+
     def preview(self, body: Any) -> dict:
         """``POST /api/preview``."""
         from ..edit import auto_blend
@@ -438,14 +467,15 @@ class EditorSession:
         from ..render.previews import Shading
 
         t0 = time.perf_counter()
-        req = self.request(body)
+        req = self.request(body, fresh=False)
         editor = self._editor_for(req)
         fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         shading = Shading("edited", name, req.base.params, req.edited, blend, editor.measured)
         theta = [math.radians(t) for t in ALBEDO_THETA_DEG]
-        edited_report = plausibility(shading.evaluate, theta_i=theta, reciprocity=False)
+        edited_report = plausibility(self._edited_rho(req, shading), theta_i=theta,
+                                     reciprocity=False)
         model_report = plausibility(name, req.edited, theta_i=theta, reciprocity=False)
         file = str(req.material.require_file())
         images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}

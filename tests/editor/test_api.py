@@ -117,6 +117,24 @@ def test_narrowing_the_lobe_clamps_and_auto_blend_follows(client):
     status, fixed = client.post("/api/preview", {"prim": GOLD, "set": {"roughness": 0.05},
                                                  "blend": 0.4})
     assert fixed["blend"] == 0.4 and fixed["clamped_fraction"] == r["clamped_fraction"]
+    # the verdict is the albedo of the preview's own edit (the renderer's numpy reference of
+    # the clamped, blended table), at the editor's incident angles
+    import math
+
+    from brdf_usd.editor.server import ALBEDO_THETA_DEG
+    from brdf_usd.measured import load
+    from brdf_usd.physics import plausibility
+    from brdf_usd.render.previews import Shading
+    from brdf_usd.usd.stage import get_material, open_stage
+
+    stage = open_stage(client_stage(client))
+    table = load(get_material(stage, GOLD).require_file())
+    shading = Shading("edited", "ggx", fixed["fit"], fixed["edited"], 0.4, table)
+    ref = plausibility(shading.evaluate, theta_i=[math.radians(t) for t in ALBEDO_THETA_DEG],
+                       reciprocity=False)
+    got = fixed["plausibility"]["edited"]
+    assert got["max_albedo"] == pytest.approx(ref.max_albedo, rel=1e-12)
+    assert got["ok"] == ref.ok
 
 
 def test_plausibility_flags_an_edit_that_reflects_more_than_it_receives(client):
