@@ -307,3 +307,40 @@ def test_bad_stage_material_or_port_fail_before_listening(stage_copy, tmp_path, 
     t = time.perf_counter()
     assert server.wait(0.01) is False and time.perf_counter() - t < 1.0
     assert Client(server.url).get("/api/materials")[0] == 200
+
+
+def test_without_egl_the_preview_still_reports_the_edit_and_says_why(editor_asset, stage_copy,
+                                                                     tmp_path, monkeypatch):
+    # glvnd's libEGL with no vendor library: what a machine without Mesa's EGL looks like
+    monkeypatch.setenv("__EGL_VENDOR_LIBRARY_FILENAMES", str(tmp_path / "no-vendor.json"))
+    probe = subprocess.run(
+        [sys.executable, "-c", "from brdf_usd.render.context import egl_status as s; "
+         "print(s()[0])"], capture_output=True, text=True, timeout=120)
+    if probe.stdout.strip() != "False":
+        pytest.skip("this libEGL ignores __EGL_VENDOR_LIBRARY_FILENAMES (not glvnd)")
+    from brdf_usd.editor import EditorServer
+
+    with EditorServer(str(stage_copy), size=32) as server:
+        status, r = Client(server.url).post("/api/preview", {"prim": GOLD,
+                                                             "hue": {"specular": 90}})
+    assert status == 200
+    assert r["images"] == {"edited": None, "analytic": None, "measured": None}
+    assert "EGL" in r["render_error"] and "install" in r["render_error"]
+    assert r["deltas"] == {"specular": [90.0, 0.0, 0.0]} and r["plausibility"]["ok"]
+
+
+def test_a_renderer_that_died_is_restarted_by_the_next_preview(stage_copy):
+    import os
+    import signal
+
+    from brdf_usd.editor import EditorServer
+
+    with EditorServer(str(stage_copy), size=32) as server:
+        c = Client(server.url)
+        assert c.post("/api/preview", {"prim": GOLD})[1]["images"]["edited"]
+        child = server.session.renderer._proc
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(10)
+        status, r = c.post("/api/preview", {"prim": GOLD, "hue": {"specular": 10}})
+        assert status == 200 and r["render_error"] is None and r["images"]["edited"]
+        assert server.session.renderer._proc.pid != child.pid
