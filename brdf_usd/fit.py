@@ -543,7 +543,8 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
 
 
 def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
-           n_starts: int, polish: int, max_nfev: int, coarse: int) -> tuple[np.ndarray, np.ndarray]:
+           n_starts: int, polish: int, max_nfev: int, coarse: int,
+           tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Best (x, u): projected multi-start and refinement of the best starts on a coarse
     subsample (``coarse`` samples; all of ``d`` when 0), then refinement of the winner on ``d``."""
     c = _subsample(d, rng, coarse, keep_peak=False) if coarse else d
@@ -556,18 +557,22 @@ def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
     found = [proj.value(u, metric) for u in starts]
     values = np.array([f for f, _ in found])
     best = None
+    coarse_tol = (max(tol, 1e-6), min(max_nfev, 20)) if c is not d else (tol, max_nfev)
     for i in _pick(starts, values, polish):
-        f, x, u = _refine(prob, c, metric, found[i][1], starts[i], max_nfev)
+        f, x, u = _refine(prob, c, metric, found[i][1], starts[i], coarse_tol[1], coarse_tol[0])
         if best is None or f < best[0]:
             best = (f, x, u)
     _, x, u = best
-    if c is not d:
-        _, x, u = _refine(prob, d, metric, x, u, max_nfev)
+    if c is not d:  # re-project the colours on the full subsample, then refine everything
+        Wd = d.w * ((d.ci * d.co)[:, None] if metric == "l2"
+                    else (d.ci[:, None] / (1.0 + d.ci[:, None] * d.y)) ** 2)
+        x2 = _Projection(prob, d, Wd).value(u, metric)[1]
+        _, x, u = _refine(prob, d, metric, x2, u, max_nfev, tol)
     return x, u
 
 
 def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
-         polish=6, max_nfev=40, coarse=COARSE_SAMPLES) -> Fit:
+         polish=6, max_nfev=40, coarse=COARSE_SAMPLES, tol=1e-6) -> Fit:
     t0 = time.perf_counter()
     metric = _check_metric(metric)
     m = MODELS[model] if isinstance(model, str) else model
@@ -577,7 +582,7 @@ def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
     d = _subsample(full, rng, target) if target else full
     prob = _Problem(m)
     x, u = _solve(prob, d, metric, rng, n_starts=n_starts, polish=polish, max_nfev=max_nfev,
-                  coarse=coarse if len(d) > 1.5 * coarse else 0)
+                  coarse=coarse if len(d) > 1.5 * coarse else 0, tol=tol)
     params = prob.params(x, u)
     if prob.kernel is not None:
         errors = _errors_fused(prob, params, full)
@@ -622,7 +627,7 @@ def thorough_fit(
     """A slow reference search: every sample (``target=0``; else that many), a long refinement
     from *every* start (no ranking), to check that :func:`fit` finds the optimum."""
     return _run(measured, model, metric, cutoff_deg, seed, target=target, n_starts=n_starts,
-                polish=10**9, max_nfev=200, coarse=0)
+                polish=10**9, max_nfev=200, coarse=0, tol=1e-10)
 
 
 def error_table(paths, models=("ggx", "ashikhmin_shirley", "abc")) -> str:
