@@ -59,11 +59,17 @@ async function loadMaterials() {
 
 async function selectMaterial(prim, model) {
   const q = `prim=${encodeURIComponent(prim)}` + (model ? `&model=${encodeURIComponent(model)}` : "");
-  const data = await api(`/api/material?${q}`);
-  showError(data.problem);
-  material = data;
   for (const b of document.querySelectorAll("#materials button"))
     b.setAttribute("aria-current", String(b.dataset.prim === prim));
+  let data;
+  try {
+    data = await api(`/api/material?${q}`);
+  } catch (err) {
+    if (!model) { material = null; $("main").hidden = true; }
+    throw err;
+  }
+  showError(data.problem);
+  material = data;
   $("main").hidden = false;
   $("material-title").textContent = data.path;
   const sel = $("model");
@@ -180,7 +186,7 @@ async function preview() {
   $("preview-state").textContent = "rendering…";
   try {
     const r = await api("/api/preview", asked);
-    if (asked.prim !== material.path) return;
+    if (!material || asked.prim !== material.path) return;
     for (const k of ["edited", "analytic", "measured"]) {
       const img = $(`img-${k}`);
       if (r.images[k]) { img.src = r.images[k]; img.width = img.height = r.size; }
@@ -193,12 +199,15 @@ async function preview() {
     $("blend-used").textContent = fmt(r.blend) + (r.blend_mode === "auto" ? " (auto)" : "");
     if (state.blend === "auto") { $("blend").value = r.blend; $("blend-out").textContent = fmt(r.blend); }
     const pe = r.plausibility.edited, pm = r.plausibility.model;
+    const problems = [...pe.messages.map((m) => `edited measurement: ${m}`),
+                      ...pm.messages.map((m) => `model: ${m}`)];
     const v = $("verdict");
     v.className = r.plausibility.ok ? "ok" : "bad";
     v.textContent = (r.plausibility.ok ? "plausible" : "NOT plausible") +
       ` · max albedo ${pe.max_albedo.map(fmt).join(", ")} (edited measurement), ` +
       `${pm.max_albedo.map(fmt).join(", ")} (model) · limit ${pe.albedo_tolerance}` +
-      (r.plausibility.ok ? "" : ` · ${[...pe.messages, ...pm.messages].join("; ")}`);
+      (r.plausibility.ok ? "" : ` · ${problems[0]}` + (problems.length > 1 ? ` (+${problems.length - 1} more)` : ""));
+    v.title = problems.join("\n");
     $("preview-state").textContent = r.render_error ? `preview failed: ${r.render_error}`
       : `preview ${r.size}px in ${(1000 * r.seconds).toFixed(0)} ms`;
     seq += 1;
