@@ -92,6 +92,8 @@ STATIC = {
     "/editor.js": ("editor.js", "text/javascript; charset=utf-8"),
     "/editor.css": ("editor.css", "text/css; charset=utf-8"),
 }
+#: Interfaces where the Host header must name this server.
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
 #: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
 MAX_CHROMA = 0.4
 
@@ -574,6 +576,10 @@ class _Handler(BaseHTTPRequestHandler):
     # -- checks ----------------------------------------------------------------------------
 
     def _host_ok(self) -> bool:
+        """On a loopback interface, only this server's own names (no DNS rebinding); bound to
+        another interface on purpose, any name that reaches it."""
+        if self.editor.host not in LOOPBACK:
+            return True
         host = (self.headers.get("Host") or "").strip().lower()
         port = self.editor.port
         return host in {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}",
