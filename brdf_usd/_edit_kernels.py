@@ -83,9 +83,10 @@ def _finish(cc, rr, vv, sd, par, neg, b, oo):
             oo[i] = r if vv[i] else cv
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
-    """One channel of one block: sum of W max(0, floor - (rr + sd)) / s over measured samples."""
+    """One channel of one block: sum of W max(0, floor - (rr + sd)) / s over measured samples
+    (reassociated, so the sum vectorises)."""
     m = cc.shape[0]
     acc = 0.0
     if per_channel:
@@ -266,7 +267,8 @@ def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
             _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
             _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
-            _finish(cc, rr, vv, par[:m], par[:m], neg, b, oo)
+            # resid holds c where unmeasured, so the common case need not read c at all
+            _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b, oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

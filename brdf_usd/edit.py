@@ -223,9 +223,10 @@ class Editor:
 
     @cached_property
     def _resid(self) -> np.ndarray:
-        """c - s rho(p_fit), (3, N): the fitted table, kept as the residual the edit adds to."""
+        """c - s rho(p_fit), (3, N): the fitted table, kept as the residual the edit adds to;
+        unmeasured entries hold c itself (the kernels then output them without reading c)."""
         rho_fit = self.model.evaluate(self.fit_params, self._wi, self._wo).T
-        return np.ascontiguousarray(self._c - self._s * rho_fit)
+        return np.ascontiguousarray(np.where(self._valid, self._c - self._s * rho_fit, self._c))
 
     @cached_property
     def _basis(self) -> np.ndarray:
