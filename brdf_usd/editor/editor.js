@@ -48,7 +48,10 @@ async function loadMaterials() {
     const note = m.problem ? "needs a fit" : (m.edited ? `edited (${m.edit_model})` : m.models.join(", "));
     const b = el("button", {type: "button", "data-prim": m.path, title: m.problem || m.file},
                  m.name, el("span", {class: "note", text: note}));
-    b.addEventListener("click", () => selectMaterial(m.path).catch(showError));
+    b.addEventListener("click", () => {
+      if (dirty() && !confirm("Discard the unsaved edit of " + material.path + "?")) return;
+      selectMaterial(m.path).catch(showError);
+    });
     list.append(el("li", {}, b));
   }
   const want = new URLSearchParams(location.search).get("prim");
@@ -161,10 +164,14 @@ function syncControls() {
   $("blend-auto").checked = auto;
   $("blend").disabled = auto;
   if (!auto) { $("blend").value = state.blend; $("blend-out").textContent = fmt(+state.blend); }
-  const dirty = JSON.stringify(state) !== JSON.stringify(material.stored);
-  $("save").disabled = !dirty;
-  $("revert").disabled = !dirty;
-  $("save-state").textContent = dirty ? "unsaved changes" : (material.has_edit ? "stored edit" : "no edit stored");
+  const unsaved = dirty();
+  $("save").disabled = !unsaved;
+  $("revert").disabled = !unsaved;
+  $("save-state").textContent = unsaved ? "unsaved changes" : (material.has_edit ? "stored edit" : "no edit stored");
+}
+
+function dirty() {
+  return Boolean(material && state) && JSON.stringify(state) !== JSON.stringify(material.stored);
 }
 
 function setState(s) { state = s; syncControls(); schedule(0); }
@@ -261,8 +268,14 @@ function resetToFit() {
 }
 
 function init() {
-  $("model").addEventListener("change", (e) =>
-    selectMaterial(material.path, e.target.value).catch(showError));
+  $("model").addEventListener("change", (e) => {
+    if (dirty() && !confirm("Discard the unsaved edit of " + material.path + "?")) {
+      e.target.value = material.model;
+      return;
+    }
+    selectMaterial(material.path, e.target.value).catch(showError);
+  });
+  window.addEventListener("beforeunload", (e) => { if (dirty()) e.preventDefault(); });
   $("blend").addEventListener("input", (e) => { state.blend = +e.target.value; changed(); });
   $("blend-auto").addEventListener("change", (e) => {
     state.blend = e.target.checked ? "auto" : +$("blend").value; changed();
