@@ -16,6 +16,8 @@ evaluations (so it is a lower bound on what a naive fit costs; its error is repo
 
 One-core figure: the fit's own kernels are single-threaded; run with ``OPENBLAS_NUM_THREADS=1``
 (and ``OMP_NUM_THREADS=1``) so numpy's BLAS (the least-squares SVD) stays on one core as well.
+``cpu_ms`` in ``extra`` is the median process CPU time per fit: on one core and a shared, loaded
+machine it is the figure that the other processes do not inflate.
 """
 
 from __future__ import annotations
@@ -79,6 +81,16 @@ def naive_fit(measured, model_name: str, metric: str, max_nfev: int = BASELINE_N
     return unpack(np.clip(res.x, lo, hi))
 
 
+def _median_cpu(fn, repeats: int) -> float:
+    """Median CPU time of the process per call (robust on a shared, loaded machine)."""
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times))
+
+
 def _run(model: str, repeats: int) -> list[Result]:
     from ..fit import fit
 
@@ -87,6 +99,7 @@ def _run(model: str, repeats: int) -> list[Result]:
     for metric in ("log", "l2"):
         f = fit(m, model, metric)  # warm-up: numba's cached kernels load on the first call
         t = median_time(lambda: fit(m, model, metric), repeats, warmup=0)  # noqa: B023
+        cpu = _median_cpu(lambda: fit(m, model, metric), repeats)  # noqa: B023
         t0 = time.perf_counter()
         naive = naive_fit(m, model, metric)
         base = time.perf_counter() - t0
@@ -96,7 +109,8 @@ def _run(model: str, repeats: int) -> list[Result]:
             f"fit: {model} {metric} full MERL", t, TARGETS[model], base, repeats,
             note=f"fit() vs naive least_squares (all bins, FD Jacobian, 1 start, "
                  f"{BASELINE_NFEV} evaluations, timed once)",
-            extra={"samples": f.samples, "error": round(f.errors[metric], 6),
+            extra={"cpu_ms": round(cpu * 1e3, 1), "samples": f.samples,
+                   "error": round(f.errors[metric], 6),
                    "baseline_error": round(fit_errors(m, model, naive)[metric], 6),
                    "directions_s": round(_cache.get("directions_s", 0.0), 3)},
         ))
