@@ -13,9 +13,11 @@ values are clamped at 0 (some files hold small negative noise). With ``rho_f`` t
 
     E_c^2 = sum_k w_k cos_i cos_o (rho_f - rho_m)^2 / sum_k w_k
 
-``"log"`` (the E2 metric of Löw, Kronander, Ynnerman and Unger 2012, "BRDF models for accurate
-and efficient rendering of glossy surfaces", ACM TOG 31(1):9, section 6.1: the log of the
-cosine-weighted BRDF, each sample weighted by the solid angle W_p it stands for)::
+(weighting by cos_i cos_o rather than cos_i alone keeps the metric reciprocal.)
+
+``"log"`` (the E2 metric of Löw, Kronander, Ynnerman and Unger, "BRDF models for accurate and
+efficient rendering of glossy surfaces", ACM TOG 31(1), 2012: the log of one plus the BRDF times
+cos theta_i, each sample weighted by the solid angle W_p it stands for)::
 
     E_c^2 = sum_k w_k (ln(1 + cos_i rho_f) - ln(1 + cos_i rho_m))^2 / sum_k w_k
 
@@ -37,15 +39,21 @@ Solver
    channel, as a box-bounded least-squares problem (:func:`_box_lsq`). The "l2" metric is such an
    objective; for "log" the projection uses the weights of its first-order expansion around the
    measurement, ``w cos_i^2 / (1 + cos_i rho_m)^2``.
-3. **Multi-start.** The projected objective is evaluated on a grid of the scalar (one scalar) or
-   a scrambled Sobol design plus the defaults (several), in each parameter's own space (log for
-   roughness-like ones); the best distinct starts go on to step 4.
-4. **Joint refinement.** From each start, every parameter (colours and scalars, scalars in their
-   own space) is refined by :func:`scipy.optimize.least_squares` under the chosen metric, with
-   bounds and an analytic Jacobian: through the linear structure for the colours and through
-   analytic derivatives of the basis for the scalars (:mod:`brdf_usd._fit_kernels` for GGX,
+3. **Multi-start.** On a coarse subsample (:data:`COARSE_SAMPLES`), the projected objective is
+   evaluated on a grid of the scalar (one scalar) or a scrambled Sobol design plus the defaults
+   (several), in each parameter's own space (log for roughness-like ones). Under "log" each
+   start is scored by the log metric itself, after one Gauss-Newton step of the colours from the
+   projected solution. The best distinct starts (for one scalar, the grid's local minima) are
+   refined on the coarse level (step 4), and the winner is refined again on the full subsample.
+4. **Joint refinement.** Every parameter (colours and scalars, scalars in their own space) is
+   refined by :func:`scipy.optimize.least_squares` under the chosen metric, with bounds and an
+   analytic Jacobian: through the linear structure for the colours and through analytic
+   derivatives of the basis for the scalars (:mod:`brdf_usd._fit_kernels` for GGX,
    Ashikhmin-Shirley and ABC; a model without a kernel falls back to central differences of its
-   basis, the only finite differences used). The best result wins.
+   basis, the only finite differences used). It stops at a relative cost change of 1e-6: on the
+   large residuals of the log metric Gauss-Newton converges linearly, and the last digits do not
+   change the error. :func:`thorough_fit` is the slow reference: every sample, every start
+   refined, tight tolerances.
 
 The reported errors are computed on every sample inside the cut-off, not on the subsample;
 ``Fit.samples`` is the number of samples the solver used.
@@ -67,7 +75,8 @@ from .models.base import Model
 
 #: Metric names, in the order :attr:`Fit.errors` reports them.
 METRICS = ("log", "l2")
-#: Samples with theta_h below this (degrees) are always kept when subsampling: the peak.
+#: Samples with theta_h below this (degrees) are always kept when subsampling: the peak (for a
+#: MERL table, its innermost theta_h row, ~14,000 bins inside the cut-off).
 PEAK_DEG = 0.02
 #: Number of non-peak samples the solver aims for.
 TARGET_SAMPLES = 16_000
