@@ -127,6 +127,12 @@ class Fit:
     @classmethod
     def from_dict(cls, d: Mapping) -> Fit:
         """Inverse of :meth:`to_dict`; parameters are checked against the model's spec."""
+        missing = [k for k in ("model", "metric", "params") if k not in d]
+        if missing:
+            raise ParameterValueError(
+                f"fit record: missing {choices(missing)}; a fit needs 'model', 'metric' and "
+                f"'params'"
+            )
         model = MODELS[d["model"]]
         metric = _check_metric(d["metric"])
         params = model.check(d["params"])

@@ -155,6 +155,11 @@ def test_fit_dict_round_trip(tiny):
     assert back == fit
     with pytest.raises(ParameterValueError):
         F.Fit.from_dict({**d, "metric": "nope"})
+    with pytest.raises(ParameterValueError, match="params"):
+        F.Fit.from_dict({"model": "ggx", "metric": "log"})
+    with pytest.raises(UnknownModelError):
+        F.Fit.from_dict({**d, "model": "phong"})
+    assert tuple(fit.errors) == F.METRICS
 
 
 def test_package_attribute_is_callable_after_submodule_import(tiny):
