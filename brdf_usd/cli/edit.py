@@ -48,13 +48,15 @@ def edited_parameters(model, fitted: dict, sets: dict, hue: dict, sat: dict, lig
             value = parse_value(text, name)
             if not isinstance(value, float):
                 raise ParameterValueError(f"{flag} {name}={text}: expected one number")
-    for name in {*hue, *sat, *light}:
+    for name in sorted({*hue, *sat, *light}):
+        lo, hi = model.parameter(name).bounds
         params[name] = tuple(
             float(v) for v in adjust(
                 params[name],
                 hue=float(hue.get(name, 0.0)),
                 saturation=float(sat.get(name, 0.0)),
                 lightness=float(light.get(name, 0.0)),
+                bounds=(max(0.0, lo), hi),
             )
         )
     return model.check(params)
@@ -67,6 +69,7 @@ Examples:
   usdbrdf edit gold.binary --model ggx --set roughness=0.3 --hue specular=+120 -o gold_blue.binary
   usdbrdf edit gold.binary --fit gold.fit.json --set specular=0.9,0.6,0.2 --blend auto -o out.binary
   usdbrdf edit asset.usda --material /Looks/gold --set roughness=0.2 --hue specular=+60
+  usdbrdf edit asset.usda                     # the interactive editor in a browser
 """,
 )
 @click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
@@ -88,20 +91,31 @@ Examples:
 @click.option("--material", help="Stage only: the Material prim to edit.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Edited measured file to write (same format as the input).")
+@click.option("--port", type=int, default=0, show_default=True,
+              help="Stage without edit flags: the interactive editor's port (0: a free one).")
+@click.option("--no-browser", is_flag=True,
+              help="Stage without edit flags: print the editor's URL, do not open a browser.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, material,
-            output, as_json):
+            output, port, no_browser, as_json):
     """Edit the fitted parameters of PATH and write the edited measurement.
 
     The edit is differential: c -> max(0, c + s (rho(p_edit) - rho(p_fit))), so the measured
     detail the model cannot capture stays. On a stage the edit is stored as deltas against the
-    fit in the edits layer (publish regenerates the table).
+    fit in the edits layer (publish regenerates the table); a stage with no edit flags opens
+    the interactive editor (a local web page with sliders and live previews).
     """
     sets_d = parse_assignments(sets, "--set")
     hue_d = parse_assignments(hue, "--hue")
     sat_d = parse_assignments(saturation, "--saturation")
     light_d = parse_assignments(lightness, "--lightness")
     if is_stage(path):
+        editing = bool(sets_d or hue_d or sat_d or light_d) or blend is not None
+        if not editing and not as_json:
+            from ..editor import run_editor
+
+            raise SystemExit(run_editor(str(path), material=material, port=port,
+                                        open_browser=not no_browser))
         from ..usd.cli import edit_stage_command
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,

@@ -168,3 +168,19 @@ def test_subprocess_entry_point(tmp_path, merl):
                          text=True)
     assert bad.returncode == 2
     assert bad.stderr.count("\n") == 1 and "nope.binary" in bad.stderr
+
+
+def test_hue_offsets_respect_the_parameter_bounds_not_unit_colours():
+    from brdf_usd.cli.edit import edited_parameters
+    from brdf_usd.colour import rgb_to_lch
+    from brdf_usd.models import MODELS
+
+    abc = MODELS["abc"]
+    fitted = abc.check({"diffuse": (0.01, 0.006, 0.0004), "A": (1.69, 1.15, 0.42), "B": 53.7,
+                        "C": 1.51, "ior": 9.03})
+    edited = edited_parameters(abc, fitted, {}, {"A": "+30"}, {}, {})
+    # A is a lobe scale above 1: the hue turns, the lightness stays (no clip to white)
+    assert max(edited["A"]) > 1.0
+    before, after = rgb_to_lch(np.array(fitted["A"])), rgb_to_lch(np.array(edited["A"]))
+    assert after[0] == pytest.approx(before[0], abs=1e-6)
+    assert (after[2] - before[2]) % 360 == pytest.approx(30, abs=1.0)
