@@ -35,7 +35,7 @@ from .models import ggx as _ggx
 _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
 # One parallel launch at a time: each uses every core already, and numba's fallback threading
 # layer (workqueue) must not be entered from two threads at once (the editor server is threaded).
-_PAR_LOCK = threading.Lock()
+_PAR_LOCK = threading.RLock()  # re-entrant: a pass may first build the residual
 # Tables smaller than this run serially: waking the threads costs more than the pass.
 _PAR_MIN = 4 * _CHUNK
 _BLOCK = 1024  # samples per block inside a task (temporaries stay in L1)
@@ -369,6 +369,29 @@ def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(geo)
 
 
+_GEOMETRY_BUILDERS = {}  # kind -> builder, filled below
+_GEOMETRY: dict = {}  # (kind, id(wi), id(wo)) -> (wi, wo, rows): a small cache
+_GEOMETRY_SIZE = 4
+
+
+def shared_geometry(kind: int, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """The kernels' per-sample rows for a sampling, cached by the direction arrays' identity.
+
+    Every MERL table shares one set of bin-centre directions, so the geometry is computed once
+    per process and model kind, not once per table: publishing ten tables pays for it once.
+    """
+    key = (kind, id(wi), id(wo))
+    hit = _GEOMETRY.get(key)
+    if hit is not None and hit[0] is wi and hit[1] is wo:
+        return hit[2]
+    rows = _GEOMETRY_BUILDERS[kind](wi, wo)
+    rows.flags.writeable = False
+    while len(_GEOMETRY) >= _GEOMETRY_SIZE:
+        _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
+    _GEOMETRY[key] = (wi, wo, rows)
+    return rows
+
+
 # -- the editor's fast path -------------------------------------------------------------------
 
 
@@ -392,13 +415,30 @@ class FastPath:
     @cached_property
     def geometry(self) -> np.ndarray | None:
         """The full-edit kernels' per-sample rows (computed on first use); None without one."""
-        if self.kind == GGX:
-            return ggx_geometry(self._wi, self._wo)
-        if self.kind == ASHIKHMIN_SHIRLEY:
-            return as_geometry(self._wi, self._wo)
-        if self.kind == ABC:
-            return abc_geometry(self._wi, self._wo)
-        return None
+        if self.kind is None:
+            return None
+        return shared_geometry(self.kind, self._wi, self._wo)
+
+    def scaled_rho(self, ed, p) -> np.ndarray | None:
+        """s rho(p) (3, N) on measured coefficients, 0 on unmeasured ones; None without a kernel.
+
+        The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
+        """
+        geo = self.geometry
+        if geo is None:
+            return None
+        zeros = np.zeros_like(ed._c)  # calloc: costs nothing until read
+        out = np.empty_like(ed._c)
+        s, valid = ed._s_compact, ed._valid
+        kd, f0, q = self._lobe_params(p)
+        if self._parallel(ed):
+            with _PAR_LOCK:
+                _lobe_apply_par(self.kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0,
+                                out)
+        else:
+            _lobe_apply_range(0, zeros.shape[1], self.kind, geo, kd, f0, q, zeros, s, valid,
+                              zeros, False, 0.0, out)
+        return out
 
     @staticmethod
     def _args(ed):
@@ -464,6 +504,9 @@ class FastPath:
             _lobe_apply_range(0, c.shape[1], self.kind, self.geometry, kd, f0, q, c, s, valid,
                               ed._resid, neg, b, out)
         return out
+
+
+_GEOMETRY_BUILDERS.update({GGX: ggx_geometry, ASHIKHMIN_SHIRLEY: as_geometry, ABC: abc_geometry})
 
 
 def fast_model(model, wi, wo) -> FastPath:

@@ -225,6 +225,10 @@ class Editor:
     def _resid(self) -> np.ndarray:
         """c - s rho(p_fit), (3, N): the fitted table, kept as the residual the edit adds to;
         unmeasured entries hold c itself (the kernels then output them without reading c)."""
+        if self._fast is not None:
+            s_rho = self._fast.scaled_rho(self, self.fit_params)
+            if s_rho is not None:  # 0 where unmeasured, so the residual there is c itself
+                return np.subtract(self._c, s_rho, out=s_rho)
         rho_fit = self.model.evaluate(self.fit_params, self._wi, self._wo).T
         return np.ascontiguousarray(np.where(self._valid, self._c - self._s * rho_fit, self._c))
 
