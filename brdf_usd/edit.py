@@ -344,7 +344,8 @@ class Editor:
         # page faults every time); it is dropped if the format's replace() adopted it.
         buf, self._buffer = self._buffer, None
         res = self._coefficients(params, blend, buf)
-        result = self.measured.replace(res.T)
+        # the passes keep unmeasured coefficients as they are: the format may adopt the array
+        result = self.measured.replace(res.T, merged=res is not self._c)
         if (res is not self._c and res.base is None and res.shape == self._c.shape
                 and not np.may_share_memory(result.coefficients, res)):
             self._buffer = res

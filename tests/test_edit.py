@@ -73,7 +73,7 @@ class TableBrdf(MeasuredBrdf):
     def _weights(self):
         return self._w.copy()
 
-    def replace(self, coefficients):
+    def replace(self, coefficients, *, merged=False):
         c = np.where(self._v, np.asarray(coefficients, float), self._c)
         return TableBrdf(self._wi, self._wo, c, self._v, self._s, self._w)
 

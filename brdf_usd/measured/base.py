@@ -46,8 +46,8 @@ class MeasuredBrdf(ABC):
         """Read a file; raise :class:`~brdf_usd.errors.FormatError` naming it when malformed."""
 
     @abstractmethod
-    def to_bytes(self) -> bytes:
-        """The file content in this format."""
+    def to_bytes(self) -> bytes | bytearray:
+        """The file content in this format (any bytes-like object)."""
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temporary file in the same folder, then rename); return the path."""
@@ -83,10 +83,12 @@ class MeasuredBrdf(ABC):
         """Compute the solid-angle measure (N,) in sr^2 that each sample stands for."""
 
     @abstractmethod
-    def replace(self, coefficients: np.ndarray) -> MeasuredBrdf:
+    def replace(self, coefficients: np.ndarray, *, merged: bool = False) -> MeasuredBrdf:
         """A new BRDF of the same format and sampling with other coefficients (N, 3).
 
         Unmeasured coefficients keep their stored values whatever ``coefficients`` holds there.
+        ``merged=True`` says the caller already kept them (as the edit kernels do), so a format
+        may adopt the array without merging or copying; the caller must not modify it after.
         """
 
     @abstractmethod

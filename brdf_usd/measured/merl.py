@@ -158,8 +158,11 @@ class MerlBrdf(MeasuredBrdf):
             )
         return cls(raw, path)
 
-    def to_bytes(self) -> bytes:
-        return HEADER.pack(*SHAPE) + np.ascontiguousarray(self.raw, dtype="<f8").tobytes()
+    def to_bytes(self) -> bytearray:
+        out = bytearray(FILE_SIZE)  # one copy of the 35 MB table, not two
+        HEADER.pack_into(out, 0, *SHAPE)
+        np.frombuffer(out, dtype="<f8", offset=HEADER.size).reshape(3, N_BINS)[:] = self.raw
+        return out
 
     # -- the coefficient view ------------------------------------------------------------
 
@@ -187,12 +190,13 @@ class MerlBrdf(MeasuredBrdf):
         return bin_weights()
 
 
-    def replace(self, coefficients: np.ndarray) -> MerlBrdf:
+    def replace(self, coefficients: np.ndarray, *, merged: bool = False) -> MerlBrdf:
         c = np.asarray(coefficients, np.float64)
         if c.shape != (N_BINS, 3):
             raise ValueError(f"coefficients must have shape ({N_BINS}, 3), got {c.shape}")
-        raw = np.where(self.raw >= 0.0, c.T, self.raw)
-        return MerlBrdf(raw)
+        if merged and c.T.flags.c_contiguous:
+            return MerlBrdf(c.T)  # adopt the channel-major array as it is
+        return MerlBrdf(np.where(self.valid.T, c.T, self.raw))
 
     def evaluate(self, wi, wo, interpolation: str = "linear") -> np.ndarray:
         wi = np.asarray(wi, np.float64)

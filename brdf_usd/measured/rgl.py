@@ -601,7 +601,7 @@ class RglBrdf(MeasuredBrdf):
             np.add.at(dwo[t], (node[iy], node[ix]), area)
         return (dwi[:, None, None] * dwo).ravel()
 
-    def replace(self, coefficients: np.ndarray) -> RglBrdf:
+    def replace(self, coefficients: np.ndarray, *, merged: bool = False) -> RglBrdf:
         c = np.asarray(coefficients, np.float64)
         n = len(self)
         if c.shape != (n, 3):
