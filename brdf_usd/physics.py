@@ -313,6 +313,46 @@ def plausibility(
     )
 
 
+def edit_plausibility(model, fit_params: Mapping, edited_params: Mapping, *, theta_i=None
+                      ) -> Report:
+    """Energy check of an edit through its tangent: does it add energy the fit did not have?
+
+    The differential edit adds rho(p_edit) - rho(p_fit) to the measurement, so the edited
+    albedo is the measured one plus albedo(p_edit) - albedo(p_fit). The measurement conserves
+    energy; the fit of an uncoupled model (GGX or ABC + Lambert) may exceed 1 at grazing
+    angles for bright materials without the measurement doing so. So an edit fails where it
+    raises the model's directional albedo above both :data:`ALBEDO_TOLERANCE` and the fit's
+    own albedo at that angle and channel; an edit of such a material that adds no energy
+    passes. Models are reciprocal, so reciprocity is not measured.
+    """
+    m = _model(model)
+    theta = THETA_I if theta_i is None else np.asarray(theta_i, np.float64).reshape(-1)
+    a_fit = model_albedo(m, m.check(fit_params), theta)
+    a_edit = model_albedo(m, m.check(edited_params, base=fit_params), theta)
+    limit = np.maximum(ALBEDO_TOLERANCE, a_fit * (1.0 + 1e-9))
+    over = ~(a_edit <= limit)  # NaN counts as over
+    messages = []
+    for c, name in enumerate("rgb"):
+        if over[:, c].any():
+            k = int(np.argmax(np.where(over[:, c], np.nan_to_num(a_edit[:, c], nan=np.inf), -1)))
+            messages.append(
+                f"the edit raises the directional albedo of channel {name} to "
+                f"{a_edit[k, c]:.4f} at theta_i = {np.degrees(theta[k]):g} degrees (the fit: "
+                f"{a_fit[k, c]:.4f}), above {ALBEDO_TOLERANCE:g}: the edited measurement would "
+                "reflect more energy than it receives"
+            )
+    arg = np.argmax(np.nan_to_num(a_edit, nan=np.inf), axis=0)
+    return Report(
+        max_albedo=tuple(float(a_edit[arg[c], c]) for c in range(3)),
+        max_albedo_theta_deg=tuple(float(np.round(np.degrees(theta[arg[c]]), 9))
+                                   for c in range(3)),
+        reciprocity_error=None,
+        ok=not messages,
+        messages=tuple(messages),
+        theta_i_deg=tuple(float(v) for v in np.round(np.degrees(theta), 9)),
+    )
+
+
 def _json_float(v):
     if v is None:
         return None

@@ -223,3 +223,21 @@ def test_real_rgl_measurements_are_reciprocal_within_tolerance(rgl_dir, name):
     assert 0.0 <= err < RECIPROCITY_TOLERANCE
     a = measured_albedo(measured, np.radians([0.0, 40.0, 80.0]))
     assert np.all(a > 0.01) and np.all(a < 1.0)
+
+
+def test_edit_plausibility_judges_the_energy_an_edit_adds():
+    from brdf_usd.physics import edit_plausibility, model_albedo
+
+    # a bright diffuse: GGX + (uncoupled) Lambert exceeds 1 at grazing on its own
+    fit = {"diffuse": (0.8, 0.8, 0.8), "specular": (0.04, 0.04, 0.04), "roughness": 0.3}
+    assert model_albedo("ggx", fit, np.radians([85.0])).max() > ALBEDO_TOLERANCE
+    # an edit that adds no energy (a darker, rougher specular) passes ...
+    fine = edit_plausibility("ggx", fit, {"specular": (0.03, 0.03, 0.03), "roughness": 0.4})
+    assert fine.ok, fine.messages
+    # ... one that adds energy beyond 1 fails, naming the channel, the angle and the fit
+    bad = edit_plausibility("ggx", fit, {"specular": (0.9, 0.9, 0.9)})
+    assert not bad.ok and "channel r" in bad.messages[0] and "the fit" in bad.messages[0]
+    # a plausible material edited plausibly passes; pushed past 1 it fails
+    dark = {"diffuse": (0.1, 0.1, 0.1), "specular": (0.5, 0.5, 0.5), "roughness": 0.3}
+    assert edit_plausibility("ggx", dark, {"roughness": 0.2}).ok
+    assert not edit_plausibility("ggx", dark, {"diffuse": (1.0, 1.0, 1.0)}).ok

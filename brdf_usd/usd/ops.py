@@ -341,9 +341,9 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
         problems.append(str(exc))
         return problems
     if edit is not None and plausibility:
-        from ..physics import plausibility as check
+        from ..physics import edit_plausibility
 
-        report = check(edit.model, params)
+        report = edit_plausibility(edit.model, base.params, params)
         if not report.ok:
             problems.extend(f"{m.path}: edited {edit.model} parameters: {msg}"
                             for msg in report.messages)

@@ -192,9 +192,9 @@ def validate_item(item: Item) -> list[str]:
     published = A.provenance(item.material.prim, "published").get("recipe") if item.recipe else None
     if not problems and item.edited and published != item.recipe:
         # (the same recipe passed this check when it was published: it is deterministic)
-        from ..physics import plausibility
+        from ..physics import edit_plausibility
 
-        report = plausibility(item.model, item.params)
+        report = edit_plausibility(item.model, item.fit_params, item.params)
         problems.extend(f"{item.path}: edited {item.model} parameters: {m}"
                         for m in report.messages)
     return problems
