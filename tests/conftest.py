@@ -57,3 +57,30 @@ def merl_from_nbrdf(nbrdf_tool, tmp_path_factory):
         return cache[name]
 
     return build
+
+
+# -- USD assets shared by tests/usd and tests/pipeline (built once per session) --------------
+
+
+@pytest.fixture(scope="session")
+def tables(tmp_path_factory):
+    from tests.usd.assets import session_tables
+
+    return session_tables(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def fitted_asset(tmp_path_factory):
+    """Folder of an asset (shot.usda -> looks.usda by reference, geo.usda by payload) with
+    GGX fits of its two measured materials."""
+    from tests.usd.assets import session_fitted_asset
+
+    return session_fitted_asset(tmp_path_factory)
+
+
+@pytest.fixture
+def asset(fitted_asset, tmp_path):
+    """This test's own copy of the fitted asset; returns its stage path."""
+    from tests.usd.assets import copy_asset
+
+    return copy_asset(fitted_asset, tmp_path / "asset_copy")

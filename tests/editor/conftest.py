@@ -10,13 +10,13 @@ content (stale). Built once per session; each test that writes gets its own copy
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import urllib.error
 import urllib.request
 from pathlib import Path
 
 import pytest
+
+from tests.usd.assets import copy_asset
 
 GOLD = "/World/Looks/gold"
 PLASTIC = "/World/Looks/red_plastic"
@@ -62,22 +62,6 @@ def editor_asset(tmp_path_factory) -> Path:
     _author_fit(stage, SATIN, "ggx", {"diffuse": (0.05, 0.09, 0.35), "roughness": 0.55,
                                       "specular": (0.08, 0.09, 0.12)}, sha="0" * 64)
     return folder
-
-
-def copy_asset(src: Path, dst: Path) -> Path:
-    """A copy of the asset folder (layers copied, tables hard-linked); returns its stage."""
-
-    def link_or_copy(a, b):
-        if a.endswith(".binary"):
-            try:
-                os.link(a, b)
-                return b
-            except OSError:
-                pass
-        return shutil.copy2(a, b)
-
-    shutil.copytree(src, dst, copy_function=link_or_copy)
-    return dst / "shot.usda"
 
 
 @pytest.fixture
