@@ -150,7 +150,9 @@ def distance(
     return math.sqrt(total)
 
 
-def _check_t(model: Model, t: float | Mapping[str, float]) -> dict[str, float]:
+def check_t(model: Model, t: float | Mapping[str, float]) -> dict[str, float]:
+    """``t`` (a float or a dict by parameter, ``"*"`` for the rest, else 0.5) as a checked
+    dict over every parameter; :class:`ParameterValueError` outside [0, 1]."""
     def one(value, where: str) -> float:
         try:
             v = float(value)
@@ -188,7 +190,7 @@ def lerp_params(
     """
     m = _model(model)
     a, b = m.check(p1), m.check(p2)
-    ts = _check_t(m, t)
+    ts = check_t(m, t)
     out: dict[str, Value] = {}
     for spec in m.parameters:
         ti, va, vb = ts[spec.name], a[spec.name], b[spec.name]
@@ -220,7 +222,9 @@ def lerp_params(
 # -- blending measured tables -------------------------------------------------------------
 
 
-def _same_sampling(a: MeasuredBrdf, b: MeasuredBrdf, what: tuple[str, str]) -> None:
+def check_same_sampling(a: MeasuredBrdf, b: MeasuredBrdf, what: tuple[str, str]) -> None:
+    """:class:`FormatError` naming both (``what``) unless ``a`` and ``b`` share format and
+    sampling."""
     if a.format != b.format:
         raise FormatError(
             f"{what[0]} is {a.format!r} and {what[1]} is {b.format!r}: blending needs two "
@@ -287,7 +291,7 @@ def interpolation_weights(
         return pi, 0.0, 1.0
     d1, d2 = distance(m, pi, p1), distance(m, pi, p2)
     if d1 + d2 == 0.0:
-        w2 = float(np.mean(list(_check_t(m, t).values())))
+        w2 = float(np.mean(list(check_t(m, t).values())))
     else:
         w2 = d1 / (d1 + d2)
     return pi, 1.0 - w2, w2
@@ -321,7 +325,7 @@ def interpolate(
         raise ParameterValueError(
             f"interpolation needs two fits of the same model, got {f1.model!r} and {f2.model!r}"
         )
-    _same_sampling(m1, m2, (_label(m1, "material 1"), _label(m2, "material 2")))
+    check_same_sampling(m1, m2, (_label(m1, "material 1"), _label(m2, "material 2")))
     m = _model(f1.model)
     p1, p2 = m.check(f1.params), m.check(f2.params)
     pi, w1, w2 = interpolation_weights(m, p1, p2, t)
@@ -570,7 +574,7 @@ def edit_nearest(
     results, dists = [], []
     tables = [(n, db.load(n)) for n, _ in near]
     if len(tables) == 2:
-        _same_sampling(tables[0][1], tables[1][1], (f"material {near[0][0]!r}",
+        check_same_sampling(tables[0][1], tables[1][1], (f"material {near[0][0]!r}",
                                                     f"material {near[1][0]!r}"))
     for (name, dist), (_, measured) in zip(near, tables, strict=True):
         results.append(edit(measured, db.fit(name, model), target_params, blend))
@@ -584,6 +588,8 @@ def edit_nearest(
 __all__ = [
     "Database",
     "DatabaseError",
+    "check_same_sampling",
+    "check_t",
     "distance",
     "edit_nearest",
     "interpolate",

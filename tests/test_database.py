@@ -299,6 +299,11 @@ def test_cli_db_add_list_nearest_edit(tables, tmp_path):
     code, _, err = _cli(["db", "edit", str(lib), "--set", "shine=1", "-o", str(bad)])
     assert code == 2 and "valid parameters" in err and err.count("\n") == 1
     assert not bad.exists()
+    stored = lib / database.entry("gold")["file"]
+    before = stored.read_bytes()
+    code, _, err = _cli(["db", "edit", str(lib), "--set", "roughness=0.3", "-o", str(stored)])
+    assert code == 2 and "is a file of the database" in err
+    assert stored.read_bytes() == before
 
 
 def test_cli_interpolate_with_fits_and_bad_input(tables, tmp_path):
@@ -325,3 +330,19 @@ def test_cli_interpolate_with_fits_and_bad_input(tables, tmp_path):
     code, _, err = _cli(["interpolate", str(a), str(b), "--fit-a", str(fb), "--fit-b", str(fb),
                          "-o", str(bad)])
     assert code == 2 and "sha256" in err and not bad.exists()
+
+
+def test_main_prints_one_line_and_exits_2_for_bad_input(monkeypatch, capsys, tables, tmp_path):
+    from brdf_usd import cli
+
+    monkeypatch.setitem(cli.COMMANDS, "db", "Material database.")
+    monkeypatch.setitem(cli.COMMANDS, "interpolate", "Interpolate two materials.")
+    a, b = tables["gold"][0], tables["blue_satin"][0]
+    out = tmp_path / "x.binary"
+    assert cli.main(["interpolate", str(a), str(b), "--t", "-0.5", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usdbrdf: error: t -0.5") and err.count("\n") == 1
+    assert cli.main(["db", "list", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err
+    assert "not a material database" in err and err.count("\n") == 1
+    assert not out.exists()

@@ -163,6 +163,10 @@ def edit(db, model, sets, k, blend, output, as_json):
         raise OutputError("give -o/--output for the edited file (library files are never "
                           "modified)")
     database = Database.open(db)
+    stored = {database.path(n).resolve() for n in database.names}
+    stored.add((Path(db) / "index.json").resolve())
+    if output.resolve() in stored:
+        raise OutputError(f"{output}: is a file of the database {db}; write the edit elsewhere")
     target = _target(model, sets)
     blend_v = parse_blend(blend)
     near = database.nearest(model, target, k=k)

@@ -98,11 +98,12 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     if fa and fb and fa.model != fb.model:
         raise ParameterValueError(f"{fit_a} is a {fa.model!r} fit and {fit_b} a {fb.model!r} "
                                   "fit; interpolation needs one model")
-    from ..database import _check_t, _model, _same_sampling
+    from ..database import check_same_sampling, check_t
+    from ..models import MODELS
 
-    m = _model(model)
-    _check_t(m, t_value)  # bad t before any fitting
-    _same_sampling(a, b, (str(path_a), str(path_b)))
+    m = MODELS[model]
+    check_t(m, t_value)  # bad t before any fitting
+    check_same_sampling(a, b, (str(path_a), str(path_b)))
     fa = fa or fit(a, model=model, metric=metric)
     fb = fb or fit(b, model=model, metric=metric)
     result = interpolate(a, fa, b, fb, t_value, blend=blend_v)
