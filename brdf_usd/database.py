@@ -116,8 +116,9 @@ def _to_space(spec: Parameter, value: Value) -> np.ndarray:
     if spec.kind == "colour" and spec.space == "perceptual":
         return _lab(v) / _colour_scale(spec)
     if spec.space == "log":
-        return _log(v, spec) / (math.log(hi) - math.log(max(lo, 1e-12)))
-    out = v / (hi - lo)
+        out = _log(v, spec) / (math.log(hi) - math.log(max(lo, 1e-12)))
+    else:
+        out = v / (hi - lo)
     return out / math.sqrt(v.size)  # colours: RMS over channels
 
 
