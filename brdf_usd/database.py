@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import (
-    BrdfUsdError,
+    DatabaseError,
     FormatError,
     HashMismatchError,
     OutputError,
@@ -72,14 +72,6 @@ INDEX_VERSION = 1
 INDEX_NAME = "index.json"
 MATERIALS_DIR = "materials"
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-
-
-class DatabaseError(BrdfUsdError):
-    """A material database is missing, malformed, or has no such material.
-
-    (Defined here until :mod:`brdf_usd.errors` gets it; a subclass of the root error, so the
-    CLI reports it as one line.)
-    """
 
 
 # -- parameter space ----------------------------------------------------------------------

@@ -57,6 +57,10 @@ class RenderError(BrdfUsdError):
     """OpenGL/EGL is unavailable or a shader failed."""
 
 
+class DatabaseError(BrdfUsdError):
+    """A material database is missing, malformed, or has no such material."""
+
+
 class PublishLockedError(BrdfUsdError):
     """Another publish of the same stage holds the lock."""
 

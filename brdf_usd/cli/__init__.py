@@ -22,6 +22,8 @@ COMMANDS = {
     "validate": "Check plausibility (albedo, reciprocity) of a file or a stage.",
     "inspect": "Describe a measured file or the measured materials of a stage.",
     "convert": "Convert between measured formats (RGL -> MERL, MERL -> MERL).",
+    "interpolate": "Interpolate two measured materials through their fits (t=0 is A, t=1 is B).",
+    "db": "A library of measured materials and fits: add, list, nearest, large edits.",
     "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
     "bench": "Measure the performance figures of README.md (medians, ratios to baselines).",
 }
