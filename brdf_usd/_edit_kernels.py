@@ -169,6 +169,43 @@ def _lin_removed_par(c, s, valid, basis, dx, neg, W):
     return part.sum()
 
 
+# -- colour-only edits without a mask (the streaming pass) --------------------------------------
+#
+# When every channel of a sample shares its validity and the factors are per channel (MERL), the
+# basis can be zeroed on unmeasured samples once; the pass then needs no mask:
+# out = max(c + s sum_k basis_k dx_k, min(c, 0)) is the edit on measured coefficients (the
+# floor min(c, 0) is the documented clamp) and c itself on unmeasured ones (the delta is 0 and
+# max(c, min(c, 0)) = c). It reads c and the basis once and writes out: memory-bound, no more.
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lin_stream_range(start, stop, c, s, basis, dx, out):
+    k = basis.shape[0]
+    for ch in range(3):
+        sc = s[ch, 0]
+        if k == 2:
+            d0, d1 = dx[0, ch] * sc, dx[1, ch] * sc
+            b0, b1 = basis[0], basis[1]
+            for i in range(start, stop):
+                x = c[ch, i]
+                out[ch, i] = max(x + b0[i] * d0 + b1[i] * d1, min(x, 0.0))
+        else:
+            for i in range(start, stop):
+                x = c[ch, i]
+                u = x
+                for j in range(k):
+                    u += basis[j, i] * (dx[j, ch] * sc)
+                out[ch, i] = max(u, min(x, 0.0))
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _lin_stream_par(c, s, basis, dx, out):
+    n = c.shape[1]
+    chunks = (n + _CHUNK - 1) // _CHUNK
+    for j in prange(chunks):
+        _lin_stream_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), c, s, basis, dx, out)
+
+
 # -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
 #
 # Both models are, per channel, rho = dif kd + t1 f0 + t2 with per-sample shapes: ``dif`` the
@@ -440,6 +477,16 @@ class FastPath:
                               zeros, False, 0.0, out)
         return out
 
+    def stream_basis(self, ed) -> np.ndarray | None:
+        """The linear basis zeroed on unmeasured samples, for the maskless colour pass; None
+        where it does not apply (validity differing across channels, per-sample factors)."""
+        if "_stream" not in self.__dict__:
+            v = ed._valid
+            ok = ed._s_compact.shape[1] == 1 and bool(np.array_equal(v[0], v[1])
+                                                      and np.array_equal(v[0], v[2]))
+            self._stream = np.where(v[0], ed._basis, 0.0) if ok else None
+        return self._stream
+
     @staticmethod
     def _args(ed):
         return ed._c, ed._s_compact, ed._valid
@@ -487,6 +534,15 @@ class FastPath:
             return None
         if out is None:
             out = np.empty_like(c)
+        if dx is not None and b == 0.0:
+            basis = self.stream_basis(ed)
+            if basis is not None:
+                if self._parallel(ed):
+                    with _PAR_LOCK:
+                        _lin_stream_par(c, s, basis, dx, out)
+                else:
+                    _lin_stream_range(0, c.shape[1], c, s, basis, dx, out)
+                return out
         if dx is not None:
             resid = ed._resid if b > 0.0 else c  # the residual only enters the blend
             if self._parallel(ed):

@@ -498,3 +498,22 @@ def test_apply_deltas_out_of_bounds_and_bad_deltas():
     # A hue rotation that leaves the gamut keeps hue and lightness (chroma gives way).
     out = apply_deltas("ggx", BASE, {"specular": (150.0, 0.0, 0.0)})
     assert all(0.0 <= v <= 1.0 for v in out["specular"])
+
+
+def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
+    """The maskless colour pass (MERL: per-channel factors, one validity per bin)."""
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    m, _ = synthetic_merl(seed=5, preset="gold")
+    fitp = MODELS["ggx"].check({"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3),
+                                "roughness": 0.3})
+    ed = Editor(m, "ggx", fitp)
+    assert ed._fast is not None and ed._fast.stream_basis(ed) is not None
+    p = {"specular": (0.3, 0.6, 0.95), "diffuse": (0.0, 0.05, 0.1)}
+    wi, wo = m.directions
+    q = MODELS["ggx"].check(p, base=fitp)
+    delta = MODELS["ggx"].evaluate(q, wi, wo) - MODELS["ggx"].evaluate(fitp, wi, wo)
+    want = np.where(m.valid, np.maximum(0.0, m.coefficients + m.factors * delta), m.coefficients)
+    out = ed.apply(p)
+    np.testing.assert_allclose(out.coefficients, want, rtol=1e-10, atol=1e-9)
+    assert np.array_equal(out.raw[~m.valid.T], m.raw[~m.valid.T])  # -1 stays -1, bit for bit
