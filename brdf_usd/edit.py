@@ -197,6 +197,7 @@ class Editor:
                 self._fast = _edit_kernels.fast_model(m, wi, wo)
         self._last_fraction: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
+        self._adopted: np.ndarray | None = None
         if prepare:
             self.prepare()
 
@@ -341,14 +342,23 @@ class Editor:
         blend : in [0, 1] (0 differential, 1 parametric) or ``"auto"`` (:func:`auto_blend`).
         """
         # The kernels write into a buffer kept between edits (a fresh 35 MB array costs its
-        # page faults every time); it is dropped if the format's replace() adopted it.
+        # page faults every time). A format may adopt the buffer as its table (MERL does); it
+        # is then reused only once nothing refers to it any more (the result and every view
+        # of it are gone: only this editor and getrefcount's argument hold it).
         buf, self._buffer = self._buffer, None
+        adopted, self._adopted = self._adopted, None
+        if buf is None and adopted is not None and sys.getrefcount(adopted) == 2:
+            adopted.flags.writeable = True
+            buf = adopted
+        del adopted
         res = self._coefficients(params, blend, buf)
         # the passes keep unmeasured coefficients as they are: the format may adopt the array
         result = self.measured.replace(res.T, merged=res is not self._c)
-        if (res is not self._c and res.base is None and res.shape == self._c.shape
-                and not np.may_share_memory(result.coefficients, res)):
-            self._buffer = res
+        if res is not self._c and res.base is None and res.shape == self._c.shape:
+            if np.may_share_memory(result.coefficients, res):
+                self._adopted = res
+            else:
+                self._buffer = res
         return result
 
 

@@ -517,3 +517,19 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     out = ed.apply(p)
     np.testing.assert_allclose(out.coefficients, want, rtol=1e-10, atol=1e-9)
     assert np.array_equal(out.raw[~m.valid.T], m.raw[~m.valid.T])  # -1 stays -1, bit for bit
+
+
+def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    m, _ = synthetic_merl(seed=6, preset="gold")
+    fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+    ed = Editor(m, "ggx", fitp)
+    first = ed.apply({"specular": (0.2, 0.6, 0.9)})
+    kept = first.to_bytes()
+    view = ed.apply({"specular": (0.5, 0.5, 0.5)}).coefficients  # result dropped, view kept
+    view_copy = view.copy()
+    for p in ({"specular": (0.9, 0.1, 0.1)}, {"roughness": 0.2}, {"diffuse": (0.3, 0.3, 0.3)}):
+        ed.apply(p)  # dropped at once: its buffer may be reused
+    assert first.to_bytes() == kept
+    assert np.array_equal(view, view_copy)
