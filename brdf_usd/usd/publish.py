@@ -33,6 +33,7 @@ import os
 import re
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -298,8 +299,11 @@ def extract(ctx: Context) -> None:
     t0 = time.perf_counter()
     ctx.out.mkdir(parents=True, exist_ok=True)
     clean_partial(ctx.out)
-    for item in ctx.items:
-        extract_item(item, ctx.out)
+    # Two items at a time: one item's hashing and writing (which release the GIL) overlap the
+    # next one's edit; the edit kernels serialise their own parallel passes.
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-extract") as pool:
+        for _ in pool.map(lambda item: extract_item(item, ctx.out), ctx.items):
+            pass
     ctx.seconds["extract"] = time.perf_counter() - t0
 
 
