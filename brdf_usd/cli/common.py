@@ -10,6 +10,7 @@ from typing import Any
 import click
 
 from ..errors import ParameterValueError
+from ..files import jsonable
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
@@ -21,24 +22,7 @@ def is_stage(path: str | Path) -> bool:
 
 def echo_json(data: Any) -> None:
     """Print machine-readable output (the ``--json`` contract)."""
-    click.echo(json.dumps(data, indent=2, sort_keys=False, default=_jsonable))
-
-
-def _jsonable(value):
-    try:
-        import numpy as np
-
-        if isinstance(value, np.generic):
-            return value.item()
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, tuple):
-        return list(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+    click.echo(json.dumps(data, indent=2, sort_keys=False, default=jsonable))
 
 
 def parse_assignments(items: tuple[str, ...], flag: str = "--set") -> dict[str, str]:

@@ -72,6 +72,7 @@ from ..errors import (
     UnknownParameterError,
     choices,
 )
+from ..files import jsonable
 
 #: Preview size in pixels, and the sizes a request may ask for.
 DEFAULT_SIZE = 192
@@ -141,23 +142,6 @@ def _as_text(value) -> str:
     if isinstance(value, (tuple, list)):
         return ",".join(repr(float(v)) for v in value)
     return repr(float(value))
-
-
-def _jsonable(value):
-    if isinstance(value, tuple):
-        return list(value)
-    if isinstance(value, Path):
-        return str(value)
-    try:
-        import numpy as np
-
-        if isinstance(value, np.generic):
-            return value.item()
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 class _Request:
@@ -567,7 +551,7 @@ class _Handler(BaseHTTPRequestHandler):
             self.wfile.write(body)
 
     def _json(self, status: int, data: Any) -> None:
-        body = json.dumps(data, default=_jsonable, allow_nan=False).encode()
+        body = json.dumps(data, default=jsonable, allow_nan=False).encode()
         self._send(status, body, "application/json")
 
     def _error(self, status: int, message: str) -> None:

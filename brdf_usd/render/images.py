@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, OutputError, RenderError
+from ..files import jsonable
 
 LINEAR = "lin_rec709"
 DISPLAY = "srgb_rec709_scene"
@@ -73,11 +74,11 @@ def _write(buf, path: Path, dtype, metadata: Mapping | None) -> Path:
 
 
 def _jsonable(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
+    """Metadata values: plain JSON where possible, else their text."""
+    try:
+        return jsonable(value)
+    except TypeError:
+        return str(value)
 
 
 def write_exr(path: str | os.PathLike, image: np.ndarray, metadata: Mapping | None = None) -> Path:
