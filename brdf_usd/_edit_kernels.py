@@ -15,8 +15,9 @@ the parallel drivers split the samples into chunks over threads (``prange``).
 
 A lobe kernel is chosen by the identity of the model's ``rho`` function, so it only runs for the
 exact formula it restates; ``tests/test_edit.py`` checks every registered model's kernels against
-``Model.evaluate``. Profiling notes: the passes are memory-bound (a colour edit costs about two
-copies of the table, a GGX edit about three); the numpy error model is what lets LLVM vectorise
+``Model.evaluate``. Profiling notes: the passes are memory-bound (a colour edit into a reused
+buffer moves less memory than one copy of the table, as it touches measured samples only; a GGX
+edit costs about three copies); the numpy error model is what lets LLVM vectorise
 the loops (Python's raises on division by zero), and blocks of 1024 samples keep the per-sample
 shapes in L1 while the three channels are written.
 """
@@ -172,38 +173,78 @@ def _lin_removed_par(c, s, valid, basis, dx, neg, W):
 # -- colour-only edits without a mask (the streaming pass) --------------------------------------
 #
 # When every channel of a sample shares its validity and the factors are per channel (MERL), the
-# basis can be zeroed on unmeasured samples once; the pass then needs no mask:
-# out = max(c + s sum_k basis_k dx_k, min(c, 0)) is the edit on measured coefficients (the
-# floor min(c, 0) is the documented clamp) and c itself on unmeasured ones (the delta is 0 and
-# max(c, min(c, 0)) = c). It reads c and the basis once and writes out: memory-bound, no more.
+# pass needs no mask: it walks the runs of measured samples, with the basis packed to those
+# samples, and writes out = max(c + s sum_k basis_k dx_k, min(c, 0)) (the floor min(c, 0) is the
+# documented clamp). Unmeasured coefficients never change, so a buffer that already holds them
+# (an earlier result of the same editor) is only written where measured: a MERL table is a quarter
+# unmeasured, and this pass moves less memory than a copy of the table. Samples are visited in
+# order and each sample's basis is read once for its three channels (a pass per channel re-read
+# the basis and measured 1.7x slower than a copy).
+
+
+def measured_runs(valid: np.ndarray) -> np.ndarray:
+    """(R, 3) int64 rows ``start, stop, offset``: the runs of True in ``valid`` (N,) and where
+    each starts among the measured samples."""
+    edges = np.diff(np.concatenate(([0], valid.astype(np.int8), [0])))
+    start, stop = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    offset = np.cumsum(stop - start) - (stop - start)
+    return np.stack([start, stop, offset], axis=1).astype(np.int64)
+
+
+def run_groups(runs: np.ndarray, size: int = _CHUNK) -> np.ndarray:
+    """Run indices ``g[0] = 0 < ... < g[-1] = R`` splitting the runs into groups of about
+    ``size`` samples (the parallel tasks)."""
+    if len(runs) == 0:  # one empty group (which still fills a new buffer)
+        return np.zeros(2, np.int64)
+    ends = runs[:, 2] + runs[:, 1] - runs[:, 0]  # measured samples up to the end of each run
+    cuts = np.searchsorted(ends, np.arange(size, ends[-1], size), side="left") + 1
+    return np.unique(np.concatenate(([0], cuts, [len(runs)]))).astype(np.int64)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lin_stream_range(start, stop, c, s, basis, dx, out):
+def _lin_runs_range(r0, r1, runs, c, s, basis, dx, fill, out):
+    # fill: also copy c into the unmeasured gaps before each run (and after the last one)
+    n = c.shape[1]
+    if fill:
+        for r in range(r0, r1 + 1 if r1 == runs.shape[0] else r1):
+            gap0 = runs[r - 1, 1] if r > 0 else 0
+            gap1 = runs[r, 0] if r < runs.shape[0] else n
+            for ch in range(3):
+                for i in range(gap0, gap1):
+                    out[ch, i] = c[ch, i]
     k = basis.shape[0]
-    for ch in range(3):
-        sc = s[ch, 0]
+    d = np.empty((k, 3))
+    for j in range(k):
+        for ch in range(3):
+            d[j, ch] = dx[j, ch] * s[ch, 0]
+    d00, d01, d02 = d[0, 0], d[0, 1], d[0, 2]
+    for r in range(r0, r1):
+        lo, hi, off = runs[r, 0], runs[r, 1], runs[r, 2] - runs[r, 0]
         if k == 2:
-            d0, d1 = dx[0, ch] * sc, dx[1, ch] * sc
-            b0, b1 = basis[0], basis[1]
-            for i in range(start, stop):
-                x = c[ch, i]
-                out[ch, i] = max(x + b0[i] * d0 + b1[i] * d1, min(x, 0.0))
+            d10, d11, d12 = d[1, 0], d[1, 1], d[1, 2]
+            for i in range(lo, hi):
+                b0 = basis[0, off + i]
+                b1 = basis[1, off + i]
+                x = c[0, i]
+                out[0, i] = max(x + b0 * d00 + b1 * d10, min(x, 0.0))
+                x = c[1, i]
+                out[1, i] = max(x + b0 * d01 + b1 * d11, min(x, 0.0))
+                x = c[2, i]
+                out[2, i] = max(x + b0 * d02 + b1 * d12, min(x, 0.0))
         else:
-            for i in range(start, stop):
-                x = c[ch, i]
-                u = x
-                for j in range(k):
-                    u += basis[j, i] * (dx[j, ch] * sc)
-                out[ch, i] = max(u, min(x, 0.0))
+            for i in range(lo, hi):
+                for ch in range(3):
+                    x = c[ch, i]
+                    u = x
+                    for j in range(k):
+                        u += basis[j, off + i] * d[j, ch]
+                    out[ch, i] = max(u, min(x, 0.0))
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lin_stream_par(c, s, basis, dx, out):
-    n = c.shape[1]
-    chunks = (n + _CHUNK - 1) // _CHUNK
-    for j in prange(chunks):
-        _lin_stream_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), c, s, basis, dx, out)
+def _lin_runs_par(groups, runs, c, s, basis, dx, fill, out):
+    for g in prange(groups.shape[0] - 1):
+        _lin_runs_range(groups[g], groups[g + 1], runs, c, s, basis, dx, fill, out)
 
 
 # -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
@@ -477,14 +518,20 @@ class FastPath:
                               zeros, False, 0.0, out)
         return out
 
-    def stream_basis(self, ed) -> np.ndarray | None:
-        """The linear basis zeroed on unmeasured samples, for the maskless colour pass; None
-        where it does not apply (validity differing across channels, per-sample factors)."""
+    def stream_plan(self, ed) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(runs, groups, packed basis (K, M)) of the maskless colour pass (see
+        :func:`measured_runs`); None where it does not apply (validity differing across
+        channels, per-sample factors)."""
         if "_stream" not in self.__dict__:
             v = ed._valid
             ok = ed._s_compact.shape[1] == 1 and bool(np.array_equal(v[0], v[1])
                                                       and np.array_equal(v[0], v[2]))
-            self._stream = np.where(v[0], ed._basis, 0.0) if ok else None
+            if ok:
+                runs = measured_runs(v[0])
+                packed = np.ascontiguousarray(ed._basis[:, v[0]])
+                self._stream = (runs, run_groups(runs), packed)
+            else:
+                self._stream = None
         return self._stream
 
     @staticmethod
@@ -526,22 +573,26 @@ class FastPath:
         return float(_lobe_removed_range(0, c.shape[1], self.kind, geo, kd, f0, q, c, s, valid,
                                          ed._resid, neg, ed._W))
 
-    def apply(self, ed, p, dx, b: float, out: np.ndarray | None = None) -> np.ndarray | None:
-        """The edited (3, N) coefficients, written into ``out`` when given."""
+    def apply(self, ed, p, dx, b: float, out: np.ndarray | None = None,
+              primed: bool = False) -> np.ndarray | None:
+        """The edited (3, N) coefficients, written into ``out`` when given; ``primed``: ``out``
+        already holds c on every unmeasured coefficient (an earlier result of ``ed``)."""
         c, s, valid = self._args(ed)
         neg = ed._has_negative
         if dx is None and self.geometry is None:
             return None
         if out is None:
-            out = np.empty_like(c)
+            out, primed = np.empty_like(c), False
         if dx is not None and b == 0.0:
-            basis = self.stream_basis(ed)
-            if basis is not None:
+            plan = self.stream_plan(ed)
+            if plan is not None:
+                runs, groups, packed = plan
+                fill = not primed  # a new buffer: unmeasured coefficients are copied from c
                 if self._parallel(ed):
                     with _PAR_LOCK:
-                        _lin_stream_par(c, s, basis, dx, out)
+                        _lin_runs_par(groups, runs, c, s, packed, dx, fill, out)
                 else:
-                    _lin_stream_range(0, c.shape[1], c, s, basis, dx, out)
+                    _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
                 return out
         if dx is not None:
             resid = ed._resid if b > 0.0 else c  # the residual only enters the blend

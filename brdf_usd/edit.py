@@ -309,7 +309,10 @@ class Editor:
         return self._coefficients(params, blend, None).T
 
     def _coefficients(self, params, blend, out: np.ndarray | None) -> np.ndarray:
-        """The edited coefficients, channel-major (3, N); written into ``out`` where possible."""
+        """The edited coefficients, channel-major (3, N); written into ``out`` where possible.
+
+        ``out`` is an earlier result of this editor: every pass leaves the unmeasured
+        coefficients as they are, so it already holds them (the colour pass relies on it)."""
         p = self.edited(params)
         b = check_blend(blend)
         if b == "auto":
@@ -320,7 +323,7 @@ class Editor:
             par = self._s * self.model.evaluate(p, self._wi, self._wo).T
             return np.where(self._valid, par, self._c)
         if self._fast is not None:
-            res = self._fast.apply(self, p, self._linear_delta(p), b, out)
+            res = self._fast.apply(self, p, self._linear_delta(p), b, out, primed=out is not None)
             if res is not None:
                 return res
         u, (how, extra) = self._unclamped(p)

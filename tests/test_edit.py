@@ -508,7 +508,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     fitp = MODELS["ggx"].check({"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3),
                                 "roughness": 0.3})
     ed = Editor(m, "ggx", fitp)
-    assert ed._fast is not None and ed._fast.stream_basis(ed) is not None
+    assert ed._fast is not None and ed._fast.stream_plan(ed) is not None
     p = {"specular": (0.3, 0.6, 0.95), "diffuse": (0.0, 0.05, 0.1)}
     wi, wo = m.directions
     q = MODELS["ggx"].check(p, base=fitp)
@@ -517,6 +517,58 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     out = ed.apply(p)
     np.testing.assert_allclose(out.coefficients, want, rtol=1e-10, atol=1e-9)
     assert np.array_equal(out.raw[~m.valid.T], m.raw[~m.valid.T])  # -1 stays -1, bit for bit
+
+
+@pytest.mark.parametrize("valid", [
+    [True] * 7, [False] * 7, [False, True, True, False, False, True, False],
+    [True, False, True, True, False, False, True],
+])
+def test_measured_runs_index_every_measured_sample_once(valid):
+    from brdf_usd._edit_kernels import measured_runs, run_groups
+
+    v = np.array(valid)
+    runs = measured_runs(v)
+    covered = np.zeros(v.size, bool)
+    packed = []
+    for start, stop, offset in runs:
+        assert start < stop and offset == len(packed)
+        covered[start:stop] = True
+        packed.extend(range(start, stop))
+    assert np.array_equal(covered, v) and packed == list(np.flatnonzero(v))
+    g = run_groups(runs, size=2)
+    assert g[0] == 0 and g[-1] == len(runs) and np.all(np.diff(g) >= 0) and len(g) >= 2
+    # the pass over the runs: the formula on measured samples, c itself elsewhere
+    from brdf_usd._edit_kernels import _lin_runs_par, _lin_runs_range
+
+    rng = np.random.default_rng(1)
+    c = rng.normal(size=(3, v.size))
+    s, dx = np.array([[2.0], [3.0], [0.5]]), rng.normal(size=(2, 3))
+    basis = rng.random((2, v.size))
+    want = np.where(v, np.maximum(c + s * (dx.T @ basis), np.minimum(c, 0.0)), c)
+    packed = np.ascontiguousarray(basis[:, v])
+    for run in (lambda out: _lin_runs_par(g, runs, c, s, packed, dx, True, out),
+                lambda out: _lin_runs_range(0, len(runs), runs, c, s, packed, dx, True, out)):
+        out = np.full_like(c, np.nan)
+        run(out)
+        np.testing.assert_allclose(out, want, rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_a_reused_buffer_gives_the_same_table_as_a_new_editor(parallel):
+    """Every pass keeps unmeasured coefficients, so the colour pass may skip them in a reused
+    buffer: whatever edit came before, the result is the one a new editor gives."""
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    m, _ = synthetic_merl(seed=7, preset="gold")
+    fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+    ed = Editor(m, "ggx", fitp, parallel=parallel)
+    edits = [({"roughness": 0.1}, 0.0), ({"specular": (0.2, 0.6, 0.9)}, 0.0),
+             ({"roughness": 0.5, "diffuse": (0.3, 0.1, 0.1)}, 0.5),
+             ({"diffuse": (0.4, 0.4, 0.1)}, 0.0),
+             ({"specular": (0.1, 0.1, 0.1)}, 1.0), ({"specular": (0.95, 0.9, 0.1)}, 0.0)]
+    for params, blend in edits:
+        got = ed.apply(params, blend).to_bytes()  # dropped at once: the buffer is reused
+        assert got == Editor(m, "ggx", fitp, parallel=parallel).apply(params, blend).to_bytes()
 
 
 def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():

@@ -20,7 +20,8 @@ Figures (``Result.extra`` holds the parts):
   (rho(p_fit) and the GGX geometry, not the basis) for one edit, against the same baseline.
 - ``edit: Editor construction``: evaluates rho(p_fit) and the linear basis once (not part of
   the per-edit figures). ``memcpy_ms`` in every result is one copy of the raw table
-  (35 MB), the machine's memory floor at the time of the run.
+  (35 MB) into a kept buffer, the machine's memory floor at the time of the run: the colour-only
+  pass writes into a kept buffer too, and only where measured, so it can beat it.
 """
 
 from __future__ import annotations
@@ -68,8 +69,10 @@ def naive_edit(measured, model, fit_params, params):
 
 
 def _memcpy_ms(m) -> float:
+    """One copy of the raw table into a kept buffer (``np.copyto``, a memcpy), in ms."""
     raw = np.asarray(m.coefficients).T
-    return round(median_time(lambda: raw.copy(), 5) * 1e3, 3)
+    out = np.empty_like(raw)
+    return round(median_time(lambda: np.copyto(out, raw), 9, warmup=1) * 1e3, 3)
 
 
 def _edit_results(repeats: int, params: dict, label: str, target: float) -> list[Result]:
@@ -90,7 +93,7 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
         results.append(Result(
             f"edit: {label} MERL edit{suffix}", t, target, base, repeats,
             note=f"Editor.apply: edit pass {coeffs * 1e3:.3g} ms + MerlBrdf.replace "
-                 f"{rep * 1e3:.3g} ms; one 35 MB copy {mc:.3g} ms",
+                 f"{rep * 1e3:.3g} ms; one 35 MB memcpy {mc:.3g} ms",
             extra={"coefficients_ms": round(coeffs * 1e3, 3), "replace_ms": round(rep * 1e3, 3),
                    "memcpy_ms": mc},
         ))
