@@ -470,6 +470,52 @@ def shared_geometry(kind: int, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return rows
 
 
+def lobe_params(kind: int, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kd, f0, q) of the lobe kernels for checked parameters ``p`` of a model ``kind``."""
+    kd = np.asarray(p["diffuse"], np.float64)
+    if kind == GGX:
+        return kd, np.asarray(p["specular"], np.float64), np.array([p["roughness"] ** 4])
+    if kind == ASHIKHMIN_SHIRLEY:
+        f0 = np.asarray(p["specular"], np.float64)
+        return kd * (1.0 - f0), f0, np.array([p["exponent"]], np.float64)
+    q = np.array([p["B"], p["C"], p["ior"]], np.float64)
+    return kd, np.asarray(p["A"], np.float64), q
+
+
+def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
+             parallel: bool) -> np.ndarray:
+    """s rho(p) (3, N) where ``valid`` (3, N), 0 elsewhere (and below the horizon).
+
+    The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
+    """
+    zeros = np.zeros(valid.shape)  # calloc: costs nothing until read
+    out = np.empty(valid.shape)
+    kd, f0, q = lobe_params(kind, p)
+    if parallel:
+        with _PAR_LOCK:
+            _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out)
+    else:
+        _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
+                          False, 0.0, out)
+    return out
+
+
+def model_rho(model, params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray | None:
+    """rho(params) (3, N) of a lobe model at (N, 3) directions from its kernel; None for a
+    model without one.
+
+    The per-sample geometry is cached by the direction arrays' identity
+    (:func:`shared_geometry`): evaluating many parameters at the same arrays (the albedo
+    quadrature of :mod:`brdf_usd.physics`) costs one pass each.
+    """
+    kind = _kind(model)
+    if kind is None:
+        return None
+    n = wi.shape[0]
+    return lobe_rho(kind, shared_geometry(kind, wi, wo), model.check(params),
+                    np.ones((3, 1)), np.ones((3, n), bool), n >= _PAR_MIN)
+
+
 # -- the editor's fast path -------------------------------------------------------------------
 
 
@@ -498,25 +544,11 @@ class FastPath:
         return shared_geometry(self.kind, self._wi, self._wo)
 
     def scaled_rho(self, ed, p) -> np.ndarray | None:
-        """s rho(p) (3, N) on measured coefficients, 0 on unmeasured ones; None without a kernel.
-
-        The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
-        """
+        """s rho(p) (3, N) on measured coefficients, 0 on unmeasured ones; None without a kernel."""
         geo = self.geometry
         if geo is None:
             return None
-        zeros = np.zeros_like(ed._c)  # calloc: costs nothing until read
-        out = np.empty_like(ed._c)
-        s, valid = ed._s_compact, ed._valid
-        kd, f0, q = self._lobe_params(p)
-        if self._parallel(ed):
-            with _PAR_LOCK:
-                _lobe_apply_par(self.kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0,
-                                out)
-        else:
-            _lobe_apply_range(0, zeros.shape[1], self.kind, geo, kd, f0, q, zeros, s, valid,
-                              zeros, False, 0.0, out)
-        return out
+        return lobe_rho(self.kind, geo, p, ed._s_compact, ed._valid, self._parallel(ed))
 
     def stream_plan(self, ed) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(runs, groups, packed basis (K, M)) of the maskless colour pass (see
@@ -543,15 +575,7 @@ class FastPath:
         return ed.parallel and ed._c.shape[1] >= _PAR_MIN
 
     def _lobe_params(self, p):
-        """(kd, f0, q) of the lobe kernels for checked parameters ``p``."""
-        kd = np.asarray(p["diffuse"], np.float64)
-        if self.kind == GGX:
-            return kd, np.asarray(p["specular"], np.float64), np.array([p["roughness"] ** 4])
-        if self.kind == ASHIKHMIN_SHIRLEY:
-            f0 = np.asarray(p["specular"], np.float64)
-            return kd * (1.0 - f0), f0, np.array([p["exponent"]], np.float64)
-        q = np.array([p["B"], p["C"], p["ior"]], np.float64)
-        return kd, np.asarray(p["A"], np.float64), q
+        return lobe_params(self.kind, p)
 
     def removed(self, ed, p, dx) -> float | None:
         c, s, valid = self._args(ed)

@@ -241,3 +241,20 @@ def test_edit_plausibility_judges_the_energy_an_edit_adds():
     dark = {"diffuse": (0.1, 0.1, 0.1), "specular": (0.5, 0.5, 0.5), "roughness": 0.3}
     assert edit_plausibility("ggx", dark, {"roughness": 0.2}).ok
     assert not edit_plausibility("ggx", dark, {"diffuse": (1.0, 1.0, 1.0)}).ok
+
+
+@pytest.mark.parametrize("name, params", [
+    ("ggx", {"diffuse": (0.02, 0.5, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}),
+    ("ggx", {"diffuse": 0.0, "specular": 1.0, "roughness": 0.02}),
+    ("ashikhmin_shirley", {"diffuse": (0.3, 0.2, 0.1), "specular": 0.05, "exponent": 2000.0}),
+    ("abc", {"diffuse": (0.1, 0.1, 0.2), "A": (0.5, 0.4, 0.3), "B": 800.0, "C": 0.8,
+             "ior": 1.6}),
+])
+def test_model_albedo_from_the_kernels_equals_the_model_formula(name, params):
+    """model_albedo evaluates lobe models with the edit kernels: the same quadrature sum as
+    albedo() of Model.evaluate, to rounding, at any incident angles."""
+    m = MODELS[name]
+    p = m.check(params)
+    for theta in (THETA_I, np.radians([0.0, 33.0, 89.0])):
+        want = albedo(lambda wi, wo: m.evaluate(p, wi, wo), theta)
+        np.testing.assert_allclose(model_albedo(m, p, theta), want, rtol=1e-8, atol=1e-15)
