@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import types
 from collections.abc import Mapping
 from functools import cached_property
@@ -198,6 +199,7 @@ class Editor:
         self._last_fraction: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
         self._adopted: np.ndarray | None = None
+        self._buffer_lock = threading.Lock()  # one caller at a time takes or returns the buffer
         if prepare:
             self.prepare()
 
@@ -348,20 +350,22 @@ class Editor:
         # page faults every time). A format may adopt the buffer as its table (MERL does); it
         # is then reused only once nothing refers to it any more (the result and every view
         # of it are gone: only this editor and getrefcount's argument hold it).
-        buf, self._buffer = self._buffer, None
-        adopted, self._adopted = self._adopted, None
-        if buf is None and adopted is not None and sys.getrefcount(adopted) == 2:
-            adopted.flags.writeable = True
-            buf = adopted
-        del adopted
+        with self._buffer_lock:  # threads editing at once each get their own buffer
+            buf, self._buffer = self._buffer, None
+            adopted, self._adopted = self._adopted, None
+            if buf is None and adopted is not None and sys.getrefcount(adopted) == 2:
+                adopted.flags.writeable = True
+                buf = adopted
+            del adopted
         res = self._coefficients(params, blend, buf)
         # the passes keep unmeasured coefficients as they are: the format may adopt the array
         result = self.measured.replace(res.T, merged=res is not self._c)
         if res is not self._c and res.base is None and res.shape == self._c.shape:
-            if np.may_share_memory(result.coefficients, res):
-                self._adopted = res
-            else:
-                self._buffer = res
+            with self._buffer_lock:
+                if np.may_share_memory(result.coefficients, res):
+                    self._adopted = res
+                else:
+                    self._buffer = res
         return result
 
 

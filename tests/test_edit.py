@@ -585,3 +585,21 @@ def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():
         ed.apply(p)  # dropped at once: its buffer may be reused
     assert first.to_bytes() == kept
     assert np.array_equal(view, view_copy)
+
+
+def test_threads_editing_at_once_never_share_a_buffer():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    m, _ = synthetic_merl(seed=8, preset="gold")
+    fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+    edits = [{"specular": (0.2, 0.6, 0.9)}, {"diffuse": (0.3, 0.1, 0.1)}, {"roughness": 0.2}]
+    want = [Editor(m, "ggx", fitp).apply(p).to_bytes() for p in edits]
+    ed = Editor(m, "ggx", fitp)
+
+    def run(k):
+        return [ed.apply(edits[(k + i) % 3]).to_bytes() == want[(k + i) % 3] for i in range(6)]
+
+    with ThreadPoolExecutor(3) as pool:
+        assert all(all(ok) for ok in pool.map(run, range(3)))
