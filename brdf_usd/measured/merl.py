@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import FormatError
 from .base import MeasuredBrdf
-from .coordinates import directions_from_half_diff, fold_phi_d, half_diff_from_directions
+from .coordinates import fold_phi_d, half_diff_from_directions
 
 RES_TH, RES_TD, RES_PD = 90, 90, 180
 SHAPE = (RES_TH, RES_TD, RES_PD)
@@ -67,9 +67,31 @@ def bin_centres() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=1)
 def bin_directions() -> tuple[np.ndarray, np.ndarray]:
-    """Direction pairs (wi, wo) at every bin centre, phi_h = 0; shared by all tables (cached)."""
-    th, td, pd = bin_centres()
-    wi, wo = directions_from_half_diff(th, np.zeros_like(th), td, pd)
+    """Direction pairs (wi, wo) at every bin centre, phi_h = 0; shared by all tables (cached).
+
+    :func:`~.coordinates.directions_from_half_diff` of :func:`bin_centres`, bit for bit, built
+    from the separable grid: the difference vector d(theta_d, phi_d) on its 90 x 180 grid,
+    wi = d rotated by theta_h about y, wo = 2 (wi . h) h - wi with h = (sin th, 0, cos th).
+    Written straight into the outputs (3x faster than the general conversion, which makes a
+    temporary per step; it is computed once per process, before the first edit).
+    """
+    u = (np.arange(RES_TH) + 0.5) / RES_TH
+    th = u**2 * HALF_PI
+    td = (np.arange(RES_TD) + 0.5) / RES_TD * HALF_PI
+    pd = (np.arange(RES_PD) + 0.5) / RES_PD * np.pi
+    st = np.sin(td)[:, None]
+    dx, dy, dz = st * np.cos(pd), st * np.sin(pd), np.cos(td)[:, None]
+    c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
+    wi = np.empty((*SHAPE, 3))
+    wo = np.empty_like(wi)
+    wi[..., 0] = c * dx + s * dz
+    wi[..., 1] = dy
+    wi[..., 2] = -s * dx + c * dz
+    t = 2.0 * (wi[..., 0] * s + wi[..., 2] * c)  # 2 wi . h (h_y = 0)
+    wo[..., 0] = t * s - wi[..., 0]
+    wo[..., 1] = 0.0 - wi[..., 1]
+    wo[..., 2] = t * c - wi[..., 2]
+    wi, wo = wi.reshape(N_BINS, 3), wo.reshape(N_BINS, 3)
     wi.flags.writeable = False
     wo.flags.writeable = False
     return wi, wo

@@ -49,6 +49,17 @@ def test_bin_centres_map_back_to_their_own_bins(table):
     assert np.array_equal(flat_index(*bin_indices(wi, wo)), np.arange(N_BINS))
 
 
+def test_bin_directions_are_the_general_conversion_of_the_bin_centres_bit_for_bit():
+    from brdf_usd.measured.coordinates import directions_from_half_diff
+    from brdf_usd.measured.merl import bin_directions
+
+    th, td, pd = bin_centres()
+    want = directions_from_half_diff(th, np.zeros_like(th), td, pd)
+    got = bin_directions()
+    assert all(g.tobytes() == w.tobytes() for g, w in zip(got, want, strict=True))
+    np.testing.assert_allclose(np.linalg.norm(got[1], axis=-1), 1.0, rtol=1e-14)
+
+
 def test_round_trip_is_bit_exact(table, tmp_path):
     path = table.save(tmp_path / "t.binary")
     assert path.stat().st_size == FILE_SIZE
