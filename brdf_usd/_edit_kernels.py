@@ -390,61 +390,137 @@ def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
     return part.sum()
 
 
-def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o, Schlick
-    weight, above the horizon (1 or 0)."""
-    from .models.base import local_frame, schlick_weight
+# -- per-sample geometry (numba) -----------------------------------------------------------------
+#
+# The rows are what the numpy formulas of the models compute at each direction pair (local frame
+# of models.base.local_frame: h = (wi + wo) / |wi + wo|, cos_d = wi . h, above = cos_i > 0 and
+# cos_o > 0), in one pass with the same operations in the same order (the GGX and ABC rows equal
+# those of numpy bit for bit; Ashikhmin-Shirley's pow and log may differ from numpy's in the last
+# bit); non-finite values become 0 as the kernels expect, except where a row says otherwise.
 
-    cos_i, cos_o, h, cos_h, cos_d, above = local_frame(wi, wo)
-    geo = np.empty((7, cos_i.shape[0]), np.float64)
-    geo[0] = np.where(above, _INV_PI, 0.0)
-    geo[1] = h[..., 0] ** 2 + h[..., 1] ** 2
-    geo[2] = cos_h**2
-    geo[3] = np.clip(cos_i, 0.0, 1.0)
-    geo[4] = np.clip(cos_o, 0.0, 1.0)
-    geo[5] = schlick_weight(cos_d)
-    geo[6] = above
-    return np.ascontiguousarray(np.nan_to_num(geo, nan=0.0, posinf=0.0))
+_DBL_MAX = np.finfo(np.float64).max
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _frame(wi, wo, i):
+    ci, co = wi[i, 2], wo[i, 2]
+    hx, hy, hz = wi[i, 0] + wo[i, 0], wi[i, 1] + wo[i, 1], wi[i, 2] + wo[i, 2]
+    n = math.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx / n, hy / n, hz / n
+    cd = wi[i, 0] * hx + wi[i, 1] * hy + wi[i, 2] * hz
+    return ci, co, hx, hy, hz, cd, ci > 0.0 and co > 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _clip01(x):
+    """np.clip(x, 0, 1): NaN stays NaN."""
+    if x < 0.0:
+        return 0.0
+    if x > 1.0:
+        return 1.0
+    return x
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _finite(x):
+    """np.nan_to_num(x, nan=0, posinf=0) (neginf: the most negative double)."""
+    if x != x or x == math.inf:
+        return 0.0
+    if x == -math.inf:
+        return -_DBL_MAX
+    return x
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _schlick(cd):
+    m = _clip01(1.0 - cd)
+    m2 = m * m
+    return m2 * m2 * m
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ggx_rows(wi, wo, geo):
+    for i in range(wi.shape[0]):
+        ci, co, hx, hy, hz, cd, above = _frame(wi, wo, i)
+        geo[0, i] = _INV_PI if above else 0.0
+        geo[1, i] = _finite(hx**2 + hy**2)
+        geo[2, i] = _finite(hz**2)
+        geo[3, i] = _finite(_clip01(ci))
+        geo[4, i] = _finite(_clip01(co))
+        geo[5, i] = _finite(_schlick(cd))
+        geo[6, i] = 1.0 if above else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _abc_rows(wi, wo, geo):
+    for i in range(wi.shape[0]):
+        ci, co, _, _, hz, cd, above = _frame(wi, wo, i)
+        ch = _clip01(hz)
+        t = 2.0 * ch * _minimum(ci, co) / cd
+        g = _minimum(1.0, t)
+        gfac = g * _INV_PI / (ci * co)
+        geo[0, i] = _INV_PI if above else 0.0
+        geo[1, i] = _finite(1.0 - ch)
+        geo[2, i] = _finite(gfac) if above else 0.0
+        geo[3, i] = _finite(_clip01(cd))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _minimum(a, b):
+    """np.minimum: NaN propagates."""
+    if a != a or b != b:
+        return a + b
+    return a if a < b else b
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _as_rows(wi, wo, norm, geo):
+    for i in range(wi.shape[0]):
+        ci0, co0, _, _, hz, cd, above = _frame(wi, wo, i)
+        ci, co = _clip01(ci0), _clip01(co0)
+        k1 = norm * (1.0 - (1.0 - 0.5 * ci) ** 5.0) * (1.0 - (1.0 - 0.5 * co) ** 5.0)
+        geo[0, i] = k1 if above and k1 == k1 else 0.0  # ci, co in [0, 1]: k1 is finite
+        # ln cos_h in [-inf, 0]; the most negative double where it is -inf or undefined or the
+        # sample is below the horizon: exp(n x) is then 0 for every exponent n >= 1
+        ln = math.log(_clip01(hz))
+        geo[1, i] = ln if above and ln > -math.inf else -_DBL_MAX
+        inv = 1.0 / (cd * max(ci0, co0))
+        geo[2, i] = inv if above and abs(inv) < math.inf else 0.0
+        geo[3, i] = _schlick(1.0 if cd != cd else cd) if above else 0.0
+
+
+def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(wi, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(wo, np.float64).reshape(-1, 3))
+
+
+def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o (clipped to
+    [0, 1]), Schlick weight, above the horizon (1 or 0)."""
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((7, wi.shape[0]))
+    _ggx_rows(wi, wo, geo)
+    return geo
 
 
 def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(4, N) rows of the ABC kernels: 1/pi, 1 - cos_h, G / (pi cos_i cos_o) and wi.h, with the
-    factors 0 below the horizon."""
-    from .models.base import local_frame
-
-    cos_i, cos_o, _, cos_h, cos_d, above = local_frame(wi, wo)
-    geo = np.empty((4, cos_i.shape[0]), np.float64)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        ch = np.clip(cos_h, 0.0, 1.0)
-        g = np.minimum(1.0, 2.0 * ch * np.minimum(cos_i, cos_o) / cos_d)
-        gfac = g * _INV_PI / (cos_i * cos_o)
-    geo[0] = np.where(above, _INV_PI, 0.0)
-    geo[1] = 1.0 - ch
-    geo[2] = np.where(above, gfac, 0.0)
-    geo[3] = np.clip(cos_d, 0.0, 1.0)
-    return np.ascontiguousarray(np.nan_to_num(geo, nan=0.0, posinf=0.0))
+    factors 0 below the horizon (G = min(1, 2 cos_h min(cos_i, cos_o) / cos_d))."""
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((4, wi.shape[0]))
+    _abc_rows(wi, wo, geo)
+    return geo
 
 
 def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
-    and the Schlick weight, all 0 (ln: -inf) below the horizon."""
+    and the Schlick weight, all 0 (ln: the most negative double) below the horizon."""
     from .models.ashikhmin_shirley import DIFFUSE_NORM
-    from .models.base import local_frame, schlick_weight
 
-    cos_i, cos_o, _, cos_h, cos_d, above = local_frame(wi, wo)
-    geo = np.empty((4, cos_i.shape[0]), np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ci = np.clip(cos_i, 0.0, 1.0)
-        co = np.clip(cos_o, 0.0, 1.0)
-        k1 = DIFFUSE_NORM * (1.0 - (1.0 - 0.5 * ci) ** 5) * (1.0 - (1.0 - 0.5 * co) ** 5)
-        geo[0] = np.where(above, k1, 0.0)
-        geo[1] = np.where(above, np.log(np.clip(cos_h, 0.0, 1.0)), -np.inf)
-        inv = 1.0 / (cos_d * np.maximum(cos_i, cos_o))
-        geo[2] = np.where(above & np.isfinite(inv), inv, 0.0)
-    geo[3] = np.where(above, schlick_weight(np.nan_to_num(cos_d, nan=1.0)), 0.0)
-    geo[0] = np.nan_to_num(geo[0], nan=0.0)
-    geo[1] = np.nan_to_num(geo[1], nan=-np.inf)
-    return np.ascontiguousarray(geo)
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((4, wi.shape[0]))
+    _as_rows(wi, wo, DIFFUSE_NORM, geo)
+    return geo
 
 
 _GEOMETRY_BUILDERS = {}  # kind -> builder, filled below
