@@ -138,11 +138,11 @@ def table_texels(measured) -> np.ndarray:
     table = merl_table(measured)
     texels = _texel_cache.get(table)
     if texels is None:
-        raw = table.raw
-        m = raw[0] >= 0.0
+        from ._texels import fill_texels
+
+        raw = np.ascontiguousarray(table.raw, np.float64)
         texels = np.empty((raw.shape[1], 4), np.float32)
-        texels[:, :3] = (np.where(raw >= 0.0, raw * SCALE[:, None], 0.0) * m).T
-        texels[:, 3] = m
+        fill_texels(raw, SCALE, texels)
         texels = texels.reshape(*SHAPE, 4)
         texels.flags.writeable = False
         _texel_cache[table] = texels

@@ -189,6 +189,14 @@ def test_measured_table_matches_its_texels(gl, analytic_table):
     k = flat_index(ih, jd, kp)
     np.testing.assert_allclose(tex[ih, jd, kp, :3], analytic_table.samples[k], rtol=1e-6)
     assert tex[ih, jd, kp, 3] == 1
+    # every texel: rho rounded once to float32 where the channel and red are measured, else 0
+    from brdf_usd.measured.merl import SCALE
+
+    raw = analytic_table.raw.T
+    red = raw[:, :1] >= 0
+    want = np.where((raw >= 0) & red, raw * SCALE, 0.0).astype(np.float32)
+    flat = tex.reshape(-1, 4)
+    assert np.array_equal(flat[:, :3], want) and np.array_equal(flat[:, 3], red[:, 0])
 
 
 def test_non_square_image(gl, analytic_table):
