@@ -15,6 +15,10 @@ Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
   (the stage as never published, a new output folder); ``extra`` splits it into
   collect/validate/extract/integrate. Its cost is the differential edit engine's: building an
   :class:`~brdf_usd.edit.Editor` per table (two model evaluations over 1.46 M bins) dominates.
+- ``usd: usdbrdf publish, fresh process, with previews`` (no target of its own): what a user
+  waits for, ``usdbrdf publish --json`` in a new interpreter: start-up, imports, the first-use
+  set-up (numba's, colour-science's import, the MERL bin directions) and the previews hook,
+  on top of the publish above; ``extra`` has the report's seconds.
 - ``usd: import brdf_usd`` (target 0.5 s): in a fresh interpreter (minus the interpreter's own
   start-up, timed alongside). Baseline: importing the USD layer eagerly
   (``brdf_usd.usd.publish`` with fit, edit, physics and pxr.Usd).
@@ -115,6 +119,9 @@ def _publish(repeats: int) -> list[Result]:
     warm_s = median_time(lambda: publish(stage, last, with_previews=False), repeats, warmup=1)
     again = publish(stage, last, with_previews=False)
     parts = cold_reports[-1].seconds
+    # last: it links previews into the stage, which the publishes above leave out
+    shutil.rmtree(last, ignore_errors=True)
+    fresh_s, fresh_parts = _fresh_cli(stage, edits, unpublished, _cache["folder"] / "fresh", 2)
     shutil.rmtree(_cache.pop("folder"), ignore_errors=True)
     _cache.pop("stage", None)
     return [
@@ -125,7 +132,30 @@ def _publish(repeats: int) -> list[Result]:
         Result("usd: publish 10 MERL, fits cached, all edited", cold_s, PUBLISH_TARGET_S,
                repeats=len(times), note="cold publish: 10 edited tables regenerated",
                extra={f"{k}_ms": round(v * 1e3, 1) for k, v in parts.items()}),
+        Result("usd: usdbrdf publish, fresh process, with previews", fresh_s, None,
+               repeats=2, note="the CLI as a user runs it: interpreter, imports, first-use set-up"
+               " (numba, colour-science), 10 tables and 10 previews",
+               extra={f"{k}_ms": round(v * 1e3, 1) for k, v in fresh_parts.items()}),
     ]
+
+
+def _fresh_cli(stage: Path, edits: Path, unpublished: bytes, out: Path, repeats: int):
+    """Median wall time of ``usdbrdf publish STAGE --out OUT --json`` in a new interpreter (the
+    stage as never published each time) and the report's seconds of that run."""
+    import json
+
+    times, parts = [], {}
+    for _ in range(repeats):
+        edits.write_bytes(unpublished)
+        shutil.rmtree(out, ignore_errors=True)
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-c", "from brdf_usd.cli import run; run()",
+                            "publish", str(stage), "--out", str(out), "--json"],
+                           capture_output=True, text=True, check=True)
+        times.append(time.perf_counter() - t0)
+        parts = json.loads(r.stdout)["seconds"]
+    shutil.rmtree(out, ignore_errors=True)
+    return sorted(times)[len(times) // 2], parts
 
 
 def _import_time(code: str, repeats: int) -> float:

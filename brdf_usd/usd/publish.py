@@ -418,7 +418,9 @@ def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None,
         validate(ctx)
         extract(ctx)
         if with_previews:
+            t1 = time.perf_counter()
             previews(ctx)
+            ctx.seconds["previews"] = time.perf_counter() - t1
         integrate(ctx)
     ctx.seconds["total"] = time.perf_counter() - t0
     return report(ctx)
