@@ -202,8 +202,8 @@ def _kernel_rho(m, p, theta_i) -> np.ndarray | None:
 
 @lru_cache(maxsize=4)
 def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """The default quadrature's nodes as (N, 3) arrays, cached: the kernels' geometry cache is
-    keyed by the arrays' identity."""
+    """The quadrature's nodes at incident angles ``theta_bytes`` as (N, 3) arrays (default
+    resolution), cached: the kernels' geometry cache is keyed by the arrays' identity."""
     wi, wo, _ = hemisphere_quadrature(np.frombuffer(theta_bytes, np.float64))
     flat = (np.ascontiguousarray(np.broadcast_to(wi, wo.shape).reshape(-1, 3)),
             np.ascontiguousarray(wo.reshape(-1, 3)))

@@ -53,15 +53,18 @@ def flat_index(ih: np.ndarray, jd: np.ndarray, kp: np.ndarray) -> np.ndarray:
     return kp + RES_PD * (jd + RES_TD * ih)
 
 
+def _centre_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bin centres along each axis: theta_h (90,), theta_d (90,), phi_d (180,)."""
+    th = ((np.arange(RES_TH) + 0.5) / RES_TH) ** 2 * HALF_PI
+    td = (np.arange(RES_TD) + 0.5) / RES_TD * HALF_PI
+    pd = (np.arange(RES_PD) + 0.5) / RES_PD * np.pi
+    return th, td, pd
+
+
 def bin_centres() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(theta_h, theta_d, phi_d) at the centre of every bin, flattened in file order."""
-    ih, jd, kp = np.meshgrid(
-        np.arange(RES_TH), np.arange(RES_TD), np.arange(RES_PD), indexing="ij", sparse=True
-    )
-    th = ((ih + 0.5) / RES_TH) ** 2 * HALF_PI
-    td = (jd + 0.5) / RES_TD * HALF_PI
-    pd = (kp + 0.5) / RES_PD * np.pi
-    th, td, pd = np.broadcast_arrays(th, td, pd)
+    th, td, pd = _centre_axes()
+    th, td, pd = np.broadcast_arrays(th[:, None, None], td[None, :, None], pd[None, None, :])
     return th.ravel(), td.ravel(), pd.ravel()
 
 
@@ -75,10 +78,7 @@ def bin_directions() -> tuple[np.ndarray, np.ndarray]:
     Written straight into the outputs (3x faster than the general conversion, which makes a
     temporary per step; it is computed once per process, before the first edit).
     """
-    u = (np.arange(RES_TH) + 0.5) / RES_TH
-    th = u**2 * HALF_PI
-    td = (np.arange(RES_TD) + 0.5) / RES_TD * HALF_PI
-    pd = (np.arange(RES_PD) + 0.5) / RES_PD * np.pi
+    th, td, pd = _centre_axes()
     st = np.sin(td)[:, None]
     dx, dy, dz = st * np.cos(pd), st * np.sin(pd), np.cos(td)[:, None]
     c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
