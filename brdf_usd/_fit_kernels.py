@@ -15,6 +15,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
+
 INV_PI = 1.0 / np.pi
 
 
@@ -54,9 +56,6 @@ def ggx(p, geometry, deriv: bool = False):
     dbasis = np.zeros((k.size, 2, 1))
     dbasis[:, 1, 0] = dk * (1.0 - w)
     return basis, offset, dbasis, (dk * w)[:, None]
-
-
-AS_DIFFUSE_NORM = 28.0 / (23.0 * np.pi)
 
 
 def ashikhmin_shirley(p, geometry, deriv: bool = False):
