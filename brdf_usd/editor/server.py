@@ -39,19 +39,28 @@ colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offs
 absolute, ``hue``/``saturation``/``lightness`` offsets against the fit (the stored colour
 deltas); what it does not name keeps the stored edit's value, as on the command line.
 
-A bad request (unknown prim, model, parameter or key, a value out of bounds, malformed JSON)
-answers HTTP 400 with the package's error message (it names the prim or parameter and lists the
-valid choices); an unexpected failure answers 500 with a one-line message; the server keeps
-running either way. POSTs must be ``application/json`` and the Host header must be this server's
-(a web page elsewhere cannot drive it, nor can a rebound DNS name).
+A bad request (unknown prim, model, parameter or key, a value out of bounds, malformed or too
+deeply nested JSON) answers HTTP 400 with the package's error message (it names the prim or
+parameter and lists the valid choices), a body over :data:`MAX_BODY` 413; an unexpected failure
+answers 500 with a one-line message; the server keeps running either way.
+
+Access (as Jupyter does): each server makes a random token (:func:`secrets.token_urlsafe`). The
+URL it prints and opens carries it once (``?token=...``); a GET with a valid token sets it as
+an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303) to the same URL
+without it. Every page and API route then needs the cookie: none answers 401, a wrong token
+403 (compared in constant time). The Host header must be this server's (no DNS rebinding),
+POSTs must be ``application/json`` with an Origin header of this server's own origin, and
+every response forbids framing (``X-Frame-Options: DENY``, CSP ``frame-ancestors 'none'``).
 """
 
 from __future__ import annotations
 
 import base64
 import contextlib
+import hmac
 import json
 import math
+import secrets
 import sys
 import threading
 import time
@@ -62,7 +71,7 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
 
 from ..errors import (
     BrdfUsdError,
@@ -84,8 +93,19 @@ ALBEDO_THETA_DEG = tuple(range(0, 81, 10))
 STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "size")
 #: The colour offsets of a state, in the order of a stored (dhue, dsat, dlight) delta.
 OFFSETS = ("hue", "saturation", "lightness")
-#: Largest request body accepted.
+#: Largest request body accepted (bytes), and the deepest JSON nesting.
 MAX_BODY = 1 << 20
+MAX_DEPTH = 16
+#: Every response: no framing (clickjacking), nothing but the page's own files and data: images,
+#: no referrer (the token URL never leaks).
+SECURITY_HEADERS = {
+    "X-Frame-Options": "DENY",
+    "Content-Security-Policy": ("default-src 'self'; img-src 'self' data:; object-src 'none'; "
+                                "base-uri 'none'; form-action 'none'; frame-ancestors 'none'"),
+    "Referrer-Policy": "no-referrer",
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-store",
+}
 #: The page's files, beside this module.
 STATIC = {
     "/": ("index.html", "text/html; charset=utf-8"),
@@ -530,6 +550,7 @@ class EditorSession:
 class _Handler(BaseHTTPRequestHandler):
     server_version = "usdbrdf-editor"
     protocol_version = "HTTP/1.1"
+    timeout = 60  # seconds a connection may stall (a slow body holds a thread no longer)
 
     # the EditorServer this handler serves (set on the subclass made per server)
     editor: EditorServer
@@ -540,12 +561,14 @@ class _Handler(BaseHTTPRequestHandler):
 
     # -- responses -------------------------------------------------------------------------
 
-    def _send(self, status: int, body: bytes, content_type: str) -> None:
+    def _send(self, status: int, body: bytes, content_type: str | None,
+              headers: Mapping[str, str] | None = None) -> None:
         self.send_response(status)
-        self.send_header("Content-Type", content_type)
+        if content_type:
+            self.send_header("Content-Type", content_type)
         self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
-        self.send_header("X-Content-Type-Options", "nosniff")
+        for k, v in {**SECURITY_HEADERS, **(headers or {})}.items():
+            self.send_header(k, v)
         self.end_headers()
         if self.command != "HEAD":
             self.wfile.write(body)
@@ -569,30 +592,87 @@ class _Handler(BaseHTTPRequestHandler):
         return host in {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}",
                         f"{self.editor.host}:{port}"}
 
+    def _token_ok(self, given: str) -> bool:
+        return hmac.compare_digest(given.encode("utf-8", "replace"),
+                                   self.editor.token.encode("ascii"))
+
+    def _cookie_token(self) -> str | None:
+        """This server's token cookie, if the request has one."""
+        name = self.editor.cookie_name
+        for header in self.headers.get_all("Cookie") or ():
+            for part in header.split(";"):
+                key, eq, value = part.strip().partition("=")
+                if eq and key == name:
+                    return value.strip().strip('"')
+        return None
+
+    def _authorized(self, method: str, url) -> bool:
+        """The token rules (module docstring); answers the request itself when it is not
+        authorized or is the token exchange (False)."""
+        query = parse_qsl(url.query, keep_blank_values=True)
+        given = [v for k, v in query if k == "token"]
+        if given and method == "GET":
+            if not all(self._token_ok(v) for v in given):
+                self._error(HTTPStatus.FORBIDDEN, "wrong editor token; open the URL that "
+                            "`usdbrdf edit` printed")
+                return False
+            rest = urlencode([(k, v) for k, v in query if k != "token"], safe="/")
+            cookie = (f"{self.editor.cookie_name}={self.editor.token}; Path=/; HttpOnly; "
+                      "SameSite=Strict")
+            self._send(HTTPStatus.SEE_OTHER, b"", None, {
+                "Location": url.path + (f"?{rest}" if rest else ""), "Set-Cookie": cookie})
+            return False
+        token = self._cookie_token()
+        if token is None:
+            self._error(HTTPStatus.UNAUTHORIZED, "the editor needs its token: open the URL "
+                        "that `usdbrdf edit` printed (it carries ?token=...)")
+            return False
+        if not self._token_ok(token):
+            self._error(HTTPStatus.FORBIDDEN, "wrong editor token; open the URL that "
+                        "`usdbrdf edit` printed")
+            return False
+        if method == "POST":
+            origin = (self.headers.get("Origin") or "").strip().lower()
+            own = "http://" + (self.headers.get("Host") or "").strip().lower()
+            if origin != own:
+                self._error(HTTPStatus.FORBIDDEN, f"POST from Origin {origin or None!r}: only "
+                            f"the editor's own page ({own}) may post")
+                return False
+        return True
+
     def _body(self) -> Any:
         ctype = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
         if ctype != "application/json":
             raise ParameterValueError(
                 f"POST {self.path}: Content-Type must be application/json, got {ctype or None!r}")
+        if self.headers.get("Transfer-Encoding"):
+            raise ParameterValueError(f"POST {self.path}: give Content-Length, not "
+                                      "Transfer-Encoding")
         try:
             length = int(self.headers.get("Content-Length") or 0)
         except ValueError:
             raise ParameterValueError("Content-Length is not a number") from None
-        if length > MAX_BODY:
-            raise ParameterValueError(f"request body of {length} bytes is over {MAX_BODY}")
+        if length > MAX_BODY or length < 0:
+            raise _TooLarge(f"request body of {length} bytes: the editor takes 0 to {MAX_BODY}")
         raw = self.rfile.read(length) if length > 0 else b""
         if not raw.strip():
             return {}
         try:
-            return json.loads(raw, parse_constant=_reject_constant)
+            data = json.loads(raw, parse_constant=_reject_constant)
+        except RecursionError:
+            data = None
         except (ValueError, UnicodeDecodeError) as exc:
             raise ParameterValueError(f"POST {self.path}: the body is not valid JSON ({exc})"
                                       ) from None
+        if data is None or _depth(data) > MAX_DEPTH:
+            raise ParameterValueError(f"POST {self.path}: the body's JSON nests deeper than "
+                                      f"{MAX_DEPTH} levels")
+        return data
 
     # -- routing ---------------------------------------------------------------------------
 
     def do_HEAD(self) -> None:
-        self.do_GET()
+        self._dispatch("GET")
 
     def do_GET(self) -> None:
         self._dispatch("GET")
@@ -602,21 +682,27 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _dispatch(self, method: str) -> None:
         if not self._host_ok():
+            self.close_connection = True
             self._error(HTTPStatus.FORBIDDEN, f"Host {self.headers.get('Host')!r} is not this "
-                        f"editor ({self.editor.url})")
+                        f"editor ({self.editor.base_url})")
             return
         url = urlsplit(self.path)
+        if not self._authorized(method, url):
+            self.close_connection = method == "POST"  # its body is not read
+            return
         route = ROUTES.get(url.path)
-        if route is None and method in ("GET", "HEAD") and url.path in STATIC:
+        if route is None and method == "GET" and url.path in STATIC:
             name, ctype = STATIC[url.path]
             self._send(HTTPStatus.OK, static_file(name), ctype)
             return
         if route is None:
             valid = sorted({*ROUTES, *STATIC})
+            self.close_connection = method == "POST"
             self._error(HTTPStatus.NOT_FOUND, f"no such page {url.path!r}; valid: {choices(valid)}")
             return
         want, action = route
-        if (method if method != "HEAD" else "GET") != want:
+        if method != want:
+            self.close_connection = method == "POST"
             self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{url.path} takes {want}, not {method}")
             return
         try:
@@ -625,6 +711,9 @@ class _Handler(BaseHTTPRequestHandler):
             else:
                 query = {k: v[-1] for k, v in parse_qs(url.query).items()}
                 data = action(self, query)
+        except _TooLarge as exc:
+            self.close_connection = True
+            self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, str(exc))
         except BrdfUsdError as exc:
             self._error(HTTPStatus.BAD_REQUEST, str(exc))
         except Exception as exc:  # a bug: one line to the page, the traceback to stderr
@@ -660,6 +749,25 @@ class _Handler(BaseHTTPRequestHandler):
 
 def _reject_constant(name: str):
     raise ValueError(f"{name} is not a number JSON allows")
+
+
+class _TooLarge(ParameterValueError):
+    """A request body over :data:`MAX_BODY` (HTTP 413)."""
+
+
+def _depth(data: Any) -> int:
+    """How deeply a parsed JSON value nests (a scalar: 0), without recursion."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        value, level = stack.pop()
+        if isinstance(value, (dict, list)):
+            level += 1
+            deepest = max(deepest, level)
+            if deepest > MAX_DEPTH:
+                break
+            stack.extend((v, level) for v in (value.values() if isinstance(value, dict)
+                                              else value))
+    return deepest
 
 
 ROUTES = {
@@ -709,6 +817,8 @@ class EditorServer:
         self.host = host
         self.verbose = verbose
         self.quit_requested = threading.Event()
+        #: The secret the printed URL carries and the cookie then holds (module docstring).
+        self.token = secrets.token_urlsafe(32)
         self._want_port = int(port)
         self._httpd: _HTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -721,15 +831,24 @@ class EditorServer:
         return int(self._httpd.server_address[1])
 
     @property
-    def url(self) -> str:
-        """The page's address (with ``?prim=`` when a material was given)."""
-        from urllib.parse import quote
-
+    def base_url(self) -> str:
+        """The page's address without the token."""
         host = f"[{self.host}]" if ":" in self.host else self.host
-        url = f"http://{host}:{self.port}/"
+        return f"http://{host}:{self.port}/"
+
+    @property
+    def url(self) -> str:
+        """The address to print and open: carries the token (and ``prim=`` when a material was
+        given)."""
+        query = {"token": self.token}
         if self.material:
-            url += "?prim=" + quote(self.material, safe="/")
-        return url
+            query["prim"] = self.material
+        return self.base_url + "?" + urlencode(query, safe="/")
+
+    @property
+    def cookie_name(self) -> str:
+        """The token cookie's name (cookies are shared across ports: one per editor)."""
+        return f"usdbrdf-editor-{self.port}"
 
     def call(self, fn, *args):
         """Run ``fn(*args)`` on the editor's one work thread (stage and caches are not

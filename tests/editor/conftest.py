@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -79,17 +80,50 @@ def server(editor_asset, tmp_path_factory):
         yield s
 
 
-class Client:
-    """urllib against an editor server: ``(status, decoded JSON)`` of each call."""
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *args, **kwargs):
+        return None
 
-    def __init__(self, url: str):
-        self.base = url.split("?")[0].rstrip("/")
+
+#: urllib without following redirects (the token exchange answers 303).
+OPENER = urllib.request.build_opener(_NoRedirect)
+
+
+def exchange(url: str) -> tuple[int, dict]:
+    """GET ``url`` without following redirects: the status and the reply's headers."""
+    try:
+        with OPENER.open(url, timeout=120) as r:
+            return r.status, dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, dict(e.headers)
+
+
+class Client:
+    """urllib against an editor server: ``(status, decoded JSON)`` of each call.
+
+    Given the printed URL (``?token=...``) it exchanges the token for the cookie as a browser
+    does, and sends that cookie and the editor's own Origin with every call; given a URL
+    without a token (or ``login=False``) it sends neither.
+    """
+
+    def __init__(self, url: str, login: bool = True):
+        parts = urllib.parse.urlsplit(url)
+        self.base = f"{parts.scheme}://{parts.netloc}"
+        self.headers: dict[str, str] = {}
+        if login and "token=" in parts.query:
+            status, headers = exchange(url)
+            assert status == 303, (status, headers)
+            self.cookie = headers["Set-Cookie"].split(";")[0]
+            self.headers = {"Cookie": self.cookie, "Origin": self.base}
 
     def call(self, path: str, body=None, *, raw: bytes | None = None,
              headers: dict | None = None, method: str | None = None):
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        hdrs = {"Content-Type": "application/json"} if data is not None else {}
+        hdrs = dict(self.headers)
+        if data is not None:
+            hdrs["Content-Type"] = "application/json"
         hdrs.update(headers or {})
+        hdrs = {k: v for k, v in hdrs.items() if v is not None}
         req = urllib.request.Request(self.base + path, data=data, headers=hdrs, method=method)
         try:
             with urllib.request.urlopen(req, timeout=120) as r:

@@ -279,7 +279,7 @@ def test_run_editor_serves_until_quit_and_exits_0(stage_copy):
         line = proc.stdout.readline()
         assert line.startswith("usdbrdf editor: http://127.0.0.1:"), line
         url = line.split()[2]
-        assert url.endswith(f"?prim={GOLD}")
+        assert f"prim={GOLD}" in url and "token=" in url
         c = Client(url)
         assert c.get(f"/api/material?prim={GOLD}")[0] == 200
         assert c.post("/api/quit") == (200, {"quitting": True})
