@@ -60,10 +60,12 @@ base)`` (roughness x0.5 stays x0.5 on a new fit); colours in ``"perceptual"`` sp
 :func:`apply_deltas` applies them to a (possibly new) base and raises
 :class:`~brdf_usd.errors.ParameterValueError` naming the parameter when the result leaves its
 bounds (scalars are never clipped, so a validation step can report it). A colour offset is a
-perceptual edit: its lightness must stay within the greys inside the bounds (else the same
-error), while chroma that a hue rotation or saturation offset pushes out of gamut is reduced at
-constant hue and lightness, as :func:`brdf_usd.colour.adjust` does (an in-gamut edited colour
-round-trips exactly, so ``apply_deltas(base, edit_deltas(base, edited)) == edited``).
+perceptual edit: its hue offset must stay within +-360 degrees and its chroma offset within
++-1 (:data:`MAX_HUE_OFFSET`, :data:`MAX_CHROMA_OFFSET`), its lightness within the greys inside
+the bounds (else the same error), while chroma that a hue rotation or saturation offset pushes
+out of gamut is reduced at constant hue and lightness, as :func:`brdf_usd.colour.adjust` does
+(an in-gamut edited colour round-trips exactly, so
+``apply_deltas(base, edit_deltas(base, edited)) == edited``).
 """
 
 from __future__ import annotations
@@ -93,6 +95,11 @@ _SAME_RTOL = 1e-12
 #: Values within this relative distance of a bound are put on it by :func:`apply_deltas`
 #: (rounding of the log and colour-space round trips).
 _BOUND_SNAP = 1e-9
+#: The largest hue offset (degrees) and chroma offset a colour delta may hold: a full turn, and
+#: the whole Oklab lightness scale (sRGB chroma stays below ~0.33), so that absurd offsets
+#: (1e308) are refused rather than stored.
+MAX_HUE_OFFSET = 360.0
+MAX_CHROMA_OFFSET = 1.0
 
 
 # -- blend ------------------------------------------------------------------------------------
@@ -507,6 +514,11 @@ def _apply_one(m: Model, spec, b: Value, delta: Any) -> np.ndarray:
     if perceptual:
         from .colour import adjust, lightness_range, rgb_to_lch
 
+        for value, limit, what in ((d[0], MAX_HUE_OFFSET, "hue offset (degrees)"),
+                                   (d[1], MAX_CHROMA_OFFSET, "saturation (chroma) offset")):
+            if abs(value) > limit:
+                raise ParameterValueError(
+                    f"{where}: {what} {value:g} is outside [{-limit:g}, {limit:g}]")
         bounds = _colour_bounds(spec)
         lo_l, hi_l = lightness_range(bounds)
         light = float(rgb_to_lch(bv)[0]) + d[2]
