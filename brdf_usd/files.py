@@ -5,12 +5,48 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import OutputError
+from .errors import BrdfUsdError, FormatError, OutputError
+
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def file_kind(mode: int) -> str:
+    """What a ``st_mode`` that is not a regular file is, for error messages."""
+    return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
+def open_regular(path: str | os.PathLike,
+                 error: type[BrdfUsdError] = FormatError) -> tuple[BinaryIO, int]:
+    """Open a regular file for reading; return ``(file, size)``.
+
+    Race-free: the file is opened non-blocking (a FIFO would otherwise block the open forever)
+    and its type taken from the open descriptor, so a folder, FIFO, device or socket (or a
+    link to one, such as ``/dev/zero``) is refused before a byte is read. Raises ``error``
+    naming the path: missing, not a regular file, or unreadable.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise error(f"{path}: is {file_kind(st.st_mode)}, not a regular file")
+    with contextlib.suppress(AttributeError, OSError):
+        os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb"), int(st.st_size)
 
 
 @contextlib.contextmanager
@@ -46,9 +82,10 @@ def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file's content."""
+    """Hex SHA-256 of a regular file's content (:func:`open_regular` refuses anything else)."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    f, _ = open_regular(path)
+    with f:
         while block := f.read(chunk):
             h.update(block)
     return h.hexdigest()

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from ..errors import FormatError, UnknownFormatError, choices
+from ..files import open_regular
 from .base import MeasuredBrdf
 from .merl import MerlBrdf
 from .rgl import RglBrdf
@@ -27,11 +28,10 @@ def format_class(name: str) -> type[MeasuredBrdf]:
 def detect_format(path: str | os.PathLike) -> type[MeasuredBrdf]:
     """The format of a file from its content, its extension breaking ties."""
     path = Path(path)
+    f, _ = open_regular(path)  # a FIFO, device or folder is refused before it is read
     try:
-        with open(path, "rb") as f:
+        with f:
             head = f.read(64)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
     except OSError as exc:
         raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
     for cls in FORMATS.values():

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..files import open_regular
 from .base import MeasuredBrdf
 from .coordinates import fold_phi_d, half_diff_from_directions
 
@@ -148,9 +149,9 @@ class MerlBrdf(MeasuredBrdf):
     @classmethod
     def read(cls, path: str | os.PathLike) -> MerlBrdf:
         path = Path(path)
+        f, size = open_regular(path)  # only a regular file; its size from the open file
         try:
-            size = path.stat().st_size
-            with open(path, "rb") as f:
+            with f:
                 head = f.read(HEADER.size)
                 if len(head) < HEADER.size:
                     raise FormatError(
@@ -158,7 +159,7 @@ class MerlBrdf(MeasuredBrdf):
                     )
                 dims = HEADER.unpack(head)
                 if dims != SHAPE:
-                    claimed = int(np.prod(np.array(dims, dtype=np.int64))) * 3 * 8
+                    claimed = dims[0] * dims[1] * dims[2] * 3 * 8
                     raise FormatError(
                         f"{path}: MERL header dimensions {dims} (a table of {claimed} bytes); "
                         f"only {SHAPE} is valid"
@@ -171,6 +172,9 @@ class MerlBrdf(MeasuredBrdf):
                 raw = np.fromfile(f, dtype="<f8", count=3 * N_BINS)
         except OSError as exc:
             raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
+        if raw.size != 3 * N_BINS:  # the file shrank while it was read
+            raise FormatError(f"{path}: truncated MERL file (read {raw.size * 8} of "
+                              f"{FILE_SIZE - HEADER.size} table bytes)")
         raw = raw.astype(np.float64, copy=False).reshape(3, N_BINS)
         bad = ~np.isfinite(raw)
         if bad.any():

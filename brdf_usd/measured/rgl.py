@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, choices
+from ..files import open_regular
 from .base import MeasuredBrdf
 
 MAGIC = b"tensor_file\0"
@@ -66,6 +67,9 @@ MAX_FIELDS = 256
 MAX_NDIM = 8
 #: Largest file read (the real files are under 1 MB).
 MAX_FILE_BYTES = 1 << 30
+#: Bytes read first for the header and field table (the real tables are ~400 bytes); the rest
+#: is read only as far as the fields that table declares.
+MAX_TABLE_BYTES = 1 << 16
 
 #: Luminance from linear RGB as the RGL pipeline computes it (the Y row of the sRGB/Rec.709
 #: RGB -> XYZ matrix; reproduces the stored ``luminance`` of all 14 real files to ~1e-6).
@@ -104,17 +108,21 @@ class TensorField:
         return int(np.prod(self.shape, dtype=object)) * self.dtype.itemsize if self.shape else 0
 
 
-def parse_fields(data: bytes, where: str = "tensor file") -> dict[str, TensorField]:
+def parse_fields(data: bytes, where: str = "tensor file",
+                 size: int | None = None) -> dict[str, TensorField]:
     """Parse and check the header and field table of a tensor file's bytes.
 
-    Every field must lie inside the file: a table claiming more bytes than the file holds is
-    refused here, before any array is made. Raises :class:`FormatError` naming ``where``.
+    ``data`` holds the file, or at least its start up to the end of the field table when
+    ``size`` (the whole file's size) is given. Every field must lie inside the file: a table
+    claiming more bytes than the file holds is refused here, before any array is made.
+    Raises :class:`FormatError` naming ``where``.
     """
-    size = len(data)
-    if size < len(MAGIC) or not data.startswith(MAGIC):
+    have = len(data)
+    size = have if size is None else size
+    if have < len(MAGIC) or not data.startswith(MAGIC):
         raise FormatError(f"{where}: not a tensor file (bad magic {bytes(data[:12])!r}, "
                           f"expected {MAGIC!r})")
-    if size < HEADER.size:
+    if have < HEADER.size:
         raise FormatError(f"{where}: truncated tensor file ({size} bytes, the header is "
                           f"{HEADER.size})")
     _, major, minor, count = HEADER.unpack_from(data)
@@ -126,11 +134,11 @@ def parse_fields(data: bytes, where: str = "tensor file") -> dict[str, TensorFie
     fields: dict[str, TensorField] = {}
     pos = HEADER.size
     for i in range(count):
-        if pos + 2 > size:
+        if pos + 2 > have:
             raise FormatError(f"{where}: truncated field table (field {i} of {count})")
         (length,) = struct.unpack_from("<H", data, pos)
         pos += 2
-        if pos + length + FIELD_HEAD.size > size:
+        if pos + length + FIELD_HEAD.size > have:
             raise FormatError(f"{where}: truncated field table (field {i} of {count})")
         try:
             name = bytes(data[pos:pos + length]).decode("utf-8")
@@ -145,7 +153,7 @@ def parse_fields(data: bytes, where: str = "tensor file") -> dict[str, TensorFie
         if ndim > MAX_NDIM:
             raise FormatError(f"{where}: field {name!r} has {ndim} dimensions (at most "
                               f"{MAX_NDIM})")
-        if pos + 8 * ndim > size:
+        if pos + 8 * ndim > have:
             raise FormatError(f"{where}: truncated field table (shape of field {name!r})")
         shape = struct.unpack_from(f"<{ndim}Q", data, pos)
         pos += 8 * ndim
@@ -432,19 +440,23 @@ class RglBrdf(MeasuredBrdf):
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> RglBrdf:
+        """Read a tensor file: its header and field table first, then only the bytes its
+        fields claim (never more than the file holds, nor :data:`MAX_FILE_BYTES`)."""
         path = Path(path)
+        f, size = open_regular(path)  # a FIFO, device or folder is refused before any read
         try:
-            size = path.stat().st_size
-            if size > MAX_FILE_BYTES:
-                raise FormatError(f"{path}: {size} bytes is too large for an RGL tensor file "
-                                  f"(at most {MAX_FILE_BYTES})")
-            data = path.read_bytes()
-        except FileNotFoundError:
-            raise FormatError(f"{path}: no such file") from None
-        except IsADirectoryError:
-            raise FormatError(f"{path}: is a folder, not an RGL tensor file") from None
+            with f:
+                head = f.read(min(size, MAX_TABLE_BYTES))
+                fields = parse_fields(head, str(path), size=size)
+                end = max((x.offset + x.nbytes for x in fields.values()), default=len(head))
+                if end > MAX_FILE_BYTES:
+                    raise FormatError(f"{path}: fields claim {end} bytes, too large for an RGL "
+                                      f"tensor file (at most {MAX_FILE_BYTES})")
+                data = head[:end] + f.read(max(0, end - len(head)))
         except OSError as exc:
             raise FormatError(f"{path}: cannot read ({exc.strerror})") from None
+        if len(data) < end:  # the file shrank while it was read
+            raise FormatError(f"{path}: truncated tensor file (read {len(data)} of {end} bytes)")
         return cls(data, path)
 
     def to_bytes(self) -> bytes:
