@@ -12,12 +12,14 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
+import stat
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import StageError, UnknownModelError, choices
 from . import schema as S
+from .stage import attr_value
 
 #: Parameter values of a model: floats and 3-tuples.
 Params = dict
@@ -53,20 +55,58 @@ def _sublayer_ref(root_dir: Path, layer_path: Path) -> str:
 
 def find_edits_layer(stage):
     """The edits layer of a stage if it exists and is sublayered, else None."""
-    from pxr import Sdf
+    from pxr import Sdf, Tf
 
     path = edits_layer_path(stage)
     root = stage.GetRootLayer()
     ref = _sublayer_ref(path.parent, path)
     if ref not in list(root.subLayerPaths) and path.name not in list(root.subLayerPaths):
         return None
-    return Sdf.Layer.FindOrOpen(str(path))
+    try:
+        return Sdf.Layer.FindOrOpen(str(path))
+    except Tf.ErrorException:  # open_stage names a corrupt sublayer; this is the fallback
+        raise StageError(f"{root.identifier}: the edits layer {path} cannot be read; repair "
+                         "it or remove it") from None
+
+
+def _writable(path: Path) -> bool:
+    """True when ``path`` may be written: permitted, and (for root too) not marked read-only."""
+    try:
+        st = path.stat()
+    except OSError:
+        return False
+    return os.access(path, os.W_OK) and bool(st.st_mode & stat.S_IWUSR)
+
+
+def check_writable(stage) -> None:
+    """Raise :class:`StageError` unless the edits layer can be written: a link that points
+    outside the stage's folder, a read-only layer, or (when the layer must still be made) a
+    read-only folder or root layer are refused before anything is computed or written."""
+    path = edits_layer_path(stage)
+    root = stage.GetRootLayer()
+    folder = path.parent.resolve()
+    if path.is_symlink() and not path.resolve().is_relative_to(folder):
+        raise StageError(f"{root.identifier}: the edits layer {path} is a link to "
+                         f"{path.resolve()}, outside the stage's folder {folder}; refusing to "
+                         "write through it")
+    if path.exists():
+        if not path.is_file():
+            raise StageError(f"{root.identifier}: the edits layer {path} is not a file")
+        if not _writable(path):
+            raise StageError(f"{root.identifier}: the edits layer {path} is read-only")
+    elif not os.access(path.parent, os.W_OK):
+        raise StageError(f"{root.identifier}: cannot create the edits layer {path} (folder "
+                         "not writable)")
+    if find_edits_layer(stage) is None and not _writable(Path(root.realPath)):
+        raise StageError(f"{root.identifier}: the root layer is read-only; cannot sublayer "
+                         f"the edits layer {path}")
 
 
 def edits_layer(stage):
     """The edits layer, created and sublayered (strongest) into the root layer when missing."""
     from pxr import Sdf
 
+    check_writable(stage)
     layer = find_edits_layer(stage)
     if layer is not None:
         return layer
@@ -118,8 +158,9 @@ def set_provenance(prim, key: str, data: Mapping) -> None:
 
 
 def provenance(prim, key: str) -> dict:
+    """``customData["usdbrdf"][key]`` as a dict (``{}`` when absent or not a dictionary)."""
     value = prim.GetCustomDataByKey(f"usdbrdf:{key}")
-    return dict(value) if value else {}
+    return dict(value) if isinstance(value, dict) else {}
 
 
 # -- value conversion ------------------------------------------------------------------------
@@ -146,6 +187,11 @@ def _from_usd(value):
         return tuple(float(v) for v in value)
     except TypeError:
         return float(value)
+
+
+def _kind(p) -> str:
+    """The :func:`~.stage.attr_value` kind of a model parameter's value or delta."""
+    return "colour" if p.kind == "colour" else "scalar"
 
 
 def _model(name: str):
@@ -200,20 +246,23 @@ def read_fit(prim, model: str) -> StageFit | None:
     m = _model(model)
     params = {}
     for p in m.parameters:
-        attr = prim.GetAttribute(S.fit_attr(model, p.name))
-        value = _from_usd(attr.Get()) if attr else None
+        value = _from_usd(attr_value(prim, S.fit_attr(model, p.name), _kind(p)))
         if value is None:
             return None  # an incomplete fit is no fit
         params[p.name] = value
-    metric = prim.GetAttribute(S.fit_attr(model, "metric")).Get()
-    error = prim.GetAttribute(S.fit_attr(model, "error")).Get()
-    sha = prim.GetAttribute(S.fit_attr(model, "sha256")).Get() or ""
+    metric = attr_value(prim, S.fit_attr(model, "metric"), "text", "")
+    error = attr_value(prim, S.fit_attr(model, "error"), "scalar")
+    sha = attr_value(prim, S.fit_attr(model, "sha256"), "text", "")
     info = provenance(prim, f"fit:{model}")
+    try:  # provenance is advisory: a hand-edited value is ignored
+        errors = {str(k): float(v) for k, v in dict(info.get("errors", {})).items()}
+        samples, seconds = int(info.get("samples", 0)), float(info.get("seconds", 0.0))
+    except (TypeError, ValueError):
+        errors, samples, seconds = {}, 0, 0.0
     return StageFit(
         model=model, metric=str(metric), params=params,
         error=None if error is None else float(error), sha256=str(sha),
-        errors={k: float(v) for k, v in dict(info.get("errors", {})).items()},
-        samples=int(info.get("samples", 0)), seconds=float(info.get("seconds", 0.0)),
+        errors=errors, samples=samples, seconds=seconds,
     )
 
 
@@ -297,26 +346,27 @@ class StageEdit:
 
 
 def has_edit(prim) -> bool:
-    return prim.HasAPI(S.EDIT_API) and bool(prim.GetAttribute(S.EDIT_MODEL).Get())
+    return prim.HasAPI(S.EDIT_API) and bool(attr_value(prim, S.EDIT_MODEL, "text"))
 
 
 def read_edit(prim) -> StageEdit | None:
     """The edit on a Material, or None when it has none."""
     if not has_edit(prim):
         return None
-    model = str(prim.GetAttribute(S.EDIT_MODEL).Get())
+    model = str(attr_value(prim, S.EDIT_MODEL, "text"))
+    check_models([model], f"{prim.GetPath()}: {S.EDIT_MODEL}")
     m = _model(model)
     deltas = {}
     for p in m.parameters:
         attr = prim.GetAttribute(S.edit_attr(p.name))
         if attr and attr.HasAuthoredValue():
-            deltas[p.name] = _from_usd(attr.Get())
+            deltas[p.name] = _from_usd(attr_value(prim, S.edit_attr(p.name), _kind(p)))
     return StageEdit(
         model=model, deltas=deltas,
-        blend=float(prim.GetAttribute(S.EDIT_BLEND).Get() or 0.0),
-        blend_mode=str(prim.GetAttribute(S.EDIT_BLEND_MODE).Get() or "fixed"),
-        base_metric=str(prim.GetAttribute(S.EDIT_BASE_METRIC).Get() or "log"),
-        base_sha256=str(prim.GetAttribute(S.EDIT_BASE_SHA).Get() or ""),
+        blend=float(attr_value(prim, S.EDIT_BLEND, "scalar", 0.0)),
+        blend_mode=str(attr_value(prim, S.EDIT_BLEND_MODE, "text") or "fixed"),
+        base_metric=str(attr_value(prim, S.EDIT_BASE_METRIC, "text") or "log"),
+        base_sha256=str(attr_value(prim, S.EDIT_BASE_SHA, "text") or ""),
     )
 
 

@@ -128,11 +128,18 @@ def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
             else:
                 todo.append((m, sha, model))
     if todo:
+        # Everything that can fail on bad input (an unwritable edits layer, a malformed
+        # measured file) fails before the root layer gains its edits sublayer.
+        A.check_writable(stage)
+        loaded: dict[str, object] = {}
+        results = []
+        for m, sha, model in todo:
+            measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
+            results.append((m, sha, model, replace(fit(measured, model=model, metric=metric),
+                                                   measured_sha256=sha)))
+        del loaded
         with A.editing(stage):
-            loaded: dict[str, object] = {}
-            for m, sha, model in todo:
-                measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
-                result = replace(fit(measured, model=model, metric=metric), measured_sha256=sha)
+            for m, sha, model, result in results:
                 A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
                 A.write_fit(m.prim, result, sha)
                 records.append(FitRecord(m.path, model, False, A.read_fit(m.prim, model)))

@@ -8,6 +8,7 @@ authored it, so a material referenced from another folder finds its table beside
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,10 +34,31 @@ def open_stage(path: str | os.PathLike):
         raise StageError(f"{path}: cannot open stage ({first})") from None
     if stage is None:
         raise StageError(f"{path}: cannot open stage")
+    _check_sublayers(stage)
     # Layers still open elsewhere in this process are shared, not re-read: pick up changes
     # another process saved meanwhile (only layers whose file changed are reloaded).
     stage.Reload()
     return stage
+
+
+def _check_sublayers(stage) -> None:
+    """A sublayer of the root layer whose file exists but cannot be read (corrupt, empty,
+    garbage) is a :class:`StageError` naming it; USD itself only warns and skips it."""
+    from pxr import Sdf, Tf
+
+    root = stage.GetRootLayer()
+    loaded = {layer.identifier for layer in stage.GetLayerStack(includeSessionLayers=False)}
+    for sub in root.subLayerPaths:
+        ident = Sdf.ComputeAssetPathRelativeToLayer(root, sub)
+        if ident in loaded or not os.path.isfile(ident):
+            continue  # loaded, or missing (USD warns; the edits layer is then made anew)
+        try:
+            reason = "not a layer USD can read" if Sdf.Layer.FindOrOpen(ident) is None else ""
+        except Tf.ErrorException as exc:
+            reason = str(exc).strip().splitlines()[-1].split(" : ", 1)[-1].strip(" '")
+        if reason:
+            raise StageError(f"{root.identifier}: sublayer {sub!r} ({ident}) cannot be read "
+                             f"({reason}); repair it or remove it and its subLayers entry")
 
 
 def file_stat(path: str | os.PathLike) -> list[int]:
@@ -99,6 +121,12 @@ class MeasuredMaterial:
         """The resolved measured file, or :class:`StageError` naming prim, asset and layer."""
         if not self.asset:
             raise StageError(f"{self.path}: {S.MEASURED_FILE} is not set")
+        if self.file is not None and self.file.exists() and not self.file.is_file():
+            from ..files import file_kind
+
+            raise StageError(
+                f"{self.path}: measured file {self.asset!r} (authored in {self.layer}) is "
+                f"{file_kind(self.file.stat().st_mode)}, not a regular file")
         if self.file is None or not self.file.is_file():
             raise StageError(
                 f"{self.path}: measured file {self.asset!r} (authored in {self.layer}) "
@@ -111,31 +139,81 @@ class MeasuredMaterial:
         ``brdf:measured:sha256`` spares re-hashing a file that has not changed)."""
         known = None
         info = self.prim.GetCustomDataByKey("usdbrdf:measured")
-        if info and self.recorded_sha256 and info.get("sha256") == self.recorded_sha256:
-            known = (list(info.get("stat", [])), self.recorded_sha256)
+        if (isinstance(info, dict) and self.recorded_sha256
+                and info.get("sha256") == self.recorded_sha256):
+            known = (list(info.get("stat") or []), self.recorded_sha256)
         return measured_sha256(self.require_file(), known)
 
 
+#: What each kind of attribute value must be, for :func:`attr_value` and its messages.
+_KINDS = {"asset": "an asset path", "text": "a string or token", "scalar": "a finite number",
+          "colour": "3 finite numbers (color3f, float3 or double3)"}
+
+
+def authoring_layer(attr) -> str:
+    """Identifier of the layer whose opinion gives ``attr`` its value (``""`` if none)."""
+    for spec in attr.GetPropertyStack():
+        if spec.HasDefaultValue():
+            return spec.layer.identifier
+    return ""
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _fits(kind: str, v) -> bool:
+    if kind == "asset":
+        from pxr import Sdf
+
+        return isinstance(v, Sdf.AssetPath)
+    if kind == "text":
+        return isinstance(v, str)
+    if kind == "scalar":
+        return _is_number(v)
+    try:
+        return not isinstance(v, str) and len(v) == 3 and all(_is_number(float(x)) for x in v)
+    except (TypeError, ValueError):
+        return False
+
+
+def attr_value(prim, name: str, kind: str, default=None):
+    """The value of ``prim``'s attribute ``name``, checked to be of ``kind`` (``"asset"``,
+    ``"text"``, ``"scalar"`` or ``"colour"``); ``default`` when it has no value.
+
+    A value of another type (a ``string`` where an asset belongs, a ``double3`` delta of a
+    scalar) raises :class:`StageError` naming the prim, the attribute, its type and the layer
+    that authored it, and what was expected.
+    """
+    attr = prim.GetAttribute(name)
+    if not attr:
+        return default
+    try:
+        value = attr.Get()
+    except Exception as exc:  # USD raises Tf.ErrorException for values it cannot read
+        value = exc
+    if value is None:
+        return default
+    if not _fits(kind, value):
+        shown = repr(value) if isinstance(value, (str, int, float)) else ""
+        raise StageError(
+            f"{prim.GetPath()}: {name} is {attr.GetTypeName()} {shown[:40]}".rstrip()
+            + f" (authored in {authoring_layer(attr) or 'no layer'}); expected {_KINDS[kind]}")
+    return value
+
+
 def _material(prim) -> MeasuredMaterial:
+    value = attr_value(prim, S.MEASURED_FILE, "asset")
     attr = prim.GetAttribute(S.MEASURED_FILE)
-    value = attr.Get() if attr else None
     asset = value.path if value is not None else ""
     resolved = value.resolvedPath if value is not None else ""
-    layer = ""
-    if attr:
-        for spec in attr.GetPropertyStack():
-            if spec.HasDefaultValue():
-                layer = spec.layer.identifier
-                break
-    fmt_attr = prim.GetAttribute(S.MEASURED_FORMAT)
-    sha_attr = prim.GetAttribute(S.MEASURED_SHA)
     return MeasuredMaterial(
         prim=prim,
         asset=asset,
         file=Path(resolved) if resolved else None,
-        layer=layer,
-        format=str(fmt_attr.Get()) if fmt_attr and fmt_attr.Get() else "merl",
-        recorded_sha256=str(sha_attr.Get() or "") if sha_attr else "",
+        layer=authoring_layer(attr) if attr else "",
+        format=str(attr_value(prim, S.MEASURED_FORMAT, "text") or "merl"),
+        recorded_sha256=str(attr_value(prim, S.MEASURED_SHA, "text") or ""),
     )
 
 
