@@ -65,30 +65,54 @@ def cli() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the CLI, turning package errors into one stderr line and exit code 2."""
+    """Entry point: run the CLI, turning package errors into one stderr line and exit code 2.
+
+    USD's own diagnostics are collected meanwhile: printed after the output as
+    ``usdbrdf: warning:`` lines, or folded into the error line, never above it.
+    """
+    from .common import usd_diagnostics
+
+    with usd_diagnostics() as notes:
+        code, error = _run(argv)
+    if error is not None:
+        if notes:
+            more = f"; {len(notes) - 1} more" if len(notes) > 1 else ""
+            error += f" [USD: {notes[0]}{more}]"
+        _say(f"usdbrdf: error: {error}")
+    else:
+        for note in notes:
+            _say(f"usdbrdf: warning: USD: {note}")
+    return code
+
+
+def _say(line: str) -> None:
+    from .common import one_line
+
+    click.echo(one_line(line), err=True)
+
+
+def _run(argv: list[str] | None) -> tuple[int, str | None]:
+    """Run the CLI; (exit code, the error line's message or None)."""
     try:
         cli.main(args=argv, prog_name="usdbrdf", standalone_mode=False)
     except BrdfUsdError as exc:
-        click.echo(f"usdbrdf: error: {exc}", err=True)
-        return 2
+        return 2, str(exc)
     except click.exceptions.Abort:
-        click.echo("usdbrdf: aborted", err=True)
-        return 130
+        _say("usdbrdf: aborted")
+        return 130, None
     except click.UsageError as exc:  # bad arguments: one line too, with where to look
         where = f"{exc.ctx.command_path} --help" if exc.ctx else "usdbrdf --help"
-        click.echo(f"usdbrdf: error: {exc.format_message()} (see '{where}')", err=True)
-        return 2
+        return 2, f"{exc.format_message()} (see '{where}')"
     except click.ClickException as exc:
-        click.echo(f"usdbrdf: error: {exc.format_message()}", err=True)
-        return exc.exit_code
+        return exc.exit_code, exc.format_message()
     except click.exceptions.Exit as exc:
-        return exc.exit_code
+        return exc.exit_code, None
     except SystemExit as exc:  # a command's own exit code (e.g. validate: 1 = not plausible)
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        return (exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)), None
     except KeyboardInterrupt:
-        click.echo("usdbrdf: interrupted", err=True)
-        return 130
-    return 0
+        _say("usdbrdf: interrupted")
+        return 130, None
+    return 0, None
 
 
 def run() -> None:

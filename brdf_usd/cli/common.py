@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +16,43 @@ from ..errors import ParameterValueError
 from ..files import jsonable
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
+
+
+def one_line(text: str) -> str:
+    """``text`` with newlines and other control characters escaped (``\\n``), so that a message
+    naming a file called ``"a\\nb"`` still prints as one line."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in str(text))
+
+
+#: USD's note of where a stage was opened, dropped from diagnostics folded into one line.
+_INSTANTIATING = re.compile(r"\s*\(instantiating stage on stage @.*\)\s*$")
+
+
+@contextlib.contextmanager
+def usd_diagnostics() -> Iterator[list[str]]:
+    """Collect USD's warnings and status messages (TF diagnostics) instead of letting usd-core
+    print them to stderr as they happen; the list is filled when the block ends.
+
+    The CLI prints them after its output (``usdbrdf: warning: ...``) or folds them into its
+    one error line, so nothing is printed above ``usdbrdf: error:``.
+    """
+    messages: list[str] = []
+    try:
+        from pxr import UsdUtils
+
+        delegate = UsdUtils.CoalescingDiagnosticDelegate()
+    except ImportError:  # pragma: no cover - usd-core is a dependency
+        delegate = None
+    try:
+        yield messages
+    finally:
+        if delegate is not None:
+            for d in delegate.TakeUncoalescedDiagnostics():
+                text = _INSTANTIATING.sub("", str(d.commentary)).strip()
+                if text and text not in messages:
+                    messages.append(text)
+            del delegate
 
 
 def is_stage(path: str | Path) -> bool:
