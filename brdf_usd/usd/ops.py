@@ -25,9 +25,60 @@ from ..errors import (
 from . import author as A
 from . import schema as S
 from .lock import stage_lock
-from .stage import MeasuredMaterial, file_stat, open_stage, select_materials
+from .stage import (
+    MeasuredMaterial,
+    attr_value,
+    authoring_layer,
+    file_stat,
+    open_stage,
+    select_materials,
+)
 
 DEFAULT_MODEL = "ggx"
+#: The tokens of ``brdf:edit:blendMode`` (schemas/schema.usda).
+BLEND_MODES = ("fixed", "auto")
+
+
+def format_problem(material: MeasuredMaterial) -> str | None:
+    """What is wrong with ``brdf:measured:format``: not a known format, or not the format of
+    the file's content (``None`` when it is right)."""
+    from ..files import open_regular
+    from ..measured import FORMATS
+
+    where = authoring_layer(material.prim.GetAttribute(S.MEASURED_FORMAT)) or "fallback"
+    if material.format not in FORMATS:
+        return (f"{material.path}: {S.MEASURED_FORMAT} {material.format!r} (authored in "
+                f"{where}) is not one of {choices(FORMATS)}")
+    f, _ = open_regular(material.require_file())
+    with f:
+        head = f.read(64)
+    if FORMATS[material.format].sniff(head):
+        return None
+    actual = next((n for n, c in FORMATS.items() if c.sniff(head)), None)
+    return (f"{material.path}: {S.MEASURED_FORMAT} is {material.format!r} (authored in {where}) "
+            f"but {material.file} is " + (f"a {actual!r} file" if actual else
+                                          f"not a {material.format!r} file")
+            + f"; valid formats: {choices(FORMATS)}")
+
+
+def published_problem(material: MeasuredMaterial) -> str | None:
+    """What is wrong with the published table: it does not resolve, or its content no longer
+    matches ``brdf:published:sha256`` (``None`` when unpublished or intact)."""
+    from ..files import sha256_file
+
+    table = attr_value(material.prim, S.PUBLISHED_FILE, "asset")
+    if table is None or not table.path:
+        return None
+    recorded = str(attr_value(material.prim, S.PUBLISHED_SHA, "text") or "")
+    if not table.resolvedPath:
+        return (f"{material.path}: published table {table.path!r} does not resolve; run "
+                "`usdbrdf publish` to regenerate it")
+    sha = sha256_file(table.resolvedPath)
+    if sha != recorded:
+        return (f"{material.path}: published table {table.resolvedPath} does not match "
+                f"{S.PUBLISHED_SHA} ({sha[:12]} != {recorded[:12] or 'none'}); run "
+                "`usdbrdf publish` to regenerate it")
+    return None
 
 
 def _load(material: MeasuredMaterial):
@@ -176,6 +227,11 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
         params = model.check(apply_deltas(model, base.params, edit.deltas))
     except BrdfUsdError as exc:
         raise ParameterValueError(f"{material.path}: edit out of bounds: {exc}") from None
+    if edit.blend_mode not in BLEND_MODES:
+        raise ParameterValueError(
+            f"{material.path}: {S.EDIT_BLEND_MODE} = {edit.blend_mode!r} (authored in "
+            f"{authoring_layer(material.prim.GetAttribute(S.EDIT_BLEND_MODE))}) is not one of "
+            f"{choices(BLEND_MODES)}")
     if edit.blend_mode == "fixed" and not 0.0 <= edit.blend <= 1.0:
         raise ParameterValueError(
             f"{material.path}: {S.EDIT_BLEND} = {edit.blend:g} is outside [0, 1]")
@@ -299,15 +355,14 @@ def describe_material(m: MeasuredMaterial) -> dict:
             out["edit"]["edited"] = params
         except BrdfUsdError as exc:
             out["edit"]["problem"] = str(exc)
-    pub = m.prim.GetAttribute(S.PUBLISHED_FILE)
-    value = pub.Get() if pub else None
+    value = attr_value(m.prim, S.PUBLISHED_FILE, "asset")
     out["published"] = None
     if value is not None and value.path:
         out["published"] = {
             "file": value.path, "resolved": value.resolvedPath or None,
-            "sha256": m.prim.GetAttribute(S.PUBLISHED_SHA).Get() or None,
+            "sha256": attr_value(m.prim, S.PUBLISHED_SHA, "text") or None,
         }
-        mtlx = m.prim.GetAttribute(S.PUBLISHED_MTLX).Get()
+        mtlx = attr_value(m.prim, S.PUBLISHED_MTLX, "asset")
         if mtlx is not None and mtlx.path:
             out["published"]["mtlx"] = mtlx.path
     return out
@@ -333,11 +388,10 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
         sha = m.sha256()
     except StageError as exc:
         return [str(exc)]
-    from ..measured import FORMATS
-
-    if m.format not in FORMATS:
-        problems.append(f"{m.path}: {S.MEASURED_FORMAT} {m.format!r} is not one of "
-                        f"{choices(FORMATS)}")
+    try:
+        problems += [p for p in (format_problem(m), published_problem(m)) if p]
+    except BrdfUsdError as exc:
+        problems.append(str(exc))
     if m.recorded_sha256 and m.recorded_sha256 != sha:
         problems.append(
             f"{m.path}: measured file {m.file} does not match {S.MEASURED_SHA} "

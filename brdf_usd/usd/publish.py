@@ -38,12 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import BrdfUsdError, ValidationError
-from ..files import atomic_write, sha256_bytes
+from ..files import atomic_write, sha256_bytes, sha256_file
 from . import author as A
 from . import fallbacks as F
 from . import schema as S
 from .lock import DEFAULT_WAIT, stage_lock
-from .stage import MeasuredMaterial, open_stage, select_materials
+from .stage import MeasuredMaterial, attr_value, open_stage, select_materials
 
 #: Leftover temporary files of :func:`brdf_usd.files.atomic_write` for published names.
 _TMP = re.compile(r"^\..+\.[0-9a-f]{16}\.[A-Za-z0-9]+\..+\.tmp$")
@@ -147,11 +147,15 @@ def _recipe(item: Item) -> str:
 
 def collect_item(material: MeasuredMaterial) -> Item:
     """An :class:`Item` for one material; problems are recorded, not raised."""
-    from .ops import resolve_edit
+    from .ops import format_problem, resolve_edit
 
     item = Item(material)
     try:
         item.sha256 = material.sha256()
+        problem = format_problem(material)
+        if problem:
+            item.problems.append(problem)
+            return item
         base, edit, params = resolve_edit(material, item.sha256)
     except BrdfUsdError as exc:
         item.problems.append(str(exc))
@@ -225,6 +229,11 @@ def validate(ctx: Context) -> None:
     problems = [p for item in ctx.items for p in validate_item(item)]
     if not problems:
         problems = check_output(ctx.out)
+    if not problems:
+        try:  # the edits layer too, or integrate would fail after extract wrote the tables
+            A.check_writable(ctx.stage)
+        except BrdfUsdError as exc:
+            problems = [str(exc)]
     ctx.seconds["validate"] = time.perf_counter() - t0
     if problems:
         raise ValidationError(
@@ -237,7 +246,7 @@ def validate(ctx: Context) -> None:
 def _write_addressed(out: Path, stem: str, ext: str, data: bytes, item: Item) -> tuple[Path, str]:
     sha = sha256_bytes(data)
     path = out / f"{stem}.{sha[:HASH_CHARS]}{ext}"
-    if not (path.is_file() and path.stat().st_size == len(data)):
+    if not (path.is_file() and path.stat().st_size == len(data) and sha256_file(path) == sha):
         with atomic_write(path) as f:
             f.write(data)
         item.written.append(path)
@@ -249,11 +258,10 @@ def _previous(item: Item) -> tuple[Path | None, str]:
     prim = item.material.prim
     if A.provenance(prim, "published").get("recipe") != item.recipe:
         return None, ""
-    attr, sha_attr = prim.GetAttribute(S.PUBLISHED_FILE), prim.GetAttribute(S.PUBLISHED_SHA)
-    table = attr.Get() if attr else None
+    table = attr_value(prim, S.PUBLISHED_FILE, "asset")
     if table is None or not table.resolvedPath:
         return None, ""
-    return Path(table.resolvedPath), str((sha_attr.Get() if sha_attr else "") or "")
+    return Path(table.resolvedPath), str(attr_value(prim, S.PUBLISHED_SHA, "text") or "")
 
 
 def extract_item(item: Item, out: Path) -> None:
@@ -263,7 +271,8 @@ def extract_item(item: Item, out: Path) -> None:
     if item.edited:
         table, sha = _previous(item)
         if (table is not None and table.parent == out and table.is_file() and sha
-                and table.name.split(".")[-2] == sha[:HASH_CHARS]):
+                and table.name.split(".")[-2] == sha[:HASH_CHARS]
+                and sha256_file(table) == sha):  # reused only once its content is verified
             item.table, item.table_sha256, item.reused = table, sha, True
         else:
             from ..edit import edit as edit_table
