@@ -45,14 +45,18 @@ def command(path, models, metric, cutoff_deg, output, material, force, as_json):
 
         raise SystemExit(fit_stage_command(str(path), list(models), metric, force, material,
                                            as_json))
+    from dataclasses import replace
+
+    from ..files import sha256_file
     from ..fit import fit
     from ..measured import load
 
     measured = load(path)
+    sha = sha256_file(path)  # recorded, so `usdbrdf edit --fit` refuses it on another file
     results = []
     for model in models:
         f = fit(measured, model=model, metric=metric, cutoff_deg=cutoff_deg)
-        results.append(f)
+        results.append(replace(f, measured_sha256=sha))
     if output is not None:
         import json
 
