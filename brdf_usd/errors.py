@@ -37,6 +37,10 @@ class OutputError(BrdfUsdError):
     """An output file or folder cannot be written."""
 
 
+class SourceOverwriteError(BrdfUsdError):
+    """A write would replace the measured file a BRDF was read or derived from."""
+
+
 class StageError(BrdfUsdError):
     """A USD stage is missing, cannot be opened, or is not as the contract expects."""
 

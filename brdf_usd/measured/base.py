@@ -15,7 +15,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import SourceOverwriteError
 from ..files import atomic_write
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """True when ``a`` and ``b`` name one file (links and hard links included)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return a.resolve() == b.resolve()
 
 
 class MeasuredBrdf(ABC):
@@ -32,6 +41,8 @@ class MeasuredBrdf(ABC):
 
     #: The file this BRDF was read from, if any.
     path: Path | None = None
+    #: The file it was derived from (by :meth:`replace`, e.g. an edit), if any.
+    source: Path | None = None
 
     # -- reading and writing -------------------------------------------------------------
 
@@ -50,8 +61,17 @@ class MeasuredBrdf(ABC):
         """The file content in this format (any bytes-like object)."""
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write atomically (temporary file in the same folder, then rename); return the path."""
+        """Write atomically (temporary file in the same folder, then rename); return the path.
+
+        Raises :class:`~brdf_usd.errors.SourceOverwriteError` when ``path`` is the file this
+        BRDF was read or derived from (also through a link): the source is never modified.
+        """
         path = Path(path)
+        for src in (self.path, self.source):
+            if src is not None and _same_file(path, src):
+                raise SourceOverwriteError(
+                    f"{path}: is the source file {src} of this BRDF; save to another path (the "
+                    "source measured file is never modified)")
         data = self.to_bytes()
         with atomic_write(path) as f:
             f.write(data)
@@ -81,6 +101,11 @@ class MeasuredBrdf(ABC):
     @abstractmethod
     def _weights(self) -> np.ndarray:
         """Compute the solid-angle measure (N,) in sr^2 that each sample stands for."""
+
+    def _derived(self, other: MeasuredBrdf) -> MeasuredBrdf:
+        """``other`` marked as derived from this BRDF's file (for :meth:`save`'s check)."""
+        other.source = self.source or self.path
+        return other
 
     @abstractmethod
     def replace(self, coefficients: np.ndarray, *, merged: bool = False) -> MeasuredBrdf:

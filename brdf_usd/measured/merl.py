@@ -221,8 +221,8 @@ class MerlBrdf(MeasuredBrdf):
         if c.shape != (N_BINS, 3):
             raise ValueError(f"coefficients must have shape ({N_BINS}, 3), got {c.shape}")
         if merged and c.T.flags.c_contiguous:
-            return MerlBrdf(c.T)  # adopt the channel-major array as it is
-        return MerlBrdf(np.where(self.valid.T, c.T, self.raw))
+            return self._derived(MerlBrdf(c.T))  # adopt the channel-major array as it is
+        return self._derived(MerlBrdf(np.where(self.valid.T, c.T, self.raw)))
 
     def evaluate(self, wi, wo, interpolation: str = "linear") -> np.ndarray:
         wi = np.asarray(wi, np.float64)

@@ -638,7 +638,7 @@ class RglBrdf(MeasuredBrdf):
         for name in ("directions", "weights"):
             if name in self.__dict__:
                 out.__dict__[name] = self.__dict__[name]
-        return out
+        return self._derived(out)
 
     # -- evaluation ----------------------------------------------------------------------
 
