@@ -45,6 +45,11 @@ class StageError(BrdfUsdError):
     """A USD stage is missing, cannot be opened, or is not as the contract expects."""
 
 
+class AttributeTypeError(BrdfUsdError):
+    """A stage attribute holds a value of another type than the contract's (a ``string`` for
+    an asset, a ``double3`` delta of a scalar)."""
+
+
 class PrimNotFoundError(BrdfUsdError):
     """A prim path names no measured material of the stage."""
 

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..errors import (
+    AttributeTypeError,
     BrdfUsdError,
     HashMismatchError,
     ParameterValueError,
@@ -390,6 +391,8 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
         return [str(exc)]
     try:
         problems += [p for p in (format_problem(m), published_problem(m)) if p]
+    except AttributeTypeError:
+        raise
     except BrdfUsdError as exc:
         problems.append(str(exc))
     if m.recorded_sha256 and m.recorded_sha256 != sha:
@@ -398,6 +401,8 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
             f"({sha[:12]} != {m.recorded_sha256[:12]}); refit with `usdbrdf fit`")
     try:
         base, edit, params = resolve_edit(m, sha)
+    except AttributeTypeError:
+        raise  # a malformed stage, not a failed check: one error line, exit 2
     except BrdfUsdError as exc:
         problems.append(str(exc))
         return problems

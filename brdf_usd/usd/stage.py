@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import PrimNotFoundError, StageError, choices
+from ..errors import AttributeTypeError, PrimNotFoundError, StageError, choices
 from ..files import sha256_file
 from . import schema as S
 
@@ -150,12 +150,15 @@ _KINDS = {"asset": "an asset path", "text": "a string or token", "scalar": "a fi
           "colour": "3 finite numbers (color3f, float3 or double3)"}
 
 
+def _authoring_spec(attr):
+    """The strongest property spec of ``attr`` holding a value (None if none)."""
+    return next((s for s in attr.GetPropertyStack() if s.HasDefaultValue()), None)
+
+
 def authoring_layer(attr) -> str:
     """Identifier of the layer whose opinion gives ``attr`` its value (``""`` if none)."""
-    for spec in attr.GetPropertyStack():
-        if spec.HasDefaultValue():
-            return spec.layer.identifier
-    return ""
+    spec = _authoring_spec(attr)
+    return spec.layer.identifier if spec is not None else ""
 
 
 def _is_number(v) -> bool:
@@ -182,8 +185,8 @@ def attr_value(prim, name: str, kind: str, default=None):
     ``"text"``, ``"scalar"`` or ``"colour"``); ``default`` when it has no value.
 
     A value of another type (a ``string`` where an asset belongs, a ``double3`` delta of a
-    scalar) raises :class:`StageError` naming the prim, the attribute, its type and the layer
-    that authored it, and what was expected.
+    scalar) raises :class:`AttributeTypeError` naming the prim, the attribute, its authored
+    type and the layer that authored it, and what was expected.
     """
     attr = prim.GetAttribute(name)
     if not attr:
@@ -195,9 +198,11 @@ def attr_value(prim, name: str, kind: str, default=None):
     if value is None:
         return default
     if not _fits(kind, value):
-        shown = repr(value) if isinstance(value, (str, int, float)) else ""
-        raise StageError(
-            f"{prim.GetPath()}: {name} is {attr.GetTypeName()} {shown[:40]}".rstrip()
+        spec = _authoring_spec(attr)
+        type_name = spec.typeName if spec is not None else attr.GetTypeName()
+        shown = repr(value)[:40] if isinstance(value, (str, int, float)) else ""
+        raise AttributeTypeError(
+            f"{prim.GetPath()}: {name} is {type_name} {shown}".rstrip()
             + f" (authored in {authoring_layer(attr) or 'no layer'}); expected {_KINDS[kind]}")
     return value
 
