@@ -38,16 +38,24 @@ A database is a folder with ``index.json`` (written atomically)::
 
 :meth:`Database.add` copies the measured file into ``materials/`` (unless it already lies in
 the folder) and fits it; adding a file whose hash matches the stored one reuses its fits.
+
+Concurrent writers (two ``usdbrdf db add`` at once) lose nothing: every change takes an
+exclusive ``fcntl.flock`` on ``.index.lock`` in the folder (opened without following links,
+never truncated; POSIX), re-reads ``index.json``, applies only its own entry and rewrites the
+index atomically. Fits run outside the lock, so parallel adds still fit in parallel.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import math
 import os
 import re
 import shutil
-from collections.abc import Iterable, Mapping
+import stat
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import replace as dc_replace
 from pathlib import Path
 
@@ -70,6 +78,7 @@ from .models.base import Model, Parameter, Params, Value
 #: Version of the ``index.json`` layout.
 INDEX_VERSION = 1
 INDEX_NAME = "index.json"
+LOCK_NAME = ".index.lock"
 MATERIALS_DIR = "materials"
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -340,7 +349,8 @@ def _label(m: MeasuredBrdf, default: str) -> str:
 class Database:
     """A folder-backed library of measured materials and their fits (module docstring).
 
-    Use :meth:`open`; the index is read once and written atomically on every change.
+    Use :meth:`open`; the index is read then, and re-read under the database's lock before
+    every change, which rewrites it atomically (module docstring).
     """
 
     def __init__(self, folder: Path, materials: dict):
@@ -366,16 +376,27 @@ class Database:
                 raise OutputError(f"{folder}: cannot create the database ({exc.strerror})") \
                     from None
             db = cls(folder, {})
-            db._save()
+            with db._locked():  # another process may have made it meanwhile: keep its index
+                if not index.exists():
+                    db._save()
             return db
+        return cls(folder, _read_index(index))
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        """Hold the database's write lock, with the index re-read into ``self``; a change made
+        inside is saved (:meth:`_save`) before the lock is let go."""
+        fd = _open_lock(self.folder / LOCK_NAME)
         try:
-            data = json.loads(index.read_text())
-            materials = data["materials"]
-            if not isinstance(materials, dict) or data.get("version") != INDEX_VERSION:
-                raise ValueError("unexpected layout")
-        except (ValueError, KeyError, TypeError, OSError) as exc:
-            raise DatabaseError(f"{index}: not a material database index ({exc})") from None
-        return cls(folder, materials)
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            index = self.folder / INDEX_NAME
+            if index.exists():
+                self._materials = _read_index(index)
+            yield
+        finally:
+            os.close(fd)  # releases the flock
 
     def _save(self) -> None:
         data = {"version": INDEX_VERSION, "materials": self._materials}
@@ -434,8 +455,11 @@ class Database:
         if stored is not None:
             return Fit.from_dict(stored)
         f = self._fit(self.load(name), m.name, metric, rec["sha256"])
-        self._materials[name]["fits"][m.name] = f.to_dict()
-        self._save()
+        with self._locked():
+            now = self._materials.get(name)
+            if now is not None and now.get("sha256") == rec["sha256"]:
+                now.setdefault("fits", {})[m.name] = f.to_dict()
+                self._save()
         return f
 
     @staticmethod
@@ -476,10 +500,11 @@ class Database:
         for model in models:
             if model not in fits:
                 fits[model] = self._fit(measured, model, metric, sha).to_dict()
-        rel = self._store(path, name, old)
-        self._materials[name] = {"file": rel, "sha256": sha, "format": measured.format,
-                                 "fits": fits}
-        self._save()
+        with self._locked():  # the index as it is now, so others' entries are kept
+            rel = self._store(path, name, self._materials.get(name))
+            self._materials[name] = {"file": rel, "sha256": sha, "format": measured.format,
+                                     "fits": fits}
+            self._save()
         return name
 
     def _store(self, path: Path, name: str, old: dict | None) -> str:
@@ -499,9 +524,12 @@ class Database:
 
     def remove(self, name: str) -> None:
         """Remove a material (and its copied file) from the database."""
-        rec = self.entry(name)
-        del self._materials[name]
-        self._save()
+        self.entry(name)
+        with self._locked():
+            rec = self._materials.pop(name, None)
+            if rec is None:
+                return
+            self._save()
         if rec["file"].startswith(f"{MATERIALS_DIR}/"):
             (self.folder / rec["file"]).unlink(missing_ok=True)
 
@@ -530,6 +558,35 @@ class Database:
                for n in self.names]
         out.sort(key=lambda item: (item[1], item[0]))
         return out[: int(k)]
+
+
+def _read_index(index: Path) -> dict:
+    """The ``materials`` of an index file; :class:`DatabaseError` if it is not one."""
+    try:
+        data = json.loads(index.read_text())
+        materials = data["materials"]
+        if not isinstance(materials, dict) or data.get("version") != INDEX_VERSION:
+            raise ValueError("unexpected layout")
+    except (ValueError, KeyError, TypeError, OSError) as exc:
+        raise DatabaseError(f"{index}: not a material database index ({exc})") from None
+    return materials
+
+
+def _open_lock(path: Path) -> int:
+    """Open (or create) a lock file without following links; refuse anything but a regular
+    file with one link (its target would be the lock's, never written to either way)."""
+    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError as exc:
+        why = "it is a symbolic link; remove it" if exc.errno == errno.ELOOP else exc.strerror
+        raise OutputError(f"{path}: cannot open the database lock ({why})") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+        os.close(fd)
+        raise OutputError(f"{path}: cannot use the database lock (not a regular file with one "
+                          "link; remove it)")
+    return fd
 
 
 # -- method 4b: large edits through the database ------------------------------------------
