@@ -52,13 +52,13 @@ def _check_sublayers(stage) -> None:
         ident = Sdf.ComputeAssetPathRelativeToLayer(root, sub)
         if ident in loaded or not os.path.isfile(ident):
             continue  # loaded, or missing (USD warns; the edits layer is then made anew)
+        reason = "USD skipped it"
         try:
-            reason = "not a layer USD can read" if Sdf.Layer.FindOrOpen(ident) is None else ""
+            Sdf.Layer.FindOrOpen(ident)
         except Tf.ErrorException as exc:
             reason = str(exc).strip().splitlines()[-1].split(" : ", 1)[-1].strip(" '")
-        if reason:
-            raise StageError(f"{root.identifier}: sublayer {sub!r} ({ident}) cannot be read "
-                             f"({reason}); repair it or remove it and its subLayers entry")
+        raise StageError(f"{root.identifier}: sublayer {sub!r} ({ident}) cannot be read "
+                         f"({reason}); repair it or remove it and its subLayers entry")
 
 
 def file_stat(path: str | os.PathLike) -> list[int]:
