@@ -67,21 +67,23 @@ def cli() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, turning package errors into one stderr line and exit code 2.
 
-    USD's own diagnostics are collected meanwhile: printed after the output as
-    ``usdbrdf: warning:`` lines, or folded into the error line, never above it.
+    USD's own diagnostics (and OpenImageIO's pending error) are collected meanwhile: printed
+    after the output as ``usdbrdf: warning:`` lines, or folded into the error line, never
+    above it.
     """
-    from .common import usd_diagnostics
+    from .common import oiio_pending, usd_diagnostics
 
     with usd_diagnostics() as notes:
         code, error = _run(argv)
+    notes += oiio_pending()
     if error is not None:
         if notes:
             more = f"; {len(notes) - 1} more" if len(notes) > 1 else ""
-            error += f" [USD: {notes[0]}{more}]"
+            error += f" [{notes[0]}{more}]"
         _say(f"usdbrdf: error: {error}")
     else:
         for note in notes:
-            _say(f"usdbrdf: warning: USD: {note}")
+            _say(f"usdbrdf: warning: {note}")
     return code
 
 

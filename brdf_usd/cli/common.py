@@ -50,9 +50,16 @@ def usd_diagnostics() -> Iterator[list[str]]:
         if delegate is not None:
             for d in delegate.TakeUncoalescedDiagnostics():
                 text = _INSTANTIATING.sub("", str(d.commentary)).strip()
-                if text and text not in messages:
-                    messages.append(text)
+                if text and f"USD: {text}" not in messages:
+                    messages.append(f"USD: {text}")
             del delegate
+
+
+def oiio_pending() -> list[str]:
+    """OpenImageIO's pending global error, taken (so that OIIO does not print it at exit)."""
+    oiio = sys.modules.get("OpenImageIO")
+    text = oiio.geterror() if oiio is not None and hasattr(oiio, "geterror") else ""
+    return [f"OpenImageIO: {' '.join(text.split())}"] if text else []
 
 
 def is_stage(path: str | Path) -> bool:

@@ -158,14 +158,14 @@ def parse_fields(data: bytes, where: str = "tensor file",
         shape = struct.unpack_from(f"<{ndim}Q", data, pos)
         pos += 8 * ndim
         field = TensorField(name, code, tuple(int(n) for n in shape), int(offset))
-        if any(n > size for n in field.shape):  # (a zero dimension hides it from nbytes)
-            raise FormatError(f"{where}: field {name!r} has shape {list(field.shape)}, larger "
-                              f"than the file's {size} bytes (corrupt)")
         if field.offset + field.nbytes > size:
             raise FormatError(
                 f"{where}: field {name!r} claims {field.nbytes} bytes at offset {field.offset} "
                 f"but the file has only {size} bytes (truncated or corrupt)"
             )
+        if any(n > size for n in field.shape):  # (a zero dimension hides it from nbytes)
+            raise FormatError(f"{where}: field {name!r} has shape {list(field.shape)}, larger "
+                              f"than the file's {size} bytes (corrupt)")
         if name in fields:
             raise FormatError(f"{where}: field {name!r} appears twice")
         fields[name] = field

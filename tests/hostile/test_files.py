@@ -123,3 +123,13 @@ def test_fit_json_records_the_hash_and_edit_refuses_another_file(cli, merl, tmp_
     line = one_error_line(*cli("edit", other, "--fit", fit_path, "-o", out)[::2])
     assert str(fit_path) in line and "another file" in line
     assert not out.exists()
+
+
+def test_openimageio_messages_are_folded_into_the_one_line(cli, tmp_path):
+    oiio = pytest.importorskip("OpenImageIO")
+    bad = tmp_path / "bad.exr"
+    bad.write_bytes(b"garbage, not an EXR")
+    assert oiio.ImageInput.open(str(bad)) is None  # leaves OIIO a pending global error
+    line = one_error_line(*cli("inspect", tmp_path / "nope.binary")[::2])
+    assert "no such file" in line and "OpenImageIO" in line
+    assert oiio.geterror() == ""  # taken: OIIO prints nothing more at exit
