@@ -632,7 +632,16 @@ def fit(
     cut-off), the number of samples the solver used and the wall time. ``measured_sha256`` is
     left ``None``; callers that know the file's hash set it with :func:`dataclasses.replace`.
     """
-    return _run(measured, model, metric, cutoff_deg, seed)
+    with _one_blas_thread():
+        return _run(measured, model, metric, cutoff_deg, seed)
+
+
+def _one_blas_thread():
+    """BLAS (OpenBLAS under numpy and scipy) on one thread: the solver's SVDs are small, and
+    two BLAS threads per fit only fight for the cores (2.9-3.4x slower on two cores)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
 
 
 def thorough_fit(
@@ -641,8 +650,9 @@ def thorough_fit(
 ) -> Fit:
     """A slow reference search: every sample (``target=0``; else that many), a long refinement
     from *every* start (no ranking), to check that :func:`fit` finds the optimum."""
-    return _run(measured, model, metric, cutoff_deg, seed, target=target, n_starts=n_starts,
-                polish=10**9, max_nfev=200, coarse=0, tol=1e-10)
+    with _one_blas_thread():
+        return _run(measured, model, metric, cutoff_deg, seed, target=target,
+                    n_starts=n_starts, polish=10**9, max_nfev=200, coarse=0, tol=1e-10)
 
 
 def error_table(paths, models=("ggx", "ashikhmin_shirley", "abc")) -> str:
