@@ -45,9 +45,11 @@ parameter and lists the valid choices), a body over :data:`MAX_BODY` 413; an une
 answers 500 with a one-line message; the server keeps running either way.
 
 Access (as Jupyter does): each server makes a random token (:func:`secrets.token_urlsafe`). The
-URL it prints and opens carries it once (``?token=...``); a GET with a valid token sets it as
-an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303) to the same URL
-without it. Every page and API route then needs the cookie: none answers 401, a wrong token
+URL it prints and opens carries it once (``?token=...``; :func:`run_editor` opens it through a
+private 0600 page, so it is not on the browser's command line); a GET with a valid token sets
+it as an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303) to the
+same URL without it (opened from another site, a page that moves on by itself: browsers do not
+send a Strict cookie after a cross-site redirect). Every page and API route then needs the cookie: none answers 401, a wrong token
 403 (compared in constant time). The Host header must be this server's (no DNS rebinding),
 POSTs must be ``application/json`` with an Origin header of this server's own origin, and
 every response forbids framing (``X-Frame-Options: DENY``, CSP ``frame-ancestors 'none'``).
@@ -58,6 +60,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import hmac
+import html
 import json
 import math
 import secrets
@@ -619,8 +622,18 @@ class _Handler(BaseHTTPRequestHandler):
             rest = urlencode([(k, v) for k, v in query if k != "token"], safe="/")
             cookie = (f"{self.editor.cookie_name}={self.editor.token}; Path=/; HttpOnly; "
                       "SameSite=Strict")
-            self._send(HTTPStatus.SEE_OTHER, b"", None, {
-                "Location": url.path + (f"?{rest}" if rest else ""), "Set-Cookie": cookie})
+            clean = url.path + (f"?{rest}" if rest else "")
+            if (self.headers.get("Sec-Fetch-Site") or "").lower() == "cross-site":
+                # opened from elsewhere (the 0600 file run_editor opens): a browser does not
+                # send a Strict cookie after a cross-site redirect, so the page moves on itself
+                link = html.escape(clean, quote=True)
+                page = (f'<!doctype html><meta http-equiv="refresh" content="0;url={link}">'
+                        f'<a href="{link}">Open the editor</a>').encode()
+                self._send(HTTPStatus.OK, page, "text/html; charset=utf-8",
+                           {"Set-Cookie": cookie})
+            else:
+                self._send(HTTPStatus.SEE_OTHER, b"", None,
+                           {"Location": clean, "Set-Cookie": cookie})
             return False
         token = self._cookie_token()
         if token is None:
@@ -783,6 +796,13 @@ class _HTTPServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = False
 
+    def handle_error(self, request, client_address) -> None:
+        """A client that went away is no error; anything else, one line on stderr."""
+        exc = sys.exc_info()[1]
+        if not isinstance(exc, (ConnectionError, TimeoutError)):
+            sys.stderr.write(f"editor: request from {client_address[0]} failed: "
+                             f"{type(exc).__name__}: {exc}\n")
+
 
 class EditorServer:
     """The editor's web server on one stage (for :func:`run_editor` and tests).
@@ -821,14 +841,15 @@ class EditorServer:
         self.token = secrets.token_urlsafe(32)
         self._want_port = int(port)
         self._httpd: _HTTPServer | None = None
+        self._port: int | None = None  # kept after stop, for requests still in flight
         self._thread: threading.Thread | None = None
         self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
 
     @property
     def port(self) -> int:
-        if self._httpd is None:
+        if self._port is None:
             raise OutputError("the editor server is not started")
-        return int(self._httpd.server_address[1])
+        return self._port
 
     @property
     def base_url(self) -> str:
@@ -866,6 +887,7 @@ class EditorServer:
             raise OutputError(
                 f"editor: cannot listen on {self.host}:{self._want_port} ({exc.strerror}); "
                 "give another port, or 0 for a free one") from None
+        self._port = int(self._httpd.server_address[1])
         self.session.renderer.start()
         self._work.submit(self.session.warm, self.material)
         self._thread = threading.Thread(target=self._httpd.serve_forever,
@@ -905,17 +927,45 @@ def run_editor(stage_path: str, material: str | None = None, port: int = 0,
     anything listens (the CLI prints it as one line, exit 2).
     """
     server = EditorServer(stage_path, material, port, host).start()
+    opened = None
     try:
         print(f"usdbrdf editor: {server.url}  (Ctrl-C to stop)", flush=True)
         if open_browser:
-            import webbrowser
-
             with contextlib.suppress(Exception):
-                webbrowser.open(server.url)
+                opened = open_in_browser(server.url)
         while not server.wait(0.5):
             pass
     except KeyboardInterrupt:
         print("", flush=True)
     finally:
         server.stop()
+        if opened is not None:
+            import shutil
+
+            shutil.rmtree(opened, ignore_errors=True)
     return 0
+
+
+def open_in_browser(url: str) -> Path:
+    """Open ``url`` in the default browser through a private page that redirects to it (mode
+    0600 in a folder of its own, as Jupyter does), so that the token is never on the browser's
+    command line, which every local user can read; returns the folder (remove it after)."""
+    import os
+    import tempfile
+    import webbrowser
+
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    try:  # under the home folder: sandboxed browsers (snap) cannot read another /tmp
+        cache.mkdir(mode=0o700, parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(prefix="usdbrdf-editor-", dir=cache))
+    except OSError:
+        folder = Path(tempfile.mkdtemp(prefix="usdbrdf-editor-"))
+    page = folder / "open.html"
+    link = html.escape(url, quote=True)
+    fd = os.open(page, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(f'<!doctype html><meta charset="utf-8">'
+                f'<meta http-equiv="refresh" content="0;url={link}">'
+                f'<title>usdbrdf editor</title><a href="{link}">Open the usdbrdf editor</a>\n')
+    webbrowser.open(page.as_uri())
+    return folder

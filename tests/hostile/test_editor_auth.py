@@ -7,6 +7,9 @@ from __future__ import annotations
 import http.client
 import json
 import socket
+import time
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
 
 import pytest
 
@@ -43,8 +46,6 @@ def client(server) -> Client:
 
 
 def _edits_layer(server) -> bytes | None:
-    from pathlib import Path
-
     path = Path(server.session.stage_path).with_name("shot.edits.usda")
     return path.read_bytes() if path.exists() else None
 
@@ -80,7 +81,7 @@ def test_a_wrong_token_answers_403(server, client, method, path):
 
 
 def test_the_printed_url_carries_the_token_once_and_trades_it_for_a_strict_cookie(server):
-    from urllib.parse import parse_qs, urlsplit
+    from urllib.parse import parse_qs
 
     query = parse_qs(urlsplit(server.url).query)
     assert query["token"] == [server.token] and query["prim"] == [GOLD]
@@ -320,3 +321,73 @@ def test_browser_a_page_of_another_local_origin_cannot_drive_the_editor(browser,
     finally:
         other.shutdown()
         other.server_close()
+
+
+def test_opened_from_another_site_the_exchange_page_moves_on_by_itself(server):
+    import urllib.request
+
+    req = urllib.request.Request(server.url, headers={"Sec-Fetch-Site": "cross-site"})
+    with urllib.request.urlopen(req, timeout=60) as r:
+        assert r.status == 200 and r.headers["Content-Type"].startswith("text/html")
+        assert r.headers["Set-Cookie"].startswith(f"{server.cookie_name}={server.token};")
+        assert _frame_headers_ok(r.headers)
+        page = r.read().decode()
+    assert f'content="0;url=/?prim={GOLD}"' in page and server.token not in page
+
+
+def test_run_editor_opens_the_browser_through_a_private_page(stage_copy, tmp_path,  # noqa: F811
+                                                             monkeypatch):
+    import re
+    import stat
+    import threading
+    import webbrowser
+    from html import unescape
+
+    from brdf_usd.editor import run_editor
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", lambda url, *a, **k: opened.append(url) or True)
+    codes = []
+    t = threading.Thread(target=lambda: codes.append(
+        run_editor(str(stage_copy), material=GOLD, open_browser=True)), daemon=True)
+    t.start()
+    deadline = time.monotonic() + 120
+    while not opened:
+        assert t.is_alive() and time.monotonic() < deadline
+        time.sleep(0.05)
+    uri = opened[0]
+    assert uri.startswith("file://") and "token" not in uri  # the token is not in argv
+    page = Path(unquote(urlsplit(uri).path))
+    assert page.is_relative_to(tmp_path / "cache")
+    assert stat.S_IMODE(page.stat().st_mode) == 0o600
+    assert stat.S_IMODE(page.parent.stat().st_mode) == 0o700
+    url = unescape(re.search(r'url=([^"]+)"', page.read_text()).group(1))
+    assert "token=" in url
+    assert Client(url).post("/api/quit") == (200, {"quitting": True})
+    t.join(30)
+    assert codes == [0] and not page.parent.exists()  # removed once the editor stops
+
+
+def test_browser_the_private_page_run_editor_opens_lands_on_the_editor(browser, server,
+                                                                       tmp_path, monkeypatch):
+    import shutil
+    import webbrowser
+
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    from brdf_usd.editor.server import open_in_browser
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", lambda url, *a, **k: opened.append(url) or True)
+    folder = open_in_browser(server.url)
+    try:
+        browser.get(opened[0])  # file:// -> token URL -> the clean page, cookie set
+        WebDriverWait(browser, 60).until(lambda _: browser.find_element(
+            By.TAG_NAME, "body").get_attribute("data-preview") == "fresh")
+        assert browser.current_url == server.base_url + f"?prim={GOLD}"
+        assert _navigation_status(browser) == 200
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
