@@ -49,10 +49,11 @@ URL it prints and opens carries it once (``?token=...``; :func:`run_editor` open
 private 0600 page, so it is not on the browser's command line); a GET with a valid token sets
 it as an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303) to the
 same URL without it (opened from another site, a page that moves on by itself: browsers do not
-send a Strict cookie after a cross-site redirect). Every page and API route then needs the cookie: none answers 401, a wrong token
-403 (compared in constant time). The Host header must be this server's (no DNS rebinding),
-POSTs must be ``application/json`` with an Origin header of this server's own origin, and
-every response forbids framing (``X-Frame-Options: DENY``, CSP ``frame-ancestors 'none'``).
+send a Strict cookie after a cross-site redirect). Every page and API route then needs the
+cookie: none answers 401, a wrong token 403 (compared in constant time). The Host header must
+be this server's (no DNS rebinding), POSTs must be ``application/json`` with an Origin header
+of this server's own origin, and every response forbids framing (``X-Frame-Options: DENY``,
+CSP ``frame-ancestors 'none'``).
 """
 
 from __future__ import annotations

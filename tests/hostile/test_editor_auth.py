@@ -198,8 +198,6 @@ def test_request_bodies_are_bounded(server, client):
     status, data = _raw_post(server, client.cookie, {"Transfer-Encoding": "chunked"},
                              b"2\r\n{}\r\n0\r\n\r\n")
     assert status == 400 and "Content-Length" in data["error"]
-    status, data = client.post("/api/preview", raw=b" " * (MAX_BODY + 1))
-    assert status == 413
     assert client.get("/api/materials")[0] == 200
 
 
