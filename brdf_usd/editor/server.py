@@ -729,6 +729,7 @@ class _Handler(BaseHTTPRequestHandler):
             self.close_connection = True
             self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, str(exc))
         except BrdfUsdError as exc:
+            self.close_connection = want == "POST"  # the body may be left unread
             self._error(HTTPStatus.BAD_REQUEST, str(exc))
         except Exception as exc:  # a bug: one line to the page, the traceback to stderr
             traceback.print_exc(file=sys.stderr)

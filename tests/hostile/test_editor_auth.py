@@ -198,6 +198,20 @@ def test_request_bodies_are_bounded(server, client):
     status, data = _raw_post(server, client.cookie, {"Transfer-Encoding": "chunked"},
                              b"2\r\n{}\r\n0\r\n\r\n")
     assert status == 400 and "Content-Length" in data["error"]
+    # the unread body is not taken for a next request: the connection is closed
+    s = socket.create_connection(("127.0.0.1", server.port), timeout=30)
+    try:
+        s.sendall(f"POST /api/quit HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+                  f"Cookie: {client.cookie}\r\nOrigin: {client.base}\r\n"
+                  "Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
+                  f"GET /api/materials HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+                  f"Cookie: {client.cookie}\r\n\r\n".encode())
+        reply = b""
+        while chunk := s.recv(65536):
+            reply += chunk
+    finally:
+        s.close()
+    assert reply.count(b"HTTP/1.1 ") == 1 and b" 400 " in reply.split(b"\r\n")[0]
     assert client.get("/api/materials")[0] == 200
 
 
