@@ -31,7 +31,9 @@ from functools import cached_property
 import numpy as np
 from numba import njit, prange
 
+from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .models import ggx as _ggx
+from .transfer import ADDITIVE, RATIO
 
 _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
 # One parallel launch at a time: each uses every core already, and numba's fallback threading
@@ -101,6 +103,45 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
     return acc
 
 
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
+    """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.transfer`):
+    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit. One loop
+    per transfer and factor layout, so that LLVM vectorises each."""
+    m = cc.shape[0]
+    tau2 = tau * tau
+    if per_channel:
+        se = ss[0] * eps
+        if kind == RATIO:
+            for i in range(m):
+                oo[i] = ratio_one(cc[i], ff[i], ee[i], se) if vv[i] else cc[i]
+        else:
+            for i in range(m):
+                oo[i] = auto_one(cc[i], ff[i], ee[i], se, tau2) if vv[i] else cc[i]
+    else:
+        for i in range(m):
+            r = transfer_one(kind, cc[i], ff[i], ee[i], ss[i] * eps, tau)
+            oo[i] = r if vv[i] else cc[i]
+    if b > 0.0:
+        for i in range(m):
+            if vv[i]:
+                oo[i] = (1.0 - b) * oo[i] + b * ee[i]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lost_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, ww):
+    """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured samples,
+    what a ratio or auto transfer changes of the residual (the clamp's share for additive)."""
+    acc = 0.0
+    for i in range(cc.shape[0]):
+        if vv[i]:
+            si = ss[0] if per_channel else ss[i]
+            cv = cc[i]
+            t = transfer_one(kind, cv, ff[i], ee[i], si * eps, tau)
+            acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
+    return acc
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _lin_delta(basis, dx, ch, lo, hi, d):
     """d[:m] = sum_k basis[k] dx[k, ch] over one block."""
@@ -114,10 +155,11 @@ def _lin_delta(basis, dx, ch, lo, hi, d):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lin_apply_range(start, stop, c, s, valid, basis, dx, resid, neg, b, out):
+def _lin_apply_range(start, stop, c, s, valid, basis, dx, resid, neg, b, out, kind, eps, tau):
     per_channel = s.shape[1] == 1
     sd = np.empty(_BLOCK)
     par = np.empty(_BLOCK)
+    fit = np.empty(_BLOCK)
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
         m = hi - lo
@@ -126,17 +168,23 @@ def _lin_apply_range(start, stop, c, s, valid, basis, dx, resid, neg, b, out):
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
             _lin_delta(basis, dx, ch, lo, hi, sd)
             _scale(sd, ss, per_channel, m)
-            if b > 0.0:  # s rho_edit = s rho_fit + s d_rho = (c - resid) + s d_rho
+            if b > 0.0 or kind != ADDITIVE:  # s rho_edit = (c - resid) + s d_rho
                 rr = resid[ch, lo:hi]
                 for i in range(m):
-                    par[i] = (cc[i] - rr[i]) + sd[i]
-            _finish(cc, cc, vv, sd[:m], par[:m], neg, b, oo)
+                    fit[i] = cc[i] - rr[i]
+                    par[i] = fit[i] + sd[i]
+            if kind == ADDITIVE:
+                _finish(cc, cc, vv, sd[:m], par[:m], neg, b, oo)
+            else:
+                _finish_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W):
+def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind, eps, tau):
     per_channel = s.shape[1] == 1
     sd = np.empty(_BLOCK)
+    par = np.empty(_BLOCK)
+    fit = np.empty(_BLOCK)
     tot = 0.0
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
@@ -146,27 +194,35 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W):
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
             _lin_delta(basis, dx, ch, lo, hi, sd)
             _scale(sd, ss, per_channel, m)
-            tot += _removed(cc, cc, vv, sd[:m], ss, per_channel, neg, W[lo:hi])
+            if kind == ADDITIVE:
+                tot += _removed(cc, cc, vv, sd[:m], ss, per_channel, neg, W[lo:hi])
+            else:
+                rr = resid[ch, lo:hi]
+                for i in range(m):
+                    fit[i] = cc[i] - rr[i]
+                    par[i] = fit[i] + sd[i]
+                tot += _lost_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
+                               W[lo:hi])
     return tot
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lin_apply_par(c, s, valid, basis, dx, resid, neg, b, out):
+def _lin_apply_par(c, s, valid, basis, dx, resid, neg, b, out, kind, eps, tau):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     for j in prange(chunks):
         _lin_apply_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), c, s, valid, basis, dx, resid,
-                         neg, b, out)
+                         neg, b, out, kind, eps, tau)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lin_removed_par(c, s, valid, basis, dx, neg, W):
+def _lin_removed_par(c, s, valid, basis, dx, neg, W, resid, kind, eps, tau):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     part = np.zeros(chunks)
     for j in prange(chunks):
         part[j] = _lin_removed_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), c, s, valid, basis,
-                                     dx, neg, W)
+                                     dx, neg, W, resid, kind, eps, tau)
     return part.sum()
 
 
@@ -239,6 +295,53 @@ def _lin_runs_range(r0, r1, runs, c, s, basis, dx, fill, out):
                     for j in range(k):
                         u += basis[j, off + i] * d[j, ch]
                     out[ch, i] = max(u, min(x, 0.0))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind, eps, tau):
+    # The same walk under a ratio or auto transfer: the fitted and edited model values are
+    # rebuilt per sample from the packed basis and offset (rho = basis x + offset), which moves
+    # one double per sample more than the additive pass instead of a whole fitted table.
+    n = c.shape[1]
+    if fill:
+        for r in range(r0, r1 + 1 if r1 == runs.shape[0] else r1):
+            gap0 = runs[r - 1, 1] if r > 0 else 0
+            gap1 = runs[r, 0] if r < runs.shape[0] else n
+            for ch in range(3):
+                for i in range(gap0, gap1):
+                    out[ch, i] = c[ch, i]
+    k = basis.shape[0]
+    xs = np.empty((k, 3))
+    ds = np.empty((k, 3))
+    se = np.empty(3)
+    for ch in range(3):
+        se[ch] = s[ch, 0] * eps[ch]
+        for j in range(k):
+            xs[j, ch] = xf[j, ch] * s[ch, 0]
+            ds[j, ch] = dx[j, ch] * s[ch, 0]
+    tau2 = tau * tau
+    for r in range(r0, r1):
+        lo, hi, off = runs[r, 0], runs[r, 1], runs[r, 2] - runs[r, 0]
+        for i in range(lo, hi):
+            o = offset[off + i]
+            for ch in range(3):
+                f = o * s[ch, 0]
+                d = 0.0
+                for j in range(k):
+                    bj = basis[j, off + i]
+                    f += bj * xs[j, ch]
+                    d += bj * ds[j, ch]
+                if kind == RATIO:
+                    out[ch, i] = ratio_one(c[ch, i], f, f + d, se[ch])
+                else:
+                    out[ch, i] = auto_one(c[ch, i], f, f + d, se[ch], tau2)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _lin_runs_t_par(groups, runs, c, s, basis, offset, xf, dx, fill, out, kind, eps, tau):
+    for g in prange(groups.shape[0] - 1):
+        _lin_runs_t_range(groups[g], groups[g + 1], runs, c, s, basis, offset, xf, dx, fill, out,
+                          kind, eps, tau)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -330,11 +433,13 @@ def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out):
+def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out,
+                      tkind, eps, tau):
     per_channel = s.shape[1] == 1
     t1 = np.empty(_BLOCK)
     t2 = np.empty(_BLOCK)
     par = np.empty(_BLOCK)
+    fit = np.empty(_BLOCK)
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
         m = hi - lo
@@ -345,16 +450,24 @@ def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
             _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
             _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
-            # resid holds c where unmeasured, so the common case need not read c at all
-            _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b, oo)
+            if tkind == ADDITIVE:
+                # resid holds c where unmeasured, so the common case need not read c at all
+                _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b,
+                        oo)
+            else:
+                for i in range(m):
+                    fit[i] = cc[i] - rr[i]
+                _finish_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
+def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W,
+                        tkind, eps, tau):
     per_channel = s.shape[1] == 1
     t1 = np.empty(_BLOCK)
     t2 = np.empty(_BLOCK)
     par = np.empty(_BLOCK)
+    fit = np.empty(_BLOCK)
     tot = 0.0
     for lo in range(start, stop, _BLOCK):
         hi = min(stop, lo + _BLOCK)
@@ -366,27 +479,33 @@ def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, n
             ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
             _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
             _scale(par, ss, per_channel, m)
-            tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
+            if tkind == ADDITIVE:
+                tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
+            else:
+                for i in range(m):
+                    fit[i] = cc[i] - rr[i]
+                tot += _lost_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
+                               W[lo:hi])
     return tot
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out):
+def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     for j in prange(chunks):
         _lobe_apply_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), kind, geo, kd, f0, q, c, s,
-                          valid, resid, neg, b, out)
+                          valid, resid, neg, b, out, tkind, eps, tau)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
+def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau):
     n = c.shape[1]
     chunks = (n + _CHUNK - 1) // _CHUNK
     part = np.zeros(chunks)
     for j in prange(chunks):
         part[j] = _lobe_removed_range(j * _CHUNK, min(n, (j + 1) * _CHUNK), kind, geo, kd, f0,
-                                      q, c, s, valid, resid, neg, W)
+                                      q, c, s, valid, resid, neg, W, tkind, eps, tau)
     return part.sum()
 
 
@@ -399,6 +518,7 @@ def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W):
 # bit); non-finite values become 0 as the kernels expect, except where a row says otherwise.
 
 _DBL_MAX = np.finfo(np.float64).max
+_NO_EPS = np.zeros(3)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -569,10 +689,11 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     kd, f0, q = lobe_params(kind, p)
     if parallel:
         with _PAR_LOCK:
-            _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out)
+            _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
+                            ADDITIVE, _NO_EPS, 0.0)
     else:
         _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
-                          False, 0.0, out)
+                          False, 0.0, out, ADDITIVE, _NO_EPS, 0.0)
     return out
 
 
@@ -626,18 +747,20 @@ class FastPath:
             return None
         return lobe_rho(self.kind, geo, p, ed._s_compact, ed._valid, self._parallel(ed))
 
-    def stream_plan(self, ed) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(runs, groups, packed basis (K, M)) of the maskless colour pass (see
-        :func:`measured_runs`); None where it does not apply (validity differing across
-        channels, per-sample factors)."""
+    def stream_plan(self, ed) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(runs, groups, packed basis (K, M), packed offset (M,) or None) of the maskless
+        colour pass (see :func:`measured_runs`); None where it does not apply (validity
+        differing across channels, per-sample factors)."""
         if "_stream" not in self.__dict__:
             v = ed._valid
             ok = ed._s_compact.shape[1] == 1 and bool(np.array_equal(v[0], v[1])
                                                       and np.array_equal(v[0], v[2]))
             if ok:
                 runs = measured_runs(v[0])
-                packed = np.ascontiguousarray(ed._basis[:, v[0]])
-                self._stream = (runs, run_groups(runs), packed)
+                basis, offset = ed._basis_offset
+                packed = np.ascontiguousarray(basis[:, v[0]])
+                off = None if offset is None else np.ascontiguousarray(offset[v[0]])
+                self._stream = (runs, run_groups(runs), packed, off)
             else:
                 self._stream = None
         return self._stream
@@ -656,12 +779,15 @@ class FastPath:
     def removed(self, ed, p, dx) -> float | None:
         c, s, valid = self._args(ed)
         neg = ed._has_negative
+        tk, eps, tau = ed._tkind, ed._eps_rho, ed._tau
         if dx is not None:
+            resid = c if tk == ADDITIVE else ed._resid
             if self._parallel(ed):
                 with _PAR_LOCK:
-                    return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W))
+                    return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W, resid,
+                                                  tk, eps, tau))
             return float(_lin_removed_range(0, c.shape[1], c, s, valid, ed._basis, dx, neg,
-                                            ed._W))
+                                            ed._W, resid, tk, eps, tau))
         geo = self.geometry
         if geo is None:
             return None
@@ -669,9 +795,9 @@ class FastPath:
         if self._parallel(ed):
             with _PAR_LOCK:
                 return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
-                                               ed._resid, neg, ed._W))
+                                               ed._resid, neg, ed._W, tk, eps, tau))
         return float(_lobe_removed_range(0, c.shape[1], self.kind, geo, kd, f0, q, c, s, valid,
-                                         ed._resid, neg, ed._W))
+                                         ed._resid, neg, ed._W, tk, eps, tau))
 
     def apply(self, ed, p, dx, b: float, out: np.ndarray | None = None,
               primed: bool = False) -> np.ndarray | None:
@@ -679,37 +805,47 @@ class FastPath:
         already holds c on every unmeasured coefficient (an earlier result of ``ed``)."""
         c, s, valid = self._args(ed)
         neg = ed._has_negative
+        tk, eps, tau = ed._tkind, ed._eps_rho, ed._tau
         if dx is None and self.geometry is None:
             return None
         if out is None:
             out, primed = np.empty_like(c), False
         if dx is not None and b == 0.0:
             plan = self.stream_plan(ed)
-            if plan is not None:
-                runs, groups, packed = plan
+            if plan is not None and (tk == ADDITIVE or plan[3] is not None):
+                runs, groups, packed, off = plan
                 fill = not primed  # a new buffer: unmeasured coefficients are copied from c
-                if self._parallel(ed):
-                    with _PAR_LOCK:
+                par = self._parallel(ed)
+                with _PAR_LOCK:
+                    if tk == ADDITIVE and par:
                         _lin_runs_par(groups, runs, c, s, packed, dx, fill, out)
-                else:
-                    _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
+                    elif tk == ADDITIVE:
+                        _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
+                    elif par:
+                        _lin_runs_t_par(groups, runs, c, s, packed, off, ed._x_fit, dx, fill,
+                                        out, tk, eps, tau)
+                    else:
+                        _lin_runs_t_range(0, len(runs), runs, c, s, packed, off, ed._x_fit, dx,
+                                          fill, out, tk, eps, tau)
                 return out
         if dx is not None:
-            resid = ed._resid if b > 0.0 else c  # the residual only enters the blend
+            # the residual (the fitted table) enters the blend and the ratio and auto transfers
+            resid = ed._resid if (b > 0.0 or tk != ADDITIVE) else c
             if self._parallel(ed):
                 with _PAR_LOCK:
-                    _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out)
+                    _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out, tk, eps, tau)
             else:
-                _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out)
+                _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out,
+                                 tk, eps, tau)
             return out
         kd, f0, q = self._lobe_params(p)
         if self._parallel(ed):
             with _PAR_LOCK:
                 _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg,
-                                b, out)
+                                b, out, tk, eps, tau)
         else:
             _lobe_apply_range(0, c.shape[1], self.kind, self.geometry, kd, f0, q, c, s, valid,
-                              ed._resid, neg, b, out)
+                              ed._resid, neg, b, out, tk, eps, tau)
         return out
 
 

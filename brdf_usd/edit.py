@@ -4,40 +4,43 @@ The edit
 --------
 With the fitted parameters ``p_fit``, the edited ones ``p_edit`` and a measured BRDF in its own
 basis (coefficients ``c``, factors ``s``, sample directions, see
-:mod:`brdf_usd.measured.base`), every *measured* coefficient becomes::
+:mod:`brdf_usd.measured.base`), every *measured* coefficient becomes the residual transfer
+(:mod:`brdf_usd.transfer`) of ``c`` from ``f = s rho(p_fit)`` to ``e = s rho(p_edit)``::
 
-    u = c + s * (rho(p_edit; wi, wo) - rho(p_fit; wi, wo))
-    d = max(min(0, c), u)                                   # the differential result
+    d = T(c, f, e)        # "auto" (default), "ratio" or "additive" (max(min(c, 0), c + e - f))
 
-Unmeasured coefficients (``valid`` False) are never touched. The clamp is at ``min(0, c)``
-rather than 0: an edit never creates a negative coefficient, and coefficients that are already
-negative in the source (measurement noise, as in some RGL files) keep their value unless the
-edit raises them, so an edit that changes nothing changes nothing. ``p_edit == p_fit`` (with no
-blend) returns a bit-identical table.
+Unmeasured coefficients (``valid`` False) are never touched. The additive transfer of the
+method clamps at ``min(0, c)`` rather than 0: an edit never creates a negative coefficient,
+and coefficients that are already negative in the source (measurement noise, as in some RGL
+files) keep their value unless the edit raises them. The ratio and auto transfers never make a
+positive coefficient zero or negative. ``p_edit == p_fit`` (with no blend) returns a
+bit-identical table under every transfer.
 
 Large edits
 -----------
-Lobe-narrowing edits make ``u`` cross zero away from the new peak; the clamp then discards
-energy and the detail of the measurement no longer carries the edit. The result is blended
-toward the parametric table ``s * rho(p_edit)`` on the measured coefficients::
+Where the model changes a lot, the measured residual carries the edit less faithfully: the
+additive transfer clamps it away, the ratio transfer rescales it by large factors, the auto
+transfer shrinks it. The result is blended toward the parametric table ``s rho(p_edit)`` on the
+measured coefficients::
 
     result = (1 - b) * d + b * s * rho(p_edit)              # b = 0 differential, 1 parametric
 
-``blend="auto"`` picks ``b = auto_blend(f)`` from the clamped fraction ``f``
-(:meth:`Editor.clamped_fraction`): the energy the clamp removes, relative to the energy of the
-measurement, both measured with the projected-solid-angle weight ``W_k = w_k cos_i cos_o`` (the
-measure of directional albedo) in BRDF units, summed over the measured coefficients and
-channels::
+``blend="auto"`` picks ``b = auto_blend(f)`` from the fraction ``f``
+(:meth:`Editor.clamped_fraction`) of the measurement's energy by which the transfer departs from
+carrying the residual as it is, ``u = c + e - f``: for additive, the energy the clamp removes;
+for ratio and auto, what they rescale or shrink. Both energies are measured with the
+projected-solid-angle weight ``W_k = w_k cos_i cos_o`` (the measure of directional albedo) in
+BRDF units, summed over the measured coefficients and channels::
 
-    f = sum_k W_k max(0, min(0, c_k) - u_k) / s_k  /  sum_k W_k |c_k| / s_k
+    f = sum_k W_k |d_k - u_k| / s_k  /  sum_k W_k |c_k| / s_k
     b = clip((f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START), 0, 1)
 
-so no clamping gives ``b = 0``, and ``b`` grows monotonically with the clamped energy. For
-scale, on MERL materials rebuilt from their neural fits (``../shared/tools/nbrdf_to_merl.py``)
-with their GGX log fits: roughness x0.8 clamps f <= 0.02 (b = 0) for gold-metallic-paint,
-blue-metallic-paint, alum-bronze and red-plastic; x0.5 clamps 0.12, 0.16, 0.14 and 0.003
-(b = 0.42, 0.60, 0.54, 0); x0.3 clamps 0.19, 0.25, 0.24, 0.009 (b = 0.72, 1, 0.93, 0). A
-diffuse floor absorbs a narrowing lobe; a metal's tail does not.
+so an edit that the transfer carries unchanged gives ``b = 0``, and ``b`` grows monotonically
+with what the transfer changes. For scale, on MERL materials rebuilt from their neural fits
+(``../shared/tools/nbrdf_to_merl.py``) with their GGX log fits, under the additive transfer:
+roughness x0.8 clamps f <= 0.02 (b = 0) for gold-metallic-paint, blue-metallic-paint,
+alum-bronze and red-plastic; x0.5 clamps 0.12, 0.16, 0.14 and 0.003 (b = 0.42, 0.60, 0.54, 0).
+``usdbrdf bench --area method`` measures what the blend does against real sibling materials.
 
 Speed
 -----
@@ -84,6 +87,19 @@ from .errors import ParameterValueError, UnknownParameterError, choices
 from .measured.base import MeasuredBrdf
 from .models import MODELS
 from .models.base import Model, Params, Value
+from .transfer import (
+    ADDITIVE,
+    AUTO,
+    DEFAULT_TRANSFER,
+    EPS_REL,
+    TAU,
+    check_eps,
+    check_transfer,
+    eps_for,
+    tau_for,
+    transfer,
+    transfer_code,
+)
 
 #: Clamped fraction at which ``blend="auto"`` starts to blend toward the parametric result.
 AUTO_BLEND_START = 0.02
@@ -175,8 +191,14 @@ class Editor:
         kernels: bool = True,
         parallel: bool = True,
         prepare: bool = True,
+        transfer: str = DEFAULT_TRANSFER,
+        eps: float = EPS_REL,
+        fit_error: float | None = None,
     ):
         self.measured = measured
+        self.transfer = check_transfer(transfer)
+        self._tkind = transfer_code(self.transfer)
+        self.eps = check_eps(eps)
         self.model = _model(model)
         self.fit_params: Params = self.model.check(fit_params)
         self.parallel = bool(parallel)
@@ -195,6 +217,7 @@ class Editor:
         wi, wo = measured.directions
         self._wi, self._wo = wi, wo
         self._x_fit = np.asarray(m.to_linear(self.fit_params), np.float64)
+        self._fit_error = fit_error
         self._fast = None
         if kernels:
             try:
@@ -212,10 +235,29 @@ class Editor:
 
     def prepare(self) -> Editor:
         """Compute every cache now (rho(p_fit), the linear basis, the kernels' geometry)."""
-        _ = self._resid, self._basis, self._W, self._energy
+        _ = self._resid, self._basis, self._W, self._energy, self._eps_rho, self._tau
         if self._fast is not None:
             self._fast.prepare()
         return self
+
+    @cached_property
+    def _eps_rho(self) -> np.ndarray:
+        """eps_rho (3,) of the ratio and auto transfers (:func:`brdf_usd.transfer.eps_for`)."""
+        return eps_for(self.model, self.fit_params, self.eps)
+
+    @cached_property
+    def _tau(self) -> float:
+        """tau of the auto transfer, from the fit's log-metric error (measured when not given,
+        :func:`brdf_usd.transfer.tau_for`)."""
+        if self._tkind != AUTO:
+            return TAU
+        e = self._fit_error
+        if e is None:
+            from .fit import fit_errors
+
+            e = fit_errors(self.measured, self.model, self.fit_params)["log"]
+            self._fit_error = e
+        return tau_for(e)
 
     @cached_property
     def _W(self) -> np.ndarray:
@@ -245,9 +287,16 @@ class Editor:
     @cached_property
     def _basis(self) -> np.ndarray:
         """The model's linear basis at the fitted nonlinear parameters, (K, N)."""
-        basis, _ = self.model.linear_basis(self.fit_params, self._wi, self._wo)
+        return self._basis_offset[0]
+
+    @cached_property
+    def _basis_offset(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(basis (K, N), offset (N,) or None where it is per channel): rho = basis x + offset."""
+        basis, offset = self.model.linear_basis(self.fit_params, self._wi, self._wo)
         n = self._c.shape[1]
-        return np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T)
+        offset = np.asarray(offset, np.float64)
+        off = np.ascontiguousarray(np.broadcast_to(offset, (n,))) if offset.ndim <= 1 else None
+        return np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T), off
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -278,11 +327,24 @@ class Editor:
     def _floor(self) -> np.ndarray | float:
         return np.minimum(self._c, 0.0) if self._has_negative else 0.0
 
-    def clamped_fraction(self, params: Mapping[str, Value]) -> float:
-        """Fraction f of the measurement's energy the clamp of the differential edit removes.
+    def _transferred(self, p: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(T (3, N) the transferred coefficients, u = c + s (rho_edit - rho_fit), s rho_edit),
+        numpy (:func:`brdf_usd.transfer.transfer`)."""
+        u, (how, extra) = self._unclamped(p)
+        if how == "linear":
+            par = (self._c - self._resid) + (u - self._c)  # s rho_fit + s d_rho
+        else:
+            par = extra
+        if self._tkind == ADDITIVE:
+            return np.maximum(u, self._floor()), u, par
+        fit = self._c - self._resid
+        t = transfer(self._tkind, self._c, fit, par, self._s * self._eps_rho[:, None], self._tau)
+        return t, u, par
 
-        See the module docstring for the formula; 0 when nothing is clamped.
-        """
+    def clamped_fraction(self, params: Mapping[str, Value]) -> float:
+        """Fraction f of the measurement's energy by which the transfer departs from carrying
+        the residual as it is: what the clamp removes under ``"additive"``, what the ratio and
+        auto transfers rescale or shrink otherwise (module docstring); 0 for no edit."""
         p = self.edited(params)
         if self._last_fraction is not None and self._last_fraction[0] == p:
             return self._last_fraction[1]
@@ -298,15 +360,15 @@ class Editor:
         return f
 
     def _removed(self, p: Params) -> float:
-        """sum_k W_k max(0, floor_k - u_k) / s_k over measured coefficients."""
+        """sum_k W_k |T_k - u_k| / s_k over measured coefficients (T the transferred
+        coefficient, u = c + s (rho_edit - rho_fit); for additive, the clamp's gap)."""
         if self._fast is not None:
             r = self._fast.removed(self, p, self._linear_delta(p))
             if r is not None:
                 return r
-        u, _ = self._unclamped(p)
-        gap = np.maximum(self._floor() - u, 0.0)
+        t, u, _ = self._transferred(p)
         with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.where(self._valid, gap * self._W / self._s, 0.0)
+            r = np.where(self._valid, np.abs(t - u) * self._W / self._s, 0.0)
         return float(np.sum(r))
 
     def coefficients(self, params: Mapping[str, Value], blend: float | str = 0.0) -> np.ndarray:
@@ -335,13 +397,8 @@ class Editor:
             res = self._fast.apply(self, p, self._linear_delta(p), b, out, primed=out is not None)
             if res is not None:
                 return res
-        u, (how, extra) = self._unclamped(p)
-        res = np.maximum(u, self._floor())
+        res, _, par = self._transferred(p)
         if b > 0.0:
-            if how == "linear":
-                par = (self._c - self._resid) + (u - self._c)  # s rho_fit + s d_rho
-            else:
-                par = extra
             res = (1.0 - b) * res + b * par
         return np.where(self._valid, res, self._c)
 
@@ -377,7 +434,12 @@ class Editor:
 
 
 def edit(
-    measured: MeasuredBrdf, fit: Any, params: Mapping[str, Value], blend: float | str = 0.0
+    measured: MeasuredBrdf,
+    fit: Any,
+    params: Mapping[str, Value],
+    blend: float | str = 0.0,
+    transfer: str = DEFAULT_TRANSFER,
+    eps: float = EPS_REL,
 ) -> MeasuredBrdf:
     """Edit a measured BRDF differentially against its fit (the package's ``brdf_usd.edit``).
 
@@ -388,6 +450,8 @@ def edit(
         ``to_dict()``.
     params : the edited parameters; those not given keep their fitted values.
     blend : in [0, 1] or ``"auto"``; see the module docstring.
+    transfer : ``"auto"`` (default), ``"ratio"`` or ``"additive"`` (:mod:`brdf_usd.transfer`).
+    eps : the ratio's regulariser, relative to the fit's albedo (:data:`EPS_REL`).
 
     Returns
     -------
@@ -404,7 +468,10 @@ def edit(
             "or its to_dict()"
         ) from None
     check_blend(blend)
-    return Editor(measured, model, fit_params, prepare=False).apply(params, blend)
+    errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
+    log_error = errors.get("log") if isinstance(errors, Mapping) else None
+    return Editor(measured, model, fit_params, prepare=False, transfer=transfer, eps=eps,
+                  fit_error=log_error).apply(params, blend)
 
 
 # -- edit deltas ------------------------------------------------------------------------------
@@ -545,8 +612,9 @@ class _CallableModule(types.ModuleType):
     submodule makes the package attribute the module, so the module forwards calls to
     :func:`edit` and ``brdf_usd.edit(measured, fit, params)`` works either way."""
 
-    def __call__(self, measured, fit, params, blend=0.0):
-        return edit(measured, fit, params, blend)
+    def __call__(self, measured, fit, params, blend=0.0, transfer=DEFAULT_TRANSFER,
+                 eps=EPS_REL):
+        return edit(measured, fit, params, blend, transfer, eps)
 
 
 sys.modules[__name__].__class__ = _CallableModule

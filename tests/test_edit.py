@@ -118,7 +118,7 @@ def test_single_coefficient_edit_by_hand():
     want = np.maximum(0.0, c + s * (rho_e - rho_f))
     assert want[0, 1] == 0.0 and want[0, 0] > 0 and want[0, 2] > 0
     for kernels in (True, False):
-        out = Editor(m, "ggx", fitp, kernels=kernels).apply(edited)
+        out = Editor(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(edited)
         assert np.allclose(out.coefficients, want, rtol=1e-12, atol=1e-15)
     # Through the front function with a fit object, missing parameters keep the fit's values;
     # brdf_usd.edit is callable even though importing brdf_usd.edit (the module) rebinds it.
@@ -127,7 +127,7 @@ def test_single_coefficient_edit_by_hand():
 
     rho_e = np.array([0.325, 0.425, 0.525]) / math.pi
     for front in (edit, brdf_usd.edit):
-        out = front(m, make_fit("ggx", fitp), {"roughness": 1.0})
+        out = front(m, make_fit("ggx", fitp), {"roughness": 1.0}, transfer="additive")
         assert np.allclose(out.coefficients, np.maximum(0, c + s * (rho_e - rho_f)), rtol=1e-12)
 
 
@@ -140,7 +140,7 @@ def test_colour_only_edit_by_hand():
     ed = {"diffuse": (0.1, 0.3, 0.6), "specular": (0.6, 0.4, 0.5)}
     d_rho = (np.array([-0.1, 0.0, 0.2]) + 4 * np.array([0.1, -0.1, 0.0])) / math.pi
     for kernels in (True, False):
-        out = Editor(m, "ggx", fitp, kernels=kernels).apply(ed)
+        out = Editor(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(ed)
         assert np.allclose(out.coefficients, np.maximum(0, c + s * d_rho), rtol=1e-12)
 
 
@@ -159,7 +159,8 @@ def test_edit_matches_independent_ggx_vectors(vectors):
     want = np.where(valid, np.maximum(0.0, c + s * (rho_e - rho_f)), c)
     assert np.any(valid & (want == 0.0))  # the narrowing edit clamps some coefficients
     for kernels in (True, False):
-        out = Editor(m, "ggx", fit_case["params"], kernels=kernels).apply(edit_case["params"])
+        out = Editor(m, "ggx", fit_case["params"], kernels=kernels,
+                     transfer="additive").apply(edit_case["params"])
         assert np.allclose(out.coefficients, want, rtol=1e-6, atol=1e-9)
 
 
@@ -199,7 +200,7 @@ def test_negative_source_coefficients_are_kept_not_zeroed():
     m, truth = small_table(negatives=True)
     neg = m.valid & (m.coefficients < 0)
     assert neg.sum() > 50
-    ed = Editor(m, "ggx", truth)
+    ed = Editor(m, "ggx", truth, transfer="additive")
     # A lowering edit: negatives stay where they were (clamped at min(0, c)), others >= 0.
     low = ed.coefficients({"diffuse": (0, 0, 0), "specular": (0, 0, 0)})
     assert np.array_equal(low[neg], m.coefficients[neg])
@@ -243,8 +244,8 @@ def test_every_model_kernels_agree_with_numpy_and_formula(name):
         want = np.maximum(0.0, m.coefficients + s * (model.evaluate(q, wi, wo)
                                                      - model.evaluate(fitp, wi, wo)))
         want = np.where(m.valid, want, m.coefficients)
-        fast = Editor(m, model, fitp).coefficients(p)
-        slow = Editor(m, model, fitp, kernels=False).coefficients(p)
+        fast = Editor(m, model, fitp, transfer="additive").coefficients(p)
+        slow = Editor(m, model, fitp, kernels=False, transfer="additive").coefficients(p)
         assert np.allclose(fast, want, rtol=1e-10, atol=1e-12)
         assert np.allclose(slow, want, rtol=1e-10, atol=1e-12)
 
@@ -281,7 +282,7 @@ def merl_case():
 
 def test_clamped_fraction_zero_positive_and_monotone(merl_case):
     m, fitp = merl_case
-    ed = Editor(m, "ggx", fitp)
+    ed = Editor(m, "ggx", fitp, transfer="additive")
     assert ed.clamped_fraction({}) == 0.0
     # Raising every colour only adds energy: nothing is clamped.
     assert ed.clamped_fraction({"diffuse": (0.2, 0.1, 0.1), "specular": (1, 0.7, 0.4)}) == 0.0
@@ -306,7 +307,7 @@ def test_clamped_fraction_zero_positive_and_monotone(merl_case):
 
 def test_merl_edit_identity_formula_and_parallel(merl_case):
     m, fitp = merl_case
-    ed = Editor(m, "ggx", fitp)
+    ed = Editor(m, "ggx", fitp, transfer="additive")
     assert ed.apply({}).to_bytes() == m.to_bytes()
     assert ed.apply(dict(fitp)).to_bytes() == m.to_bytes()
     p = {"roughness": 0.2, "specular": (0.3, 0.6, 0.9)}
@@ -326,7 +327,7 @@ def test_merl_edit_identity_formula_and_parallel(merl_case):
     ed.apply({"roughness": 0.5})
     ed.apply({"specular": (0.1, 0.1, 0.1)})
     assert out.to_bytes() == kept
-    serial = Editor(m, "ggx", fitp, parallel=False)
+    serial = Editor(m, "ggx", fitp, parallel=False, transfer="additive")
     for params in (p, {"specular": (0.3, 0.6, 0.9)}):
         assert np.array_equal(serial.coefficients(params), ed.coefficients(params))
     assert serial.clamped_fraction({"roughness": 0.05}) == pytest.approx(
@@ -353,7 +354,7 @@ def test_real_merl_material_hue_edit(merl_from_nbrdf):
 
     m = load(merl_from_nbrdf("gold-metallic-paint"))
     fitp = {"diffuse": (0.01, 0.006, 0.0005), "specular": (0.6, 0.45, 0.15), "roughness": 0.3}
-    ed = Editor(m, "ggx", fitp)
+    ed = Editor(m, "ggx", fitp, transfer="additive")
     assert ed.apply({}).to_bytes() == m.to_bytes()
     spec = tuple(hue_rotate(fitp["specular"], 180.0))
     out = ed.apply({"specular": spec})
@@ -507,7 +508,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     m, _ = synthetic_merl(seed=5, preset="gold")
     fitp = MODELS["ggx"].check({"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3),
                                 "roughness": 0.3})
-    ed = Editor(m, "ggx", fitp)
+    ed = Editor(m, "ggx", fitp, transfer="additive")
     assert ed._fast is not None and ed._fast.stream_plan(ed) is not None
     p = {"specular": (0.3, 0.6, 0.95), "diffuse": (0.0, 0.05, 0.1)}
     wi, wo = m.directions

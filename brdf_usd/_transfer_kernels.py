@@ -1,0 +1,56 @@
+"""The transfer formulas of :mod:`brdf_usd.transfer` as numba functions: the one source that the
+edit kernels inline and :func:`brdf_usd.transfer.transfer` vectorises (loaded on first use)."""
+
+from __future__ import annotations
+
+from numba import njit, vectorize
+
+from .transfer import ADDITIVE, RATIO
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@njit(**_JIT)
+def additive_one(c, f, e):
+    """``"additive"``: max(min(c, 0), c + (e - f))."""
+    return max(c + (e - f), min(c, 0.0))
+
+
+@njit(**_JIT)
+def ratio_one(c, f, e, eps):
+    """``"ratio"``: c (e + eps) / (f + eps)."""
+    return c * ((e + eps) / (f + eps))
+
+
+@njit(**_JIT)
+def auto_one(c, f, e, eps, tau2):
+    """``"auto"`` with ``tau2 = tau^2``: e + w (u - e) (module docstring), with ``g = A / B``
+    (``A = e + eps``, ``B = f + eps``) multiplied through, so one division::
+
+        u B = max(e B + (c - f) A, c A / 2),   T = e + A tau2 (u B - e B) / (A tau2 B + (A - B)^2)
+    """
+    a = e + eps
+    b = f + eps
+    if a == b:  # the model does not change here: the measurement as it is
+        return c
+    eb = e * b
+    ub = max(eb + (c - f) * a, 0.5 * c * a)
+    at = a * tau2
+    d = a - b
+    den = at * b + d * d
+    return e + at * (ub - eb) / den
+
+
+@njit(**_JIT)
+def transfer_one(kind, c, f, e, eps, tau):
+    """The transferred coefficient (module docstring) for one channel of one sample."""
+    if kind == ADDITIVE:
+        return additive_one(c, f, e)
+    if kind == RATIO:
+        return ratio_one(c, f, e, eps)
+    return auto_one(c, f, e, eps, tau * tau)
+
+
+@vectorize(["float64(int64, float64, float64, float64, float64, float64)"], cache=True)
+def transfer_ufunc(kind, c, f, e, eps, tau):
+    return transfer_one(kind, c, f, e, eps, tau)
