@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterValueError, UnknownModelError, choices
+from ..transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer, transfer_code
 from .context import check_errors, get_context, park
 from .scene import Lights, Scene
 from .shaders import program
@@ -157,9 +158,12 @@ class Shading:
     """What a preview shows: ``shade`` (``"measured"``, ``"analytic"`` or ``"edited"``).
 
     ``analytic`` shows ``model`` at ``fit_params``; ``edited`` shows the differential edit of
-    the measured table, max(0, measured + rho(edited_params) - rho(fit_params)) where measured,
-    blended toward rho(edited_params) by ``blend`` (left as it is where nothing is measured,
-    as the edit leaves unmeasured coefficients; 0 for MERL).
+    the measured table: the residual transfer ``transfer`` (:mod:`brdf_usd.transfer`, with its
+    regulariser ``eps`` in 1/sr per channel and ``tau``) of the measurement from
+    rho(fit_params) to rho(edited_params) where measured, blended toward rho(edited_params) by
+    ``blend`` (left as it is where nothing is measured, as the edit leaves unmeasured
+    coefficients; 0 for MERL). :meth:`for_editor` takes all three from an
+    :class:`~brdf_usd.edit.Editor`, as the table edit uses them.
     ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
     :meth:`MeasuredBrdf.evaluate`.
     """
@@ -171,6 +175,26 @@ class Shading:
     blend: float = 0.0
     measured: object = field(default=None, repr=False, compare=False)
     interpolation: str = "linear"
+    transfer: str = DEFAULT_TRANSFER
+    eps: tuple[float, float, float] | None = None
+    tau: float = TAU
+
+    @classmethod
+    def for_editor(cls, editor, edited_params: Mapping, blend: float = 0.0,
+                   interpolation: str = "linear") -> Shading:
+        """The ``edited`` shading of an :class:`~brdf_usd.edit.Editor`'s edit (its model, fit,
+        measurement, transfer, eps and tau)."""
+        return cls("edited", editor.model.name, editor.fit_params, edited_params, blend,
+                   editor.measured, interpolation, editor.transfer,
+                   tuple(float(v) for v in editor._eps_rho), float(editor._tau))
+
+    @property
+    def eps_rho(self) -> np.ndarray:
+        """The regulariser (3,) in 1/sr: ``eps``, or :func:`brdf_usd.transfer.eps_for` of the
+        fit."""
+        if self.eps is not None:
+            return np.asarray(self.eps, np.float64)
+        return eps_for(self.model, get_model(self.model).check(self.fit_params or {}))
 
     def __post_init__(self):
         if self.shade not in SHADES:
@@ -183,6 +207,9 @@ class Shading:
             raise ParameterValueError(f"shade {self.shade!r} needs a measured BRDF")
         if not 0.0 <= float(self.blend) <= 1.0:
             raise ParameterValueError(f"blend {self.blend!r} must be in [0, 1]")
+        check_transfer(self.transfer)
+        if not (math.isfinite(float(self.tau)) and float(self.tau) >= 0.0):
+            raise ParameterValueError(f"transfer tau {self.tau!r}: must be a finite number >= 0")
         get_model(self.model)
 
     @property
@@ -229,7 +256,14 @@ class Shading:
             return m
         re = model.evaluate(self.edited_params or {}, wi, wo)
         rf = model.evaluate(self.fit_params or {}, wi, wo)
-        e = (1.0 - self.blend) * np.maximum(m + re - rf, 0.0) + self.blend * re
+        return self.edit_rho(m, measured, rf, re)
+
+    def edit_rho(self, m: np.ndarray, measured: np.ndarray, rf: np.ndarray, re: np.ndarray
+                 ) -> np.ndarray:
+        """The edited BRDF from the looked-up measurement ``m`` (and where it is ``measured``)
+        and the model at the fit (``rf``) and at the edit (``re``): what edit.glsl computes."""
+        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau)
+        e = (1.0 - self.blend) * t + self.blend * re
         return np.where(measured[..., None], e, m)
 
 
@@ -358,6 +392,9 @@ class Renderer:
         if shading.shade == "edited":
             _write(prog, "u_edit", pack_params(shading.model, shading.edited_params))
             _set(prog, "u_blend", float(shading.blend))
+            _set(prog, "u_transfer", transfer_code(shading.transfer))
+            _set(prog, "u_eps", tuple(float(v) for v in shading.eps_rho))
+            _set(prog, "u_tau2", float(shading.tau) ** 2)
 
     # -- rendering ---------------------------------------------------------------------
 

@@ -25,11 +25,12 @@ def _shadings(table):
     return {
         "analytic_ggx": Shading("analytic", "ggx", EDIT),
         "measured": Shading("measured", measured=table),
-        "edited": Shading("edited", "ggx", FIT, EDIT, 0.3, table),
+        "edited": Shading("edited", "ggx", FIT, EDIT, 0.3, table, transfer="additive"),
+        "edited_auto": Shading("edited", "ggx", FIT, EDIT, 0.0, table, transfer="auto"),
     }
 
 
-@pytest.mark.parametrize("name", ["analytic_ggx", "measured", "edited"])
+@pytest.mark.parametrize("name", ["analytic_ggx", "measured", "edited", "edited_auto"])
 def test_golden(gl, analytic_table, name, tmp_path):
     with Renderer(SIZE) as r:
         image = r.render(_shadings(analytic_table)[name])

@@ -101,12 +101,14 @@ def test_edit_in_the_shader_is_the_table_edit(gl, renderer, analytic_table):
     wi, wo = bin_directions()
     rng = np.random.default_rng(1)
     pick = rng.choice(np.flatnonzero(analytic_table.valid[:, 0]), 4000, replace=False)
-    editor = Editor(analytic_table, "ggx", FIT)
-    for blend in (0.0, 0.5):
-        want = editor.apply(EDIT, blend).samples[pick]
-        s = Shading("edited", "ggx", FIT, EDIT, blend, analytic_table, "nearest")
-        got = renderer.probe(s, wi[pick], wo[pick])
-        np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-6)
+    for transfer in ("additive", "ratio", "auto"):
+        editor = Editor(analytic_table, "ggx", FIT, transfer=transfer)
+        for blend in (0.0, 0.5):
+            want = editor.apply(EDIT, blend).samples[pick]
+            s = Shading.for_editor(editor, EDIT, blend, "nearest")
+            assert s.transfer == transfer and s.tau == editor._tau
+            got = renderer.probe(s, wi[pick], wo[pick])
+            np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-6)
 
 
 def test_parameter_change_is_a_uniform_update(gl, renderer, analytic_table):

@@ -1,10 +1,12 @@
 // What a preview shows, selected at compile time (brdf_usd.render.previews.Shading):
 //   SHADE_MEASURED  the measured table
 //   SHADE_ANALYTIC  the analytic model at u_fit
-//   SHADE_EDITED    the differential edit, as brdf_usd/edit.py applies it to the table:
-//                   max(0, measured + rho(u_edit) - rho(u_fit)) where measured, blended toward
-//                   rho(u_edit) by u_blend; left as it is where nothing is measured.
-// A parameter change is a uniform update (u_fit, u_edit, u_blend), never a table rebuild.
+//   SHADE_EDITED    the differential edit, as brdf_usd/edit.py applies it to the table: the
+//                   transfer u_transfer (transfer.glsl) of the measurement from rho(u_fit) to
+//                   rho(u_edit) where measured, blended toward rho(u_edit) by u_blend; left as
+//                   it is where nothing is measured.
+// A parameter change is a uniform update (u_fit, u_edit, u_blend, u_transfer, u_eps, u_tau2),
+// never a table rebuild.
 // The measured lookup is MERL's (merl.glsl) or, with FORMAT_RGL, the RGL warp (rgl.glsl).
 #include "common.glsl"
 #include MODEL_SOURCE
@@ -18,9 +20,14 @@
 #endif
 #endif
 
+#include "transfer.glsl"
+
 uniform vec3 u_fit[N_PARAMS];
 uniform vec3 u_edit[N_PARAMS];
 uniform float u_blend;
+uniform int u_transfer;
+uniform vec3 u_eps;
+uniform float u_tau2;
 
 vec3 shade_rho(vec3 wi, vec3 wo) {
 #if defined(SHADE_MEASURED)
@@ -31,7 +38,7 @@ vec3 shade_rho(vec3 wi, vec3 wo) {
     vec4 m = measured_lookup(wi, wo);
     if (m.a <= 0.0) return m.rgb;  // nothing measured: left as it is (0 for MERL)
     vec3 re = analytic_rho(u_edit, wi, wo);
-    vec3 e = max(m.rgb + re - analytic_rho(u_fit, wi, wo), 0.0);
+    vec3 e = transfer_rho(u_transfer, m.rgb, analytic_rho(u_fit, wi, wo), re, u_eps, u_tau2);
     return mix(e, re, u_blend);
 #endif
 }
