@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from ..errors import HashMismatchError, OutputError, ParameterValueError
+from ..transfer import DEFAULT_TRANSFER, check_transfer
 from .common import echo_json, format_params, is_stage, parse_assignments, parse_value
 
 
@@ -88,6 +89,11 @@ Examples:
               help="Offset a colour's lightness (perceptual): diffuse=+0.1.")
 @click.option("--blend", metavar="auto|B",
               help="Blend toward the parametric result: 0 pure differential, 1 parametric, auto.")
+@click.option("--transfer", metavar="auto|ratio|additive",
+              help="How the edit reaches the measurement (default auto; on a stage: the stored "
+                   "one, else auto): additive c + s (rho_edit - rho_fit) clamped at 0, ratio "
+                   "c (rho_edit + eps) / (rho_fit + eps), auto the residual scaled by the "
+                   "model's change, trusted less where the model changes a lot.")
 @click.option("--material", help="Stage only: the Material prim to edit.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Edited measured file to write (same format as the input).")
@@ -96,21 +102,25 @@ Examples:
 @click.option("--no-browser", is_flag=True,
               help="Stage without edit flags: print the editor's URL, do not open a browser.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, material,
-            output, port, no_browser, as_json):
+def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, transfer,
+            material, output, port, no_browser, as_json):
     """Edit the fitted parameters of PATH and write the edited measurement.
 
-    The edit is differential: c -> max(0, c + s (rho(p_edit) - rho(p_fit))), so the measured
-    detail the model cannot capture stays. On a stage the edit is stored as deltas against the
-    fit in the edits layer (publish regenerates the table); a stage with no edit flags opens
-    the interactive editor (a local web page with sliders and live previews).
+    The edit is differential: the change from the fit to the edited fit is transferred onto
+    the measurement (--transfer), so the measured detail the model cannot capture stays. On a
+    stage the edit is stored as deltas against the fit in the edits layer (publish regenerates
+    the table); a stage with no edit flags opens the interactive editor (a local web page with
+    sliders and live previews).
     """
     sets_d = parse_assignments(sets, "--set")
     hue_d = parse_assignments(hue, "--hue")
     sat_d = parse_assignments(saturation, "--saturation")
     light_d = parse_assignments(lightness, "--lightness")
+    if transfer is not None:
+        transfer = check_transfer(transfer)
     if is_stage(path):
-        editing = bool(sets_d or hue_d or sat_d or light_d) or blend is not None
+        editing = bool(sets_d or hue_d or sat_d or light_d) or blend is not None \
+            or transfer is not None
         if not editing and not as_json:
             from ..editor import run_editor
 
@@ -119,7 +129,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         from ..usd.cli import edit_stage_command
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,
-                                            light_d, blend, as_json))
+                                            light_d, blend, as_json, transfer))
     from ..edit import Editor
     from ..files import sha256_file
     from ..fit import Fit, fit
@@ -149,7 +159,8 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         f = fit(measured, model=model or "ggx", metric=metric)
     m = MODELS[f.model]
     params = edited_parameters(m, f.params, sets_d, hue_d, sat_d, light_d)
-    editor = Editor(measured, m, f.params)
+    editor = Editor(measured, m, f.params, transfer=transfer or DEFAULT_TRANSFER,
+                    fit_error=f.errors.get("log"))
     clamped = editor.clamped_fraction(params)
     edited = editor.apply(params, blend=blend_v)
     edited.save(output)
@@ -161,7 +172,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     report = {
         "input": str(path), "output": str(output), "model": f.model, "metric": f.metric,
         "fit": f.params, "edited": params, "blend": blend_used,
-        "clamped_fraction": clamped,
+        "transfer": editor.transfer, "clamped_fraction": clamped,
     }
     if as_json:
         echo_json(report)
@@ -171,5 +182,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         if value != f.params.get(name):
             click.echo(format_params({name: f.params[name]}) + "  ->  " +
                        format_params({name: value}, indent="").split(None, 1)[1])
-    click.echo(f"  blend {blend_used:.3g}, clamped coefficients {clamped:.2%}")
+    lost = "clamped" if editor.transfer == "additive" else "rescaled by the transfer"
+    click.echo(f"  transfer {editor.transfer}, blend {blend_used:.3g}, residual {lost} "
+               f"{clamped:.2%}")
     click.echo(f"wrote {output}")

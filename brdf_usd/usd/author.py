@@ -332,6 +332,7 @@ class StageEdit:
     blend_mode: str = "fixed"
     base_metric: str = "log"
     base_sha256: str = ""
+    transfer: str = "auto"
 
     @property
     def blend_value(self) -> float | str:
@@ -341,6 +342,7 @@ class StageEdit:
     def to_dict(self) -> dict:
         return {
             "model": self.model, "deltas": self.deltas, "blend": self.blend_value,
+            "transfer": self.transfer,
             "base": {"model": self.model, "metric": self.base_metric, "sha256": self.base_sha256},
         }
 
@@ -367,6 +369,7 @@ def read_edit(prim) -> StageEdit | None:
         blend_mode=str(attr_value(prim, S.EDIT_BLEND_MODE, "text") or "fixed"),
         base_metric=str(attr_value(prim, S.EDIT_BASE_METRIC, "text") or "log"),
         base_sha256=str(attr_value(prim, S.EDIT_BASE_SHA, "text") or ""),
+        transfer=str(attr_value(prim, S.EDIT_TRANSFER, "text") or "auto"),
     )
 
 
@@ -380,6 +383,7 @@ def write_edit(prim, edit: StageEdit, base_params: Mapping | None = None) -> Non
     prim.GetAttribute(S.EDIT_MODEL).Set(edit.model)
     prim.GetAttribute(S.EDIT_BLEND).Set(float(edit.blend))
     prim.GetAttribute(S.EDIT_BLEND_MODE).Set(edit.blend_mode)
+    prim.GetAttribute(S.EDIT_TRANSFER).Set(edit.transfer)
     prim.GetAttribute(S.EDIT_BASE_METRIC).Set(edit.base_metric)
     prim.GetAttribute(S.EDIT_BASE_SHA).Set(edit.base_sha256)
     for p in m.parameters:

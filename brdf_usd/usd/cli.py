@@ -30,13 +30,16 @@ def fit_stage_command(stage_path: str, models: list[str], metric: str, force: bo
 
 def edit_stage_command(stage_path: str, material: str | None, model: str | None,
                        sets: dict[str, str], hue: dict[str, str], saturation: dict[str, str],
-                       lightness: dict[str, str], blend: str | None, as_json: bool) -> int:
+                       lightness: dict[str, str], blend: str | None, as_json: bool,
+                       transfer: str | None = None) -> int:
     """Store an edit of one material as deltas against its fit, in the stage's edits layer."""
-    r = ops.edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend)
+    r = ops.edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
+                       transfer)
     if as_json:
         echo_json(r.to_dict())
         return 0
-    click.echo(f"{r.material}: {r.model} edit stored as deltas (blend {r.blend})")
+    click.echo(f"{r.material}: {r.model} edit stored as deltas (transfer {r.transfer}, "
+               f"blend {r.blend})")
     for name, delta in r.deltas.items():
         if isinstance(delta, tuple):
             text = ", ".join(f"{v:+.4g}" for v in delta)

@@ -23,6 +23,7 @@ from ..errors import (
     StageError,
     choices,
 )
+from ..transfer import DEFAULT_TRANSFER, TRANSFERS, check_transfer
 from . import author as A
 from . import schema as S
 from .lock import stage_lock
@@ -236,6 +237,11 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
     if edit.blend_mode == "fixed" and not 0.0 <= edit.blend <= 1.0:
         raise ParameterValueError(
             f"{material.path}: {S.EDIT_BLEND} = {edit.blend:g} is outside [0, 1]")
+    if edit.transfer not in TRANSFERS:
+        raise ParameterValueError(
+            f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
+            f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
+            f"{choices(TRANSFERS)}")
     return base, edit, params
 
 
@@ -247,11 +253,13 @@ class EditRecord:
     fit_params: dict
     edited_params: dict
     blend: float | str
+    transfer: str = "auto"
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "deltas": self.deltas,
-                "fit": self.fit_params, "edited": self.edited_params, "blend": self.blend}
+                "fit": self.fit_params, "edited": self.edited_params, "blend": self.blend,
+                "transfer": self.transfer}
 
 
 def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
@@ -259,21 +267,24 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
                hue: Mapping[str, str] | None = None,
                saturation: Mapping[str, str] | None = None,
                lightness: Mapping[str, str] | None = None,
-               blend: str | float | None = None) -> EditRecord:
+               blend: str | float | None = None,
+               transfer: str | None = None) -> EditRecord:
     """Store an edit of one material as deltas against its current fit (in the edits layer).
 
     ``sets`` are absolute edited values (``"0.2"``, ``"0.9,0.6,0.2"``); ``hue``, ``saturation``
     and ``lightness`` are offsets of colour parameters against the fit (``"+60"``). Deltas of
     parameters not named keep their stored values, so edits accumulate over calls; naming a
-    parameter again replaces its delta (repeating a command changes nothing). Runs under the
-    stage's publish lock.
+    parameter again replaces its delta (repeating a command changes nothing). ``transfer``
+    (:data:`brdf_usd.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
+    (``"auto"`` for a new edit). Runs under the stage's publish lock.
     """
     open_stage(stage_path)
     with stage_lock(stage_path):  # no publish or fit of this stage meanwhile
-        return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend)
+        return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
+                           transfer)
 
 
-def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend):
+def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer):
     from ..edit import apply_deltas, edit_deltas
     from ..models import MODELS
 
@@ -324,12 +335,14 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
         edited = m.check(apply_deltas(m, base.params, deltas))
     except BrdfUsdError as exc:
         raise ParameterValueError(f"{mat.path}: {exc}") from None
+    transfer = check_transfer(transfer) if transfer is not None else (
+        old.transfer if old is not None and old.transfer in TRANSFERS else DEFAULT_TRANSFER)
     new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
-                      base_metric=base.metric, base_sha256=base.sha256)
+                      base_metric=base.metric, base_sha256=base.sha256, transfer=transfer)
     if new != old:
         with A.editing(stage):
             A.write_edit(mat.prim, new, base.params)
-    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value)
+    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer)
 
 
 # -- inspect and validate ------------------------------------------------------------------

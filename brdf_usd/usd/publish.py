@@ -61,6 +61,8 @@ class Item:
     params: dict = field(default_factory=dict)
     edited: bool = False
     blend: float | str = 0.0
+    transfer: str = "auto"
+    fit_error: float | None = None  # the base fit's log-metric error (the auto transfer's tau)
     deltas: dict = field(default_factory=dict)
     ggx_params: dict | None = None
     recipe: str = ""
@@ -88,6 +90,7 @@ class Item:
         return {
             "material": self.path, "model": self.model, "edited": self.edited,
             "params": self.params, "deltas": self.deltas, "blend": self.blend,
+            "transfer": self.transfer,
             "file": str(self.table) if self.table else None, "sha256": self.table_sha256,
             "mtlx": str(self.mtlx) if self.mtlx else None,
             "preview": str(self.preview) if self.preview else None,
@@ -140,7 +143,8 @@ def _recipe(item: Item) -> str:
     from .. import __version__
 
     data = {"sha256": item.sha256, "model": item.model, "fit": item.fit_params,
-            "params": item.params, "blend": item.blend, "version": __version__,
+            "params": item.params, "blend": item.blend, "transfer": item.transfer,
+            "fit_error": item.fit_error, "version": __version__,
             "format": item.material.format}
     return sha256_bytes(json.dumps(data, sort_keys=True, default=list).encode())
 
@@ -166,7 +170,9 @@ def collect_item(material: MeasuredMaterial) -> Item:
     item.params = dict(params if edit is not None else base.params)
     if edit is not None:
         item.blend = edit.blend_value
+        item.transfer = edit.transfer
         item.deltas = dict(edit.deltas)
+    item.fit_error = base.error if base.metric == "log" else None
     if base.model != "ggx":
         ggx = A.read_fit(material.prim, "ggx")
         item.ggx_params = dict(ggx.params) if ggx and ggx.sha256 == item.sha256 else None
@@ -278,8 +284,9 @@ def extract_item(item: Item, out: Path) -> None:
             from ..edit import edit as edit_table
 
             measured = load(item.material.require_file())
-            fit = A.StageFit(item.model, "log", item.fit_params, None, item.sha256).to_fit()
-            edited = edit_table(measured, fit, item.params, item.blend)
+            fit = A.StageFit(item.model, "log", item.fit_params, item.fit_error,
+                             item.sha256).to_fit()
+            edited = edit_table(measured, fit, item.params, item.blend, item.transfer)
             ext = type(measured).extensions[0]
             item.table, item.table_sha256 = _write_addressed(
                 out, item.name, ext, edited.to_bytes(), item)
