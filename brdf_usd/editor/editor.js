@@ -1,5 +1,6 @@
 // usdbrdf editor: the page over the JSON API of brdf_usd/editor/server.py (no dependencies).
-// State = what `usdbrdf edit` takes: {prim, model, set, hue, saturation, lightness, blend}.
+// State = what `usdbrdf edit` takes: {prim, model, set, hue, saturation, lightness, blend,
+// transfer}.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -160,6 +161,7 @@ function syncControls() {
       if (document.activeElement !== $(`num-${p.name}`)) $(`num-${p.name}`).value = fmt(v);
     }
   }
+  $("transfer").value = state.transfer || "auto";
   const auto = state.blend === "auto";
   $("blend-auto").checked = auto;
   $("blend").disabled = auto;
@@ -259,7 +261,7 @@ async function loadMaterialsNotes() {
 
 function resetToFit() {
   const s = {prim: material.path, model: material.model, set: {}, hue: {}, saturation: {},
-             lightness: {}, blend: 0};
+             lightness: {}, blend: 0, transfer: state.transfer || "auto"};
   for (const p of material.parameters) {
     if (p.control === "hsl") for (const k of ["hue", "saturation", "lightness"]) s[k][p.name] = 0;
     else s.set[p.name] = clone(p.fit);
@@ -277,6 +279,7 @@ function init() {
   });
   window.addEventListener("beforeunload", (e) => { if (dirty()) e.preventDefault(); });
   $("blend").addEventListener("input", (e) => { state.blend = +e.target.value; changed(); });
+  $("transfer").addEventListener("change", (e) => { state.transfer = e.target.value; changed(); });
   $("blend-auto").addEventListener("change", (e) => {
     state.blend = e.target.checked ? "auto" : +$("blend").value; changed();
   });

@@ -9,7 +9,7 @@ measured table itself, keeps its renderers, and answers one job at a time over i
 stdin/stdout (length-prefixed pickles between this package's own two processes):
 
 - job: ``{"file", "sha256", "size", "exposure", "shadings": [(shade, model, fit, edited,
-  blend), ...]}`` (parameters as plain dicts);
+  blend, transfer, eps, tau), ...]}`` (parameters as plain dicts, eps as 3 floats);
 - reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER}`` or
   ``{"ok": False, "error": message}``.
 
@@ -87,9 +87,10 @@ def serve(conn, warm_size: int = 0) -> None:
                         renderers.clear()
                     r = renderers[size] = Renderer(size)
                 pngs = []
-                for shade, model, fit, edited, blend in job["shadings"]:
+                for shade, model, fit, edited, blend, transfer, eps, tau in job["shadings"]:
                     shading = Shading(shade, model, fit, edited, float(blend),
-                                      None if shade == "analytic" else measured)
+                                      None if shade == "analytic" else measured,
+                                      transfer=transfer, eps=tuple(eps), tau=float(tau))
                     pngs.append(_png_bytes(r.render(shading), float(job["exposure"]), folder))
                 conn.send({"ok": True, "png": pngs, "device": r.device})
             except BrdfUsdError as exc:

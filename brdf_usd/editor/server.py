@@ -25,8 +25,9 @@ API (JSON in and out; errors are ``{"error": message}``):
     A state -> ``{"images": {"edited", "analytic", "measured"}`` (PNG data URLs: the measured
     table edited, the model at the edited parameters, the measurement as it is),
     ``"edited"`` (parameters), ``"deltas"``, ``"swatches"``, ``"clamped_fraction"``,
-    ``"blend"`` (the one used), ``"plausibility"`` (``{"edited": report, "model": report}``,
-    directional albedo of the edited measurement and of the model), ``"seconds"}``.
+    ``"blend"`` (the one used), ``"transfer"``, ``"eps"`` and ``"tau"`` (as the table edit
+    uses them), ``"plausibility"`` (``{"edited": report, "model": report}``, directional albedo
+    of the edited measurement and of the model), ``"seconds"}``.
 ``POST /api/save``
     A state -> stored through :func:`~brdf_usd.usd.ops.edit_stage`; the reply has the stored
     ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state.
@@ -35,7 +36,8 @@ API (JSON in and out; errors are ``{"error": message}``):
 
 A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
 colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
-"lightness": {colour: offset}, "blend": number | "auto", "size": pixels}``: ``set`` values are
+"lightness": {colour: offset}, "blend": number | "auto", "transfer": "auto" | "ratio" |
+"additive", "size": pixels}``: ``set`` values are
 absolute, ``hue``/``saturation``/``lightness`` offsets against the fit (the stored colour
 deltas); what it does not name keeps the stored edit's value, as on the command line.
 
@@ -86,6 +88,7 @@ from ..errors import (
     choices,
 )
 from ..files import jsonable
+from ..transfer import DEFAULT_TRANSFER, check_transfer
 
 #: Preview size in pixels, and the sizes a request may ask for.
 DEFAULT_SIZE = 192
@@ -94,7 +97,8 @@ SIZE_RANGE = (32, 512)
 #: ``usdbrdf validate`` check uses every 5 degrees to 85).
 ALBEDO_THETA_DEG = tuple(range(0, 81, 10))
 #: Keys a request state may have.
-STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "size")
+STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "transfer",
+              "size")
 #: The colour offsets of a state, in the order of a stored (dhue, dsat, dlight) delta.
 OFFSETS = ("hue", "saturation", "lightness")
 #: Largest request body accepted (bytes), and the deepest JSON nesting.
@@ -171,7 +175,7 @@ def _as_text(value) -> str:
 class _Request:
     """A checked state: the material, its base fit, the deltas and edited parameters."""
 
-    def __init__(self, material, sha256, base, model, deltas, edited, blend, size):
+    def __init__(self, material, sha256, base, model, deltas, edited, blend, size, transfer):
         self.material = material
         self.sha256 = sha256
         self.base = base
@@ -180,6 +184,7 @@ class _Request:
         self.edited = edited
         self.blend = blend
         self.size = size
+        self.transfer = transfer
 
 
 class EditorSession:
@@ -339,7 +344,8 @@ class EditorSession:
         deltas = dict(edit.deltas) if same else {}
         state: dict = {"prim": mat.path, "model": base.model, "set": {},
                        **{k: {} for k in OFFSETS},
-                       "blend": edit.blend_value if same else 0.0}
+                       "blend": edit.blend_value if same else 0.0,
+                       "transfer": edit.transfer if edit is not None else DEFAULT_TRANSFER}
         problem = None
         for p in m.parameters:
             if p.kind == "colour" and p.space == "perceptual":
@@ -412,6 +418,10 @@ class EditorSession:
             blend = check_blend(body["blend"])
         else:
             blend = old.blend_value if old is not None and old.model == base.model else 0.0
+        if "transfer" in body:
+            transfer = check_transfer(body["transfer"])
+        else:
+            transfer = old.transfer if old is not None else DEFAULT_TRANSFER
         size = body.get("size", self.size)
         if (isinstance(size, bool) or not isinstance(size, int)
                 or not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]):
@@ -424,7 +434,7 @@ class EditorSession:
             raise
         except BrdfUsdError as exc:
             raise ParameterValueError(f"{mat.path}: {exc}") from None
-        return _Request(mat, sha, base, m, deltas, edited, blend, size)
+        return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer)
 
     def _editor_for(self, req: _Request):
         """The :class:`~brdf_usd.edit.Editor` of the material and fit (the latest one kept)."""
@@ -432,7 +442,8 @@ class EditorSession:
         from ..measured import load
 
         file = str(req.material.require_file())
-        key = (file, req.sha256, req.model.name, json.dumps(req.base.params, sort_keys=True))
+        key = (file, req.sha256, req.model.name, json.dumps(req.base.params, sort_keys=True),
+               req.transfer)
         if self._editor is not None and self._editor[0] == key:
             return self._editor[1]
         measured = self._measured.get((file, req.sha256))
@@ -440,7 +451,9 @@ class EditorSession:
             self._measured.clear()
             measured = self._measured[(file, req.sha256)] = load(file)
         self._editor = None  # let the old caches go before building the new ones
-        editor = Editor(measured, req.model, req.base.params, prepare=False)
+        fit_error = req.base.error if req.base.metric == "log" else None
+        editor = Editor(measured, req.model, req.base.params, prepare=False,
+                        transfer=req.transfer, fit_error=fit_error)
         self._editor = (key, editor)
         return editor
 
@@ -463,10 +476,7 @@ class EditorSession:
                 rf = model.evaluate(shading.fit_params, wi, wo)
                 c = self._nodes = (key, wi.copy(), wo.copy(), m, measured, rf, shading.measured)
             m, measured, rf = c[3], c[4], c[5]
-            re = model.evaluate(shading.edited_params, wi, wo)
-            b = float(shading.blend)
-            e = (1.0 - b) * np.maximum(m + re - rf, 0.0) + b * re
-            return np.where(measured[..., None], e, m)
+            return shading.edit_rho(m, measured, rf, model.evaluate(shading.edited_params, wi, wo))
 
         return rho
 
@@ -482,7 +492,7 @@ class EditorSession:
         fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
-        shading = Shading("edited", name, req.base.params, req.edited, blend, editor.measured)
+        shading = Shading.for_editor(editor, req.edited, blend)
         theta = [math.radians(t) for t in ALBEDO_THETA_DEG]
         edited_report = plausibility(self._edited_rho(req, shading), theta_i=theta,
                                      reciprocity=False)
@@ -491,10 +501,11 @@ class EditorSession:
         images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
         render_error = None
         original_key = (file, req.sha256, req.size)
-        shadings = [("edited", name, req.base.params, req.edited, blend),
-                    ("analytic", name, req.edited, None, 0.0)]
+        how = (shading.transfer, list(shading.eps_rho), shading.tau)
+        shadings = [("edited", name, req.base.params, req.edited, blend, *how),
+                    ("analytic", name, req.edited, None, 0.0, *how)]
         if original_key not in self._originals:
-            shadings.append(("measured", name, None, None, 0.0))
+            shadings.append(("measured", name, None, None, 0.0, *how))
         try:
             pngs, _device = self.renderer.render({
                 "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
@@ -518,6 +529,7 @@ class EditorSession:
             "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
+            "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
             "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
                              "ok": edited_report.ok and model_report.ok},
             "size": req.size, "seconds": time.perf_counter() - t0,
@@ -540,7 +552,7 @@ class EditorSession:
         blend = "auto" if req.blend == "auto" else _as_text(req.blend)
         record = ops.edit_stage(self.stage_path, req.material.path, m.name, sets,
                                 offsets["hue"], offsets["saturation"], offsets["lightness"],
-                                blend)
+                                blend, req.transfer)
         layer = A.find_edits_layer(self._stage())
         after = self.material(req.material.path, m.name)
         return {"saved": True, **record.to_dict(),

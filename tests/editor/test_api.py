@@ -129,7 +129,9 @@ def test_narrowing_the_lobe_clamps_and_auto_blend_follows(client):
 
     stage = open_stage(client_stage(client))
     table = load(get_material(stage, GOLD).require_file())
-    shading = Shading("edited", "ggx", fixed["fit"], fixed["edited"], 0.4, table)
+    assert fixed["transfer"] == "auto"  # the default
+    shading = Shading("edited", "ggx", fixed["fit"], fixed["edited"], 0.4, table,
+                      transfer=fixed["transfer"], eps=tuple(fixed["eps"]), tau=fixed["tau"])
     ref = plausibility(shading.evaluate, theta_i=[math.radians(t) for t in ALBEDO_THETA_DEG],
                        reciprocity=False)
     got = fixed["plausibility"]["edited"]
@@ -175,6 +177,8 @@ def test_plausibility_flags_an_edit_that_reflects_more_than_it_receives(client):
     ("/api/preview", {"prim": GOLD, "colour": 1}, 400, ["colour", "hue"]),
     ("/api/preview", {"prim": "/World/Looks/nope"}, 400, ["nope", GOLD]),
     ("/api/save", {"prim": GOLD, "set": {"roughness": -1}}, 400, ["roughness"]),
+    ("/api/save", {"prim": GOLD, "transfer": "multiply"}, 400, ["additive", "ratio", "auto"]),
+    ("/api/preview", {"prim": GOLD, "transfer": 2}, 400, ["valid transfers"]),
     ("/api/preview", [1, 2], 400, ["JSON object"]),
     ("/api/nothing", None, 404, ["/api/preview", "/api/save"]),
     ("/api/save", None, 405, ["POST"]),
@@ -221,7 +225,8 @@ def test_save_equals_the_cli_edit_and_writes_only_the_edits_layer(editor_asset, 
     own = [stage_copy.parent / "asset" / n for n in ("looks.usda", "geo.usda")] + [stage_copy]
     before = {p: p.read_bytes() for p in own}
     state = {"prim": GOLD, "set": {"roughness": 0.2}, "hue": {"specular": 120.0},
-             "saturation": {"specular": -0.02}, "blend": "auto", "size": 32}
+             "saturation": {"specular": -0.02}, "blend": "auto", "transfer": "ratio",
+             "size": 32}
     with EditorServer(str(stage_copy), size=32) as server:
         c = Client(server.url)
         status, preview = c.post("/api/preview", state)
@@ -237,11 +242,12 @@ def test_save_equals_the_cli_edit_and_writes_only_the_edits_layer(editor_asset, 
     cli_stage = copy_asset(editor_asset, tmp_path / "cli")
     assert main(["edit", str(cli_stage), "--material", GOLD, "--set", "roughness=0.2",
                  "--hue", "specular=120", "--saturation", "specular=-0.02",
-                 "--blend", "auto"]) == 0
+                 "--blend", "auto", "--transfer", "ratio"]) == 0
     ours_stage, cli = open_stage(stage_copy), open_stage(cli_stage)  # prims live with them
     ours = A.read_edit(get_material(ours_stage, GOLD).prim)
     theirs = A.read_edit(get_material(cli, GOLD).prim)
     assert ours.model == theirs.model == "ggx" and ours.blend_mode == theirs.blend_mode == "auto"
+    assert ours.transfer == theirs.transfer == "ratio" and preview["transfer"] == "ratio"
     assert set(ours.deltas) == set(theirs.deltas) == {"roughness", "specular"}
     for k in ours.deltas:
         assert np.allclose(ours.deltas[k], theirs.deltas[k], rtol=0, atol=1e-12)
@@ -251,7 +257,7 @@ def test_save_equals_the_cli_edit_and_writes_only_the_edits_layer(editor_asset, 
         assert np.allclose(v, preview["edited"][k], rtol=1e-12, atol=1e-15)
     assert again["has_edit"] and again["stored"]["hue"]["specular"] == 120.0
     assert again["stored"]["set"]["roughness"] == pytest.approx(0.2, rel=1e-12)
-    assert again["stored"]["blend"] == "auto"
+    assert again["stored"]["blend"] == "auto" and again["stored"]["transfer"] == "ratio"
 
 
 def test_saving_the_fit_clears_the_edit_deltas(stage_copy):
