@@ -779,7 +779,7 @@ class FastPath:
     def removed(self, ed, p, dx) -> float | None:
         c, s, valid = self._args(ed)
         neg = ed._has_negative
-        tk, eps, tau = ed._tkind, ed._eps_rho, ed._tau
+        tk, eps, tau = ed._tkind, ed._eps_rho, ed.tau_for(p)
         if dx is not None:
             resid = c if tk == ADDITIVE else ed._resid
             if self._parallel(ed):
@@ -805,7 +805,7 @@ class FastPath:
         already holds c on every unmeasured coefficient (an earlier result of ``ed``)."""
         c, s, valid = self._args(ed)
         neg = ed._has_negative
-        tk, eps, tau = ed._tkind, ed._eps_rho, ed._tau
+        tk, eps, tau = ed._tkind, ed._eps_rho, ed.tau_for(p)
         if dx is None and self.geometry is None:
             return None
         if out is None:

@@ -92,10 +92,13 @@ from .transfer import (
     AUTO,
     DEFAULT_TRANSFER,
     EPS_REL,
+    LOBE_SAMPLES,
     TAU,
     check_eps,
     check_transfer,
     eps_for,
+    lobe_change,
+    lobe_tau,
     tau_for,
     transfer,
     transfer_code,
@@ -227,6 +230,7 @@ class Editor:
             if _edit_kernels is not None:
                 self._fast = _edit_kernels.fast_model(m, wi, wo)
         self._last_fraction: tuple[Params, float] | None = None
+        self._last_tau: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
         self._adopted: np.ndarray | None = None
         self._buffer_lock = threading.Lock()  # one caller at a time takes or returns the buffer
@@ -258,6 +262,34 @@ class Editor:
             e = fit_errors(self.measured, self.model, self.fit_params)["log"]
             self._fit_error = e
         return tau_for(e)
+
+    @cached_property
+    def _lobe_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(wi, wo, energy (n, 3)) of at most LOBE_SAMPLES measured samples, evenly strided:
+        where :func:`brdf_usd.transfer.lobe_change` is summed."""
+        any_valid = np.flatnonzero(self._valid.any(axis=0))
+        idx = any_valid[np.linspace(0, any_valid.size - 1, min(LOBE_SAMPLES, any_valid.size),
+                                    dtype=np.int64)] if any_valid.size else any_valid
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rho = np.abs(self._c[:, idx] / self._s[:, idx])
+        energy = np.where(self._valid[:, idx] & np.isfinite(rho), rho * self._W[idx], 0.0).T
+        return self._wi[idx], self._wo[idx], energy
+
+    def tau_for(self, params: Mapping[str, Value]) -> float:
+        """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`), shrunk by
+        the edit's lobe change (:func:`brdf_usd.transfer.lobe_tau`); 1 for the other
+        transfers (unused)."""
+        if self._tkind != AUTO:
+            return TAU
+        p = self.edited(params)
+        hit = self._last_tau
+        if hit is not None and hit[0] == p:
+            return hit[1]
+        wi, wo, energy = self._lobe_samples
+        lobe = lobe_change(self.model, self.fit_params, p, wi, wo, energy, self._eps_rho)
+        tau = lobe_tau(self._tau, lobe)
+        self._last_tau = (p, tau)
+        return tau
 
     @cached_property
     def _W(self) -> np.ndarray:
@@ -338,7 +370,8 @@ class Editor:
         if self._tkind == ADDITIVE:
             return np.maximum(u, self._floor()), u, par
         fit = self._c - self._resid
-        t = transfer(self._tkind, self._c, fit, par, self._s * self._eps_rho[:, None], self._tau)
+        t = transfer(self._tkind, self._c, fit, par, self._s * self._eps_rho[:, None],
+                     self.tau_for(p))
         return t, u, par
 
     def clamped_fraction(self, params: Mapping[str, Value]) -> float:

@@ -42,7 +42,12 @@ structure worth moving, so it is shrunk the way a Wiener filter shrinks noise::
 
 (``TRUST_MIN`` keeps a small edit of a well-fitted material close to its measurement: the
 transfer is continuous in the edit; ``tau = 0`` would be the parametric result wherever the
-model changes at all). ``eps_rho`` regularises
+model changes at all). An edit that reshapes the lobe moves the measured detail away from where
+the residual was measured (the method's large edits), so ``tau`` also shrinks with the lobe
+change ``L`` of the edit (:func:`lobe_change`): the RMS of ``ln g`` over the measurement's
+energy, with the colours held at the fit, so a colour edit has ``L = 0``::
+
+    tau_edit = tau / (1 + (L / LOBE_SCALE)^2) ``eps_rho`` regularises
 ``g`` where the model predicts almost nothing: per channel, ``EPS_REL`` times the fit's
 Lambertian-equivalent level ``albedo(p_fit; theta_i = 0) / pi`` (:func:`eps_for`), a dark
 channel's albedo floored at 1% of the brightest channel's.
@@ -71,6 +76,10 @@ NOISE_LOG = 0.004
 #: Scale of the model's change ``|ln g|`` over which ``"auto"`` halves its trust in the residual
 #: of a well-structured residual (``E >> NOISE_LOG``).
 TAU = 0.5
+#: Lobe change ``L`` (RMS of ``ln g``) at which a lobe edit halves ``tau``.
+LOBE_SCALE = 1.0
+#: Measured samples (at most) over which :func:`lobe_change` is summed (evenly strided).
+LOBE_SAMPLES = 1 << 14
 #: The least trust: ``tau >= TAU * TRUST_MIN``, so that a small edit never jumps to the
 #: parametric result (the transfer stays continuous in the edit, with ``T = c`` at no edit).
 TRUST_MIN = 0.1
@@ -123,6 +132,35 @@ def tau_for(log_error: float | None) -> float:
     return TAU * max(trust, TRUST_MIN)
 
 
+def lobe_change(model, fit_params: Mapping, edited_params: Mapping, wi: np.ndarray,
+                wo: np.ndarray, energy: np.ndarray, eps: np.ndarray) -> float:
+    """``L``: the energy-weighted RMS of ``ln((rho_s + eps) / (rho_fit + eps))`` at the sample
+    directions ``wi, wo`` (n, 3), with ``rho_s`` the model at the edit's nonlinear (lobe)
+    parameters and the fit's colours, ``energy`` (n, 3) the weight of each sample and channel
+    (the measurement's projected-solid-angle energy); 0 for an edit of colours only."""
+    from .models import MODELS
+
+    m = model if hasattr(model, "parameters") else MODELS[model]
+    p = m.check(fit_params)
+    edited = m.check(edited_params, base=p)
+    shape = {**p, **{s.name: edited[s.name] for s in m.parameters if s.kind != "colour"}}
+    if shape == p:
+        return 0.0
+    e = np.asarray(eps, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lg = np.log((m.evaluate(shape, wi, wo) + e) / (m.evaluate(p, wi, wo) + e))
+    w = np.where(np.isfinite(lg), np.asarray(energy, np.float64), 0.0)
+    total = float(w.sum())
+    if total <= 0.0:
+        return 0.0
+    return float(np.sqrt(np.sum(w * np.where(np.isfinite(lg), lg, 0.0) ** 2) / total))
+
+
+def lobe_tau(tau: float, lobe: float) -> float:
+    """``tau / (1 + (lobe / LOBE_SCALE)^2)`` (module docstring)."""
+    return float(tau) / (1.0 + (float(lobe) / LOBE_SCALE) ** 2)
+
+
 def transfer(kind: str | int, c, f, e, eps, tau: float = TAU) -> np.ndarray:
     """The transfer of every coefficient (broadcasting): measured ``c``, fitted ``f`` and edited
     ``e`` model values and ``eps`` in the coefficients' units."""
@@ -140,6 +178,7 @@ __all__ = [
     "AUTO",
     "DEFAULT_TRANSFER",
     "EPS_REL",
+    "LOBE_SCALE",
     "NOISE_LOG",
     "RATIO",
     "TAU",
@@ -148,6 +187,8 @@ __all__ = [
     "check_eps",
     "check_transfer",
     "eps_for",
+    "lobe_change",
+    "lobe_tau",
     "tau_for",
     "transfer",
     "transfer_code",

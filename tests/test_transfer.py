@@ -16,6 +16,7 @@ from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.models import MODELS
 from brdf_usd.transfer import (
     EPS_REL,
+    LOBE_SCALE,
     NOISE_LOG,
     TAU,
     TRANSFERS,
@@ -57,11 +58,21 @@ def test_single_coefficient_by_hand_for_every_transfer():
 
     a0 = model_albedo(MODELS["ggx"], MODELS["ggx"].check(FIT), np.array([0.0]))[0]
     assert np.allclose(eps, EPS_REL * a0 / math.pi, rtol=1e-12)
+    # the lobe change of the edit, by hand: ln g of the roughness change alone (the fit's
+    # colours), RMS over the channels weighted by the measured energy (W = 1 at the normal)
+    rho_s = ggx_at_normal(FIT["diffuse"], FIT["specular"], 1.0)
+    lg = np.log((rho_s + eps) / (rho_f[0] + eps))
+    lobe = math.sqrt(np.sum((c / s)[0] * lg**2) / np.sum(c / s))
+    tau = 0.3 / (1.0 + (lobe / LOBE_SCALE) ** 2)
     for kind in TRANSFERS:
-        want = by_hand(kind, c, s * rho_f, s * rho_e, s * eps, 0.3)
+        want = by_hand(kind, c, s * rho_f, s * rho_e, s * eps, tau)
         for kernels in (True, False):
             ed = Editor(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=None)
-            ed.__dict__["_tau"] = 0.3  # pin tau: tau_for is tested on its own below
+            ed.__dict__["_tau"] = 0.3  # pin the material's tau: tau_for is tested below
+            if kind == "auto":
+                assert ed.tau_for(edited) == pytest.approx(tau, rel=1e-12)
+                # a colour-only edit has no lobe change
+                assert ed.tau_for({"specular": (0.1, 0.2, 0.3)}) == 0.3
             got = ed.apply(edited).coefficients
             assert np.allclose(got, want, rtol=1e-12, atol=1e-15), kind
     # the additive transfer clamps G at 0; ratio and auto keep every coefficient above 0
@@ -196,7 +207,7 @@ def test_front_function_takes_the_transfer_and_the_fit_error(merl_table):
     fit.errors["log"] = NOISE_LOG / 2  # a residual at the noise level: the least trust
     out = edit(m, fit, {"roughness": 0.2})  # default: auto
     pinned = Editor(m, "ggx", truth, fit_error=NOISE_LOG / 2)
-    assert pinned._tau == TAU * TRUST_MIN
+    assert pinned._tau == TAU * TRUST_MIN > pinned.tau_for({"roughness": 0.2}) > 0
     assert np.array_equal(out.coefficients, pinned.coefficients({"roughness": 0.2}))
     ratio = edit(m, fit, {"roughness": 0.2}, transfer="ratio")
     assert not np.allclose(ratio.coefficients, out.coefficients)

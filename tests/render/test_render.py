@@ -106,7 +106,7 @@ def test_edit_in_the_shader_is_the_table_edit(gl, renderer, analytic_table):
         for blend in (0.0, 0.5):
             want = editor.apply(EDIT, blend).samples[pick]
             s = Shading.for_editor(editor, EDIT, blend, "nearest")
-            assert s.transfer == transfer and s.tau == editor._tau
+            assert s.transfer == transfer and s.tau == editor.tau_for(EDIT)
             got = renderer.probe(s, wi[pick], wo[pick])
             np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-6)
 
