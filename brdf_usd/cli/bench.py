@@ -7,6 +7,23 @@ import click
 from .common import echo_json, progress
 
 
+def method_command(as_json: bool) -> None:
+    """``--area method``: the quality figures of :mod:`brdf_usd.benchmarks.method`."""
+    import sys
+
+    from ..benchmarks import method
+
+    def note(text: str) -> None:
+        if sys.stderr.isatty():
+            click.echo(f"  {text}", err=True)
+
+    report = method.run(progress=note)
+    if as_json:
+        echo_json(report)
+    else:
+        click.echo(method.markdown(report))
+
+
 def markdown(results) -> str:
     """Results as the README's benchmark table."""
     rows = [
@@ -31,11 +48,13 @@ Examples:
   usdbrdf bench                       # every figure, as a table
   usdbrdf bench --area edit --repeats 20 --json
   usdbrdf bench --markdown            # rows for README.md
+  usdbrdf bench --area method         # the edit against real sibling materials
 """,
 )
 @click.option("--area", "areas", multiple=True,
-              type=click.Choice(["measured", "fit", "edit", "render", "usd"]),
-              help="Only these areas (repeatable); default all.")
+              type=click.Choice(["measured", "fit", "edit", "render", "usd", "method"]),
+              help="Only these areas (repeatable); default all timed areas. 'method': the edit "
+                   "against real sibling measurements (../shared/data, a few minutes).")
 @click.option("--repeats", type=int, default=7, show_default=True,
               help="Timed runs per figure (the median is reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
@@ -48,6 +67,11 @@ def command(areas, repeats, as_json, markdown_):
     """
     from ..benchmarks import AREAS, cases
 
+    if "method" in areas:
+        method_command(as_json)
+        areas = tuple(a for a in areas if a != "method")
+        if not areas:
+            return
     results = []
     selected = cases(tuple(areas) if areas else AREAS)
     for case in progress(selected, total=len(selected), desc="bench"):

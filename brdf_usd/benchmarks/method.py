@@ -1,0 +1,273 @@
+"""The method against real measurements: does the edited measurement predict a real sibling?
+
+For a pair A -> B of real materials (the same material measured with another gloss or colour),
+both are fitted with the same model (log metric) and A's fit is edited to B's fitted
+parameters. Three distances to B's real measurement, in the log metric of :mod:`brdf_usd.fit`
+(its weights and 80 degree cut-off) on the bins measured in both: the edited A (under each
+transfer), B's own fit (which *is* the edited analytic model, since the edited parameters are
+B's fit) and A unedited. The figure per pair is ``d(fit of B) / d(edited A)``: above 1, the
+edited measurement is closer to the real sibling than the analytic model with the same
+parameters. ``PAIRS`` are the issue's; ``HELD_OUT`` played no part in choosing the transfer's
+constants (:mod:`brdf_usd.transfer`).
+
+The blackout figure: the share of measured non-zero coefficients an edit sets to zero (or
+below), for GGX roughness x0.5 / x1.5 and ABC B x2 / x0.5, on MERL and RGL materials.
+
+Real data: MERL tables are rebuilt from their neural fits with
+``../shared/tools/nbrdf_to_merl.py`` into a temporary folder (``BRDF_USD_SHARED`` names the
+shared folder; default ``../shared`` beside the checkout or the working directory); RGL files
+from ``../shared/data/rgl``. Nothing is written elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..transfer import TRANSFERS
+
+PAIRS = (
+    ("yellow-phenolic", "specular-yellow-phenolic"),
+    ("gold-metallic-paint", "gold-metallic-paint3"),
+    ("white-fabric", "white-fabric2"),
+    ("specular-yellow-phenolic", "specular-violet-phenolic"),
+    ("specular-green-phenolic", "specular-maroon-phenolic"),
+    ("red-fabric", "red-fabric2"),
+    ("blue-acrylic", "white-acrylic"),
+)
+HELD_OUT = (
+    ("silver-metallic-paint", "silver-metallic-paint2"),
+    ("green-metallic-paint", "green-metallic-paint2"),
+    ("pink-fabric", "pink-fabric2"),
+    ("specular-black-phenolic", "specular-white-phenolic"),
+    ("green-acrylic", "violet-acrylic"),
+    ("red-plastic", "green-plastic"),
+    ("color-changing-paint1", "color-changing-paint2"),
+    ("blue-metallic-paint", "blue-metallic-paint2"),
+    ("specular-red-phenolic", "specular-orange-phenolic"),
+    ("two-layer-gold", "two-layer-silver"),
+    ("gold-metallic-paint", "gold-metallic-paint2"),
+    ("red-phenolic", "specular-red-phenolic"),
+    ("yellow-plastic", "red-plastic"),
+)
+MODELS_COMPARED = ("ggx", "abc")
+BLACKOUT_MERL = ("gold-metallic-paint", "nickel", "chrome-steel", "red-plastic",
+                 "blue-metallic-paint", "alum-bronze")
+BLACKOUT_RGL = ("chm_orange_rgb", "ilm_solo_m_68_rgb", "vch_golden_yellow_rgb")
+#: (model, parameter, factor) of the blackout edits.
+BLACKOUT_EDITS = (("ggx", "roughness", 0.5), ("ggx", "roughness", 1.5), ("abc", "B", 2.0),
+                  ("abc", "B", 0.5))
+CUTOFF_DEG = 80.0
+
+
+def shared_folder() -> Path:
+    """``BRDF_USD_SHARED``, else ``shared`` beside the checkout, else ``../shared``."""
+    env = os.environ.get("BRDF_USD_SHARED")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[2].parent / "shared"
+    return here if here.is_dir() else Path.cwd().parent / "shared"
+
+
+@dataclass
+class Library:
+    """Real materials on demand: MERL tables rebuilt into a temporary folder, RGL files read,
+    fits cached per (material, model)."""
+
+    shared: Path = field(default_factory=shared_folder)
+    folder: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="usdbrdf-method-")))
+    _fits: dict = field(default_factory=dict)
+
+    def available(self) -> str | None:
+        """None when the real data is there, else why not."""
+        tool = self.shared / "tools" / "nbrdf_to_merl.py"
+        weights = self.shared / "data" / "nbrdf" / "merl_nbrdf.npz"
+        for p in (tool, weights):
+            if not p.is_file():
+                return f"real data not available: {p} is absent (set BRDF_USD_SHARED)"
+        return None
+
+    def path(self, name: str) -> Path:
+        rgl = self.shared / "data" / "rgl" / f"{name}.bsdf"
+        if rgl.is_file():
+            return rgl
+        out = self.folder / f"{name}.binary"
+        if not out.is_file():
+            tool = self.shared / "tools" / "nbrdf_to_merl.py"
+            subprocess.run([sys.executable, str(tool), name, str(out)], check=True,
+                           stdout=subprocess.DEVNULL)
+        return out
+
+    def load(self, name: str):
+        from ..measured import load
+
+        return load(self.path(name))
+
+    def fit(self, name: str, model: str, measured=None):
+        key = (name, model)
+        if key not in self._fits:
+            from ..fit import fit
+
+            self._fits[key] = fit(measured if measured is not None else self.load(name),
+                                  model=model, metric="log")
+        return self._fits[key]
+
+    def close(self) -> None:
+        for p in self.folder.glob("*"):
+            p.unlink()
+        self.folder.rmdir()
+
+
+def log_distance(coefficients: np.ndarray, valid: np.ndarray, factors, target) -> float:
+    """The log-metric distance of a table on the target's sampling to the target's measurement
+    (the fit's metric: weights and cut-off of :func:`brdf_usd.fit.fit_errors`), over the bins
+    measured in both."""
+    from ..fit import _prepare
+
+    d = _prepare(target, CUTOFF_DEG)
+    idx = d.wi.idx
+    rho = np.asarray(coefficients)[idx] / np.broadcast_to(np.asarray(factors),
+                                                          np.shape(coefficients))[idx]
+    both = np.broadcast_to(np.asarray(valid).reshape(len(coefficients), -1),
+                           np.shape(coefficients))[idx]
+    w = np.where(both, d.w, 0.0)
+    w = w / max(float(w.sum()), 1e-300) * float(d.w.sum())
+    r = np.log1p(d.ci[:, None] * np.clip(np.nan_to_num(rho), 0.0, None)) - d.log_measured
+    return float(np.sqrt(np.sum(w * r * r)))
+
+
+@dataclass
+class PairResult:
+    pair: tuple[str, str]
+    model: str
+    fit_b: float
+    unedited: float
+    edited: dict  # transfer -> distance
+    edited_auto_blend: float
+
+    def score(self, transfer: str) -> float:
+        """d(fit of B) / d(edited A)."""
+        return self.fit_b / self.edited[transfer]
+
+    def to_dict(self) -> dict:
+        return {"a": self.pair[0], "b": self.pair[1], "model": self.model,
+                "fit_b": self.fit_b, "unedited_a": self.unedited, "edited_a": self.edited,
+                "score": {t: self.score(t) for t in self.edited},
+                "score_auto_blend_auto": self.fit_b / self.edited_auto_blend}
+
+
+def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
+    """One pair and model (see the module docstring)."""
+    from ..edit import Editor
+    from ..models import MODELS
+
+    ma, mb = lib.load(a), lib.load(b)
+    fa, fb = lib.fit(a, model, ma), lib.fit(b, model, mb)
+    m = MODELS[model]
+    wi, wo = mb.directions
+    rho_b = m.evaluate(fb.params, wi, wo)
+    fit_b = log_distance(rho_b, mb.valid, 1.0, mb)
+    unedited = log_distance(ma.coefficients, ma.valid, ma.factors, mb)
+    edited = {}
+    auto_blend = math.nan
+    for t in TRANSFERS:
+        ed = Editor(ma, model, fa.params, transfer=t, fit_error=fa.errors.get("log"))
+        edited[t] = log_distance(ed.coefficients(fb.params), ma.valid, ma.factors, mb)
+        if t == "auto":
+            auto_blend = log_distance(ed.coefficients(fb.params, "auto"), ma.valid, ma.factors,
+                                      mb)
+    return PairResult((a, b), model, fit_b, unedited, edited, auto_blend)
+
+
+def blackout(lib: Library, name: str, model: str, param: str, factor: float) -> dict:
+    """Share of the measured non-zero coefficients each transfer sets to <= 0."""
+    from ..edit import Editor
+
+    m = lib.load(name)
+    f = lib.fit(name, model, m)
+    c = np.asarray(m.coefficients)
+    valid = np.broadcast_to(np.asarray(m.valid).reshape(len(c), -1), c.shape)
+    live = valid & (c > 0)
+    edited = {param: f.params[param] * factor}
+    out = {}
+    for t in TRANSFERS:
+        ed = Editor(m, model, f.params, transfer=t, fit_error=f.errors.get("log"))
+        e = ed.coefficients(edited)
+        out[t] = float(np.count_nonzero(live & (e <= 0)) / max(np.count_nonzero(live), 1))
+    return out
+
+
+def geomean(values) -> float:
+    v = np.asarray(list(values), np.float64)
+    return float(np.exp(np.mean(np.log(v))))
+
+
+def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BLACKOUT_MERL,
+        blackout_rgl=BLACKOUT_RGL, progress=None) -> dict:
+    """Every figure of the method benchmark as a JSON-ready dict."""
+    lib = Library()
+    why = lib.available()
+    if why:
+        from ..errors import OutputError
+
+        raise OutputError(why)
+    try:
+        out: dict = {"sets": {}}
+        for label, group in (("pairs", pairs), ("held_out", held_out)):
+            rows = []
+            for a, b in group:
+                for model in models:
+                    rows.append(run_pair(lib, a, b, model))
+                    if progress:
+                        progress(f"{label}: {a} -> {b} ({model})")
+            summary = {}
+            for t in TRANSFERS:
+                s = [r.score(t) for r in rows]
+                summary[t] = {"worst": min(s), "geomean": geomean(s)}
+            s = [r.fit_b / r.edited_auto_blend for r in rows]
+            summary["auto+blend auto"] = {"worst": min(s), "geomean": geomean(s)}
+            out["sets"][label] = {"rows": [r.to_dict() for r in rows], "summary": summary}
+        black = []
+        for name in (*blackout_merl, *blackout_rgl):
+            for model, param, factor in BLACKOUT_EDITS:
+                black.append({"material": name, "model": model, "edit": f"{param} x{factor:g}",
+                              "blackout": blackout(lib, name, model, param, factor)})
+                if progress:
+                    progress(f"blackout: {name} {model} {param} x{factor:g}")
+        out["blackout"] = {"rows": black, "worst": {
+            t: max(r["blackout"][t] for r in black) for t in TRANSFERS}}
+        return out
+    finally:
+        lib.close()
+
+
+def markdown(report: dict) -> str:
+    """The README's tables of the method benchmark."""
+    lines = []
+    for label, data in report["sets"].items():
+        lines += [f"**{label}** (d(fit of B) / d(edited A); above 1: the edited measurement is "
+                  "closer to B's real measurement than the edited analytic model)", "",
+                  "| A -> B | model | " + " | ".join(TRANSFERS) + " | auto, blend auto |",
+                  "|---|---|" + "---:|" * (len(TRANSFERS) + 1)]
+        for r in data["rows"]:
+            cells = " | ".join(f"{r['score'][t]:.2f}" for t in TRANSFERS)
+            lines.append(f"| {r['a']} -> {r['b']} | {r['model']} | {cells} | "
+                         f"{r['score_auto_blend_auto']:.2f} |")
+        s = data["summary"]
+        for key in ("worst", "geomean"):
+            cells = " | ".join(f"**{s[t][key]:.2f}**" for t in TRANSFERS)
+            lines.append(f"| {key} | | {cells} | **{s['auto+blend auto'][key]:.2f}** |")
+        lines.append("")
+    w = report["blackout"]["worst"]
+    lines += ["**blackout** (share of measured non-zero coefficients set to zero, worst over "
+              f"{len(report['blackout']['rows'])} edits)", "",
+              "| " + " | ".join(TRANSFERS) + " |", "|" + "---:|" * len(TRANSFERS),
+              "| " + " | ".join(f"{100 * w[t]:.2f}%" for t in TRANSFERS) + " |"]
+    return "\n".join(lines)
