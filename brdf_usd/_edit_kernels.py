@@ -322,6 +322,27 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
     tau2 = tau * tau
     for r in range(r0, r1):
         lo, hi, off = runs[r, 0], runs[r, 1], runs[r, 2] - runs[r, 0]
+        if k == 2:
+            # GGX, Ashikhmin-Shirley, ABC: compute-bound (a division per value), so channel by
+            # channel over the run, contiguous loops that LLVM vectorises
+            b0 = basis[0, off + lo:off + hi]
+            b1 = basis[1, off + lo:off + hi]
+            o = offset[off + lo:off + hi]
+            for ch in range(3):
+                sc = s[ch, 0]
+                x0, x1, d0, d1 = xs[0, ch], xs[1, ch], ds[0, ch], ds[1, ch]
+                ec = se[ch]
+                cc = c[ch, lo:hi]
+                oo = out[ch, lo:hi]
+                if kind == RATIO:
+                    for i in range(hi - lo):
+                        f = o[i] * sc + b0[i] * x0 + b1[i] * x1
+                        oo[i] = ratio_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, ec)
+                else:
+                    for i in range(hi - lo):
+                        f = o[i] * sc + b0[i] * x0 + b1[i] * x1
+                        oo[i] = auto_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, ec, tau2)
+            continue
         for i in range(lo, hi):
             o = offset[off + i]
             for ch in range(3):

@@ -251,29 +251,54 @@ class Editor:
 
     @cached_property
     def _tau(self) -> float:
-        """tau of the auto transfer, from the fit's log-metric error (measured when not given,
-        :func:`brdf_usd.transfer.tau_for`)."""
+        """tau of the auto transfer, from the fit's log-metric error (estimated on the strided
+        samples when not given, :meth:`_log_error`; :func:`brdf_usd.transfer.tau_for`)."""
         if self._tkind != AUTO:
             return TAU
-        e = self._fit_error
-        if e is None:
-            from .fit import fit_errors
+        if self._fit_error is None:
+            self._fit_error = self._log_error()
+        return tau_for(self._fit_error)
 
-            e = fit_errors(self.measured, self.model, self.fit_params)["log"]
-            self._fit_error = e
-        return tau_for(e)
+    @cached_property
+    def _strided(self) -> np.ndarray:
+        """Indices of at most LOBE_SAMPLES measured samples, evenly strided."""
+        any_valid = np.flatnonzero(self._valid.any(axis=0))
+        if any_valid.size == 0:
+            return any_valid
+        return any_valid[np.linspace(0, any_valid.size - 1, min(LOBE_SAMPLES, any_valid.size),
+                                     dtype=np.int64)]
 
     @cached_property
     def _lobe_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(wi, wo, energy (n, 3)) of at most LOBE_SAMPLES measured samples, evenly strided:
-        where :func:`brdf_usd.transfer.lobe_change` is summed."""
-        any_valid = np.flatnonzero(self._valid.any(axis=0))
-        idx = any_valid[np.linspace(0, any_valid.size - 1, min(LOBE_SAMPLES, any_valid.size),
-                                    dtype=np.int64)] if any_valid.size else any_valid
+        """(wi, wo, energy (n, 3)) of the strided samples: where
+        :func:`brdf_usd.transfer.lobe_change` is summed."""
+        idx = self._strided
         with np.errstate(invalid="ignore", divide="ignore"):
             rho = np.abs(self._c[:, idx] / self._s[:, idx])
         energy = np.where(self._valid[:, idx] & np.isfinite(rho), rho * self._W[idx], 0.0).T
         return self._wi[idx], self._wo[idx], energy
+
+    def _log_error(self, cutoff_deg: float = 80.0) -> float:
+        """The fit's log-metric error (:func:`brdf_usd.fit.fit_errors`: its weights and
+        cut-off) estimated on the strided samples, for an editor made without one."""
+        idx = self._strided
+        wi, wo = self._wi[idx], self._wo[idx]
+        cut = math.cos(math.radians(cutoff_deg))
+        keep = (wi[:, 2] >= cut) & (wo[:, 2] >= cut)
+        w = np.asarray(self.measured.weights, np.float64)[idx][keep]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            y = (self._c[:, idx] / self._s[:, idx]).T[keep]
+        ok = self._valid[:, idx].T[keep] & np.isfinite(y) & (w[:, None] > 0)
+        ci = wi[keep, 2][:, None]
+        rf = self.model.evaluate(self.fit_params, wi[keep], wo[keep])
+        r = np.log1p(ci * rf) - np.log1p(ci * np.clip(np.where(ok, y, 0.0), 0.0, None))
+        wc = np.where(ok, w[:, None], 0.0)
+        total = wc.sum(axis=0)
+        if not np.any(total > 0):
+            return math.inf
+        per = np.where(total > 0, (wc * r * r).sum(axis=0) / np.where(total > 0, total, 1.0),
+                       0.0)
+        return float(math.sqrt(per.sum() / 3.0))
 
     def tau_for(self, params: Mapping[str, Value]) -> float:
         """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`), shrunk by

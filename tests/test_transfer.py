@@ -232,3 +232,15 @@ def test_bad_eps_is_refused(bad, merl_table):
     m, truth = merl_table
     with pytest.raises(ParameterValueError, match="eps"):
         edit(m, make_fit("ggx", truth), {"roughness": 0.2}, eps=bad)
+
+
+def test_the_fit_error_estimate_matches_the_fit_metric(merl_table):
+    """An editor made without the fit's error estimates it on the strided samples (tau)."""
+    from brdf_usd.fit import fit_errors
+
+    m, truth = merl_table
+    for params in (truth, {**truth, "roughness": 0.5}):
+        est = Editor(m, "ggx", params, prepare=False)._log_error()
+        assert est == pytest.approx(fit_errors(m, "ggx", params)["log"], rel=0.05)
+    assert Editor(m, "ggx", truth, prepare=False)._tau == tau_for(
+        Editor(m, "ggx", truth, prepare=False)._log_error())
