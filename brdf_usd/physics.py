@@ -47,6 +47,10 @@ ALBEDO_TOLERANCE = 1.0 + 0.01
 #: Measurements are not exactly reciprocal: the 14 RGL files in ../shared/data/rgl give 0 to
 #: 0.066 (chm_orange); MERL tables are reciprocal by construction (phi_d folding).
 RECIPROCITY_TOLERANCE = 0.10
+#: An edit fails reciprocity where it raises the error above this many times the source's own
+#: (and above :data:`RECIPROCITY_TOLERANCE`): a measurement that is itself non-reciprocal is
+#: not an edit's fault (:func:`verdict`).
+RECIPROCITY_GROWTH = 1.5
 #: Incident angles (radians) :func:`plausibility` checks by default: 0 to 85 degrees by 5.
 THETA_I = np.radians(np.arange(0.0, 86.0, 5.0))
 
@@ -291,7 +295,8 @@ class Report:
 
 
 def plausibility(
-    subject, params: Mapping | None = None, *, theta_i=None, reciprocity: bool = True
+    subject, params: Mapping | None = None, *, theta_i=None, reciprocity: bool = True,
+    reciprocity_limit: float = RECIPROCITY_TOLERANCE,
 ) -> Report:
     """Energy and reciprocity check of a measured BRDF, a model with parameters, or a callable.
 
@@ -301,6 +306,7 @@ def plausibility(
         are its parameters), or a callable ``rho(wi, wo) -> (..., 3)``.
     theta_i : incident angles in radians (default :data:`THETA_I`, 0 to 85 degrees).
     reciprocity : also measure the reciprocity error.
+    reciprocity_limit : the reciprocity error above which it fails.
     """
     theta = THETA_I if theta_i is None else np.asarray(theta_i, np.float64).reshape(-1)
     if isinstance(subject, str) or _is_model(subject):
@@ -329,10 +335,10 @@ def plausibility(
                 "it receives"
             )
     rec = reciprocity_error(rho_fn) if reciprocity else None
-    if rec is not None and rec > RECIPROCITY_TOLERANCE:
+    if rec is not None and not rec <= reciprocity_limit:
         messages.append(
             f"reciprocity error {rec:.4f} (relative RMS of rho(wi, wo) - rho(wo, wi)) is above "
-            f"{RECIPROCITY_TOLERANCE:g}"
+            f"{reciprocity_limit:.4g}"
         )
     return Report(
         max_albedo=tuple(float(v) for v in max_a),
@@ -340,48 +346,35 @@ def plausibility(
         reciprocity_error=rec,
         ok=not messages,
         messages=tuple(messages),
+        reciprocity_tolerance=float(reciprocity_limit),
         theta_i_deg=tuple(float(v) for v in np.round(np.degrees(theta), 9)),
     )
 
 
-def edit_plausibility(model, fit_params: Mapping, edited_params: Mapping, *, theta_i=None
-                      ) -> Report:
-    """Energy check of an edit through its tangent: does it add energy the fit did not have?
+def verdict(measured, source=None, *, source_reciprocity: float | None = None) -> Report:
+    """The plausibility verdict of a measured BRDF, on the table itself: the one rule that
+    ``usdbrdf edit``, the editor, ``usdbrdf validate`` (files and stages) and the publish gate
+    apply.
 
-    The differential edit adds rho(p_edit) - rho(p_fit) to the measurement, so the edited
-    albedo is the measured one plus albedo(p_edit) - albedo(p_fit). The measurement conserves
-    energy; the fit of an uncoupled model (GGX or ABC + Lambert) may exceed 1 at grazing
-    angles for bright materials without the measurement doing so. So an edit fails where it
-    raises the model's directional albedo above both :data:`ALBEDO_TOLERANCE` and the fit's
-    own albedo at that angle and channel; an edit of such a material that adds no energy
-    passes. Models are reciprocal, so reciprocity is not measured.
+    - Directional albedo by quadrature (:func:`albedo`, incident angles :data:`THETA_I`) at
+      most :data:`ALBEDO_TOLERANCE` in every channel.
+    - Reciprocity error (:func:`reciprocity_error`) at most :data:`RECIPROCITY_TOLERANCE`, or
+      :data:`RECIPROCITY_GROWTH` times the source's own error where that is larger: an edit
+      is judged against the measurement it was made from.
+
+    Parameters
+    ----------
+    measured : the measured BRDF to judge (an edit's result, or any measured file).
+    source : the measurement an edit was made from (None: judged on its own).
+    source_reciprocity : the source's reciprocity error, when already known (it is measured
+        from ``source`` otherwise).
     """
-    m = _model(model)
-    theta = THETA_I if theta_i is None else np.asarray(theta_i, np.float64).reshape(-1)
-    a_fit = model_albedo(m, m.check(fit_params), theta)
-    a_edit = model_albedo(m, m.check(edited_params, base=fit_params), theta)
-    limit = np.maximum(ALBEDO_TOLERANCE, a_fit * (1.0 + 1e-9))
-    over = ~(a_edit <= limit)  # NaN counts as over
-    messages = []
-    for c, name in enumerate("rgb"):
-        if over[:, c].any():
-            k = int(np.argmax(np.where(over[:, c], np.nan_to_num(a_edit[:, c], nan=np.inf), -1)))
-            messages.append(
-                f"the edit raises the directional albedo of channel {name} to "
-                f"{a_edit[k, c]:.4f} at theta_i = {np.degrees(theta[k]):g} degrees (the fit: "
-                f"{a_fit[k, c]:.4f}), above {ALBEDO_TOLERANCE:g}: the edited measurement would "
-                "reflect more energy than it receives"
-            )
-    arg = np.argmax(np.nan_to_num(a_edit, nan=np.inf), axis=0)
-    return Report(
-        max_albedo=tuple(float(a_edit[arg[c], c]) for c in range(3)),
-        max_albedo_theta_deg=tuple(float(np.round(np.degrees(theta[arg[c]]), 9))
-                                   for c in range(3)),
-        reciprocity_error=None,
-        ok=not messages,
-        messages=tuple(messages),
-        theta_i_deg=tuple(float(v) for v in np.round(np.degrees(theta), 9)),
-    )
+    if source_reciprocity is None and source is not None:
+        source_reciprocity = reciprocity_error(source)
+    limit = RECIPROCITY_TOLERANCE
+    if source_reciprocity is not None and math.isfinite(source_reciprocity):
+        limit = max(limit, RECIPROCITY_GROWTH * float(source_reciprocity))
+    return plausibility(measured, reciprocity_limit=limit)
 
 
 def _json_float(v):

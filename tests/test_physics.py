@@ -225,22 +225,32 @@ def test_real_rgl_measurements_are_reciprocal_within_tolerance(rgl_dir, name):
     assert np.all(a > 0.01) and np.all(a < 1.0)
 
 
-def test_edit_plausibility_judges_the_energy_an_edit_adds():
-    from brdf_usd.physics import edit_plausibility, model_albedo
+def test_verdict_judges_the_table_and_its_reciprocity_against_the_source():
+    from brdf_usd.physics import RECIPROCITY_GROWTH, reciprocity_error, verdict
 
-    # a bright diffuse: GGX + (uncoupled) Lambert exceeds 1 at grazing on its own
-    fit = {"diffuse": (0.8, 0.8, 0.8), "specular": (0.04, 0.04, 0.04), "roughness": 0.3}
-    assert model_albedo("ggx", fit, np.radians([85.0])).max() > ALBEDO_TOLERANCE
-    # an edit that adds no energy (a darker, rougher specular) passes ...
-    fine = edit_plausibility("ggx", fit, {"specular": (0.03, 0.03, 0.03), "roughness": 0.4})
-    assert fine.ok, fine.messages
-    # ... one that adds energy beyond 1 fails, naming the channel, the angle and the fit
-    bad = edit_plausibility("ggx", fit, {"specular": (0.9, 0.9, 0.9)})
-    assert not bad.ok and "channel r" in bad.messages[0] and "the fit" in bad.messages[0]
-    # a plausible material edited plausibly passes; pushed past 1 it fails
-    dark = {"diffuse": (0.1, 0.1, 0.1), "specular": (0.5, 0.5, 0.5), "roughness": 0.3}
-    assert edit_plausibility("ggx", dark, {"roughness": 0.2}).ok
-    assert not edit_plausibility("ggx", dark, {"diffuse": (1.0, 1.0, 1.0)}).ok
+    def skewed(k):
+        """A BRDF whose reciprocity error grows with k (rho depends on theta_i only)."""
+        def rho(wi, wo):
+            v = 0.1 * (1.0 + k * np.asarray(wi)[..., 2:3]) / (1.0 + k)
+            return np.broadcast_to(v, (*np.shape(wi)[:-1], 3))
+        return rho
+
+    src = skewed(0.35)
+    e_src = reciprocity_error(src)
+    assert RECIPROCITY_TOLERANCE < e_src < RECIPROCITY_TOLERANCE * RECIPROCITY_GROWTH * 1.5
+    # judged on its own, the measurement's own error fails; as an edit of that measurement,
+    # keeping its error passes, and raising it well beyond fails
+    assert not verdict(src).ok
+    assert verdict(src, src).ok
+    assert verdict(src, source_reciprocity=e_src).ok
+    worse = skewed(3.0)
+    assert reciprocity_error(worse) > RECIPROCITY_GROWTH * e_src
+    bad = verdict(worse, src)
+    assert not bad.ok and "reciprocity" in bad.messages[0]
+    assert bad.reciprocity_tolerance == pytest.approx(RECIPROCITY_GROWTH * e_src)
+    # energy: the albedo of the table itself, whatever the source
+    assert not verdict(constant(0.4), constant(0.1)).ok  # 0.4 pi > 1
+    assert verdict(constant(0.3), constant(0.31)).ok
 
 
 @pytest.mark.parametrize("name, params", [

@@ -113,3 +113,16 @@ def format_params(params: dict, indent: str = "  ") -> str:
             text = f"{value:.4g}"
         lines.append(f"{indent}{name:<10} {text}")
     return "\n".join(lines)
+
+
+def echo_verdict(report, what: str = "the edited measurement") -> None:
+    """Print a :func:`brdf_usd.physics.verdict`: one line, then one per problem."""
+    state = "plausible" if report.ok else "NOT plausible"
+    albedo = ", ".join(f"{v:.3f}" for v in report.max_albedo)
+    rec = "" if report.reciprocity_error is None else (
+        f", reciprocity error {report.reciprocity_error:.3f} (limit "
+        f"{report.reciprocity_tolerance:.3g})")
+    click.echo(f"{what} is {state}: max albedo {albedo} (limit {report.albedo_tolerance:g})"
+               f"{rec}")
+    for line in report.messages:
+        click.echo(f"  {line}")

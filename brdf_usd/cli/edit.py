@@ -9,7 +9,14 @@ import click
 
 from ..errors import HashMismatchError, OutputError, ParameterValueError
 from ..transfer import DEFAULT_TRANSFER, check_transfer
-from .common import echo_json, format_params, is_stage, parse_assignments, parse_value
+from .common import (
+    echo_json,
+    echo_verdict,
+    format_params,
+    is_stage,
+    parse_assignments,
+    parse_value,
+)
 
 
 def parse_blend(text: str | None) -> float | str:
@@ -164,6 +171,9 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     clamped = editor.clamped_fraction(params)
     edited = editor.apply(params, blend=blend_v)
     edited.save(output)
+    from ..physics import verdict
+
+    check = verdict(edited, measured)
     blend_used = blend_v
     if blend_v == "auto":
         from ..edit import auto_blend
@@ -173,6 +183,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         "input": str(path), "output": str(output), "model": f.model, "metric": f.metric,
         "fit": f.params, "edited": params, "blend": blend_used,
         "transfer": editor.transfer, "clamped_fraction": clamped,
+        "plausibility": check.to_dict(),
     }
     if as_json:
         echo_json(report)
@@ -186,3 +197,4 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     click.echo(f"  transfer {editor.transfer}, blend {blend_used:.3g}, residual {lost} "
                f"{clamped:.2%}")
     click.echo(f"wrote {output}")
+    echo_verdict(check)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import echo_json, is_stage
+from .common import echo_json, echo_verdict, is_stage
 
 
 @click.command(
@@ -29,16 +29,13 @@ def command(path, as_json):
 
         raise SystemExit(validate_stage_command(str(path), as_json))
     from ..measured import load
-    from ..physics import ALBEDO_TOLERANCE, plausibility
+    from ..physics import verdict
 
-    report = plausibility(load(path))
+    report = verdict(load(path))
     data = {"path": str(path), **report.to_dict()}
     if as_json:
         echo_json(data)
     else:
-        verdict = "plausible" if report.ok else "NOT plausible"
-        click.echo(f"{path}: {verdict} (albedo tolerance {ALBEDO_TOLERANCE:g})")
-        for line in report.messages:
-            click.echo(f"  {line}")
+        echo_verdict(report, str(path))
     if not report.ok:
         raise SystemExit(1)

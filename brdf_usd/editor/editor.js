@@ -207,14 +207,17 @@ async function preview() {
     $("clamped").textContent = `${(100 * r.clamped_fraction).toFixed(2)} %`;
     $("blend-used").textContent = fmt(r.blend) + (r.blend_mode === "auto" ? " (auto)" : "");
     if (state.blend === "auto") { $("blend").value = r.blend; $("blend-out").textContent = fmt(r.blend); }
+    // the verdict is the edited table's own (as validate and publish judge it); the model's
+    // albedo at the edited parameters is shown for information
     const pe = r.plausibility.edited, pm = r.plausibility.model;
-    const problems = [...pe.messages.map((m) => `edited measurement: ${m}`),
-                      ...pm.messages.map((m) => `model: ${m}`)];
+    const problems = pe.messages.map((m) => `edited measurement: ${m}`);
+    const rec = pe.reciprocity_error === null ? "" :
+      ` · reciprocity ${fmt(pe.reciprocity_error)} (limit ${fmt(pe.reciprocity_tolerance)})`;
     const v = $("verdict");
     v.className = r.plausibility.ok ? "ok" : "bad";
     v.textContent = (r.plausibility.ok ? "plausible" : "NOT plausible") +
-      ` · max albedo ${pe.max_albedo.map(fmt).join(", ")} (edited measurement), ` +
-      `${pm.max_albedo.map(fmt).join(", ")} (model) · limit ${pe.albedo_tolerance}` +
+      ` · max albedo ${pe.max_albedo.map(fmt).join(", ")} (edited measurement, limit ` +
+      `${pe.albedo_tolerance})${rec} · model ${pm.max_albedo.map(fmt).join(", ")}` +
       (r.plausibility.ok ? "" : ` · ${problems[0]}` + (problems.length > 1 ? ` (+${problems.length - 1} more)` : ""));
     v.title = problems.join("\n");
     $("preview-state").textContent = r.render_error ? `preview failed: ${r.render_error}`

@@ -26,8 +26,10 @@ API (JSON in and out; errors are ``{"error": message}``):
     table edited, the model at the edited parameters, the measurement as it is),
     ``"edited"`` (parameters), ``"deltas"``, ``"swatches"``, ``"clamped_fraction"``,
     ``"blend"`` (the one used), ``"transfer"``, ``"eps"`` and ``"tau"`` (as the table edit
-    uses them), ``"plausibility"`` (``{"edited": report, "model": report}``, directional albedo
-    of the edited measurement and of the model), ``"seconds"}``.
+    uses them), ``"plausibility"`` (``{"edited": report, "model": report, "ok": bool}``: the
+    verdict of the edited table itself, :func:`brdf_usd.physics.verdict`, as validate and the
+    publish gate judge it; the model's albedo at the edited parameters, for information),
+    ``"seconds"}``.
 ``POST /api/save``
     A state -> stored through :func:`~brdf_usd.usd.ops.edit_stage`; the reply has the stored
     ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state.
@@ -93,9 +95,6 @@ from ..transfer import DEFAULT_TRANSFER, check_transfer
 #: Preview size in pixels, and the sizes a request may ask for.
 DEFAULT_SIZE = 192
 SIZE_RANGE = (32, 512)
-#: Incident angles (degrees) of the live albedo check: every 10 degrees from 0 to 80 (the
-#: ``usdbrdf validate`` check uses every 5 degrees to 85).
-ALBEDO_THETA_DEG = tuple(range(0, 81, 10))
 #: Keys a request state may have.
 STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "transfer",
               "size")
@@ -209,7 +208,7 @@ class EditorSession:
         self._editor: tuple[tuple, object] | None = None
         self._originals: dict[tuple, str] = {}
         self._held = None
-        self._nodes: tuple | None = None
+        self._source_rec: tuple[tuple, float] | None = None  # (file, sha) -> reciprocity
 
     def close(self) -> None:
         self.renderer.close()
@@ -228,10 +227,11 @@ class EditorSession:
             req = self.request(stored)
             self._editor_for(req).clamped_fraction(req.edited)
             from ..colour import rgb_to_lch
-            from ..physics import hemisphere_quadrature
+            from ..physics import THETA_I, hemisphere_quadrature
 
             rgb_to_lch((0.5, 0.5, 0.5))
-            hemisphere_quadrature([math.radians(t) for t in ALBEDO_THETA_DEG])
+            hemisphere_quadrature(THETA_I)
+            self._verdict(req, self._editor_for(req), 0.0)
 
     # -- reading ---------------------------------------------------------------------------
 
@@ -457,28 +457,16 @@ class EditorSession:
         self._editor = (key, editor)
         return editor
 
-    def _edited_rho(self, req: _Request, shading):
-        """``shading.evaluate`` (the preview's edit of the measured lookup) with the lookup and
-        rho(p_fit) kept for the last direction set asked (the albedo's fixed quadrature
-        nodes), so that a slider move costs one model evaluation."""
-        import numpy as np
+    def _verdict(self, req: _Request, editor, blend: float):
+        """The plausibility verdict (:func:`brdf_usd.physics.verdict`) of the edited table
+        itself, as ``usdbrdf edit``, validate and the publish gate judge it (the source's
+        reciprocity error measured once per table)."""
+        from ..physics import reciprocity_error, verdict
 
-        key = (shading.model, json.dumps(req.base.params, sort_keys=True))
-        model = req.model
-
-        def rho(wi, wo):
-            wi, wo = np.asarray(wi), np.asarray(wo)
-            c = self._nodes
-            if not (c is not None and c[0] == key and c[1].shape == wi.shape
-                    and c[2].shape == wo.shape and np.array_equal(c[1], wi)
-                    and np.array_equal(c[2], wo) and c[6] is shading.measured):
-                m, measured = shading.lookup(wi, wo)
-                rf = model.evaluate(shading.fit_params, wi, wo)
-                c = self._nodes = (key, wi.copy(), wo.copy(), m, measured, rf, shading.measured)
-            m, measured, rf = c[3], c[4], c[5]
-            return shading.edit_rho(m, measured, rf, model.evaluate(shading.edited_params, wi, wo))
-
-        return rho
+        key = (str(req.material.require_file()), req.sha256)
+        if self._source_rec is None or self._source_rec[0] != key:
+            self._source_rec = (key, reciprocity_error(editor.measured))
+        return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
 
     def preview(self, body: Any) -> dict:
         """``POST /api/preview``."""
@@ -493,10 +481,8 @@ class EditorSession:
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         shading = Shading.for_editor(editor, req.edited, blend)
-        theta = [math.radians(t) for t in ALBEDO_THETA_DEG]
-        edited_report = plausibility(self._edited_rho(req, shading), theta_i=theta,
-                                     reciprocity=False)
-        model_report = plausibility(name, req.edited, theta_i=theta, reciprocity=False)
+        edited_report = self._verdict(req, editor, blend)
+        model_report = plausibility(name, req.edited, reciprocity=False)  # for information
         file = str(req.material.require_file())
         images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
         render_error = None
@@ -531,7 +517,7 @@ class EditorSession:
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
             "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
             "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
-                             "ok": edited_report.ok and model_report.ok},
+                             "ok": edited_report.ok},
             "size": req.size, "seconds": time.perf_counter() - t0,
         }
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import click
 
-from ..cli.common import echo_json, format_params
+from ..cli.common import echo_json, echo_verdict, format_params
 from . import ops
 
 
@@ -35,8 +35,9 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
     """Store an edit of one material as deltas against its fit, in the stage's edits layer."""
     r = ops.edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
                        transfer)
+    check = ops.material_verdict(stage_path, r.material)
     if as_json:
-        echo_json(r.to_dict())
+        echo_json({**r.to_dict(), "plausibility": check.to_dict()})
         return 0
     click.echo(f"{r.material}: {r.model} edit stored as deltas (transfer {r.transfer}, "
                f"blend {r.blend})")
@@ -48,6 +49,7 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
         click.echo(f"  delta {name:<10} {text}")
     click.echo("  edited parameters:")
     click.echo(format_params(r.edited_params, indent="    "))
+    echo_verdict(check, "the edited measurement (as publish will write it)")
     click.echo(f"run `usdbrdf publish {stage_path}` to regenerate the edited table")
     return 0
 

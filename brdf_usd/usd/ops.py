@@ -245,6 +245,47 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
     return base, edit, params
 
 
+def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
+                 params: Mapping, blend: float | str, transfer: str):
+    """The edited measurement of a stage edit: what publish writes, validate and the publish
+    gate judge (:func:`edit_verdict`), and the editor previews (the same
+    :class:`~brdf_usd.edit.Editor`, its transfer and the base fit's log-metric error)."""
+    from ..edit import Editor
+
+    return Editor(measured, model, fit_params, prepare=False, transfer=transfer,
+                  fit_error=fit_error).apply(params, blend)
+
+
+def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | None,
+                 params: Mapping, blend: float | str, transfer: str):
+    """(edited table, :func:`brdf_usd.physics.verdict` of it against ``measured``)."""
+    from ..physics import verdict
+
+    edited = edited_table(measured, model, fit_params, fit_error, params, blend, transfer)
+    return edited, verdict(edited, measured)
+
+
+def material_verdict(stage_path: str | os.PathLike, material: str):
+    """:func:`brdf_usd.physics.verdict` of a stage material's edited table (of its measurement
+    when it has no edit), as the publish gate judges it."""
+    from ..measured import load
+    from ..physics import verdict
+
+    stage = open_stage(stage_path)  # held: the prims live with it
+    mat = select_materials(stage, material)[0]
+    base, edit, params = resolve_edit(mat, mat.sha256())
+    measured = load(mat.require_file())
+    if edit is None:
+        return verdict(measured)
+    return edit_verdict(measured, edit.model, base.params, log_error(base), params,
+                        edit.blend_value, edit.transfer)[1]
+
+
+def log_error(fit) -> float | None:
+    """A stored fit's log-metric error (None for another metric): the auto transfer's tau."""
+    return fit.error if fit.metric == "log" else None
+
+
 @dataclass
 class EditRecord:
     material: str
@@ -420,12 +461,11 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
         problems.append(str(exc))
         return problems
     if edit is not None and plausibility:
-        from ..physics import edit_plausibility
+        from ..measured import load
 
-        report = edit_plausibility(edit.model, base.params, params)
-        if not report.ok:
-            problems.extend(f"{m.path}: edited {edit.model} parameters: {msg}"
-                            for msg in report.messages)
+        _, report = edit_verdict(load(m.require_file()), edit.model, base.params,
+                                 log_error(base), params, edit.blend_value, edit.transfer)
+        problems.extend(f"{m.path}: the edited measurement: {msg}" for msg in report.messages)
     del base
     return problems
 

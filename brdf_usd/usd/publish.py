@@ -2,9 +2,9 @@
 
 - **collect**: every measured material with its current fit, its edit (deltas) and the edited
   parameters; a ``recipe`` hash of everything the published table depends on.
-- **validate**: schema, files and hashes, parameter bounds, plausibility of the edited
-  parameters, a writable output folder. Any problem raises :class:`ValidationError` listing all
-  of them, before anything is written.
+- **validate**: schema, files and hashes, parameter bounds, the plausibility verdict of the
+  edited table itself (:func:`brdf_usd.physics.verdict`), a writable output folder. Any
+  problem raises :class:`ValidationError` listing all of them, before anything is written.
 - **extract**: regenerates each edited table in its source format, content-addressed
   ``<material>.<sha256[:16]>.<ext>`` in the output folder, written atomically (the source is
   never touched), and a sidecar MaterialX document ``<material>.<sha256[:16]>.mtlx`` that
@@ -151,7 +151,7 @@ def _recipe(item: Item) -> str:
 
 def collect_item(material: MeasuredMaterial) -> Item:
     """An :class:`Item` for one material; problems are recorded, not raised."""
-    from .ops import format_problem, resolve_edit
+    from .ops import format_problem, log_error, resolve_edit
 
     item = Item(material)
     try:
@@ -172,7 +172,7 @@ def collect_item(material: MeasuredMaterial) -> Item:
         item.blend = edit.blend_value
         item.transfer = edit.transfer
         item.deltas = dict(edit.deltas)
-    item.fit_error = base.error if base.metric == "log" else None
+    item.fit_error = log_error(base)
     if base.model != "ggx":
         ggx = A.read_fit(material.prim, "ggx")
         item.ggx_params = dict(ggx.params) if ggx and ggx.sha256 == item.sha256 else None
@@ -203,11 +203,13 @@ def validate_item(item: Item) -> list[str]:
     published = A.provenance(item.material.prim, "published").get("recipe") if item.recipe else None
     if not problems and item.edited and published != item.recipe:
         # (the same recipe passed this check when it was published: it is deterministic)
-        from ..physics import edit_plausibility
+        from ..measured import load
+        from .ops import edit_verdict
 
-        report = edit_plausibility(item.model, item.fit_params, item.params)
-        problems.extend(f"{item.path}: edited {item.model} parameters: {m}"
-                        for m in report.messages)
+        measured = load(item.material.require_file())
+        _, report = edit_verdict(measured, item.model, item.fit_params, item.fit_error,
+                                 item.params, item.blend, item.transfer)
+        problems.extend(f"{item.path}: the edited measurement: {m}" for m in report.messages)
     return problems
 
 
@@ -281,12 +283,11 @@ def extract_item(item: Item, out: Path) -> None:
                 and sha256_file(table) == sha):  # reused only once its content is verified
             item.table, item.table_sha256, item.reused = table, sha, True
         else:
-            from ..edit import edit as edit_table
+            from .ops import edited_table
 
             measured = load(item.material.require_file())
-            fit = A.StageFit(item.model, "log", item.fit_params, item.fit_error,
-                             item.sha256).to_fit()
-            edited = edit_table(measured, fit, item.params, item.blend, item.transfer)
+            edited = edited_table(measured, item.model, item.fit_params, item.fit_error,
+                                  item.params, item.blend, item.transfer)
             ext = type(measured).extensions[0]
             item.table, item.table_sha256 = _write_addressed(
                 out, item.name, ext, edited.to_bytes(), item)

@@ -117,26 +117,25 @@ def test_narrowing_the_lobe_clamps_and_auto_blend_follows(client):
     status, fixed = client.post("/api/preview", {"prim": GOLD, "set": {"roughness": 0.05},
                                                  "blend": 0.4})
     assert fixed["blend"] == 0.4 and fixed["clamped_fraction"] == r["clamped_fraction"]
-    # the verdict is the albedo of the preview's own edit (the renderer's numpy reference of
-    # the clamped, blended table), at the editor's incident angles
-    import math
-
-    from brdf_usd.editor.server import ALBEDO_THETA_DEG
+    # the verdict is that of the edited table itself, as publish writes and judges it
     from brdf_usd.measured import load
-    from brdf_usd.physics import plausibility
-    from brdf_usd.render.previews import Shading
+    from brdf_usd.physics import verdict
+    from brdf_usd.usd import author as A
+    from brdf_usd.usd.ops import edited_table, log_error
     from brdf_usd.usd.stage import get_material, open_stage
 
     stage = open_stage(client_stage(client))
-    table = load(get_material(stage, GOLD).require_file())
+    mat = get_material(stage, GOLD)
+    table = load(mat.require_file())
     assert fixed["transfer"] == "auto"  # the default
-    shading = Shading("edited", "ggx", fixed["fit"], fixed["edited"], 0.4, table,
-                      transfer=fixed["transfer"], eps=tuple(fixed["eps"]), tau=fixed["tau"])
-    ref = plausibility(shading.evaluate, theta_i=[math.radians(t) for t in ALBEDO_THETA_DEG],
-                       reciprocity=False)
+    base = A.read_fit(mat.prim, "ggx")
+    edited = edited_table(table, "ggx", base.params, log_error(base), fixed["edited"], 0.4,
+                          "auto")
+    ref = verdict(edited, table)
     got = fixed["plausibility"]["edited"]
     assert got["max_albedo"] == pytest.approx(ref.max_albedo, rel=1e-12)
-    assert got["ok"] == ref.ok
+    assert got["reciprocity_error"] == pytest.approx(ref.reciprocity_error, rel=1e-12)
+    assert got["ok"] == ref.ok == fixed["plausibility"]["ok"]
 
 
 def test_plausibility_flags_an_edit_that_reflects_more_than_it_receives(client):

@@ -133,7 +133,8 @@ def test_out_of_bounds_edits_fail_validation_and_nothing_is_written(asset):
 
 
 def test_implausible_edit_fails_validation(asset):
-    ops.edit_stage(asset, PLASTIC, sets={"roughness": "0.05"})  # GGX + Lambert > 1 at grazing
+    # a white diffuse: the edited table itself reflects ~1.5x what it receives at grazing
+    ops.edit_stage(asset, PLASTIC, sets={"diffuse": "0.9,0.9,0.9"})
     problems = ops.validate_stage(asset)["materials"][PLASTIC]
     assert any("albedo" in p for p in problems)
     with pytest.raises(ValidationError, match="albedo"):
