@@ -25,20 +25,18 @@ shapes in L1 while the three channels are written.
 from __future__ import annotations
 
 import math
-import threading
 from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
 
+from ._parallel import LOCK
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .models import ggx as _ggx
 from .transfer import ADDITIVE, RATIO
 
 _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
-# One parallel launch at a time: each uses every core already, and numba's fallback threading
-# layer (workqueue) must not be entered from two threads at once (the editor server is threaded).
-_PAR_LOCK = threading.RLock()  # re-entrant: a pass may first build the residual
+_PAR_LOCK = LOCK  # one parallel launch at a time (brdf_usd._parallel)
 # Tables smaller than this run serially: waking the threads costs more than the pass.
 _PAR_MIN = 4 * _CHUNK
 _BLOCK = 1024  # samples per block inside a task (temporaries stay in L1)

@@ -49,6 +49,10 @@ def _bins(theta_h, theta_d, phi_d):
     return ih, jd, kp
 
 
+#: Direction pairs from which a linear lookup runs the numba kernel (``_merl_kernels``)
+#: rather than numpy (whose eight gathers cost more than compiling for a few pairs).
+KERNEL_MIN = 4096
+
 def flat_index(ih: np.ndarray, jd: np.ndarray, kp: np.ndarray) -> np.ndarray:
     """Index into one channel's block: phi_d + 180 theta_d + 16200 theta_h."""
     return kp + RES_PD * (jd + RES_TD * ih)
@@ -234,10 +238,7 @@ class MerlBrdf(MeasuredBrdf):
         phi_d = fold_phi_d(phi_d)
         values = self._values()
         if interpolation == "nearest":
-            idx = flat_index(*_bins(theta_h, theta_d, phi_d))
-            out = values[:, idx].T
-            ok = self.raw[0, idx] >= 0.0
-            out = np.where(ok[:, None], out, 0.0)
+            out = values[flat_index(*_bins(theta_h, theta_d, phi_d)), :3]  # 0 where unmeasured
         elif interpolation == "linear":
             out = self._trilinear(values, theta_h, theta_d, phi_d)
         else:
@@ -249,9 +250,14 @@ class MerlBrdf(MeasuredBrdf):
         return out.reshape((*shape[:-1], 3))
 
     def _values(self) -> np.ndarray:
+        """(N_BINS, 4) rows (r, g, b, measured): the BRDF values in 1/sr, 0 where unmeasured,
+        and 1 or 0, sample-major so that a lookup gathers one cache line per bin."""
         v = getattr(self, "_values_cache", None)
         if v is None:
-            v = np.where(self.raw >= 0.0, self.raw * SCALE[:, None], 0.0)
+            v = np.empty((N_BINS, 4))
+            ok = self.raw >= 0.0
+            v[:, :3] = np.where(ok, self.raw * SCALE[:, None], 0.0).T
+            v[:, 3] = ok[0]
             self._values_cache = v
         return v
 
@@ -263,13 +269,21 @@ class MerlBrdf(MeasuredBrdf):
         x = np.clip(np.nan_to_num(x), 0.0, RES_TH - 1.0)
         y = np.clip(np.nan_to_num(y), 0.0, RES_TD - 1.0)
         z = np.nan_to_num(z)
+        if theta_h.shape[0] >= KERNEL_MIN:
+            from .._parallel import LOCK
+            from ._merl_kernels import trilinear
+
+            out = np.empty((theta_h.shape[0], 3))
+            with LOCK:
+                trilinear(values, x, y, z, out)
+            return out
         x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
         y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)
         z0 = np.floor(z).astype(np.intp)
         fx, fy, fz = x - x0, y - y0, z - z0
-        measured = (self.raw[0] >= 0.0).astype(np.float64)
-        acc = np.zeros((theta_h.shape[0], 3))
-        wsum = np.zeros(theta_h.shape[0])
+        # acc[:, :3] the weighted values, acc[:, 3] the weight of the measured neighbours
+        # (values are 0 where unmeasured, so the weights need no mask)
+        acc = np.zeros((theta_h.shape[0], 4))
         for dx in (0, 1):
             wx = fx if dx else 1.0 - fx
             for dy in (0, 1):
@@ -277,8 +291,7 @@ class MerlBrdf(MeasuredBrdf):
                 for dz in (0, 1):
                     wz = fz if dz else 1.0 - fz
                     idx = flat_index(x0 + dx, y0 + dy, np.mod(z0 + dz, RES_PD))
-                    w = wx * wy * wz * measured[idx]
-                    acc += w[:, None] * values[:, idx].T
-                    wsum += w
+                    acc += (wx * wy * wz)[:, None] * values[idx]
+        wsum = acc[:, 3:]
         with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(wsum[:, None] > 0, acc / wsum[:, None], 0.0)
+            return np.where(wsum > 0, acc[:, :3] / wsum, 0.0)

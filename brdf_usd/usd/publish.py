@@ -197,8 +197,9 @@ def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None)
 
 
 def validate_item(item: Item) -> list[str]:
-    """Problems of one item (bounds, hashes and files come from collect; plausibility here,
-    skipped for a recipe that was published before, since it passed then)."""
+    """Problems of one item (bounds, hashes and files come from collect; the plausibility
+    verdict of the edited table here, skipped for a recipe that was published before, since it
+    passed then)."""
     problems = list(item.problems)
     published = A.provenance(item.material.prim, "published").get("recipe") if item.recipe else None
     if not problems and item.edited and published != item.recipe:
@@ -234,7 +235,9 @@ def check_output(out: Path) -> list[str]:
 def validate(ctx: Context) -> None:
     """Raise :class:`ValidationError` listing every problem; nothing has been written."""
     t0 = time.perf_counter()
-    problems = [p for item in ctx.items for p in validate_item(item)]
+    # two items at a time, as extract: one's reading and serial parts overlap the other's passes
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-validate") as pool:
+        problems = [p for found in pool.map(validate_item, ctx.items) for p in found]
     if not problems:
         problems = check_output(ctx.out)
     if not problems:

@@ -175,3 +175,26 @@ def test_unknown_content_lists_the_valid_extensions(tmp_path):
         brdf_usd.load(path)
     with pytest.raises(FormatError, match="no such file"):
         brdf_usd.load(tmp_path / "missing.binary")
+
+
+def test_the_lookup_kernel_equals_the_numpy_lookup(monkeypatch):
+    """Above KERNEL_MIN pairs the linear lookup runs a numba kernel: the same values, unmeasured
+    bins and all, as the numpy formula it replaces."""
+    from brdf_usd.measured import merl
+
+    rng = np.random.default_rng(5)
+    raw = rng.uniform(0.0, 2000.0, (3, merl.N_BINS))
+    raw[:, rng.random(merl.N_BINS) < 0.3] = -1.0  # holes: unmeasured neighbours drop out
+    table = merl.MerlBrdf(raw)
+    n = 2 * merl.KERNEL_MIN
+    wi = rng.normal(size=(n, 3))
+    wo = rng.normal(size=(n, 3))
+    wi[:, 2], wo[:, 2] = np.abs(wi[:, 2]), np.abs(wo[:, 2])
+    wi[:5] = [0.0, 0.0, 1.0]  # normal incidence, retro- and mirror pairs, grazing
+    wo[:3] = [[0.0, 0.0, 1.0], [1.0, 0.0, 1e-9], [0.0, 1.0, 0.0]]
+    wi[7] = np.nan
+    fast = table.evaluate(wi, wo)
+    monkeypatch.setattr(merl, "KERNEL_MIN", 10**9)
+    slow = table.evaluate(wi, wo)
+    np.testing.assert_array_equal(np.isnan(fast), np.isnan(slow))
+    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0.0)
