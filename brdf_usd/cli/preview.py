@@ -37,13 +37,19 @@ Examples:
               help="Analytic model of the fit (file: default ggx; stage: the edit's model).")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="Edited parameter for a file's preview (repeatable); colours as r,g,b.")
+@click.option("--transfer", metavar="auto|ratio|additive", default=None,
+              help="File: how the --set edit reaches the measurement (default auto).")
+@click.option("--residual", type=click.Choice(["edit", "fit"]), default="edit",
+              show_default=True,
+              help="--sheet: the residual column, the edit's |rho(p_edit) - rho(p_fit)| (as the "
+                   "paper's Figure 1) or the fit's |measured - fit|.")
 @click.option("--blend", type=click.FloatRange(0.0, 1.0), default=None,
               help="Blend of the edit toward the edited analytic model (file: default 0).")
 @click.option("--exposure", type=float, default=0.0, show_default=True,
               help="Exposure of the PNG in stops (the EXR stays linear as rendered).")
 @click.option("--json", "as_json", is_flag=True, help="Print the written files as JSON.")
-def command(path, output, size, env, env_samples, sheet, material, model, sets, blend,
-            exposure, as_json):
+def command(path, output, size, env, env_samples, sheet, material, model, sets, transfer,
+            residual, blend, exposure, as_json):
     """Render previews of PATH (a MERL .binary, an RGL .bsdf, or a USD stage) to OUTPUT.
 
     A lookdev sphere under the default key/fill/rim rig (or --env) on a neutral background,
@@ -56,9 +62,12 @@ def command(path, output, size, env, env_samples, sheet, material, model, sets, 
     scene = Scene()
     if env is not None:
         scene = Scene(lights=environment_lights(read_environment(env), env_samples))
+    from ..transfer import DEFAULT_TRANSFER, check_transfer
+
+    transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
     rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
-        path, model, sets, blend, need_fit=sheet or bool(sets))
-    written = _write(rows, output, size, exposure, scene, sheet)
+        path, model, sets, blend, need_fit=sheet or bool(sets), transfer=transfer)
+    written = _write(rows, output, size, exposure, scene, sheet, residual)
     if as_json:
         echo_json({"written": [str(p) for p in written]})
     else:
@@ -66,7 +75,7 @@ def command(path, output, size, env, env_samples, sheet, material, model, sets, 
             click.echo(str(p))
 
 
-def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool):
+def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool, transfer: str):
     from ..measured import load
     from ..render.previews import get_model
     from ..render.sheet import SheetRow
@@ -82,7 +91,8 @@ def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool):
     f = fit(measured, model=model)
     edits = {k: parse_value(v, k) for k, v in parse_assignments(tuple(sets)).items()}
     edited = m.check(edits, base=f.params) if edits else None
-    return [SheetRow(name, measured, model, f.params, edited, float(blend or 0.0))]
+    return [SheetRow(name, measured, model, f.params, edited, float(blend or 0.0), transfer,
+                     f.errors.get("log"))]
 
 
 def _stage_rows(path: Path, material: str | None, model: str | None):
@@ -90,7 +100,8 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
     from ..errors import StageError
     from ..measured import load
     from ..render.sheet import SheetRow
-    from ..usd.ops import current_fit, resolve_edit
+    from ..transfer import DEFAULT_TRANSFER
+    from ..usd.ops import current_fit, log_error, resolve_edit
     from ..usd.stage import open_stage, select_materials
 
     stage = open_stage(path)
@@ -102,24 +113,22 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
                 base, edit, params = resolve_edit(mat)
             else:
                 base, edit, params = current_fit(mat, model), None, None
-            fit_model, fit_params = base.model, dict(base.params)
+            fit_model, fit_params, fit_error = base.model, dict(base.params), log_error(base)
         except StageError:  # no fit on the stage: fit here, write nothing
             from ..fit import fit
 
             f = fit(measured, model=model or "ggx")
             edit, params, fit_model, fit_params = None, None, f.model, dict(f.params)
-        b = 0.0
-        if edit is not None:
-            b = edit.blend_value
-            if b == "auto":
-                from ..edit import Editor, auto_blend
-
-                b = auto_blend(Editor(measured, fit_model, fit_params).clamped_fraction(params))
-        rows.append(SheetRow(mat.path, measured, fit_model, fit_params, params, float(b)))
+            fit_error = f.errors.get("log")
+        rows.append(SheetRow(
+            mat.path, measured, fit_model, fit_params, params,
+            edit.blend_value if edit is not None else 0.0,
+            edit.transfer if edit is not None else DEFAULT_TRANSFER, fit_error))
     return rows
 
 
-def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool) -> list[Path]:
+def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
+           residual: str = "edit") -> list[Path]:
     from ..render.images import write_image_pair
     from ..render.previews import Renderer, Shading
     from ..render.sheet import contact_sheet, slice_sheet
@@ -129,24 +138,25 @@ def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool) -
     renderer = Renderer(size, scene=scene)
     try:
         if sheet:
-            image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer)
+            image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer,
+                                        residual=residual)
             written = list(write_image_pair(output, image, 0.0, meta))
-            slices, smeta = slice_sheet(rows)
+            slices, smeta = slice_sheet(rows, residual=residual)
             slices_out = output.with_name(output.stem + "_slices.png")
             written += list(write_image_pair(slices_out, slices, 0.0, smeta))
             return written
         written = []
         for row in rows:
             if row.edited_params is not None:
-                shading = Shading("edited", row.model, row.fit_params, row.edited_params,
-                                  row.blend, row.measured)
+                shading = row.shadings()[2]  # the table edit's transfer, eps and tau
             else:
                 shading = Shading("measured", row.model, None, None, 0.0, row.measured)
             out = output if len(rows) == 1 else output.with_name(
                 f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
             meta = {"material": row.name, "shade": shading.shade, "model": row.model,
                     "params": {"fit": row.fit_params, "edited": row.edited_params,
-                               "blend": row.blend}, "renderer": renderer.device}
+                               "blend": shading.blend, "transfer": row.transfer},
+                    "renderer": renderer.device}
             written += list(write_image_pair(out, renderer.render(shading), exposure, meta))
         return written
     finally:

@@ -1,8 +1,11 @@
 """Contact sheets like the paper's Figure 1, and BRDF slice images.
 
 One row per material, five columns: measured | analytic fit | edited measured | edited analytic
-| |residual|, where the residual is |measured - analytic fit| (what the fit misses and the
-differential edit keeps), in false colour with its scale bar. Slices show rho over theta_h
+| |residual|, in false colour with its scale bar. The residual is, by default, the edit's own
+as the paper's Figure 1 shows it, |rho(p_edit) - rho(p_fit)| (what the edit changes), or with
+``residual="fit"`` |measured - analytic fit| (what the fit misses and the edit keeps). The
+edited measured column is the table edit's own (:class:`~brdf_usd.edit.Editor`: its transfer,
+eps and tau). Slices show rho over theta_h
 (x, 0 -> 90 degrees) and theta_d (y, 0 at the top -> 90 degrees) at phi_d = 90 degrees,
 computed with the numpy BRDFs (no OpenGL needed).
 """
@@ -12,15 +15,20 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import ParameterValueError, choices
+from ..transfer import DEFAULT_TRANSFER
 from .images import draw_text, write_image_pair
 from .previews import Renderer, Shading
 from .scene import Scene
 
 COLUMNS = ("measured", "analytic fit", "edited measured", "edited analytic", "|residual|")
+#: What the residual column shows: the edit's residual or the fit's.
+RESIDUALS = ("edit", "fit")
 
 # Anchor colours (display sRGB, 0..255) of the false-colour map, dark -> bright (inferno-like).
 _MAP = np.array([
@@ -31,14 +39,34 @@ _MAP = np.array([
 
 @dataclass(frozen=True)
 class SheetRow:
-    """One material of a sheet: its measured BRDF, fit and edit."""
+    """One material of a sheet: its measured BRDF, fit and edit (with the edit's transfer, and
+    the fit's log-metric error that the auto transfer's trust depends on, if known)."""
 
     name: str
     measured: object
     model: str
     fit_params: Mapping
     edited_params: Mapping | None = None
-    blend: float = 0.0
+    blend: float | str = 0.0
+    transfer: str = DEFAULT_TRANSFER
+    fit_error: float | None = None
+
+    @cached_property
+    def editor(self):
+        """The :class:`~brdf_usd.edit.Editor` of the row's edit."""
+        from ..edit import Editor
+
+        return Editor(self.measured, self.model, self.fit_params, prepare=False,
+                      transfer=self.transfer, fit_error=self.fit_error)
+
+    @property
+    def blend_value(self) -> float:
+        """The blend used: ``"auto"`` resolved from the editor's lost fraction."""
+        if self.blend == "auto":
+            from ..edit import auto_blend
+
+            return auto_blend(self.editor.clamped_fraction(self.edited_params or {}))
+        return float(self.blend)
 
     def shadings(self, interpolation: str = "linear") -> list[Shading]:
         """Measured, analytic fit, edited measured, edited analytic."""
@@ -47,8 +75,7 @@ class SheetRow:
             Shading("measured", self.model, self.fit_params, None, 0.0, self.measured,
                     interpolation),
             Shading("analytic", self.model, self.fit_params),
-            Shading("edited", self.model, self.fit_params, edited, self.blend, self.measured,
-                    interpolation),
+            Shading.for_editor(self.editor, edited, self.blend_value, interpolation),
             Shading("analytic", self.model, edited),
         ]
 
@@ -117,16 +144,35 @@ def _grid(tiles: list[list[np.ndarray]], names: Sequence[str], titles: Sequence[
     return sheet
 
 
+def check_residual(residual: str) -> str:
+    """``residual`` as one of :data:`RESIDUALS`; :class:`ParameterValueError` otherwise."""
+    if residual not in RESIDUALS:
+        raise ParameterValueError(
+            f"residual {residual!r}: unknown; valid residuals: {choices(RESIDUALS)}")
+    return residual
+
+
+def _residual(tiles: Sequence[np.ndarray], residual: str) -> np.ndarray:
+    """|luminance| of the edit's residual (edited analytic - fit) or the fit's (measured -
+    fit) from a row's four tiles."""
+    a, b = (tiles[3], tiles[1]) if residual == "edit" else (tiles[0], tiles[1])
+    return np.abs(luminance(a) - luminance(b))
+
+
 def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0.0,
                   scene: Scene | None = None, interpolation: str = "linear",
-                  renderer: Renderer | None = None) -> tuple[np.ndarray, dict]:
+                  renderer: Renderer | None = None, residual: str = "edit",
+                  ) -> tuple[np.ndarray, dict]:
     """The sheet as linear RGB (H, W, 3) and its metadata (scale of the residual map).
 
-    The residual map's scale is the 99.5th percentile of the residuals (:func:`robust_max`).
+    ``residual``: ``"edit"`` (|rho(p_edit) - rho(p_fit)|, the paper's Figure 1) or ``"fit"``
+    (|measured - fit|). The residual map's scale is the 99.5th percentile of the residuals
+    (:func:`robust_max`).
 
     Renders are scaled by 2^exposure; labels and the false-colour map are made so that the
     sRGB PNG of the sheet (written with exposure 0) shows them as drawn.
     """
+    check_residual(residual)
     own = renderer is None
     renderer = renderer or Renderer(size, scene=scene)
     try:
@@ -135,21 +181,24 @@ def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0
     finally:
         if own:
             renderer.release()
-    residuals = [np.abs(luminance(r[0]) - luminance(r[1])) for r in renders]
+    residuals = [_residual(r, residual) for r in renders]
     vmax = robust_max(residuals)
     k = np.float32(2.0**exposure)
     tiles = [[t * k for t in r] + [false_colour(res, vmax)]
              for r, res in zip(renders, residuals, strict=True)]
-    names = [f"{row.name} ({row.model})" for row in rows]
-    sheet = _grid(tiles, names, COLUMNS, vmax, "radiance")
-    return sheet, {"residual_max": vmax, "exposure": float(exposure),
-                   "materials": [row.name for row in rows], "columns": list(COLUMNS)}
+    names = [f"{row.name} ({row.model}, {row.transfer})" for row in rows]
+    columns = (*COLUMNS[:-1], f"|{residual} residual|")
+    sheet = _grid(tiles, names, columns, vmax, "radiance")
+    return sheet, {"residual_max": vmax, "residual": residual, "exposure": float(exposure),
+                   "materials": [row.name for row in rows], "columns": list(columns),
+                   "transfers": [row.transfer for row in rows]}
 
 
 def write_contact_sheet(out_path: str | os.PathLike, rows: Sequence[SheetRow], size: int = 256,
-                        exposure: float = 0.0, scene: Scene | None = None) -> tuple[Path, Path]:
+                        exposure: float = 0.0, scene: Scene | None = None,
+                        residual: str = "edit") -> tuple[Path, Path]:
     """Render and write a contact sheet: the PNG at ``out_path`` and the EXR beside it."""
-    sheet, meta = contact_sheet(rows, size, exposure, scene)
+    sheet, meta = contact_sheet(rows, size, exposure, scene, residual=residual)
     return write_image_pair(out_path, sheet, 0.0, meta)
 
 
@@ -172,12 +221,14 @@ def brdf_slice(shading: Shading, size: int = 128) -> np.ndarray:
 
 
 def slice_sheet(rows: Sequence[SheetRow], size: int = 128,
-                interpolation: str = "linear") -> tuple[np.ndarray, dict]:
+                interpolation: str = "linear", residual: str = "edit") -> tuple[np.ndarray, dict]:
     """Slices of each row's five columns, log-scaled: log10(1 + rho) / log10(1 + rho_max).
 
     rho_max is the 99th percentile of the measured and fitted slices of all rows; the residual
-    column maps |luminance(measured) - luminance(fit)| with the same log scale.
+    column maps the luminance of the edit's or the fit's residual (as :func:`contact_sheet`)
+    with the same log scale.
     """
+    check_residual(residual)
     slices = [[brdf_slice(s, size) for s in row.shadings(interpolation)] for row in rows]
     rmax = robust_max([s[0] for s in slices] + [s[1] for s in slices], 99.0)
     scale = np.log10(1.0 + rmax)
@@ -187,16 +238,16 @@ def slice_sheet(rows: Sequence[SheetRow], size: int = 128,
 
     tiles = []
     for s in slices:
-        res = np.abs(luminance(s[0]) - luminance(s[1]))
+        res = _residual(s, residual)
         tiles.append([tone(t) for t in s] + [false_colour(np.log10(1.0 + res), scale)])
     names = [f"{row.name} ({row.model})   x: theta_h 0-90, y: theta_d 0-90, phi_d = 90"
              for row in rows]
-    sheet = _grid(tiles, names, COLUMNS, rmax, "1/sr log")
+    sheet = _grid(tiles, names, (*COLUMNS[:-1], f"|{residual} residual|"), rmax, "1/sr log")
     return sheet, {"rho_max": rmax, "materials": [row.name for row in rows]}
 
 
 def write_slice_sheet(out_path: str | os.PathLike, rows: Sequence[SheetRow],
-                      size: int = 128) -> tuple[Path, Path]:
+                      size: int = 128, residual: str = "edit") -> tuple[Path, Path]:
     """Write the slice sheet: the PNG at ``out_path`` and the EXR beside it."""
-    sheet, meta = slice_sheet(rows, size)
+    sheet, meta = slice_sheet(rows, size, residual=residual)
     return write_image_pair(out_path, sheet, 0.0, meta)

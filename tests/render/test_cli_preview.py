@@ -38,6 +38,14 @@ def test_preview_sheet_with_edit(gl, table_file, tmp_path):
         assert p.is_file()
 
 
+def test_preview_sheet_residual_and_transfer(gl, table_file, tmp_path):
+    out = tmp_path / "s.png"
+    assert main(["preview", str(table_file), "-o", str(out), "--size", "24", "--sheet",
+                 "--set", "roughness=0.2", "--transfer", "additive", "--residual", "fit"]) == 0
+    _, attrs = images.read_image(out.with_suffix(".exr"))
+    assert "|fit residual|" in str(attrs) and "additive" in str(attrs)
+
+
 def test_preview_env(gl, table_file, tmp_path):
     env = tmp_path / "env.exr"
     images.write_exr(env, np.ones((16, 32, 3), np.float32))
@@ -53,6 +61,7 @@ def test_bad_input_is_one_line(gl, table_file, tmp_path):
         ([str(tmp_path / "none.binary")], "none.binary"),
         ([str(table_file), "--env", str(tmp_path / "x.png")], "valid extensions"),
         ([str(table_file), "--model", "phong", "--sheet"], "valid models"),
+        ([str(table_file), "--set", "roughness=0.2", "--transfer", "scale"], "valid transfers"),
     ):
         r = subprocess.run([sys.executable, "-c", "import sys; from brdf_usd.cli import main; "
                             "sys.exit(main(sys.argv[1:]))", "preview", *args, "-o",

@@ -53,10 +53,18 @@ def test_contact_sheet_rows_and_columns(gl, analytic_table):
             SheetRow("b", analytic_table, "ggx", FIT, None)]
     size = 48
     with Renderer(size) as r:
-        sheet, meta = contact_sheet(rows, size, renderer=r)
+        sheet, meta = contact_sheet(rows, size, renderer=r, residual="fit")
+        _, edit_meta = contact_sheet(rows, size, renderer=r)  # the default
         measured = r.render(Shading("measured", measured=analytic_table))
         fit = r.render(Shading("analytic", "ggx", FIT))
-    assert meta["columns"] == list(COLUMNS) and meta["materials"] == ["a", "b"]
+        edited = r.render(Shading("analytic", "ggx", EDIT))
+    assert meta["columns"] == [*COLUMNS[:-1], "|fit residual|"]
+    assert edit_meta["columns"] == [*COLUMNS[:-1], "|edit residual|"]
+    assert meta["materials"] == ["a", "b"] and meta["transfers"] == ["auto", "auto"]
+    # the edit's residual, as the paper's Figure 1: |rho(p_edit) - rho(p_fit)|; the row without
+    # an edit has none
+    res = np.abs(luminance(edited) - luminance(fit))
+    assert edit_meta["residual_max"] == np.percentile(res[res > 0], 99.5)
     assert sheet.shape[0] > 2 * size and sheet.shape[1] > 5 * size
     # Find the first row's measured tile in the sheet: it is the render as is (exposure 0).
     found = [(y, x) for y in range(sheet.shape[0] - size) for x in range(0, 20)
