@@ -1,7 +1,9 @@
 """brdf_usd: differential editing of measured BRDFs in USD pipelines.
 
 Fit an analytic model to a measured BRDF, edit the fitted parameters, and carry the edit into the
-measured data itself: ``c -> max(0, c + s (rho(p_edit) - rho(p_fit)))``.
+measured data itself: the change from ``rho(p_fit)`` to ``rho(p_edit)`` transferred onto every
+measured coefficient (:mod:`brdf_usd.transfer`; Tsirikoglou et al. 2016, "Differential
+appearance editing for measured BRDFs").
 
 >>> import brdf_usd
 >>> m = brdf_usd.load("gold.binary")                         # doctest: +SKIP

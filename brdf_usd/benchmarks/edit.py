@@ -3,7 +3,9 @@
 The table is built synthetically (``MerlBrdf.from_values`` of a GGX evaluation with 5% noise and
 unmeasured bins below the horizon), so the cases run anywhere. Each figure is a median; the
 naive baseline is timed in the same run: evaluate the model twice at every sample direction with
-numpy, apply ``max(0, c + s (rho_e - rho_f))`` and build the table with ``replace``.
+numpy, apply the transfer elementwise (``brdf_usd.transfer.transfer``, the default ``auto``)
+and build the table with ``replace``. Every edit uses the defaults a user gets (transfer auto,
+the fit's log error given as a fit from ``brdf_usd.fit`` carries it).
 
 Figures (``Result.extra`` holds the parts):
 
@@ -15,7 +17,7 @@ Figures (``Result.extra`` holds the parts):
   (``c + s sum_k basis_k dx_k``, no model evaluation).
 - ``... (one core)`` the same with ``parallel=False``.
 - ``edit: auto-blend full MERL edit``: ``blend="auto"`` (one extra read-only pass for the
-  clamped fraction).
+  share of the residual the transfer changes).
 - ``edit: one-shot brdf_usd.edit (full)``: the front function, which builds its Editor lazily
   (rho(p_fit) and the GGX geometry, not the basis) for one edit, against the same baseline.
 - ``edit: Editor construction``: evaluates rho(p_fit) and the linear basis once (not part of
@@ -58,14 +60,27 @@ def table():
     return _cache["table"]
 
 
+def fit_error() -> float:
+    """The log-metric error of FIT on the table (what a fit from ``brdf_usd.fit`` carries)."""
+    if "fit_error" not in _cache:
+        from ..fit import fit_errors
+
+        _cache["fit_error"] = fit_errors(table(), "ggx", FIT)["log"]
+    return _cache["fit_error"]
+
+
 def naive_edit(measured, model, fit_params, params):
     """The baseline: two numpy evaluations and the formula, then ``replace``."""
     wi, wo = measured.directions
+    from ..transfer import DEFAULT_TRANSFER, TAU, eps_for, transfer
+
     p = model.check(params, base=fit_params)
-    d = model.evaluate(p, wi, wo) - model.evaluate(fit_params, wi, wo)
+    s = measured.factors
     c = measured.coefficients
-    out = np.where(measured.valid, np.maximum(0.0, c + measured.factors * d), c)
-    return measured.replace(out)
+    e = s * model.evaluate(p, wi, wo)
+    f = s * model.evaluate(fit_params, wi, wo)
+    t = transfer(DEFAULT_TRANSFER, c, f, e, s * eps_for(model, fit_params), TAU)
+    return measured.replace(np.where(measured.valid, t, c))
 
 
 def _memcpy_ms(m) -> float:
@@ -84,7 +99,7 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
     base = median_time(lambda: naive_edit(m, model, FIT, params), max(3, repeats // 4))
     results = []
     for parallel, suffix in ((True, ""), (False, " (one core)")):
-        ed = Editor(m, model, FIT, parallel=parallel)
+        ed = Editor(m, model, FIT, parallel=parallel, fit_error=fit_error())
         t = median_time(lambda: ed.apply(params), repeats, warmup=2)  # noqa: B023
         coeffs = median_time(lambda: ed.coefficients(params), repeats)  # noqa: B023
         c = ed.coefficients(params)
@@ -112,7 +127,7 @@ def run_auto(repeats: int) -> list[Result]:
     from ..edit import Editor
 
     m = table()
-    ed = Editor(m, "ggx", FIT)
+    ed = Editor(m, "ggx", FIT, fit_error=fit_error())
     params = {"roughness": 0.05}
 
     def once():
@@ -122,7 +137,7 @@ def run_auto(repeats: int) -> list[Result]:
     t = median_time(once, repeats, warmup=2)
     f = ed.clamped_fraction(params)
     return [Result("edit: auto-blend full MERL edit", t, None, None, repeats,
-                   note="blend='auto': clamped-fraction pass + edit pass",
+                   note="blend='auto': lost-fraction pass + edit pass",
                    extra={"clamped_fraction": round(f, 4), "memcpy_ms": _memcpy_ms(m)})]
 
 
@@ -132,7 +147,7 @@ def run_oneshot(repeats: int) -> list[Result]:
     from ..models import MODELS
 
     m = table()
-    fit = Fit("ggx", "log", dict(FIT), {}, 0, 0.0)
+    fit = Fit("ggx", "log", dict(FIT), {"log": fit_error()}, 0, 0.0)
     n = max(3, repeats // 4)
     base = median_time(lambda: naive_edit(m, MODELS["ggx"], FIT, FULL_EDIT), n)
     t = median_time(lambda: edit(m, fit, FULL_EDIT), n)
@@ -149,7 +164,7 @@ def run_construct(repeats: int) -> list[Result]:
     times = []
     for _ in range(n):
         t0 = time.perf_counter()
-        Editor(m, "ggx", FIT)
+        Editor(m, "ggx", FIT, fit_error=fit_error())
         times.append(time.perf_counter() - t0)
     times.sort()
     return [Result("edit: Editor construction", times[len(times) // 2], None, None, n,

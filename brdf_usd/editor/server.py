@@ -4,11 +4,11 @@ A stdlib :class:`~http.server.ThreadingHTTPServer` bound to 127.0.0.1 (a free po
 is given) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside this module)
 and a small JSON API. Everything it does goes through the pieces the CLI uses: discovery and
 fits from :mod:`brdf_usd.usd`, edits as deltas (:func:`brdf_usd.edit.edit_deltas` /
-:func:`~brdf_usd.edit.apply_deltas`), the clamped share from :class:`brdf_usd.edit.Editor`,
-GLSL previews (:mod:`brdf_usd.render`, in a child process, see :mod:`.render_worker`), the
-albedo check of :mod:`brdf_usd.physics`, and Save is :func:`brdf_usd.usd.ops.edit_stage`
-itself, so a save equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands
-in the stage's edits layer (never the asset's own layers).
+:func:`~brdf_usd.edit.apply_deltas`), the share of the residual the transfer changes from
+:class:`brdf_usd.edit.Editor`, GLSL previews (:mod:`brdf_usd.render`, in a child process, see
+:mod:`.render_worker`), the plausibility verdict of :mod:`brdf_usd.physics`, and Save is
+:func:`brdf_usd.usd.ops.edit_stage` itself, so a save equals ``usdbrdf edit STAGE --material
+PRIM --set ... --hue ...`` and lands in the stage's edits layer (never the asset's own layers).
 
 API (JSON in and out; errors are ``{"error": message}``):
 
