@@ -302,8 +302,8 @@ class Editor:
 
     def tau_for(self, params: Mapping[str, Value]) -> float:
         """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`), shrunk by
-        the edit's lobe change (:func:`brdf_usd.transfer.lobe_tau`); 1 for the other
-        transfers (unused)."""
+        the edit's lobe change (:func:`brdf_usd.transfer.lobe_tau`); ``TAU`` for the other
+        transfers, which do not use it."""
         if self._tkind != AUTO:
             return TAU
         p = self.edited(params)

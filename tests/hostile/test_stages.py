@@ -194,3 +194,27 @@ def test_usd_warnings_never_print_above_the_error_line(cli, asset):
     code, _, err = cli("inspect", asset)
     assert code == 0
     assert all(ln.startswith("usdbrdf: warning: USD: ") for ln in err.strip().splitlines()), err
+
+
+def test_unknown_transfers_are_one_line_and_write_nothing(cli, asset, tmp_path):
+    """An unknown --transfer (file and stage) and an unknown brdf:edit:transfer token on the
+    stage: one line naming it and the valid ones, exit 2, nothing written."""
+    table = asset.parent / "asset" / "tables" / "gold.binary"
+    out = tmp_path / "out.binary"
+    line = one_error_line(*cli("edit", table, "--set", "roughness=0.2", "--transfer",
+                               "multiply", "-o", out)[::2])
+    assert "'multiply'" in line and "'additive', 'ratio' or 'auto'" in line
+    assert not out.exists()
+    edits = _edits(asset)
+    before = edits.read_bytes() if edits.exists() else None
+    line = one_error_line(*cli("edit", asset, "--material", GOLD, "--set", "roughness=0.2",
+                               "--transfer", "multiply")[::2])
+    assert "'multiply'" in line
+    assert (edits.read_bytes() if edits.exists() else None) == before
+    code, _, err = cli("edit", asset, "--material", GOLD, "--set", "roughness=0.2")
+    assert code == 0, err
+    _author(edits, GOLD, "brdf:edit:transfer", "Token", "multiply")
+    line = one_error_line(*cli("publish", asset)[::2])
+    assert "brdf:edit:transfer" in line and "'multiply'" in line and "'auto'" in line
+    assert "shot.edits.usda" in line  # the layer that authored it
+    assert not (asset.parent / "published").exists()
