@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from .usd.lock import DEFAULT_WAIT
-from .usd.publish import Report
+from .usd.publish import PublishReport
 
 
 def plugin_dir() -> Path:
@@ -27,7 +27,7 @@ def plugin_dir() -> Path:
 
 
 def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-            wait: float = DEFAULT_WAIT, previews: bool = True) -> Report:
+            wait: float = DEFAULT_WAIT, previews: bool = True) -> PublishReport:
     """Publish a stage without Pyblish: collect, validate, extract, integrate, under a lock.
 
     Raises :class:`~brdf_usd.errors.ValidationError` (nothing written) when a material fails

@@ -114,7 +114,7 @@ def command(folder, data, no_previews, as_json):
     if as_json:
         echo_json(result)
         return
-    from ..usd.publish import Report
+    from ..usd.publish import PublishReport
     from .publish import print_report
 
     click.echo(f"demo asset in {result['folder']}")
@@ -127,6 +127,6 @@ def command(folder, data, no_previews, as_json):
     click.echo(f"  edit {e['material']}: " + ", ".join(
         f"{k} delta {v}" for k, v in e["deltas"].items()))
     p = result["publish"]
-    print_report(Report(p["stage"], p["out"], p["materials"], p["written"], p["unresolved"],
-                        p["seconds"]))
+    print_report(PublishReport(p["stage"], p["out"], p["materials"], p["written"],
+                               p["unresolved"], p["seconds"]))
     click.echo("next: usdbrdf inspect " + result["stage"])

@@ -16,7 +16,7 @@ from importlib import import_module
 
 _LAZY = {
     "Renderer": "previews", "Shading": "previews", "write_material_preview": "previews",
-    "link_preview": "previews", "Scene": "scene", "Camera": "scene", "Lights": "scene",
+    "Scene": "scene", "Camera": "scene", "Lights": "scene",
     "LOOKDEV_RIG": "scene", "environment_lights": "scene", "read_environment": "scene",
     "get_context": "context", "egl_status": "context", "SheetRow": "sheet",
     "contact_sheet": "sheet", "slice_sheet": "sheet",

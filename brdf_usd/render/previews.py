@@ -684,11 +684,3 @@ def write_material_preview(
             renderer.release()
     return write_image_pair(png, image, exposure, meta)[0]
 
-
-def link_preview(material_prim, image: str | Path) -> None:
-    """Link a preview image from a Material with ``UsdMedia.AssetPreviewsAPI`` (default
-    thumbnail); ``image`` as it should be authored (anchor it to the edited layer first)."""
-    from pxr import Sdf, UsdMedia
-
-    api = UsdMedia.AssetPreviewsAPI.Apply(material_prim)
-    api.SetDefaultThumbnails(UsdMedia.AssetPreviewsAPI.Thumbnails(Sdf.AssetPath(str(image))))

@@ -43,6 +43,7 @@ from . import author as A
 from . import fallbacks as F
 from . import schema as S
 from .lock import DEFAULT_WAIT, stage_lock
+from .previews import link_preview
 from .stage import MeasuredMaterial, attr_value, open_stage, select_materials
 
 #: Leftover temporary files of :func:`brdf_usd.files.atomic_write` for published names.
@@ -111,7 +112,7 @@ class Context:
 
 
 @dataclass
-class Report:
+class PublishReport:
     """What a publish did: per material results, the files written, the output folder."""
 
     stage: str
@@ -383,7 +384,7 @@ def integrate(ctx: Context) -> None:
             F.author_preview_surface(prim, fb)
             F.author_openpbr(prim, F.openpbr_inputs(fb))
             if item.preview is not None:
-                _link_preview(prim, A.anchored(layer, item.preview))
+                link_preview(prim, A.anchored(layer, item.preview))
             if changed or A.provenance(prim, "published").get("recipe") != item.recipe:
                 A.set_provenance(prim, "published", {
                     "recipe": item.recipe, "source_sha256": item.sha256,
@@ -394,21 +395,11 @@ def integrate(ctx: Context) -> None:
     ctx.seconds["integrate"] = time.perf_counter() - t0
 
 
-def _link_preview(prim, asset: str) -> None:
-    from pxr import Sdf, UsdMedia
-
-    api = UsdMedia.AssetPreviewsAPI.Apply(prim)
-    thumbs = UsdMedia.AssetPreviewsAPI.Thumbnails(Sdf.AssetPath(asset))
-    current = api.GetDefaultThumbnails()
-    if current is None or current.defaultImage.path != asset:
-        api.SetDefaultThumbnails(thumbs)
-
-
 # -- the whole run -------------------------------------------------------------------------
 
 
-def report(ctx: Context) -> Report:
-    return Report(
+def report(ctx: Context) -> PublishReport:
+    return PublishReport(
         stage=str(ctx.stage_path), out=str(ctx.out),
         materials=[i.to_dict() for i in ctx.items],
         written=[str(p) for i in ctx.items for p in i.written],
@@ -418,7 +409,7 @@ def report(ctx: Context) -> Report:
 
 
 def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-            wait: float = DEFAULT_WAIT, with_previews: bool = True) -> Report:
+            wait: float = DEFAULT_WAIT, with_previews: bool = True) -> PublishReport:
     """Publish a stage (collect, validate, extract, previews, integrate) under its lock.
 
     Parameters

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from brdf_usd.render import images, reference
-from brdf_usd.render.previews import Shading, link_preview, write_material_preview
+from brdf_usd.render.previews import Shading, write_material_preview
+from brdf_usd.usd.previews import link_preview
 
 
 def test_write_material_preview_into_a_folder(gl, tmp_path, analytic_table):
