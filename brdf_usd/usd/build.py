@@ -48,6 +48,8 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
 
     from pxr import Gf, Usd, UsdGeom, UsdShade
 
+    from ..measured import detect_format
+
     folder = Path(folder)
     tdir = folder / "asset" / "tables"
     tdir.mkdir(parents=True, exist_ok=True)
@@ -60,7 +62,7 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
                 os.link(src, dst) if not dst.exists() else shutil.copyfile(src, dst)
             except OSError:
                 shutil.copyfile(src, dst)
-        formats[name] = (dst.name, "rgl" if src.suffix == ".bsdf" else "merl")
+        formats[name] = (dst.name, detect_format(dst).format)
 
     looks = Usd.Stage.CreateNew(str(folder / "asset" / "looks.usda"))
     _metadata(looks)
