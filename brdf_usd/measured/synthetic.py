@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models.base import local_frame
+from ..models.base import dielectric_fresnel, local_frame
 from ..models.ggx import ggx_ndf, smith_g1
 from .merl import N_BINS, MerlBrdf, bin_directions
 
@@ -46,18 +46,6 @@ DEFAULTS: dict = {
     "holes": 0.002,
     "grazing_deg": 87.0,
 }
-
-
-def dielectric_fresnel(cos_d: np.ndarray, ior: float) -> np.ndarray:
-    """Unpolarised Fresnel reflectance of a dielectric of index ``ior`` at cos(angle) ``cos_d``."""
-    c = np.clip(cos_d, 0.0, 1.0)
-    g2 = ior * ior - 1.0 + c * c
-    g = np.sqrt(np.maximum(g2, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        a = (g - c) / (g + c)
-        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
-        f = 0.5 * a * a * (1.0 + b * b)
-    return np.where(g2 > 0, np.nan_to_num(f, nan=1.0), 1.0)
 
 
 def two_lobe_rho(truth: dict, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:

@@ -26,7 +26,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import INV_PI, Model, Parameter, finite_mask, identity_linear, local_frame
+from .base import (
+    INV_PI,
+    Model,
+    Parameter,
+    dielectric_fresnel,
+    finite_mask,
+    identity_linear,
+    local_frame,
+)
 from .lambert import DIFFUSE
 
 PARAMETERS = (
@@ -48,19 +56,6 @@ PARAMETERS = (
         "index of refraction of the unpolarized dielectric Fresnel term",
     ),
 )
-
-
-def dielectric_fresnel(cos_d: np.ndarray, ior: float) -> np.ndarray:
-    """Unpolarized Fresnel reflectance of a dielectric of index ``ior`` at cosine ``cos_d``."""
-    c = np.clip(cos_d, 0.0, 1.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        g = np.sqrt(ior * ior - 1.0 + c * c)
-        a = (g - c) / (g + c)
-        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
-        f = 0.5 * a * a * (1.0 + b * b)
-    # ior = 1 and c = 0 gives 0/0: no index contrast, no reflection.
-    return np.nan_to_num(f, nan=0.0)
-
 
 
 def _specular_shape(p, wi, wo):

@@ -184,4 +184,21 @@ def schlick_weight(cos_d: np.ndarray) -> np.ndarray:
     return m2 * m2 * m
 
 
+def dielectric_fresnel(cos_d: np.ndarray, ior: float) -> np.ndarray:
+    """Unpolarized Fresnel reflectance of a dielectric of index ``ior`` at cosine ``cos_d``.
+
+    F = 1/2 a^2 (1 + b^2), a = (g - c) / (g + c), b = (c (g + c) - 1) / (c (g - c) + 1),
+    g = sqrt(ior^2 - 1 + c^2) (Cook and Torrance 1982); total internal reflection (g^2 < 0,
+    only for ior < 1) is 1, and ior = 1 at c = 0 (0/0: no index contrast) is 0.
+    """
+    c = np.clip(cos_d, 0.0, 1.0)
+    g2 = ior * ior - 1.0 + c * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.sqrt(g2)
+        a = (g - c) / (g + c)
+        b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
+        f = 0.5 * a * a * (1.0 + b * b)
+    return np.where(g2 < 0.0, 1.0, np.nan_to_num(f, nan=0.0))
+
+
 INV_PI = 1.0 / math.pi
