@@ -19,71 +19,14 @@ from brdf_usd.edit import (
     edit_deltas,
 )
 from brdf_usd.errors import ParameterValueError, UnknownParameterError
-from brdf_usd.fit import Fit
-from brdf_usd.measured.base import MeasuredBrdf
 from brdf_usd.measured.coordinates import spherical_to_direction
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.models import MODELS
 from brdf_usd.models.base import Model, Parameter
 
+from .fakes import NORMAL, TableBrdf, ggx_at_normal, make_fit
+
 GGX = MODELS["ggx"]
-
-
-class TableBrdf(MeasuredBrdf):
-    """A minimal format of the protocol: explicit direction pairs, per-sample factors (N, 3)."""
-
-    format = "table"
-    extensions = (".table",)
-
-    def __init__(self, wi, wo, coefficients, valid, factors, weights=None):
-        self._wi = np.asarray(wi, float)
-        self._wo = np.asarray(wo, float)
-        self._c = np.array(coefficients, float)
-        self._c.flags.writeable = False
-        self._v = np.broadcast_to(np.asarray(valid, bool), self._c.shape).copy()
-        self._s = np.asarray(factors, float)
-        self._w = np.ones(len(self._c)) if weights is None else np.asarray(weights, float)
-
-    @classmethod
-    def sniff(cls, head):
-        return False
-
-    @classmethod
-    def read(cls, path):
-        raise NotImplementedError
-
-    def to_bytes(self):
-        return self._c.tobytes() + self._v.tobytes()
-
-    @property
-    def coefficients(self):
-        return self._c
-
-    @property
-    def valid(self):
-        return self._v
-
-    @property
-    def factors(self):
-        return self._s
-
-    def _directions(self):
-        return self._wi.copy(), self._wo.copy()
-
-    def _weights(self):
-        return self._w.copy()
-
-    def replace(self, coefficients, *, merged=False):
-        c = np.where(self._v, np.asarray(coefficients, float), self._c)
-        return TableBrdf(self._wi, self._wo, c, self._v, self._s, self._w)
-
-    def evaluate(self, wi, wo, interpolation="linear"):
-        raise NotImplementedError
-
-
-def make_fit(model: str, params: dict) -> Fit:
-    """A fit as brdf_usd.fit() returns it, built directly (errors and timings are not used)."""
-    return Fit(model=model, metric="log", params=dict(params), errors={}, samples=0, seconds=0.0)
 
 
 def random_pairs(n, seed=0):
@@ -94,15 +37,6 @@ def random_pairs(n, seed=0):
 
 
 # -- hand-worked single coefficients ------------------------------------------------------------
-
-NORMAL = np.array([[0.0, 0.0, 1.0]])
-
-
-def ggx_at_normal(diffuse, specular, roughness):
-    """GGX at wi = wo = n, by hand: cos_h = cos_d = 1, G1 = 1, F = F0,
-    D = 1 / (pi alpha^2), rho = diffuse / pi + F0 / (4 pi alpha^2), alpha = roughness^2."""
-    alpha = roughness**2
-    return np.asarray(diffuse) / math.pi + np.asarray(specular) / (4 * math.pi * alpha**2)
 
 
 def test_single_coefficient_edit_by_hand():

@@ -11,10 +11,11 @@ import pytest
 
 import brdf_usd
 from brdf_usd.errors import ParameterValueError, UnknownModelError
-from brdf_usd.measured.base import MeasuredBrdf
 from brdf_usd.measured.merl import N_BINS, MerlBrdf, bin_directions
 from brdf_usd.models import MODELS
 from brdf_usd.models.base import Model
+
+from .fakes import TableBrdf
 
 F = importlib.import_module("brdf_usd.fit")
 
@@ -31,47 +32,6 @@ TRUTH = {
 }
 
 
-class TinyBrdf(MeasuredBrdf):
-    """A handful of samples behind the measured protocol (for hand-worked metric values)."""
-
-    format = "tiny"
-    extensions = (".tiny",)
-
-    def __init__(self, wi, wo, rho, weights, valid, factor=2.0):
-        self._wi, self._wo = np.asarray(wi, float), np.asarray(wo, float)
-        self._valid = np.asarray(valid, bool)
-        self._c = np.where(self._valid, np.asarray(rho, float) * factor, -1.0)
-        self._w = np.asarray(weights, float)
-        self._f = factor
-
-    @classmethod
-    def sniff(cls, head):
-        return False
-
-    @classmethod
-    def read(cls, path):
-        raise NotImplementedError
-
-    def to_bytes(self):
-        raise NotImplementedError
-
-    coefficients = property(lambda self: self._c)
-    valid = property(lambda self: self._valid)
-    factors = property(lambda self: np.full((len(self._w), 1), self._f))
-
-    def _directions(self):
-        return self._wi.copy(), self._wo.copy()
-
-    def _weights(self):
-        return self._w.copy()
-
-    def replace(self, coefficients):
-        raise NotImplementedError
-
-    def evaluate(self, wi, wo, interpolation="linear"):
-        raise NotImplementedError
-
-
 def _dir(theta_deg, phi_deg=0.0):
     t, p = math.radians(theta_deg), math.radians(phi_deg)
     return [math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)]
@@ -84,7 +44,7 @@ def tiny():
     rho = [[0.2, 0.1, 0.05], [0.3, 0.2, 0.1], [0.1, 0.4, 0.2], [5.0, 5.0, 5.0], [0.7, 0.6, 0.5]]
     weights = [0.5, 1.0, 2.0, 1.0, 1.5]
     valid = [[1, 1, 1], [1, 0, 1], [1, 1, 1], [1, 1, 1], [0, 0, 0]]
-    return TinyBrdf(wi, wo, rho, weights, valid), wi, wo, rho, weights, valid
+    return TableBrdf.from_rho(wi, wo, rho, weights, valid), wi, wo, rho, weights, valid
 
 
 def test_metrics_match_hand_worked_values(tiny):
@@ -116,7 +76,7 @@ def test_pure_lambert_metric_by_hand():
     """One sample, Lambert-only GGX at normal incidence: F0 = 0, cos_d = 1 -> rho = d / pi."""
     wi = [[0.0, 0.0, 1.0]]
     wo = [[0.0, 0.0, 1.0]]
-    m = TinyBrdf(wi, wo, [[0.1, 0.2, 0.3]], [2.0], [[1, 1, 1]])
+    m = TableBrdf.from_rho(wi, wo, [[0.1, 0.2, 0.3]], [2.0], [[1, 1, 1]])
     p = {"diffuse": (0.6, 0.6, 0.6), "specular": (0.0, 0.0, 0.0), "roughness": 1.0}
     # roughness 1: alpha = 1, D = 1/pi, G1 = 1, spec = D / 4 times F = 0 at cos_d = 1
     rf = 0.6 / math.pi
@@ -177,7 +137,7 @@ def _random_data(n=3000, seed=3):
     v[..., 2] = np.abs(v[..., 2]) + 0.05
     v /= np.linalg.norm(v, axis=-1, keepdims=True)
     wi, wo = v
-    m = TinyBrdf(wi, wo, np.full((n, 3), 0.1), np.ones(n), np.ones((n, 3)))
+    m = TableBrdf.from_rho(wi, wo, np.full((n, 3), 0.1), np.ones(n), np.ones((n, 3)))
     return F._prepare(m, 90.0)
 
 

@@ -28,7 +28,7 @@ from brdf_usd.transfer import (
     transfer,
 )
 
-from .test_edit import NORMAL, TableBrdf, ggx_at_normal, make_fit
+from .fakes import NORMAL, TableBrdf, ggx_at_normal, make_fit
 
 FIT = {"diffuse": (0.2, 0.3, 0.4), "specular": (0.5, 0.5, 0.5), "roughness": 0.5}
 
