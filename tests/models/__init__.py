@@ -1,9 +1,8 @@
-"""Checks shared by the per-model tests: each is a plain function taking a model and params."""
+"""Helpers shared by the model tests: reference vectors, directions, published parameters."""
 
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,67 +27,30 @@ def direction(theta_deg: float, phi_deg: float = 0.0) -> np.ndarray:
     return spherical_to_direction(np.radians(theta_deg), np.radians(phi_deg))
 
 
-def check_reciprocity(model, params, seed=1):
-    wi, wo = upper_directions(500, seed), upper_directions(500, seed + 1)
-    a, b = model.evaluate(params, wi, wo), model.evaluate(params, wo, wi)
-    assert np.count_nonzero(a) > a.size // 2  # not trivially zero
-    np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+#: Löw et al.'s published ABC-microfacet fits of MERL materials (kD, A, B, C, ior), chosen to
+#: span the extremes of the 100 fits: largest A (steel), smallest and largest B (orange-paint,
+#: red-fabric2), smallest and largest C (white-fabric2, special-walnut-224), ior near 1 and 100.
+ABC_PUBLISHED = {
+    "gold-metallic-paint": ((0.009164, 0.005649, 0.000424), (1.685630, 1.147257, 0.418757),
+                            53.738525, 1.511730, 9.031934),
+    "steel": ((0.006151, 0.008683, 0.011281), (5709.654297, 4641.991211, 4419.819824),
+              234651.921875, 1.401774, 2.658189),
+    "orange-paint": ((0.407889, 0.131526, 0.003770), (0.451945, 0.373510, 0.347662),
+                     11.196602, 1.972428, 1.887030),
+    "red-fabric2": ((0.116616, 0.012705, 0.002205), (0.586502, 0.141217, 0.134042),
+                    8092575.0, 0.084146, 1.976978),
+    "white-fabric2": ((0.074490, 0.068798, 0.080224), (0.078094, 0.081885, 0.083064),
+                      6166446.0, 0.023514, 2.997413),
+    "special-walnut-224": ((0.008121, 0.004822, 0.003478), (0.704096, 0.693490, 0.676845),
+                           15.779606, 2.668091, 1.883156),
+    "white-fabric": ((0.331064, 0.233945, 0.160661), (3.545784, 3.587269, 3.573341),
+                     18457.023438, 0.103981, 1.039433),
+    "chrome-steel": ((0.006340, 0.008416, 0.009893), (795.266418, 629.395203, 620.750549),
+                     122360.4375, 1.486198, 99.999619),
+}
 
 
-def check_broadcasting(model, params):
-    wi = upper_directions(24, 3).reshape(2, 3, 4, 3)
-    wo = upper_directions(24, 4).reshape(2, 3, 4, 3)
-    out = model.evaluate(params, wi, wo)
-    assert out.shape == (2, 3, 4, 3)
-    flat = model.evaluate(params, wi.reshape(-1, 3), wo.reshape(-1, 3))
-    np.testing.assert_array_equal(out.reshape(-1, 3), flat)
-    # One incident direction against many outgoing ones, and a single pair.
-    many = model.evaluate(params, wi[0, 0, 0], wo)
-    assert many.shape == (2, 3, 4, 3)
-    np.testing.assert_array_equal(many[1, 2, 3], model.evaluate(params, wi[0, 0, 0], wo[1, 2, 3]))
-    assert model.evaluate(params, wi[0, 0, 0], wo[0, 0, 0]).shape == (3,)
-    basis, offset = model.linear_basis(params, wi, wo)
-    assert basis.shape[:-1] == (2, 3, 4)
-    assert np.broadcast_shapes(np.shape(offset), (2, 3, 4)) == (2, 3, 4)
-
-
-def check_non_finite(model, params):
-    """A direction with a NaN or inf component: no exception, NaN or 0 in every channel."""
-    good = direction(30.0, 10.0)
-    bad = np.array(
-        [[np.nan, 0, 1], [0, 0, np.nan], [np.inf, 0, 1], [0, 0, np.inf], [0, 0, -np.inf]]
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no RuntimeWarning either
-        outs = [model.evaluate(params, bad, good), model.evaluate(params, good, bad)]
-    for out in outs:
-        assert out.shape == (5, 3)
-        assert np.all(np.isnan(out) | (out == 0.0)), out
-
-
-def check_below_horizon(model, params):
-    up = upper_directions(50, 5)
-    down = up * np.array([1.0, 1.0, -1.0])
-    grazing = up.copy()
-    grazing[:, 2] = 0.0
-    for wi, wo in ((up, down), (down, up), (down, down), (grazing, up), (up, grazing)):
-        np.testing.assert_array_equal(model.evaluate(params, wi, wo), 0.0)
-
-
-def check_linear_basis(model, params):
-    wi, wo = upper_directions(300, 7), upper_directions(300, 8)
-    p = model.check(params)
-    basis, offset = model.linear_basis(p, wi, wo)
-    x = model.to_linear(p)
-    assert x.shape == (basis.shape[-1], 3)
-    offset = np.asarray(offset)
-    offset = offset[..., None] if offset.ndim == basis.ndim - 1 else offset
-    rho = np.einsum("nk,kc->nc", basis, x) + offset
-    np.testing.assert_allclose(rho, model.evaluate(p, wi, wo), rtol=1e-12, atol=1e-300)
-
-
-def check_linear_round_trip(model, params):
-    p = model.check(params)
-    back = model.from_linear(p, model.to_linear(p))
-    for name in model.names:
-        np.testing.assert_allclose(back[name], p[name], rtol=1e-12, atol=1e-15)
+def abc_published(name: str) -> dict:
+    """The ABC parameters of Löw et al.'s published fit of MERL material ``name``."""
+    kd, a, b, c, ior = ABC_PUBLISHED[name]
+    return {"diffuse": kd, "A": a, "B": b, "C": c, "ior": ior}

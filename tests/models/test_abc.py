@@ -1,4 +1,5 @@
-"""ABC microfacet model (Löw et al. 2012) in the paper's parameterization."""
+"""ABC microfacet model (Löw et al. 2012) in the paper's parameterization (the contract every
+model keeps is in test_contract)."""
 
 from __future__ import annotations
 
@@ -10,62 +11,14 @@ from brdf_usd.errors import ParameterValueError
 from brdf_usd.models.abc import dielectric_fresnel
 from brdf_usd.physics import model_albedo
 
-from . import (
-    check_below_horizon,
-    check_broadcasting,
-    check_linear_basis,
-    check_linear_round_trip,
-    check_non_finite,
-    check_reciprocity,
-    direction,
-    upper_directions,
-    vector_cases,
-)
+from . import ABC_PUBLISHED, abc_published, direction, upper_directions
 
 ABC = MODELS["abc"]
 
-#: Löw et al.'s published ABC-microfacet fits of MERL materials (kD, A, B, C, ior), chosen to
-#: span the extremes of the 100 fits: largest A (steel), smallest and largest B (orange-paint,
-#: red-fabric2), smallest and largest C (white-fabric2, special-walnut-224), ior near 1 and 100.
-PUBLISHED = {
-    "gold-metallic-paint": ((0.009164, 0.005649, 0.000424), (1.685630, 1.147257, 0.418757),
-                            53.738525, 1.511730, 9.031934),
-    "steel": ((0.006151, 0.008683, 0.011281), (5709.654297, 4641.991211, 4419.819824),
-              234651.921875, 1.401774, 2.658189),
-    "orange-paint": ((0.407889, 0.131526, 0.003770), (0.451945, 0.373510, 0.347662),
-                     11.196602, 1.972428, 1.887030),
-    "red-fabric2": ((0.116616, 0.012705, 0.002205), (0.586502, 0.141217, 0.134042),
-                    8092575.0, 0.084146, 1.976978),
-    "white-fabric2": ((0.074490, 0.068798, 0.080224), (0.078094, 0.081885, 0.083064),
-                      6166446.0, 0.023514, 2.997413),
-    "special-walnut-224": ((0.008121, 0.004822, 0.003478), (0.704096, 0.693490, 0.676845),
-                           15.779606, 2.668091, 1.883156),
-    "white-fabric": ((0.331064, 0.233945, 0.160661), (3.545784, 3.587269, 3.573341),
-                     18457.023438, 0.103981, 1.039433),
-    "chrome-steel": ((0.006340, 0.008416, 0.009893), (795.266418, 629.395203, 620.750549),
-                     122360.4375, 1.486198, 99.999619),
-}
-
-
-def published(name: str) -> dict:
-    kd, a, b, c, ior = PUBLISHED[name]
-    return {"diffuse": kd, "A": a, "B": b, "C": c, "ior": ior}
-
-
-PARAMS = [published("gold-metallic-paint"), published("steel"), published("white-fabric2")]
-
-
-def test_values_match_reference_vectors(vectors):
-    cases = vector_cases(vectors, "abc")
-    assert cases
-    for case in cases:
-        rho = ABC.evaluate(case["params"], np.array(case["wi"]), np.array(case["wo"]))
-        np.testing.assert_allclose(rho, case["rho"], rtol=1e-9, atol=0)
-
 
 def test_every_published_extreme_fit_is_within_bounds():
-    for name in PUBLISHED:
-        p = ABC.check(published(name))
+    for name in ABC_PUBLISHED:
+        p = ABC.check(abc_published(name))
         rho = ABC.evaluate(p, upper_directions(50, 0), upper_directions(50, 1))
         assert np.all(np.isfinite(rho)) and np.all(rho >= 0), name
 
@@ -98,18 +51,10 @@ def test_dielectric_fresnel_limits():
     assert np.all(np.diff(f) < 0)  # decreasing from grazing to normal incidence
 
 
-@pytest.mark.parametrize("params", PARAMS)
-def test_symmetry_shapes_horizon_and_non_finite(params):
-    check_reciprocity(ABC, params)
-    check_broadcasting(ABC, params)
-    check_below_horizon(ABC, params)
-    check_non_finite(ABC, params)
-
-
-@pytest.mark.parametrize("params", PARAMS)
-def test_linear_structure(params):
-    check_linear_basis(ABC, params)
-    check_linear_round_trip(ABC, params)
+@pytest.mark.parametrize("name", ["gold-metallic-paint", "steel", "white-fabric2"])
+def test_linear_basis_has_no_offset_and_a_lambert_column(name):
+    # The linear unknowns are x = [kD, A]: no offset, and the kD column is 1 / pi.
+    params = abc_published(name)
     basis, offset = ABC.linear_basis(params, upper_directions(10, 0), upper_directions(10, 1))
     np.testing.assert_array_equal(offset, 0.0)
     np.testing.assert_allclose(basis[:, 0], 1 / np.pi, rtol=1e-15)
@@ -117,7 +62,7 @@ def test_linear_structure(params):
 
 @pytest.mark.parametrize("name", ["gold-metallic-paint", "chrome-steel", "orange-paint"])
 def test_white_furnace_of_published_fits(name):
-    albedo = model_albedo(ABC, published(name), np.radians(np.arange(0.0, 86.0, 5.0)))
+    albedo = model_albedo(ABC, abc_published(name), np.radians(np.arange(0.0, 86.0, 5.0)))
     assert np.all(albedo <= 1.0) and np.all(albedo > 0.0), albedo.max()
 
 

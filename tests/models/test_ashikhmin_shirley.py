@@ -1,4 +1,5 @@
-"""Ashikhmin-Shirley 2000, isotropic, with its coupled diffuse term."""
+"""Ashikhmin-Shirley 2000, isotropic, with its coupled diffuse term (the contract every model
+keeps is in test_contract)."""
 
 from __future__ import annotations
 
@@ -9,33 +10,9 @@ from brdf_usd import MODELS
 from brdf_usd.errors import ParameterValueError
 from brdf_usd.physics import model_albedo
 
-from . import (
-    check_below_horizon,
-    check_broadcasting,
-    check_linear_basis,
-    check_linear_round_trip,
-    check_non_finite,
-    check_reciprocity,
-    direction,
-    upper_directions,
-    vector_cases,
-)
+from . import direction, upper_directions
 
 AS = MODELS["ashikhmin_shirley"]
-PARAMS = [
-    {"diffuse": (0.3, 0.2, 0.1), "specular": 0.05, "exponent": 80.0},
-    {"diffuse": (0.05, 0.5, 0.9), "specular": (0.8, 0.6, 0.3), "exponent": 1.0},
-    {"diffuse": 0.5, "specular": (1.0, 0.0, 0.5), "exponent": 1e5},
-]
-
-
-def test_values_match_reference_vectors(vectors):
-    cases = vector_cases(vectors, "ashikhmin_shirley")
-    assert cases
-    for case in cases:
-        rho = AS.evaluate(case["params"], np.array(case["wi"]), np.array(case["wo"]))
-        np.testing.assert_allclose(rho, case["rho"], rtol=1e-9, atol=0)
-
 
 def test_normal_incidence_by_hand():
     # wi = wo = n: cos_h = h.k = max(cos) = 1, F = Rs, diffuse factors (1 - (1/2)^5)^2.
@@ -54,20 +31,6 @@ def test_retro_reflection_at_sixty_degrees_by_hand():
     diff = 28 / (23 * np.pi) * rd * (1 - rs) * (1 - (1 - 0.25) ** 5) ** 2
     rho = AS.evaluate({"diffuse": rd, "specular": rs, "exponent": n}, w, w)
     np.testing.assert_allclose(rho, [spec + diff] * 3, rtol=1e-13)
-
-
-@pytest.mark.parametrize("params", PARAMS)
-def test_symmetry_shapes_horizon_and_non_finite(params):
-    check_reciprocity(AS, params)
-    check_broadcasting(AS, params)
-    check_below_horizon(AS, params)
-    check_non_finite(AS, params)
-
-
-@pytest.mark.parametrize("params", PARAMS)
-def test_linear_structure(params):
-    check_linear_basis(AS, params)
-    check_linear_round_trip(AS, params)
 
 
 def test_linear_unknowns_are_coupled_diffuse_and_specular():

@@ -1,4 +1,5 @@
-"""GGX (Walter et al. 2007, separable Smith) + Lambert diffuse, against the paper's values."""
+"""GGX (Walter et al. 2007, separable Smith) + Lambert diffuse, against the paper's values
+(the contract every model keeps is in test_contract)."""
 
 from __future__ import annotations
 
@@ -8,32 +9,9 @@ import pytest
 from brdf_usd import MODELS
 from brdf_usd.physics import model_albedo
 
-from . import (
-    check_below_horizon,
-    check_broadcasting,
-    check_linear_basis,
-    check_linear_round_trip,
-    check_non_finite,
-    check_reciprocity,
-    direction,
-    vector_cases,
-)
+from . import direction
 
 GGX = MODELS["ggx"]
-PARAMS = [
-    {"diffuse": (0.2, 0.1, 0.05), "specular": (0.9, 0.5, 0.2), "roughness": 0.35},
-    {"diffuse": 0.0, "specular": 0.04, "roughness": 0.01},
-    {"diffuse": (0.5, 0.6, 0.7), "specular": (0.3, 0.2, 0.1), "roughness": 1.0},
-]
-
-
-def test_values_match_reference_vectors(vectors):
-    cases = vector_cases(vectors, "ggx")
-    assert cases
-    for case in cases:
-        rho = GGX.evaluate(case["params"], np.array(case["wi"]), np.array(case["wo"]))
-        np.testing.assert_allclose(rho, case["rho"], rtol=1e-9, atol=0)
-
 
 def test_normal_incidence_and_reflection_by_hand():
     # wi = wo = n: h = n, D = 1 / (pi alpha^2), G1(1) = 1, F = F0.
@@ -54,20 +32,6 @@ def test_mirror_pair_at_sixty_degrees_by_hand():
     want = f * (1 / (np.pi * a * a)) * g1 * g1 / (4 * 0.25)
     rho = GGX.evaluate({"diffuse": 0.0, "specular": f0, "roughness": roughness}, wi, wo)
     np.testing.assert_allclose(rho, [want] * 3, rtol=1e-13)
-
-
-@pytest.mark.parametrize("params", PARAMS)
-def test_symmetry_shapes_horizon_and_non_finite(params):
-    check_reciprocity(GGX, params)
-    check_broadcasting(GGX, params)
-    check_below_horizon(GGX, params)
-    check_non_finite(GGX, params)
-
-
-@pytest.mark.parametrize("params", PARAMS)
-def test_linear_structure(params):
-    check_linear_basis(GGX, params)
-    check_linear_round_trip(GGX, params)
 
 
 @pytest.mark.parametrize("roughness", [0.05, 0.3, 1.0])
