@@ -1,0 +1,175 @@
+"""The package layout of the README's "Architecture" section, enforced: every import of every
+module under brdf_usd/ (absolute ``brdf_usd.x`` and relative ``..x``, at module level or inside
+functions, ``importlib.import_module("brdf_usd.x")`` too) goes down the layers, never up.
+
+Rules are written against top-level package names (``brdf_usd.<name>``), so that modules may
+move inside a package without touching this test.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "brdf_usd"
+
+#: Layer of each top-level package or module of brdf_usd; a package may import its own layer and
+#: the layers below it (FORBIDDEN narrows that further).
+LAYERS = {
+    # base: helpers every layer uses; they import nothing above them.
+    "errors": 0, "files": 0, "_parallel": 0,
+    # core: the numerical method, no USD, no GL, no CLI.
+    "measured": 1, "models": 1, "fit": 1, "edit": 1, "physics": 1, "colour": 1, "transfer": 1,
+    # (the numba kernels of fit and edit, until they move inside fit/ and edit/)
+    "_fit_kernels": 1, "_edit_kernels": 1, "_transfer_kernels": 1,
+    # above the core: the USD layer, the GLSL previews and the material library.
+    "usd": 2, "render": 2, "library": 2, "database": 2,
+    # on top: the user-facing fronts.
+    "cli": 3, "editor": 3, "pipeline": 3, "benchmarks": 3,
+}
+#: The package's own ``__init__`` is the Python front (``brdf_usd.load``, ``.fit``, ``.edit``,
+#: the USD schema registration): it may import the core and ``usd``.
+ROOT_MAY_IMPORT = {"usd"}
+#: Imports the layers alone would allow but the layout does not.
+FORBIDDEN = {
+    ("render", "usd"): "the renderer authors no USD (usd/ links previews)",
+}
+#: On top, only the CLI imports the other fronts (it launches the editor, runs the benchmarks).
+TOP = 3
+#: Known violations being removed now (issue 10, item 1: one edit-request path; usd/cli.py moves
+#: into cli/ and the request parsing leaves usd/ops.py): (importing module, imported package).
+#: Any other violation fails; an entry that no longer occurs is reported as a skip.
+KNOWN = {
+    ("brdf_usd.usd.cli", "cli"),  # usd/cli.py imports brdf_usd.cli.common
+    ("brdf_usd.usd.ops", "cli"),  # usd/ops.py imports brdf_usd.cli.common.parse_value
+}
+
+
+def _modules():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        is_package = parts[-1] == "__init__"
+        if is_package:
+            parts = parts[:-1]
+        yield path, parts, parts if is_package else parts[:-1]
+
+
+def _imported(tree, package: list[str]):
+    """(line, dotted name) of every brdf_usd module ``tree`` imports, ``package`` being the
+    parts of the package it is in (for relative imports)."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            if module == "brdf_usd":  # from brdf_usd import x / from .. import x: maybe a module
+                for alias in node.names:
+                    yield node.lineno, f"brdf_usd.{alias.name}"
+            else:
+                yield node.lineno, module
+        elif (isinstance(node, ast.Call) and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
+              and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"):
+            yield node.lineno, node.args[0].value
+
+
+def _top(dotted: str) -> str | None:
+    """The top-level package of a brdf_usd module name; None for other modules and for names
+    of the package itself (``brdf_usd``, ``brdf_usd.__version__``, ``brdf_usd.load``)."""
+    parts = dotted.split(".")
+    if parts[0] != "brdf_usd" or len(parts) < 2:
+        return None
+    name = parts[1]
+    if (PACKAGE / name).is_dir() or (PACKAGE / f"{name}.py").is_file():
+        return name
+    return None
+
+
+def _violation(src: str | None, dst: str) -> str | None:
+    """Why ``src`` (None: the package's __init__) may not import ``dst``, or None."""
+    if dst not in LAYERS:
+        return f"brdf_usd.{dst} has no layer: add it to LAYERS and the README's Architecture"
+    if src is None:
+        if LAYERS[dst] <= 1 or dst in ROOT_MAY_IMPORT:
+            return None
+        return f"the package front may import the core and {sorted(ROOT_MAY_IMPORT)} only"
+    if src not in LAYERS:
+        return f"brdf_usd.{src} has no layer: add it to LAYERS and the README's Architecture"
+    if LAYERS[dst] > LAYERS[src]:
+        return f"layer {LAYERS[src]} ({src}) imports layer {LAYERS[dst]} ({dst})"
+    if LAYERS[src] == LAYERS[dst] == TOP and src != "cli":
+        return "on top, only cli imports the other fronts"
+    return FORBIDDEN.get((src, dst))
+
+
+def _scan():
+    found = []  # (module, line, imported, why) of every import against the arrows
+    for path, parts, package in _modules():
+        src = parts[1] if len(parts) > 1 else None
+        module = ".".join(parts)
+        for line, dotted in _imported(ast.parse(path.read_text(), str(path)), package):
+            dst = _top(dotted)
+            if dst is None or dst == src:
+                continue
+            why = _violation(src, dst)
+            if why:
+                found.append((module, line, dotted, why))
+    return found
+
+
+def test_no_module_imports_against_the_arrows():
+    new = [f"{m}:{line} imports {d}: {why}" for m, line, d, why in _scan()
+           if (m, _top(d)) not in KNOWN]
+    assert not new, "\n".join(new)
+
+
+def test_known_exceptions_are_still_needed():
+    seen = {(m, _top(d)) for m, _, d, _ in _scan()}
+    gone = sorted(KNOWN - seen)
+    if gone:
+        pytest.skip(f"known import exceptions no longer occur, remove them from KNOWN: {gone}")
+
+
+def test_every_top_level_package_has_a_layer():
+    names = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    names |= {p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__"}
+    missing = sorted(names - set(LAYERS))
+    assert not missing, f"add these to LAYERS and the README's Architecture: {missing}"
+
+
+@pytest.mark.parametrize(
+    ("source", "module", "want"),
+    [
+        ("import brdf_usd.cli.common", "brdf_usd.usd.ops", "cli"),
+        ("from brdf_usd.render import previews", "brdf_usd.fit.solver", "render"),
+        ("def f():\n    from ..cli.common import parse_value", "brdf_usd.usd.ops", "cli"),
+        ("from .. import editor", "brdf_usd.usd.ops", "editor"),
+        ("from ...usd import stage", "brdf_usd.measured.rgl.tensor", "usd"),
+        ("import importlib\nimportlib.import_module('brdf_usd.cli')", "brdf_usd.models", "cli"),
+    ],
+)
+def test_the_scanner_sees_every_form_of_import(source, module, want):
+    parts = module.split(".")
+    package = parts if module == "brdf_usd.models" else parts[:-1]
+    tops = {_top(d) for _, d in _imported(ast.parse(source), package)}
+    assert want in tops
+    assert _violation(parts[1], want)
+
+
+def test_allowed_imports_pass():
+    assert _violation("cli", "usd") is None
+    assert _violation("usd", "render") is None
+    assert _violation("edit", "physics") is None
+    assert _violation(None, "usd") is None
+    assert _violation(None, "cli")
+    assert _violation("cli", "editor") is None
+    assert _violation("editor", "cli")
+    assert _violation("pipeline", "editor")
+    assert _violation("render", "usd")
