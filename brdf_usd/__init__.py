@@ -2,7 +2,7 @@
 
 Fit an analytic model to a measured BRDF, edit the fitted parameters, and carry the edit into the
 measured data itself: the change from ``rho(p_fit)`` to ``rho(p_edit)`` transferred onto every
-measured coefficient (:mod:`brdf_usd.transfer`; Tsirikoglou et al. 2016, "Differential
+measured coefficient (:mod:`brdf_usd.edit.transfer`; Tsirikoglou et al. 2016, "Differential
 appearance editing for measured BRDFs").
 
 >>> import brdf_usd
@@ -35,18 +35,26 @@ def _register_schemas() -> None:
 
 _register_schemas()
 
+# ``brdf_usd.edit`` and ``brdf_usd.fit`` are the front functions, and also the names of their
+# packages. Python sets a parent's attribute to a submodule only when it first loads it, so the
+# two (light, numpy-free) packages are loaded here and their names then bound to the functions:
+# a later ``import brdf_usd.edit`` (or ``from brdf_usd.edit import ...``) leaves them as they are.
+from . import edit as _edit_package  # noqa: E402
+from . import fit as _fit_package  # noqa: E402
+
+edit = _edit_package.edit
+fit = _fit_package.fit
+del _edit_package, _fit_package
+
 _LAZY = {
     "load": ("brdf_usd.measured", "load"),
     "MeasuredBrdf": ("brdf_usd.measured", "MeasuredBrdf"),
     "MODELS": ("brdf_usd.models", "MODELS"),
-    "fit": ("brdf_usd.fit", "fit"),
     "Fit": ("brdf_usd.fit", "Fit"),
-    "edit": ("brdf_usd.edit", "edit"),
 }
 
 if TYPE_CHECKING:
-    from .edit import edit
-    from .fit import Fit, fit
+    from .fit import Fit
     from .measured import MeasuredBrdf, load
     from .models import MODELS
 

@@ -11,7 +11,7 @@ import pytest
 from brdf_usd.edit import (
     AUTO_BLEND_FULL,
     AUTO_BLEND_START,
-    Editor,
+    EditSession,
     apply_deltas,
     auto_blend,
     check_blend,
@@ -52,7 +52,7 @@ def test_single_coefficient_edit_by_hand():
     want = np.maximum(0.0, c + s * (rho_e - rho_f))
     assert want[0, 1] == 0.0 and want[0, 0] > 0 and want[0, 2] > 0
     for kernels in (True, False):
-        out = Editor(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(edited)
+        out = EditSession(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(edited)
         assert np.allclose(out.coefficients, want, rtol=1e-12, atol=1e-15)
     # Through the front function with a fit object, missing parameters keep the fit's values;
     # brdf_usd.edit is callable even though importing brdf_usd.edit (the module) rebinds it.
@@ -74,7 +74,7 @@ def test_colour_only_edit_by_hand():
     ed = {"diffuse": (0.1, 0.3, 0.6), "specular": (0.6, 0.4, 0.5)}
     d_rho = (np.array([-0.1, 0.0, 0.2]) + 4 * np.array([0.1, -0.1, 0.0])) / math.pi
     for kernels in (True, False):
-        out = Editor(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(ed)
+        out = EditSession(m, "ggx", fitp, kernels=kernels, transfer="additive").apply(ed)
         assert np.allclose(out.coefficients, np.maximum(0, c + s * d_rho), rtol=1e-12)
 
 
@@ -93,8 +93,8 @@ def test_edit_matches_independent_ggx_vectors(vectors):
     want = np.where(valid, np.maximum(0.0, c + s * (rho_e - rho_f)), c)
     assert np.any(valid & (want == 0.0))  # the narrowing edit clamps some coefficients
     for kernels in (True, False):
-        out = Editor(m, "ggx", fit_case["params"], kernels=kernels,
-                     transfer="additive").apply(edit_case["params"])
+        out = EditSession(m, "ggx", fit_case["params"], kernels=kernels,
+                          transfer="additive").apply(edit_case["params"])
         assert np.allclose(out.coefficients, want, rtol=1e-6, atol=1e-9)
 
 
@@ -119,7 +119,7 @@ def test_unmeasured_coefficients_untouched(kernels):
     m, truth = small_table()
     for params, blend in (({"roughness": 0.1}, 0.0), ({"specular": (1, 0, 0)}, 0.5),
                           ({"roughness": 0.8}, 1.0), ({"roughness": 0.05}, "auto")):
-        out = Editor(m, "ggx", truth, kernels=kernels).coefficients(params, blend)
+        out = EditSession(m, "ggx", truth, kernels=kernels).coefficients(params, blend)
         assert np.array_equal(out[~m.valid], m.coefficients[~m.valid])
 
 
@@ -127,14 +127,14 @@ def test_identity_edit_is_bit_identical():
     m, truth = small_table(negatives=True)
     for params in ({}, dict(truth), {"roughness": truth["roughness"]}):
         assert edit(m, make_fit("ggx", truth), params).to_bytes() == m.to_bytes()
-        assert Editor(m, "ggx", truth).apply(params, "auto").to_bytes() == m.to_bytes()
+        assert EditSession(m, "ggx", truth).apply(params, "auto").to_bytes() == m.to_bytes()
 
 
 def test_negative_source_coefficients_are_kept_not_zeroed():
     m, truth = small_table(negatives=True)
     neg = m.valid & (m.coefficients < 0)
     assert neg.sum() > 50
-    ed = Editor(m, "ggx", truth, transfer="additive")
+    ed = EditSession(m, "ggx", truth, transfer="additive")
     # A lowering edit: negatives stay where they were (clamped at min(0, c)), others >= 0.
     low = ed.coefficients({"diffuse": (0, 0, 0), "specular": (0, 0, 0)})
     assert np.array_equal(low[neg], m.coefficients[neg])
@@ -150,7 +150,7 @@ def test_negative_source_coefficients_are_kept_not_zeroed():
 def test_blend_endpoints_and_midpoint(kernels):
     m, truth = small_table()
     fitp = {**truth, "roughness": 0.35}
-    ed = Editor(m, "ggx", fitp, kernels=kernels)
+    ed = EditSession(m, "ggx", fitp, kernels=kernels)
     p = {"roughness": 0.12, "specular": (0.8, 0.3, 0.2)}
     s = np.broadcast_to(m.factors, m.coefficients.shape)
     parametric = np.where(m.valid, s * GGX.evaluate({**fitp, **p}, *m.directions),
@@ -178,8 +178,8 @@ def test_every_model_kernels_agree_with_numpy_and_formula(name):
         want = np.maximum(0.0, m.coefficients + s * (model.evaluate(q, wi, wo)
                                                      - model.evaluate(fitp, wi, wo)))
         want = np.where(m.valid, want, m.coefficients)
-        fast = Editor(m, model, fitp, transfer="additive").coefficients(p)
-        slow = Editor(m, model, fitp, kernels=False, transfer="additive").coefficients(p)
+        fast = EditSession(m, model, fitp, transfer="additive").coefficients(p)
+        slow = EditSession(m, model, fitp, kernels=False, transfer="additive").coefficients(p)
         assert np.allclose(fast, want, rtol=1e-10, atol=1e-12)
         assert np.allclose(slow, want, rtol=1e-10, atol=1e-12)
 
@@ -216,7 +216,7 @@ def merl_case():
 
 def test_clamped_fraction_zero_positive_and_monotone(merl_case):
     m, fitp = merl_case
-    ed = Editor(m, "ggx", fitp, transfer="additive")
+    ed = EditSession(m, "ggx", fitp, transfer="additive")
     assert ed.clamped_fraction({}) == 0.0
     # Raising every colour only adds energy: nothing is clamped.
     assert ed.clamped_fraction({"diffuse": (0.2, 0.1, 0.1), "specular": (1, 0.7, 0.4)}) == 0.0
@@ -241,7 +241,7 @@ def test_clamped_fraction_zero_positive_and_monotone(merl_case):
 
 def test_merl_edit_identity_formula_and_parallel(merl_case):
     m, fitp = merl_case
-    ed = Editor(m, "ggx", fitp, transfer="additive")
+    ed = EditSession(m, "ggx", fitp, transfer="additive")
     assert ed.apply({}).to_bytes() == m.to_bytes()
     assert ed.apply(dict(fitp)).to_bytes() == m.to_bytes()
     p = {"roughness": 0.2, "specular": (0.3, 0.6, 0.9)}
@@ -261,7 +261,7 @@ def test_merl_edit_identity_formula_and_parallel(merl_case):
     ed.apply({"roughness": 0.5})
     ed.apply({"specular": (0.1, 0.1, 0.1)})
     assert out.to_bytes() == kept
-    serial = Editor(m, "ggx", fitp, parallel=False, transfer="additive")
+    serial = EditSession(m, "ggx", fitp, parallel=False, transfer="additive")
     for params in (p, {"specular": (0.3, 0.6, 0.9)}):
         assert np.array_equal(serial.coefficients(params), ed.coefficients(params))
     assert serial.clamped_fraction({"roughness": 0.05}) == pytest.approx(
@@ -272,7 +272,7 @@ def test_concurrent_edits_from_threads(merl_case):
     from concurrent.futures import ThreadPoolExecutor
 
     m, fitp = merl_case
-    ed = Editor(m, "ggx", fitp)  # a full table: the parallel kernels
+    ed = EditSession(m, "ggx", fitp)  # a full table: the parallel kernels
     params = [{"roughness": r, "specular": (r, 0.5, 0.2)} for r in (0.1, 0.4)]
     params += [{"specular": (0.2, 0.3, r)} for r in (0.1, 0.4)]
     want = [ed.apply(p).to_bytes() for p in params]
@@ -288,7 +288,7 @@ def test_real_merl_material_hue_edit(merl_from_nbrdf):
 
     m = load(merl_from_nbrdf("gold-metallic-paint"))
     fitp = {"diffuse": (0.01, 0.006, 0.0005), "specular": (0.6, 0.45, 0.15), "roughness": 0.3}
-    ed = Editor(m, "ggx", fitp, transfer="additive")
+    ed = EditSession(m, "ggx", fitp, transfer="additive")
     assert ed.apply({}).to_bytes() == m.to_bytes()
     spec = tuple(hue_rotate(fitp["specular"], 180.0))
     out = ed.apply({"specular": spec})
@@ -308,7 +308,7 @@ def test_real_rgl_file_with_negative_noise(rgl_dir):
     neg = m.valid & (m.coefficients < 0)
     assert neg.any()  # this file holds negative measurement noise
     fitp = {"diffuse": (0.2, 0.5, 0.4), "specular": (0.05, 0.05, 0.05), "roughness": 0.2}
-    ed = Editor(m, "ggx", fitp)
+    ed = EditSession(m, "ggx", fitp)
     assert ed.apply({}).to_bytes() == m.to_bytes()
     assert ed.apply({"roughness": 0.2}, "auto").to_bytes() == m.to_bytes()
     for p in ({"roughness": 0.1}, {"diffuse": (0.3, 0.2, 0.4)}, {"diffuse": (0, 0, 0)}):
@@ -318,7 +318,7 @@ def test_real_rgl_file_with_negative_noise(rgl_dir):
         assert np.array_equal(got[~m.valid], m.coefficients[~m.valid])
         assert np.all(got[neg] >= m.coefficients[neg])  # never below min(0, c)
         assert np.all(got[m.valid & ~neg] >= 0)
-        slow = Editor(m, "ggx", fitp, kernels=False).coefficients(p)
+        slow = EditSession(m, "ggx", fitp, kernels=False).coefficients(p)
         # (c - s rho_f) + s rho_e against c + s (rho_e - rho_f): rounding of the larger terms;
         # the file stores float32, so the table itself agrees to float32 precision.
         assert np.allclose(ed.coefficients(p), slow, rtol=1e-10,
@@ -331,7 +331,7 @@ def test_real_rgl_file_with_negative_noise(rgl_dir):
 
 def test_bad_input_names_the_problem():
     m, truth = small_table()
-    ed = Editor(m, "ggx", truth)
+    ed = EditSession(m, "ggx", truth)
     with pytest.raises(UnknownParameterError, match="'diffuse', 'specular' or 'roughness'"):
         ed.apply({"glossiness": 0.2})
     with pytest.raises(UnknownParameterError, match="glossiness"):
@@ -442,7 +442,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     m, _ = synthetic_merl(seed=5, preset="gold")
     fitp = MODELS["ggx"].check({"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3),
                                 "roughness": 0.3})
-    ed = Editor(m, "ggx", fitp, transfer="additive")
+    ed = EditSession(m, "ggx", fitp, transfer="additive")
     assert ed._fast is not None and ed._fast.stream_plan(ed) is not None
     p = {"specular": (0.3, 0.6, 0.95), "diffuse": (0.0, 0.05, 0.1)}
     wi, wo = m.directions
@@ -459,7 +459,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     [True, False, True, True, False, False, True],
 ])
 def test_measured_runs_index_every_measured_sample_once(valid):
-    from brdf_usd._edit_kernels import measured_runs, run_groups
+    from brdf_usd.edit._kernels import measured_runs, run_groups
 
     v = np.array(valid)
     runs = measured_runs(v)
@@ -473,7 +473,7 @@ def test_measured_runs_index_every_measured_sample_once(valid):
     g = run_groups(runs, size=2)
     assert g[0] == 0 and g[-1] == len(runs) and np.all(np.diff(g) >= 0) and len(g) >= 2
     # the pass over the runs: the formula on measured samples, c itself elsewhere
-    from brdf_usd._edit_kernels import _lin_runs_par, _lin_runs_range
+    from brdf_usd.edit._kernels import _lin_runs_par, _lin_runs_range
 
     rng = np.random.default_rng(1)
     c = rng.normal(size=(3, v.size))
@@ -496,14 +496,14 @@ def test_a_reused_buffer_gives_the_same_table_as_a_new_editor(parallel):
 
     m, _ = synthetic_merl(seed=7, preset="gold")
     fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
-    ed = Editor(m, "ggx", fitp, parallel=parallel)
+    ed = EditSession(m, "ggx", fitp, parallel=parallel)
     edits = [({"roughness": 0.1}, 0.0), ({"specular": (0.2, 0.6, 0.9)}, 0.0),
              ({"roughness": 0.5, "diffuse": (0.3, 0.1, 0.1)}, 0.5),
              ({"diffuse": (0.4, 0.4, 0.1)}, 0.0),
              ({"specular": (0.1, 0.1, 0.1)}, 1.0), ({"specular": (0.95, 0.9, 0.1)}, 0.0)]
     for params, blend in edits:
         got = ed.apply(params, blend).to_bytes()  # dropped at once: the buffer is reused
-        assert got == Editor(m, "ggx", fitp, parallel=parallel).apply(params, blend).to_bytes()
+        assert got == EditSession(m, "ggx", fitp, parallel=parallel).apply(params, blend).to_bytes()
 
 
 def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():
@@ -511,7 +511,7 @@ def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():
 
     m, _ = synthetic_merl(seed=6, preset="gold")
     fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
-    ed = Editor(m, "ggx", fitp)
+    ed = EditSession(m, "ggx", fitp)
     first = ed.apply({"specular": (0.2, 0.6, 0.9)})
     kept = first.to_bytes()
     view = ed.apply({"specular": (0.5, 0.5, 0.5)}).coefficients  # result dropped, view kept
@@ -530,8 +530,8 @@ def test_threads_editing_at_once_never_share_a_buffer():
     m, _ = synthetic_merl(seed=8, preset="gold")
     fitp = {"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
     edits = [{"specular": (0.2, 0.6, 0.9)}, {"diffuse": (0.3, 0.1, 0.1)}, {"roughness": 0.2}]
-    want = [Editor(m, "ggx", fitp).apply(p).to_bytes() for p in edits]
-    ed = Editor(m, "ggx", fitp)
+    want = [EditSession(m, "ggx", fitp).apply(p).to_bytes() for p in edits]
+    ed = EditSession(m, "ggx", fitp)
 
     def run(k):
         return [ed.apply(edits[(k + i) % 3]).to_bytes() == want[(k + i) % 3] for i in range(6)]

@@ -18,6 +18,9 @@ from brdf_usd.models.base import Model
 from .fakes import TableBrdf
 
 F = importlib.import_module("brdf_usd.fit")
+FM = importlib.import_module("brdf_usd.fit.metrics")
+FS = importlib.import_module("brdf_usd.fit.sampling")
+FV = importlib.import_module("brdf_usd.fit.solver")
 
 TRUTH = {
     "ggx": {"diffuse": (0.12, 0.06, 0.02), "specular": (0.9, 0.55, 0.25), "roughness": 0.3},
@@ -138,7 +141,7 @@ def _random_data(n=3000, seed=3):
     v /= np.linalg.norm(v, axis=-1, keepdims=True)
     wi, wo = v
     m = TableBrdf.from_rho(wi, wo, np.full((n, 3), 0.1), np.ones(n), np.ones((n, 3)))
-    return F._prepare(m, 90.0)
+    return FM._prepare(m, 90.0)
 
 
 @pytest.mark.parametrize("name", list(TRUTH))
@@ -147,7 +150,7 @@ def test_kernels_match_model_basis_and_finite_differences(name):
     model = MODELS[name]
     p = model.check(TRUTH[name])
     b, o = model.linear_basis(p, *d.directions)
-    prob = F._Problem(model)
+    prob = FV._Problem(model)
     u = prob.u_of(p)
     kb, ko, kdb, kdo = prob.basis_derivatives(u, d)
     np.testing.assert_allclose(kb, b, rtol=1e-10, atol=1e-14)
@@ -167,7 +170,7 @@ def test_box_lsq_matches_brute_force():
     G = np.einsum("cnk,cnl->ckl", A, A)
     b = np.einsum("cnk,cn->ck", A, y)
     lo, hi = np.zeros((3, 2)), np.full((3, 2), 0.5)
-    x = F._box_lsq(G, b, lo, hi)
+    x = FV._box_lsq(G, b, lo, hi)
     grid = np.linspace(0, 0.5, 201)
     X0, X1 = np.meshgrid(grid, grid, indexing="ij")
     for c in range(3):
@@ -244,18 +247,18 @@ def test_recovers_known_parameters_with_noise(name, table):
 
 def test_subsample_keeps_the_peak_and_is_unbiased(table):
     m = table("ggx")
-    full = F._prepare(m, 80.0)
+    full = FM._prepare(m, 80.0)
     theta_h = np.arccos(full.ch)
     peak = theta_h < np.radians(F.PEAK_DEG)
     assert peak.sum() > 1000
-    sub = F._subsample(full, np.random.default_rng(0), 16_000)
+    sub = FS._subsample(full, np.random.default_rng(0), 16_000)
     assert len(sub) < len(full) / 10
     assert np.sum(np.arccos(sub.ch) < np.radians(F.PEAK_DEG)) == peak.sum()
     # Horvitz-Thompson: subsampled weighted sums estimate the full ones
     params = {"diffuse": (0.3, 0.3, 0.3), "specular": (0.5, 0.5, 0.5), "roughness": 0.5}
-    full_e = F._errors(MODELS["ggx"].evaluate(params, *full.directions), full)
-    est = [F._errors(MODELS["ggx"].evaluate(params, *s.directions), s)
-           for s in (F._subsample(full, np.random.default_rng(i), 16_000) for i in range(4))]
+    full_e = FM._errors(MODELS["ggx"].evaluate(params, *full.directions), full)
+    est = [FM._errors(MODELS["ggx"].evaluate(params, *s.directions), s)
+           for s in (FS._subsample(full, np.random.default_rng(i), 16_000) for i in range(4))]
     for k in F.METRICS:
         assert np.mean([e[k] for e in est]) == pytest.approx(full_e[k], rel=0.05)
     np.testing.assert_allclose(sub.w.sum(axis=0), full.w.sum(axis=0), rtol=0.05)
@@ -266,5 +269,5 @@ def test_model_without_kernel_uses_the_generic_path(table):
     plain = Model("ggx_plain", ggx.parameters, ggx.rho, ggx.basis, ggx.to_linear,
                   ggx.from_linear)
     m = table("ggx")
-    fit = F._run(m, plain, "log", 80.0, 0, n_starts=8, polish=1, max_nfev=20)
+    fit = FV._run(m, plain, "log", 80.0, 0, n_starts=8, polish=1, max_nfev=20)
     _close(fit.params, TRUTH["ggx"], 1e-3)

@@ -16,6 +16,7 @@ import brdf_usd
 from brdf_usd.models import MODELS
 
 F = importlib.import_module("brdf_usd.fit")
+FV = importlib.import_module("brdf_usd.fit.solver")
 
 pytestmark = pytest.mark.realdata
 
@@ -141,7 +142,7 @@ def test_fast_fit_near_thorough_optimum_merl(merl_tables, merl_fit, metric):
     refinement of every local minimum of the grid on all of those samples."""
     m = merl_tables["gold-metallic-paint"]
     fast = merl_fit("gold-metallic-paint", "ggx", metric)
-    slow = F._run(m, "ggx", metric, 80.0, 1, target=80_000, n_starts=48, polish=20,
+    slow = FV._run(m, "ggx", metric, 80.0, 1, target=80_000, n_starts=48, polish=20,
                   max_nfev=200, coarse=0)
     assert slow.samples > 2 * fast.samples
     assert fast.errors[metric] <= 1.03 * slow.errors[metric], (fast.errors, slow.errors)

@@ -1,4 +1,4 @@
-"""The residual transfers (brdf_usd.transfer) against formulas worked by hand, their promises
+"""The residual transfers (brdf_usd.edit.transfer) against formulas worked by hand, their promises
 (identity, equal to additive where the measurement equals the fit, never black), the kernels
 against numpy on a full MERL table, and bad input."""
 
@@ -10,11 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from brdf_usd.edit import Editor, edit
-from brdf_usd.errors import ParameterValueError
-from brdf_usd.measured.merl import N_BINS, MerlBrdf
-from brdf_usd.models import MODELS
-from brdf_usd.transfer import (
+from brdf_usd.edit import EditSession, edit
+from brdf_usd.edit.transfer import (
     EPS_REL,
     LOBE_SCALE,
     NOISE_LOG,
@@ -27,6 +24,9 @@ from brdf_usd.transfer import (
     tau_for,
     transfer,
 )
+from brdf_usd.errors import ParameterValueError
+from brdf_usd.measured.merl import N_BINS, MerlBrdf
+from brdf_usd.models import MODELS
 
 from .fakes import NORMAL, TableBrdf, ggx_at_normal, make_fit
 
@@ -67,7 +67,7 @@ def test_single_coefficient_by_hand_for_every_transfer():
     for kind in TRANSFERS:
         want = by_hand(kind, c, s * rho_f, s * rho_e, s * eps, tau)
         for kernels in (True, False):
-            ed = Editor(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=None)
+            ed = EditSession(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=None)
             ed.__dict__["_tau"] = 0.3  # pin the material's tau: tau_for is tested below
             if kind == "auto":
                 assert ed.tau_for(edited) == pytest.approx(tau, rel=1e-12)
@@ -104,7 +104,7 @@ def test_zero_edit_is_the_identity_bit_for_bit():
     m = TableBrdf(wi, wo, c, rng.random((n, 3)) > 0.1, rng.uniform(0.5, 2.0, (n, 3)))
     for kind in TRANSFERS:
         for kernels in (True, False):
-            ed = Editor(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=0.02)
+            ed = EditSession(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=0.02)
             assert ed.apply({}).to_bytes() == m.to_bytes()
             assert ed.apply(dict(FIT), "auto").to_bytes() == m.to_bytes()
             assert ed.clamped_fraction({}) == 0.0
@@ -128,10 +128,10 @@ def test_auto_equals_additive_where_the_measurement_equals_the_fit():
     m = TableBrdf(wi, wo, c, True, s)
     for edited in ({"roughness": 0.5 * (1 + 1e-7)}, {"roughness": 0.3},
                    {"specular": (0.1, 0.6, 0.9), "roughness": 0.7}):
-        add = Editor(m, "ggx", FIT, transfer="additive").coefficients(edited)
+        add = EditSession(m, "ggx", FIT, transfer="additive").coefficients(edited)
         for kernels in (True, False):
-            auto = Editor(m, "ggx", FIT, transfer="auto", kernels=kernels,
-                          fit_error=0.05).coefficients(edited)
+            auto = EditSession(m, "ggx", FIT, transfer="auto", kernels=kernels,
+                               fit_error=0.05).coefficients(edited)
             assert np.allclose(auto, add, rtol=1e-12, atol=0.0)
 
 
@@ -168,9 +168,9 @@ def test_kernels_match_numpy_on_a_merl_table(merl_table, kind):
     m, truth = merl_table
     edits = [{"roughness": 0.2}, {"specular": (0.3, 0.6, 0.9)},
              {"roughness": 0.5, "diffuse": (0.1, 0.1, 0.1)}]
-    fast = Editor(m, "ggx", truth, transfer=kind, fit_error=0.02)
-    slow = Editor(m, "ggx", truth, transfer=kind, fit_error=0.02, kernels=False)
-    serial = Editor(m, "ggx", truth, transfer=kind, fit_error=0.02, parallel=False)
+    fast = EditSession(m, "ggx", truth, transfer=kind, fit_error=0.02)
+    slow = EditSession(m, "ggx", truth, transfer=kind, fit_error=0.02, kernels=False)
+    serial = EditSession(m, "ggx", truth, transfer=kind, fit_error=0.02, parallel=False)
     n = len(m.coefficients)
     valid = np.broadcast_to(np.asarray(m.valid).reshape(n, -1), (n, 3))
     for p in edits:
@@ -192,10 +192,10 @@ def test_lost_fraction_reacts_to_the_transfer(merl_table):
     clamp removes; ratio and auto: grows with the edit from 0."""
     m, truth = merl_table
     for kind in ("ratio", "auto"):
-        ed = Editor(m, "ggx", truth, transfer=kind, fit_error=0.02)
+        ed = EditSession(m, "ggx", truth, transfer=kind, fit_error=0.02)
         f = [ed.clamped_fraction({"roughness": r}) for r in (0.35, 0.33, 0.3, 0.25, 0.15)]
         assert f[0] == 0.0 and all(a < b for a, b in itertools.pairwise(f))
-    add = Editor(m, "ggx", truth, transfer="additive")
+    add = EditSession(m, "ggx", truth, transfer="additive")
     u = add._unclamped(add.edited({"roughness": 0.15}))[0]
     gap = np.where(add._valid, np.maximum(0.0, -u) * add._W / add._s, 0.0).sum()
     assert add.clamped_fraction({"roughness": 0.15}) == pytest.approx(gap / add._energy, rel=1e-9)
@@ -206,7 +206,7 @@ def test_front_function_takes_the_transfer_and_the_fit_error(merl_table):
     fit = make_fit("ggx", truth)
     fit.errors["log"] = NOISE_LOG / 2  # a residual at the noise level: the least trust
     out = edit(m, fit, {"roughness": 0.2})  # default: auto
-    pinned = Editor(m, "ggx", truth, fit_error=NOISE_LOG / 2)
+    pinned = EditSession(m, "ggx", truth, fit_error=NOISE_LOG / 2)
     assert pinned._tau == TAU * TRUST_MIN > pinned.tau_for({"roughness": 0.2}) > 0
     assert np.array_equal(out.coefficients, pinned.coefficients({"roughness": 0.2}))
     ratio = edit(m, fit, {"roughness": 0.2}, transfer="ratio")
@@ -222,7 +222,7 @@ def test_unknown_transfer_lists_the_valid_ones(bad, merl_table):
         check_transfer(bad)
     m, truth = merl_table
     with pytest.raises(ParameterValueError, match="valid transfers"):
-        Editor(m, "ggx", truth, transfer=bad)
+        EditSession(m, "ggx", truth, transfer=bad)
 
 
 @pytest.mark.parametrize("bad", [-1e-4, float("nan"), float("inf"), "x", None, True])
@@ -240,7 +240,7 @@ def test_the_fit_error_estimate_matches_the_fit_metric(merl_table):
 
     m, truth = merl_table
     for params in (truth, {**truth, "roughness": 0.5}):
-        est = Editor(m, "ggx", params, prepare=False)._log_error()
+        est = EditSession(m, "ggx", params, prepare=False)._log_error()
         assert est == pytest.approx(fit_errors(m, "ggx", params)["log"], rel=0.05)
-    assert Editor(m, "ggx", truth, prepare=False)._tau == tau_for(
-        Editor(m, "ggx", truth, prepare=False)._log_error())
+    assert EditSession(m, "ggx", truth, prepare=False)._tau == tau_for(
+        EditSession(m, "ggx", truth, prepare=False)._log_error())

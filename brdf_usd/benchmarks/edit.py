@@ -3,22 +3,22 @@
 The table is built synthetically (``MerlBrdf.from_values`` of a GGX evaluation with 5% noise and
 unmeasured bins below the horizon), so the cases run anywhere. Each figure is a median; the
 naive baseline is timed in the same run: evaluate the model twice at every sample direction with
-numpy, apply the transfer elementwise (``brdf_usd.transfer.transfer``, the default ``auto``)
+numpy, apply the transfer elementwise (``brdf_usd.edit.transfer.transfer``, the default ``auto``)
 and build the table with ``replace``. Every edit uses the defaults a user gets (transfer auto,
 the fit's log error given as a fit from ``brdf_usd.fit`` carries it).
 
 Figures (``Result.extra`` holds the parts):
 
-- ``edit: full MERL edit`` (roughness and colours changed; target 30 ms): ``Editor.apply``,
+- ``edit: full MERL edit`` (roughness and colours changed; target 30 ms): ``EditSession.apply``,
   which returns a new :class:`MerlBrdf`. ``coefficients_ms`` is the edit's own pass
-  (``Editor.coefficients``), ``replace_ms`` the format's ``replace`` (a ``np.where`` over the
+  (``EditSession.coefficients``), ``replace_ms`` the format's ``replace`` (a ``np.where`` over the
   raw table) that any edit pays to build the result.
 - ``edit: colour-only MERL edit`` (target 5 ms): the same, editing colours only
   (``c + s sum_k basis_k dx_k``, no model evaluation).
 - ``... (one core)`` the same with ``parallel=False``.
 - ``edit: auto-blend full MERL edit``: ``blend="auto"`` (one extra read-only pass for the
   share of the residual the transfer changes).
-- ``edit: one-shot brdf_usd.edit (full)``: the front function, which builds its Editor lazily
+- ``edit: one-shot brdf_usd.edit (full)``: the front function, which builds its EditSession lazily
   (rho(p_fit) and the GGX geometry, not the basis) for one edit, against the same baseline.
 - ``edit: Editor construction``: evaluates rho(p_fit) and the linear basis once (not part of
   the per-edit figures). ``memcpy_ms`` in every result is one copy of the raw table
@@ -72,7 +72,7 @@ def fit_error() -> float:
 def naive_edit(measured, model, fit_params, params):
     """The baseline: two numpy evaluations and the formula, then ``replace``."""
     wi, wo = measured.directions
-    from ..transfer import DEFAULT_TRANSFER, TAU, eps_for, transfer
+    from ..edit.transfer import DEFAULT_TRANSFER, TAU, eps_for, transfer
 
     p = model.check(params, base=fit_params)
     s = measured.factors
@@ -91,7 +91,7 @@ def _memcpy_ms(m) -> float:
 
 
 def _edit_results(repeats: int, params: dict, label: str, target: float) -> list[Result]:
-    from ..edit import Editor
+    from ..edit import EditSession
     from ..models import MODELS
 
     m = table()
@@ -99,7 +99,7 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
     base = median_time(lambda: naive_edit(m, model, FIT, params), max(3, repeats // 4))
     results = []
     for parallel, suffix in ((True, ""), (False, " (one core)")):
-        ed = Editor(m, model, FIT, parallel=parallel, fit_error=fit_error())
+        ed = EditSession(m, model, FIT, parallel=parallel, fit_error=fit_error())
         t = median_time(lambda: ed.apply(params), repeats, warmup=2)  # noqa: B023
         coeffs = median_time(lambda: ed.coefficients(params), repeats)  # noqa: B023
         c = ed.coefficients(params)
@@ -107,7 +107,7 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
         mc = _memcpy_ms(m)
         results.append(Result(
             f"edit: {label} MERL edit{suffix}", t, target, base, repeats,
-            note=f"Editor.apply: edit pass {coeffs * 1e3:.3g} ms + MerlBrdf.replace "
+            note=f"EditSession.apply: edit pass {coeffs * 1e3:.3g} ms + MerlBrdf.replace "
                  f"{rep * 1e3:.3g} ms; one 35 MB memcpy {mc:.3g} ms",
             extra={"coefficients_ms": round(coeffs * 1e3, 3), "replace_ms": round(rep * 1e3, 3),
                    "memcpy_ms": mc},
@@ -124,10 +124,10 @@ def run_colour(repeats: int) -> list[Result]:
 
 
 def run_auto(repeats: int) -> list[Result]:
-    from ..edit import Editor
+    from ..edit import EditSession
 
     m = table()
-    ed = Editor(m, "ggx", FIT, fit_error=fit_error())
+    ed = EditSession(m, "ggx", FIT, fit_error=fit_error())
     params = {"roughness": 0.05}
 
     def once():
@@ -152,11 +152,11 @@ def run_oneshot(repeats: int) -> list[Result]:
     base = median_time(lambda: naive_edit(m, MODELS["ggx"], FIT, FULL_EDIT), n)
     t = median_time(lambda: edit(m, fit, FULL_EDIT), n)
     return [Result("edit: one-shot brdf_usd.edit (full)", t, None, base, n,
-                   note="edit(measured, fit, params): builds an Editor lazily, one edit")]
+                   note="edit(measured, fit, params): builds an EditSession lazily, one edit")]
 
 
 def run_construct(repeats: int) -> list[Result]:
-    from ..edit import Editor
+    from ..edit import EditSession
 
     m = table()
     _ = m.directions, m.weights  # cached per process by the MERL format, not part of it
@@ -164,7 +164,7 @@ def run_construct(repeats: int) -> list[Result]:
     times = []
     for _ in range(n):
         t0 = time.perf_counter()
-        Editor(m, "ggx", FIT, fit_error=fit_error())
+        EditSession(m, "ggx", FIT, fit_error=fit_error())
         times.append(time.perf_counter() - t0)
     times.sort()
     return [Result("edit: Editor construction", times[len(times) // 2], None, None, n,

@@ -55,7 +55,7 @@ def naive_fit(measured, model_name: str, metric: str, max_nfev: int = BASELINE_N
 
     from ..models import MODELS
 
-    fitmod = import_module("brdf_usd.fit")  # the module (``brdf_usd.fit`` may be the function)
+    fitmod = import_module("brdf_usd.fit.metrics")
 
     model = MODELS[model_name]
     d = fitmod._prepare(measured, 80.0)

@@ -8,7 +8,7 @@ transfer), B's own fit (which *is* the edited analytic model, since the edited p
 B's fit) and A unedited. The figure per pair is ``d(fit of B) / d(edited A)``: above 1, the
 edited measurement is closer to the real sibling than the analytic model with the same
 parameters. ``PAIRS`` are the issue's; ``HELD_OUT`` played no part in choosing the transfer's
-constants (:mod:`brdf_usd.transfer`).
+constants (:mod:`brdf_usd.edit.transfer`).
 
 The blackout figure: the share of measured non-zero coefficients an edit sets to zero (or
 below), for GGX roughness x0.5 / x1.5 and ABC B x2 / x0.5, on MERL and RGL materials.
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..transfer import TRANSFERS
+from ..edit.transfer import TRANSFERS
 
 PAIRS = (
     ("yellow-phenolic", "specular-yellow-phenolic"),
@@ -129,7 +129,7 @@ def log_distance(coefficients: np.ndarray, valid: np.ndarray, factors, target) -
     """The log-metric distance of a table on the target's sampling to the target's measurement
     (the fit's metric: weights and cut-off of :func:`brdf_usd.fit.fit_errors`), over the bins
     measured in both."""
-    from ..fit import _prepare
+    from ..fit.metrics import _prepare
 
     d = _prepare(target, CUTOFF_DEG)
     idx = d.wi.idx
@@ -165,7 +165,7 @@ class PairResult:
 
 def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
     """One pair and model (see the module docstring)."""
-    from ..edit import Editor
+    from ..edit import EditSession
     from ..models import MODELS
 
     ma, mb = lib.load(a), lib.load(b)
@@ -178,7 +178,7 @@ def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
     edited = {}
     auto_blend = math.nan
     for t in TRANSFERS:
-        ed = Editor(ma, model, fa.params, transfer=t, fit_error=fa.errors.get("log"))
+        ed = EditSession(ma, model, fa.params, transfer=t, fit_error=fa.errors.get("log"))
         edited[t] = log_distance(ed.coefficients(fb.params), ma.valid, ma.factors, mb)
         if t == "auto":
             auto_blend = log_distance(ed.coefficients(fb.params, "auto"), ma.valid, ma.factors,
@@ -188,7 +188,7 @@ def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
 
 def blackout(lib: Library, name: str, model: str, param: str, factor: float) -> dict:
     """Share of the measured non-zero coefficients each transfer sets to <= 0."""
-    from ..edit import Editor
+    from ..edit import EditSession
 
     m = lib.load(name)
     f = lib.fit(name, model, m)
@@ -198,7 +198,7 @@ def blackout(lib: Library, name: str, model: str, param: str, factor: float) -> 
     edited = {param: f.params[param] * factor}
     out = {}
     for t in TRANSFERS:
-        ed = Editor(m, model, f.params, transfer=t, fit_error=f.errors.get("log"))
+        ed = EditSession(m, model, f.params, transfer=t, fit_error=f.errors.get("log"))
         e = ed.coefficients(edited)
         out[t] = float(np.count_nonzero(live & (e <= 0)) / max(np.count_nonzero(live), 1))
     return out

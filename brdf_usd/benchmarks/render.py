@@ -2,7 +2,7 @@
 
 Every figure names its device (``GL_RENDERER``: llvmpipe on CPU-only machines). Baselines are
 timed in the same process: the numpy reference renderer of the same picture, and for the
-parameter change the naive path that rebuilds the edited table (``Editor.apply``), uploads it
+parameter change the naive path that rebuilds the edited table (``EditSession.apply``), uploads it
 and renders it. The measured table is the synthetic red plastic (coat, retro-reflection,
 noise, holes), trilinear lookup; figures for the analytic model are given beside.
 """
@@ -89,7 +89,7 @@ def _renders(repeats: int) -> list[Result]:
 
 
 def _param_change(repeats: int) -> list[Result]:
-    from ..edit import Editor
+    from ..edit import EditSession
     from ..render.previews import Renderer, Shading
 
     table = _table()
@@ -103,7 +103,7 @@ def _param_change(repeats: int) -> list[Result]:
 
         change()
         t = median_time(change, repeats)
-        editor = Editor(table, "ggx", FIT)
+        editor = EditSession(table, "ggx", FIT)
 
         def naive():
             edited = editor.apply({"roughness": float(next(rough))})

@@ -14,7 +14,7 @@ Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
 - ``usd: publish 10 MERL, fits cached, all edited`` (target 3 s): that cold publish itself
   (the stage as never published, a new output folder); ``extra`` splits it into
   collect/validate/extract/integrate. Its cost is the differential edit engine's: building an
-  :class:`~brdf_usd.edit.Editor` per table (two model evaluations over 1.46 M bins) dominates.
+  :class:`~brdf_usd.edit.EditSession` per table (two model evaluations over 1.46 M bins) dominates.
 - ``usd: usdbrdf publish, fresh process, with previews`` (no target of its own): what a user
   waits for, ``usdbrdf publish --json`` in a new interpreter: start-up, imports, the first-use
   set-up (numba's, colour-science's import, the MERL bin directions) and the previews hook,

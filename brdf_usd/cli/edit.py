@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
+from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 from ..errors import HashMismatchError, OutputError, ParameterValueError
-from ..transfer import DEFAULT_TRANSFER, check_transfer
 from .common import (
     echo_json,
     echo_verdict,
@@ -137,7 +137,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,
                                             light_d, blend, as_json, transfer))
-    from ..edit import Editor
+    from ..edit import EditSession
     from ..files import sha256_file
     from ..fit import Fit, fit
     from ..measured import load
@@ -166,8 +166,8 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         f = fit(measured, model=model or "ggx", metric=metric)
     m = MODELS[f.model]
     params = edited_parameters(m, f.params, sets_d, hue_d, sat_d, light_d)
-    editor = Editor(measured, m, f.params, transfer=transfer or DEFAULT_TRANSFER,
-                    fit_error=f.errors.get("log"))
+    editor = EditSession(measured, m, f.params, transfer=transfer or DEFAULT_TRANSFER,
+                         fit_error=f.errors.get("log"))
     clamped = editor.clamped_fraction(params)
     edited = editor.apply(params, blend=blend_v)
     edited.save(output)

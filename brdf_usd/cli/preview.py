@@ -62,7 +62,7 @@ def command(path, output, size, env, env_samples, sheet, material, model, sets, 
     scene = Scene()
     if env is not None:
         scene = Scene(lights=environment_lights(read_environment(env), env_samples))
-    from ..transfer import DEFAULT_TRANSFER, check_transfer
+    from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 
     transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
     rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
@@ -97,10 +97,10 @@ def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool, trans
 
 def _stage_rows(path: Path, material: str | None, model: str | None):
     """One row per measured Material: the stage's fit and edit (through brdf_usd.usd)."""
+    from ..edit.transfer import DEFAULT_TRANSFER
     from ..errors import StageError
     from ..measured import load
     from ..render.sheet import SheetRow
-    from ..transfer import DEFAULT_TRANSFER
     from ..usd.ops import current_fit, log_error, resolve_edit
     from ..usd.stage import open_stage, select_materials
 

@@ -5,7 +5,7 @@ is given) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside 
 and a small JSON API. Everything it does goes through the pieces the CLI uses: discovery and
 fits from :mod:`brdf_usd.usd`, edits as deltas (:func:`brdf_usd.edit.edit_deltas` /
 :func:`~brdf_usd.edit.apply_deltas`), the share of the residual the transfer changes from
-:class:`brdf_usd.edit.Editor`, GLSL previews (:mod:`brdf_usd.render`, in a child process, see
+:class:`brdf_usd.edit.EditSession`, GLSL previews (:mod:`brdf_usd.render`, in a child process, see
 :mod:`.render_worker`), the plausibility verdict of :mod:`brdf_usd.physics`, and Save is
 :func:`brdf_usd.usd.ops.edit_stage` itself, so a save equals ``usdbrdf edit STAGE --material
 PRIM --set ... --hue ...`` and lands in the stage's edits layer (never the asset's own layers).
@@ -81,6 +81,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
 
+from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 from ..errors import (
     BrdfUsdError,
     OutputError,
@@ -90,7 +91,6 @@ from ..errors import (
     choices,
 )
 from ..files import jsonable
-from ..transfer import DEFAULT_TRANSFER, check_transfer
 
 #: Preview size in pixels, and the sizes a request may ask for.
 DEFAULT_SIZE = 192
@@ -437,8 +437,8 @@ class EditorSession:
         return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer)
 
     def _editor_for(self, req: _Request):
-        """The :class:`~brdf_usd.edit.Editor` of the material and fit (the latest one kept)."""
-        from ..edit import Editor
+        """The :class:`~brdf_usd.edit.EditSession` of the material and fit (the latest one kept)."""
+        from ..edit import EditSession
         from ..measured import load
 
         file = str(req.material.require_file())
@@ -452,8 +452,8 @@ class EditorSession:
             measured = self._measured[(file, req.sha256)] = load(file)
         self._editor = None  # let the old caches go before building the new ones
         fit_error = req.base.error if req.base.metric == "log" else None
-        editor = Editor(measured, req.model, req.base.params, prepare=False,
-                        transfer=req.transfer, fit_error=fit_error)
+        editor = EditSession(measured, req.model, req.base.params, prepare=False,
+                             transfer=req.transfer, fit_error=fit_error)
         self._editor = (key, editor)
         return editor
 

@@ -41,4 +41,10 @@ MODELS: Mapping[str, Model] = _Registry([ggx.MODEL, ashikhmin_shirley.MODEL, abc
 #: Also available for building blocks, but not fitted on its own by default.
 LAMBERT = lambert.MODEL
 
-__all__ = ["LAMBERT", "MODELS", "Model", "Parameter", "Params"]
+
+def resolve(model: str | Model) -> Model:
+    """``model`` itself if it is a :class:`Model`, else the model of that name in :data:`MODELS`
+    (an unknown name raises :class:`~brdf_usd.errors.UnknownModelError` listing the valid ones)."""
+    return model if isinstance(model, Model) else MODELS[model]
+
+__all__ = ["LAMBERT", "MODELS", "Model", "Parameter", "Params", "resolve"]

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer, transfer_code
 from ..errors import ParameterValueError, UnknownModelError, choices
-from ..transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer, transfer_code
 from .context import check_errors, get_context, park
 from .scene import Lights, Scene
 from .shaders import program
@@ -158,12 +158,12 @@ class Shading:
     """What a preview shows: ``shade`` (``"measured"``, ``"analytic"`` or ``"edited"``).
 
     ``analytic`` shows ``model`` at ``fit_params``; ``edited`` shows the differential edit of
-    the measured table: the residual transfer ``transfer`` (:mod:`brdf_usd.transfer`, with its
+    the measured table: the residual transfer ``transfer`` (:mod:`brdf_usd.edit.transfer`, with its
     regulariser ``eps`` in 1/sr per channel and ``tau``) of the measurement from
     rho(fit_params) to rho(edited_params) where measured, blended toward rho(edited_params) by
     ``blend`` (left as it is where nothing is measured, as the edit leaves unmeasured
     coefficients; 0 for MERL). :meth:`for_editor` takes all three from an
-    :class:`~brdf_usd.edit.Editor`, as the table edit uses them.
+    :class:`~brdf_usd.edit.EditSession`, as the table edit uses them.
     ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
     :meth:`MeasuredBrdf.evaluate`.
     """
@@ -182,7 +182,7 @@ class Shading:
     @classmethod
     def for_editor(cls, editor, edited_params: Mapping, blend: float = 0.0,
                    interpolation: str = "linear") -> Shading:
-        """The ``edited`` shading of an :class:`~brdf_usd.edit.Editor`'s edit (its model, fit,
+        """The ``edited`` shading of an :class:`~brdf_usd.edit.EditSession`'s edit (its model, fit,
         measurement, transfer, eps and tau)."""
         return cls("edited", editor.model.name, editor.fit_params, edited_params, blend,
                    editor.measured, interpolation, editor.transfer,
@@ -190,7 +190,7 @@ class Shading:
 
     @property
     def eps_rho(self) -> np.ndarray:
-        """The regulariser (3,) in 1/sr: ``eps``, or :func:`brdf_usd.transfer.eps_for` of the
+        """The regulariser (3,) in 1/sr: ``eps``, or :func:`brdf_usd.edit.transfer.eps_for` of the
         fit."""
         if self.eps is not None:
             return np.asarray(self.eps, np.float64)

@@ -4,7 +4,7 @@ One row per material, five columns: measured | analytic fit | edited measured | 
 | |residual|, in false colour with its scale bar. The residual is, by default, the edit's own
 as the paper's Figure 1 shows it, |rho(p_edit) - rho(p_fit)| (what the edit changes), or with
 ``residual="fit"`` |measured - analytic fit| (what the fit misses and the edit keeps). The
-edited measured column is the table edit's own (:class:`~brdf_usd.edit.Editor`: its transfer,
+edited measured column is the table edit's own (:class:`~brdf_usd.edit.EditSession`: its transfer,
 eps and tau). Slices show rho over theta_h
 (x, 0 -> 90 degrees) and theta_d (y, 0 at the top -> 90 degrees) at phi_d = 90 degrees,
 computed with the numpy BRDFs (no OpenGL needed).
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..edit.transfer import DEFAULT_TRANSFER
 from ..errors import ParameterValueError, choices
-from ..transfer import DEFAULT_TRANSFER
 from .images import draw_text, write_image_pair
 from .previews import Renderer, Shading
 from .scene import Scene
@@ -53,11 +53,11 @@ class SheetRow:
 
     @cached_property
     def editor(self):
-        """The :class:`~brdf_usd.edit.Editor` of the row's edit."""
-        from ..edit import Editor
+        """The :class:`~brdf_usd.edit.EditSession` of the row's edit."""
+        from ..edit import EditSession
 
-        return Editor(self.measured, self.model, self.fit_params, prepare=False,
-                      transfer=self.transfer, fit_error=self.fit_error)
+        return EditSession(self.measured, self.model, self.fit_params, prepare=False,
+                           transfer=self.transfer, fit_error=self.fit_error)
 
     @property
     def blend_value(self) -> float:

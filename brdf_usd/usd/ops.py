@@ -15,6 +15,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from ..edit.transfer import DEFAULT_TRANSFER, TRANSFERS, check_transfer
 from ..errors import (
     AttributeTypeError,
     BrdfUsdError,
@@ -23,7 +24,6 @@ from ..errors import (
     StageError,
     choices,
 )
-from ..transfer import DEFAULT_TRANSFER, TRANSFERS, check_transfer
 from . import author as A
 from . import schema as S
 from .lock import stage_lock
@@ -249,11 +249,11 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
                  params: Mapping, blend: float | str, transfer: str):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
     gate judge (:func:`edit_verdict`), and the editor previews (the same
-    :class:`~brdf_usd.edit.Editor`, its transfer and the base fit's log-metric error)."""
-    from ..edit import Editor
+    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error)."""
+    from ..edit import EditSession
 
-    return Editor(measured, model, fit_params, prepare=False, transfer=transfer,
-                  fit_error=fit_error).apply(params, blend)
+    return EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
+                       fit_error=fit_error).apply(params, blend)
 
 
 def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | None,
@@ -316,7 +316,7 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
     and ``lightness`` are offsets of colour parameters against the fit (``"+60"``). Deltas of
     parameters not named keep their stored values, so edits accumulate over calls; naming a
     parameter again replaces its delta (repeating a command changes nothing). ``transfer``
-    (:data:`brdf_usd.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
+    (:data:`brdf_usd.edit.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
     (``"auto"`` for a new edit). Runs under the stage's publish lock.
     """
     open_stage(stage_path)

@@ -95,14 +95,14 @@ def test_measured_nearest_lookup(gl, renderer, synthetic_table):
 
 def test_edit_in_the_shader_is_the_table_edit(gl, renderer, analytic_table):
     """At bin centres the shader's edit equals brdf_usd.edit's edited table, bin for bin."""
-    from brdf_usd.edit import Editor
+    from brdf_usd.edit import EditSession
     from brdf_usd.measured.merl import bin_directions
 
     wi, wo = bin_directions()
     rng = np.random.default_rng(1)
     pick = rng.choice(np.flatnonzero(analytic_table.valid[:, 0]), 4000, replace=False)
     for transfer in ("additive", "ratio", "auto"):
-        editor = Editor(analytic_table, "ggx", FIT, transfer=transfer)
+        editor = EditSession(analytic_table, "ggx", FIT, transfer=transfer)
         for blend in (0.0, 0.5):
             want = editor.apply(EDIT, blend).samples[pick]
             s = Shading.for_editor(editor, EDIT, blend, "nearest")

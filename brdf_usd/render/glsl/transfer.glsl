@@ -1,7 +1,7 @@
 // The residual transfers of brdf_usd/transfer.py (its docstring has the formulas and why), in
 // BRDF units: c measured, f = rho(u_fit), e = rho(u_edit), eps the regulariser per channel,
-// tau2 = tau^2 of "auto". Codes as brdf_usd.transfer.TRANSFERS: 0 additive, 1 ratio, 2 auto.
-// tests/render compares every pixel with the numpy evaluation through brdf_usd.transfer.
+// tau2 = tau^2 of "auto". Codes as brdf_usd.edit.transfer.TRANSFERS: 0 additive, 1 ratio, 2 auto.
+// tests/render compares every pixel with the numpy evaluation through brdf_usd.edit.transfer.
 float transfer1(int kind, float c, float f, float e, float eps, float tau2) {
     if (kind == 0) return max(c + (e - f), min(c, 0.0));
     float a = e + eps;

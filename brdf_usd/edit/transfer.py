@@ -1,6 +1,6 @@
 """The residual transfer of the differential edit: how the edit of the fit reaches a coefficient.
 
-One formula per coefficient, written once (``brdf_usd/_transfer_kernels.py``: numba functions
+One formula per coefficient, written once (``brdf_usd/edit/_transfer_kernels.py``: numba functions
 that the edit kernels inline and that :func:`transfer` vectorises for numpy;
 ``render/glsl/transfer.glsl`` restates them for the GLSL previews, and the render tests compare
 the two pixel by pixel). In the
@@ -63,7 +63,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .errors import ParameterValueError, choices
+from ..errors import ParameterValueError, choices
 
 #: The transfers, in the order of their numeric codes in the kernels and shaders.
 TRANSFERS = ("additive", "ratio", "auto")
@@ -114,7 +114,7 @@ def check_eps(eps: object) -> float:
 def eps_for(model, params: Mapping, eps_rel: float = EPS_REL) -> np.ndarray:
     """eps_rho (3,) in 1/sr: ``eps_rel`` times the fit's albedo at normal incidence over pi,
     per channel, the albedo floored at 1% of the brightest channel's (eps >= 1e-300)."""
-    from .physics import model_albedo
+    from ..physics import model_albedo
 
     a = np.asarray(model_albedo(model, params, np.array([0.0]))[0], np.float64)
     a = np.where(np.isfinite(a), np.maximum(a, 0.0), 0.0)
@@ -138,7 +138,7 @@ def lobe_change(model, fit_params: Mapping, edited_params: Mapping, wi: np.ndarr
     directions ``wi, wo`` (n, 3), with ``rho_s`` the model at the edit's nonlinear (lobe)
     parameters and the fit's colours, ``energy`` (n, 3) the weight of each sample and channel
     (the measurement's projected-solid-angle energy); 0 for an edit of colours only."""
-    from .models import MODELS
+    from ..models import MODELS
 
     m = model if hasattr(model, "parameters") else MODELS[model]
     p = m.check(fit_params)

@@ -1,5 +1,6 @@
-"""The transfer formulas of :mod:`brdf_usd.transfer` as numba functions: the one source that the
-edit kernels inline and :func:`brdf_usd.transfer.transfer` vectorises (loaded on first use)."""
+"""The transfer formulas of :mod:`brdf_usd.edit.transfer` as numba functions: the one source
+that the edit kernels inline and :func:`brdf_usd.edit.transfer.transfer` vectorises (loaded on
+first use)."""
 
 from __future__ import annotations
 

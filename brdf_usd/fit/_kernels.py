@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
+from ..models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
 
 INV_PI = 1.0 / np.pi
 

@@ -1,74 +1,7 @@
-"""The differential edit of a measured BRDF, the large-edit blend, and edit deltas for USD.
+"""The numeric edit session: edits of one measured BRDF against one fit, caches kept between edits.
 
-The edit
---------
-With the fitted parameters ``p_fit``, the edited ones ``p_edit`` and a measured BRDF in its own
-basis (coefficients ``c``, factors ``s``, sample directions, see
-:mod:`brdf_usd.measured.base`), every *measured* coefficient becomes the residual transfer
-(:mod:`brdf_usd.transfer`) of ``c`` from ``f = s rho(p_fit)`` to ``e = s rho(p_edit)``::
-
-    d = T(c, f, e)        # "auto" (default), "ratio" or "additive" (max(min(c, 0), c + e - f))
-
-Unmeasured coefficients (``valid`` False) are never touched. The additive transfer of the
-method clamps at ``min(0, c)`` rather than 0: an edit never creates a negative coefficient,
-and coefficients that are already negative in the source (measurement noise, as in some RGL
-files) keep their value unless the edit raises them. The ratio and auto transfers never make a
-positive coefficient zero or negative. ``p_edit == p_fit`` (with no blend) returns a
-bit-identical table under every transfer.
-
-Large edits
------------
-Where the model changes a lot, the measured residual carries the edit less faithfully: the
-additive transfer clamps it away, the ratio transfer rescales it by large factors, the auto
-transfer shrinks it. The result is blended toward the parametric table ``s rho(p_edit)`` on the
-measured coefficients::
-
-    result = (1 - b) * d + b * s * rho(p_edit)              # b = 0 differential, 1 parametric
-
-``blend="auto"`` picks ``b = auto_blend(f)`` from the fraction ``f``
-(:meth:`Editor.clamped_fraction`) of the measurement's energy by which the transfer departs from
-carrying the residual as it is, ``u = c + e - f``: for additive, the energy the clamp removes;
-for ratio and auto, what they rescale or shrink. Both energies are measured with the
-projected-solid-angle weight ``W_k = w_k cos_i cos_o`` (the measure of directional albedo) in
-BRDF units, summed over the measured coefficients and channels::
-
-    f = sum_k W_k |d_k - u_k| / s_k  /  sum_k W_k |c_k| / s_k
-    b = clip((f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START), 0, 1)
-
-so an edit that the transfer carries unchanged gives ``b = 0``, and ``b`` grows monotonically
-with what the transfer changes. For scale, on MERL materials rebuilt from their neural fits
-(``../shared/tools/nbrdf_to_merl.py``) with their GGX log fits, under the additive transfer:
-roughness x0.8 clamps f <= 0.02 (b = 0) for gold-metallic-paint, blue-metallic-paint,
-alum-bronze and red-plastic; x0.5 clamps 0.12, 0.16, 0.14 and 0.003 (b = 0.42, 0.60, 0.54, 0).
-``usdbrdf bench --area method`` measures what the blend does against real sibling materials.
-
-Speed
------
-:class:`Editor` caches what does not change between edits: the coefficients in channel-major
-layout, factors, the fitted table as the residual ``c - s rho(p_fit)``, the projected weights,
-and the model's linear basis at the fitted nonlinear parameters. An edit of the model's linear
-(colour) parameters only is ``c + s * sum_k basis_k (x_edit - x_fit)_k``, without evaluating the
-model. Hot loops run in numba kernels (:mod:`brdf_usd._edit_kernels`, loaded on first use):
-colour-only edits for every model, full edits for GGX, Ashikhmin-Shirley and ABC; full edits
-of any other model use the same formulas in numpy (one model evaluation per edit, as the fitted
-table is cached). float64 throughout: a float32 basis saved under 7% of a colour edit (the
-passes are memory-bound), not worth its rounding.
-
-Edit deltas (USD ``BrdfEditAPI``)
----------------------------------
-:func:`edit_deltas` stores an edit against the fit it was made on, each parameter in its own
-edit space: scalars in ``"linear"`` space as differences, in ``"log"`` space as ``ln(edited /
-base)`` (roughness x0.5 stays x0.5 on a new fit); colours in ``"perceptual"`` space as
-``(dhue_deg, dsaturation, dlightness)`` offsets (:func:`brdf_usd.colour.hsl_offsets`).
-:func:`apply_deltas` applies them to a (possibly new) base and raises
-:class:`~brdf_usd.errors.ParameterValueError` naming the parameter when the result leaves its
-bounds (scalars are never clipped, so a validation step can report it). A colour offset is a
-perceptual edit: its hue offset must stay within +-360 degrees and its chroma offset within
-+-1 (:data:`MAX_HUE_OFFSET`, :data:`MAX_CHROMA_OFFSET`), its lightness within the greys inside
-the bounds (else the same error), while chroma that a hue rotation or saturation offset pushes
-out of gamut is reduced at constant hue and lightness, as :func:`brdf_usd.colour.adjust` does
-(an in-gamut edited colour round-trips exactly, so
-``apply_deltas(base, edit_deltas(base, edited)) == edited``).
+The formulas are those of :mod:`brdf_usd.edit` (the transfer, the blend); this module holds the
+caches and the numpy reference path, and hands the fast path to :mod:`._kernels`.
 """
 
 from __future__ import annotations
@@ -76,17 +9,15 @@ from __future__ import annotations
 import math
 import sys
 import threading
-import types
 from collections.abc import Mapping
 from functools import cached_property
-from typing import Any
 
 import numpy as np
 
-from .errors import ParameterValueError, UnknownParameterError, choices
-from .measured.base import MeasuredBrdf
-from .models import MODELS
-from .models.base import Model, Params, Value
+from ..measured.base import MeasuredBrdf
+from ..models import resolve as _model
+from ..models.base import Model, Params, Value
+from .deltas import _SAME_RTOL, auto_blend, check_blend
 from .transfer import (
     ADDITIVE,
     AUTO,
@@ -104,59 +35,6 @@ from .transfer import (
     transfer_code,
 )
 
-#: Clamped fraction at which ``blend="auto"`` starts to blend toward the parametric result.
-AUTO_BLEND_START = 0.02
-#: Clamped fraction at which ``blend="auto"`` is fully parametric.
-AUTO_BLEND_FULL = 0.25
-#: Parameters that differ from the fit by less than this (relative) count as unchanged when
-#: deciding whether an edit touches only the linear (colour) parameters.
-_SAME_RTOL = 1e-12
-#: Values within this relative distance of a bound are put on it by :func:`apply_deltas`
-#: (rounding of the log and colour-space round trips).
-_BOUND_SNAP = 1e-9
-#: The largest hue offset (degrees) and chroma offset a colour delta may hold: a full turn, and
-#: the whole Oklab lightness scale (sRGB chroma stays below ~0.33), so that absurd offsets
-#: (1e308) are refused rather than stored.
-MAX_HUE_OFFSET = 360.0
-MAX_CHROMA_OFFSET = 1.0
-
-
-# -- blend ------------------------------------------------------------------------------------
-
-
-def auto_blend(clamped_fraction: float) -> float:
-    """The blend ``b`` of ``blend="auto"`` for a clamped fraction (module docstring)."""
-    f = float(clamped_fraction)
-    if math.isnan(f):
-        raise ParameterValueError("clamped fraction is NaN")
-    b = (f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START)
-    return float(min(1.0, max(0.0, b)))
-
-
-def check_blend(blend: Any) -> float | str:
-    """``blend`` as a float in [0, 1] or ``"auto"``; :class:`ParameterValueError` otherwise."""
-    if isinstance(blend, str):
-        text = blend.strip().lower()
-        if text == "auto":
-            return "auto"
-        try:
-            value = float(text)
-        except ValueError:
-            raise ParameterValueError(
-                f"blend {blend!r}: expected 'auto' or a number in [0, 1]"
-            ) from None
-    elif isinstance(blend, (bool, np.bool_)) or not isinstance(blend, (int, float, np.number)):
-        raise ParameterValueError(f"blend {blend!r}: expected 'auto' or a number in [0, 1]")
-    else:
-        value = float(blend)
-    if not (0.0 <= value <= 1.0):  # also rejects NaN
-        raise ParameterValueError(f"blend {blend!r}: must be 'auto' or a number in [0, 1]")
-    return value
-
-
-def _model(model: str | Model) -> Model:
-    return model if isinstance(model, Model) else MODELS[model]
-
 
 def _same(a: Value, b: Value, rtol: float = 0.0) -> bool:
     a = np.asarray(a, np.float64)
@@ -167,7 +45,7 @@ def _same(a: Value, b: Value, rtol: float = 0.0) -> bool:
 # -- the editor -------------------------------------------------------------------------------
 
 
-class Editor:
+class EditSession:
     """Edits of one measured BRDF against one fit, with everything that does not change cached.
 
     Parameters
@@ -223,12 +101,9 @@ class Editor:
         self._fit_error = fit_error
         self._fast = None
         if kernels:
-            try:
-                from . import _edit_kernels
-            except ImportError:  # numba missing: the numpy formulas do the same work
-                _edit_kernels = None
-            if _edit_kernels is not None:
-                self._fast = _edit_kernels.fast_model(m, wi, wo)
+            from ._kernels import fast_model  # numba: compiled, or read from its cache
+
+            self._fast = fast_model(m, wi, wo)
         self._last_fraction: tuple[Params, float] | None = None
         self._last_tau: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
@@ -237,7 +112,7 @@ class Editor:
         if prepare:
             self.prepare()
 
-    def prepare(self) -> Editor:
+    def prepare(self) -> EditSession:
         """Compute every cache now (rho(p_fit), the linear basis, the kernels' geometry)."""
         _ = self._resid, self._basis, self._W, self._energy, self._eps_rho, self._tau
         if self._fast is not None:
@@ -491,199 +366,4 @@ class Editor:
         return result
 
 
-def edit(
-    measured: MeasuredBrdf,
-    fit: Any,
-    params: Mapping[str, Value],
-    blend: float | str = 0.0,
-    transfer: str = DEFAULT_TRANSFER,
-    eps: float = EPS_REL,
-) -> MeasuredBrdf:
-    """Edit a measured BRDF differentially against its fit (the package's ``brdf_usd.edit``).
-
-    Parameters
-    ----------
-    measured : the measured BRDF.
-    fit : a :class:`brdf_usd.fit.Fit` (any object with ``.model`` and ``.params``) or its
-        ``to_dict()``.
-    params : the edited parameters; those not given keep their fitted values.
-    blend : in [0, 1] or ``"auto"``; see the module docstring.
-    transfer : ``"auto"`` (default), ``"ratio"`` or ``"additive"`` (:mod:`brdf_usd.transfer`).
-    eps : the ratio's regulariser, relative to the fit's albedo (:data:`EPS_REL`).
-
-    Returns
-    -------
-    A new measured BRDF of the same format; ``measured`` is not modified.
-    """
-    try:
-        if isinstance(fit, Mapping):  # Fit.to_dict(), e.g. read back from JSON
-            model, fit_params = fit["model"], fit["params"]
-        else:
-            model, fit_params = fit.model, fit.params
-    except (AttributeError, KeyError, TypeError):
-        raise ParameterValueError(
-            f"fit {fit!r}: expected a Fit (with .model and .params, e.g. from brdf_usd.fit()) "
-            "or its to_dict()"
-        ) from None
-    check_blend(blend)
-    errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
-    log_error = errors.get("log") if isinstance(errors, Mapping) else None
-    return Editor(measured, model, fit_params, prepare=False, transfer=transfer, eps=eps,
-                  fit_error=log_error).apply(params, blend)
-
-
-# -- edit deltas ------------------------------------------------------------------------------
-
-
-def _colour_bounds(spec) -> tuple[float, float]:
-    lo, hi = spec.bounds
-    return max(0.0, float(lo)), float(hi)
-
-
-def edit_deltas(
-    model: str | Model, base_params: Mapping[str, Value], edited_params: Mapping[str, Value]
-) -> dict[str, Value]:
-    """The edit as deltas in each parameter's edit space, for the parameters that changed.
-
-    ``"linear"``: ``edited - base``; ``"log"``: ``ln(edited / base)``; ``"perceptual"``
-    colours: ``(dhue_deg, dsaturation, dlightness)`` (:func:`brdf_usd.colour.hsl_offsets`).
-    Colour parameters in a linear or log space get per-channel 3-tuples. Parameters equal to
-    their base value are left out (a missing delta is 0). ``edited_params`` may be partial.
-    """
-    m = _model(model)
-    base = m.check(base_params)
-    edited = m.check(edited_params, base=base)
-    out: dict[str, Value] = {}
-    for spec in m.parameters:
-        b, e = base[spec.name], edited[spec.name]
-        if b == e:
-            continue
-        out[spec.name] = _delta(m, spec, b, e)
-    return out
-
-
-def _delta(m: Model, spec, b: Value, e: Value) -> Value:
-    bv = np.atleast_1d(np.asarray(b, np.float64))
-    ev = np.atleast_1d(np.asarray(e, np.float64))
-    if spec.space == "perceptual" and spec.kind == "colour":
-        from .colour import hsl_offsets
-
-        return tuple(float(v) for v in hsl_offsets(bv, ev))
-    if spec.space == "log":
-        if np.any(bv <= 0) or np.any(ev <= 0):
-            raise ParameterValueError(
-                f"{m.name} parameter {spec.name!r}: a log-space delta needs positive values, "
-                f"got base {b!r} and edited {e!r}"
-            )
-        d = np.log(ev / bv)
-    else:
-        d = ev - bv
-    return tuple(float(v) for v in d) if spec.kind == "colour" else float(d[0])
-
-
-def apply_deltas(
-    model: str | Model, base_params: Mapping[str, Value], deltas: Mapping[str, Any]
-) -> Params:
-    """Edited parameters = base + deltas (each in its parameter's edit space).
-
-    Raises
-    ------
-    UnknownParameterError : a delta names no parameter of the model (the valid ones listed).
-    ParameterValueError : a delta is malformed, or the result is outside the parameter's
-        bounds (named, with the base and the delta); results within 1e-9 (relative) of a bound
-        are put on it. Colours: the lightness must stay within the in-bounds greys; chroma out
-        of gamut is reduced (module docstring).
-    """
-    m = _model(model)
-    base = m.check(base_params)
-    out = dict(base)
-    for name, delta in deltas.items():
-        if name not in m.by_name:
-            raise UnknownParameterError(
-                f"edit delta for {name!r}: model {m.name!r} has no such parameter; valid "
-                f"parameters: {choices(m.names)}"
-            )
-        spec = m.by_name[name]
-        value = _apply_one(m, spec, base[name], delta)
-        try:
-            out[name] = spec.check(value, m.name)
-        except ParameterValueError as exc:
-            raise ParameterValueError(
-                f"{exc} (base {_fmt(base[name])} with edit delta {_fmt(delta)})"
-            ) from None
-    return out
-
-
-def _fmt(v: Any) -> str:
-    try:
-        return ",".join(f"{x:g}" for x in np.atleast_1d(np.asarray(v, np.float64)))
-    except (TypeError, ValueError):
-        return repr(v)
-
-
-def _apply_one(m: Model, spec, b: Value, delta: Any) -> np.ndarray:
-    where = f"{m.name} parameter {spec.name!r}"
-    perceptual = spec.space == "perceptual" and spec.kind == "colour"
-    want = 3 if (perceptual or spec.kind == "colour") else 1
-    try:
-        d = np.asarray(delta, np.float64).ravel()
-    except (TypeError, ValueError):
-        d = np.array([])
-    if spec.kind == "colour" and not perceptual and d.size == 1:
-        d = np.repeat(d, 3)
-    if d.size != want or not np.all(np.isfinite(d)):
-        shape = "(dhue_deg, dsaturation, dlightness)" if perceptual else (
-            "3 floats" if want == 3 else "one float")
-        raise ParameterValueError(f"{where}: edit delta {delta!r} is not {shape} (finite)")
-    bv = np.asarray(b, np.float64)
-    if perceptual:
-        from .colour import adjust, lightness_range, rgb_to_lch
-
-        for value, limit, what in ((d[0], MAX_HUE_OFFSET, "hue offset (degrees)"),
-                                   (d[1], MAX_CHROMA_OFFSET, "saturation (chroma) offset")):
-            if abs(value) > limit:
-                raise ParameterValueError(
-                    f"{where}: {what} {value:g} is outside [{-limit:g}, {limit:g}]")
-        bounds = _colour_bounds(spec)
-        lo_l, hi_l = lightness_range(bounds)
-        light = float(rgb_to_lch(bv)[0]) + d[2]
-        if not (lo_l - _BOUND_SNAP <= light <= hi_l + _BOUND_SNAP):
-            raise ParameterValueError(
-                f"{where}: base {_fmt(b)} with edit delta {_fmt(delta)} has Oklab lightness "
-                f"{light:.6g}, outside [{lo_l:.6g}, {hi_l:.6g}] (the greys inside its bounds "
-                f"[{spec.bounds[0]}, {spec.bounds[1]}])"
-            )
-        v = adjust(bv, hue=d[0], saturation=d[1], lightness=d[2], bounds=bounds, gamut="map")
-    elif spec.space == "log":
-        v = bv * np.exp(d if spec.kind == "colour" else d[0])
-    else:
-        v = bv + (d if spec.kind == "colour" else d[0])
-    lo, hi = spec.bounds
-    tol = _BOUND_SNAP * max(1.0, abs(lo), abs(hi))
-    v = np.where(np.abs(v - lo) <= tol, lo, v)
-    v = np.where(np.abs(v - hi) <= tol, hi, v)
-    return v
-
-
-class _CallableModule(types.ModuleType):
-    """``brdf_usd.edit`` is both this module and the front function :func:`edit`: importing the
-    submodule makes the package attribute the module, so the module forwards calls to
-    :func:`edit` and ``brdf_usd.edit(measured, fit, params)`` works either way."""
-
-    def __call__(self, measured, fit, params, blend=0.0, transfer=DEFAULT_TRANSFER,
-                 eps=EPS_REL):
-        return edit(measured, fit, params, blend, transfer, eps)
-
-
-sys.modules[__name__].__class__ = _CallableModule
-
-__all__ = [
-    "AUTO_BLEND_FULL",
-    "AUTO_BLEND_START",
-    "Editor",
-    "apply_deltas",
-    "auto_blend",
-    "check_blend",
-    "edit",
-    "edit_deltas",
-]
+__all__ = ["EditSession"]

@@ -1,7 +1,7 @@
 """numba kernels of the differential edit (imported by :mod:`brdf_usd.edit` on first use).
 
 Each kernel fuses one edit into a single pass over the channel-major (3, N) arrays an
-:class:`~brdf_usd.edit.Editor` caches, with the same formulas as the numpy path of
+:class:`~brdf_usd.edit.EditSession` caches, with the same formulas as the numpy path of
 :mod:`brdf_usd.edit` (which the tests compare them against):
 
 - the *linear* kernels edit the model's linear (colour) parameters only:
@@ -30,9 +30,9 @@ from functools import cached_property
 import numpy as np
 from numba import njit, prange
 
-from ._parallel import LOCK
+from .._parallel import LOCK
+from ..models import ggx as _ggx
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
-from .models import ggx as _ggx
 from .transfer import ADDITIVE, RATIO
 
 _CHUNK = 1 << 15  # samples per thread task (parallel drivers)
@@ -103,7 +103,7 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
-    """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.transfer`):
+    """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.edit.transfer`):
     out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit. One loop
     per transfer and factor layout, so that LLVM vectorises each."""
     m = cc.shape[0]
@@ -654,7 +654,7 @@ def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
     and the Schlick weight, all 0 (ln: the most negative double) below the horizon."""
-    from .models.ashikhmin_shirley import DIFFUSE_NORM
+    from ..models.ashikhmin_shirley import DIFFUSE_NORM
 
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
@@ -736,8 +736,8 @@ def model_rho(model, params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray | Non
 
 
 def _kind(model) -> int | None:
-    from .models import abc as _abc
-    from .models import ashikhmin_shirley as _as
+    from ..models import abc as _abc
+    from ..models import ashikhmin_shirley as _as
 
     return {_ggx._rho: GGX, _as._rho: ASHIKHMIN_SHIRLEY, _abc._rho: ABC}.get(model.rho)
 

@@ -1,0 +1,341 @@
+"""The fit solver: variable projection of the colours, multi-start, joint refinement (steps 2-4).
+
+The method is in :mod:`brdf_usd.fit`'s docstring; the analytic basis derivatives are in
+:mod:`._kernels`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from ..models import resolve
+from ..models.base import Model
+from .metrics import _check_metric, _Data, _errors, _errors_fused, _prepare
+from .result import Fit
+from .sampling import TARGET_SAMPLES, _subsample
+
+#: Samples of the coarse level that ranks and refines the starts before the final refinement.
+COARSE_SAMPLES = 3_000
+#: Trust-region solver of the refinement (``"lsmr"`` avoids an SVD of the tall Jacobian).
+TR_SOLVER = "exact"
+
+
+# -- parameter plumbing -------------------------------------------------------------------
+
+
+class _Problem:
+    """A model's parameters split into linear unknowns x (K, 3) and transformed scalars u (S,)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        self.scalars = [model.parameter(n) for n in model.scalar_names]
+        self.log = np.array([p.space == "log" and p.bounds[0] > 0 for p in self.scalars])
+        lo = np.array([p.bounds[0] for p in self.scalars], float)
+        hi = np.array([p.bounds[1] for p in self.scalars], float)
+        self.u_lo = np.where(self.log, np.log(np.where(self.log, lo, 1.0)), lo)
+        self.u_hi = np.where(self.log, np.log(np.where(self.log, hi, 1.0)), hi)
+        self.base = model.check({})
+        x0 = np.asarray(model.to_linear(self.base), float)
+        self.K = x0.shape[0]
+        self.x_lo, self.x_hi = self._linear_bounds()
+        self.kernel = _kernel(model.name)
+
+    def _linear_bounds(self):
+        """Box hull of x over the corners of the colour parameters' bounds (per channel).
+
+        For models whose linear unknowns are their colours (GGX, ABC) this is exactly the colour
+        bounds; for Ashikhmin-Shirley (x = [Rd (1 - Rs), Rs]) it is the hull [0, 1]^2, and the
+        colours found are clipped into their bounds by :meth:`params`.
+        """
+        m = self.model
+        names = m.colour_names
+        xs = []
+        for corner in itertools.product((0, 1), repeat=len(names)):
+            p = dict(self.base)
+            for n, c in zip(names, corner, strict=True):
+                p[n] = (float(m.parameter(n).bounds[c]),) * 3
+            xs.append(np.asarray(m.to_linear(p), float))
+        xs = np.array(xs)
+        return xs.min(axis=0), xs.max(axis=0)
+
+    def theta(self, u: np.ndarray) -> np.ndarray:
+        return np.where(self.log, np.exp(u), u)
+
+    def dtheta_du(self, u: np.ndarray) -> np.ndarray:
+        return np.where(self.log, np.exp(u), 1.0)
+
+    def scalar_params(self, u: np.ndarray) -> dict:
+        t = np.clip(self.theta(np.clip(u, self.u_lo, self.u_hi)),
+                    [p.bounds[0] for p in self.scalars], [p.bounds[1] for p in self.scalars])
+        return {**self.base, **{p.name: float(v) for p, v in zip(self.scalars, t, strict=True)}}
+
+    def u_of(self, params: Mapping) -> np.ndarray:
+        t = np.array([float(params[p.name]) for p in self.scalars])
+        return np.where(self.log, np.log(np.where(self.log, t, 1.0)), t)
+
+    def basis(self, u: np.ndarray, d: _Data):
+        """basis (n, K), offset (n, 3)."""
+        if self.kernel is not None:
+            b, o = self.kernel(self.scalar_params(u), d.geometry, False)[:2]
+        else:
+            b, o = self.model.linear_basis(self.scalar_params(u), *d.directions)
+        o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
+        return b, o
+
+    def basis_derivatives(self, u: np.ndarray, d: _Data):
+        """basis (n,K), offset (n,3), d basis / du (n,K,S), d offset / du (n,3,S)."""
+        p = self.scalar_params(u)
+        if self.kernel is not None:
+            b, o, db, do = self.kernel(p, d.geometry, True)
+            o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
+            do = np.broadcast_to(do[:, None, :] if do.ndim == 2 else do, (len(d), 3, len(u)))
+        else:
+            # No analytic derivative for this model: central differences of the basis in u.
+            b, o = self.basis(u, d)
+            db = np.empty((*b.shape, len(u)))
+            do = np.empty((*o.shape, len(u)))
+            for j in range(len(u)):
+                h = 1e-5 * max(1.0, abs(u[j]))
+                up, dn = u.copy(), u.copy()
+                up[j] = min(u[j] + h, self.u_hi[j])
+                dn[j] = max(u[j] - h, self.u_lo[j])
+                bp, op = self.basis(up, d)
+                bm, om = self.basis(dn, d)
+                step = up[j] - dn[j]
+                db[..., j] = (bp - bm) / step
+                do[..., j] = (op - om) / step
+            return b, o, db, do
+        return b, o, db * self.dtheta_du(u), do * self.dtheta_du(u)
+
+    def params(self, x: np.ndarray, u: np.ndarray) -> dict:
+        p = self.model.from_linear(self.scalar_params(u), x)
+        out = {}
+        for name, value in p.items():
+            spec = self.model.parameter(name)
+            arr = np.clip(np.asarray(value, float), *spec.bounds)
+            out[name] = tuple(float(v) for v in arr) if spec.kind == "colour" else float(arr)
+        return self.model.check(out)
+
+
+# -- variable projection ------------------------------------------------------------------
+
+
+def _box_lsq(G: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """argmin_x x'Gx - 2 b'x over lo <= x <= hi, per channel; G (3,K,K), b/lo/hi (3,K).
+
+    Exact for the small K of BRDF models: enumerate every active set (each unknown free, at its
+    lower or at its upper bound), solve the free unknowns, keep the best feasible candidate.
+    """
+    C, K = b.shape
+    best = np.clip(np.zeros((C, K)), lo, hi)
+    best_f = np.einsum("ck,ckl,cl->c", best, G, best) - 2 * np.einsum("ck,ck->c", b, best)
+    scale = np.maximum(np.einsum("ckk->ck", G).max(axis=1), 1e-300)
+    for states in itertools.product((0, 1, 2), repeat=K):
+        st = np.array(states)
+        free = st == 0
+        x = np.where(st == 1, lo, np.where(st == 2, hi, 0.0))
+        if np.any(~np.isfinite(x[:, ~free])):
+            continue
+        if free.any():
+            Gf = G[:, free][:, :, free] + 1e-12 * scale[:, None, None] * np.eye(int(free.sum()))
+            rhs = b[:, free] - np.einsum("ckl,cl->ck", G[:, free][:, :, ~free], x[:, ~free])
+            x[:, free] = np.linalg.solve(Gf, rhs[..., None])[..., 0]
+        ok = np.all((x >= lo - 1e-12) & (x <= hi + 1e-12), axis=1)
+        x = np.clip(x, lo, hi)
+        f = np.einsum("ck,ckl,cl->c", x, G, x) - 2 * np.einsum("ck,ck->c", b, x)
+        better = ok & (f < best_f)
+        best = np.where(better[:, None], x, best)
+        best_f = np.where(better, f, best_f)
+    return best
+
+
+class _Projection:
+    """Weighted L2 objective over the scalars with the colours solved exactly."""
+
+    def __init__(self, prob: _Problem, d: _Data, W: np.ndarray):
+        self.prob, self.d, self.W = prob, d, W  # W (n, 3)
+
+    def solve(self, b: np.ndarray, o: np.ndarray, W=None, y=None) -> np.ndarray:
+        """x (K, 3) minimising sum W (b x + o - y)^2 within the bounds of x."""
+        W = self.W if W is None else W
+        r = (self.d.y if y is None else y) - o
+        K = b.shape[1]
+        G = ((b[:, :, None] * b[:, None, :]).reshape(-1, K * K).T @ W).T.reshape(3, K, K)
+        g = (b.T @ (W * r)).T
+        x = _box_lsq(G, g, self.prob.x_lo.T, self.prob.x_hi.T)
+        return x.T  # (K, 3)
+
+    def value(self, u: np.ndarray, metric: str = "l2") -> tuple[float, np.ndarray]:
+        """(objective, x) at scalars ``u``: the projected L2 objective, or for "log" the log
+        metric after one Gauss-Newton step of the colours from the projected solution."""
+        b, o = self.prob.basis(u, self.d)
+        x = self.solve(b, o)
+        if metric == "l2":
+            r = b @ x + o - self.d.y
+            return float(np.sum(self.W * r * r)), x
+        d = self.d
+        ci = d.ci[:, None]
+        rho = np.maximum(b @ x + o, 0.0)
+        s = ci / (1.0 + ci * rho)
+        r = np.log1p(ci * rho) - d.log_measured
+        x = self.solve(b, o, d.w * s * s, rho - r / s)
+        rho = np.maximum(b @ x + o, 0.0)
+        r = np.log1p(ci * rho) - d.log_measured
+        return float(np.sum(d.w * r * r)), x
+
+
+def _starts(prob: _Problem, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Start points in u: a grid for one scalar, a scrambled Sobol design plus the defaults."""
+    S = len(prob.scalars)
+    if S == 0:
+        return np.zeros((1, 0))
+    if S == 1:
+        t = ((np.arange(n) + 0.5) / n)[:, None]
+    else:
+        from scipy.stats import qmc
+
+        m = max(int(np.ceil(np.log2(max(n, 2)))), 1)
+        t = qmc.Sobol(S, scramble=True, seed=rng).random_base2(m)
+        t = np.vstack([t, (prob.u_of(prob.base) - prob.u_lo) / (prob.u_hi - prob.u_lo)])
+    return prob.u_lo + t * (prob.u_hi - prob.u_lo)
+
+
+def _pick(starts: np.ndarray, values: np.ndarray, k: int) -> list[int]:
+    """The ``k`` best starts, for one scalar only the grid's local minima (distinct basins)."""
+    order = [int(i) for i in np.argsort(values)]
+    if k >= len(values):
+        return order  # every start (the thorough search)
+    if starts.shape[1] == 1 and len(values) > 2:
+        v = np.concatenate([[np.inf], values, [np.inf]])
+        local = set(np.flatnonzero((v[1:-1] <= v[:-2]) & (v[1:-1] <= v[2:])).tolist())
+        order = [i for i in order if i in local]
+    return order[: max(k, 1)]
+
+
+def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarray,
+            max_nfev: int, tol: float = 1e-9) -> tuple[float, np.ndarray, np.ndarray]:
+    """Refine colours and scalars together under ``metric`` with bounded least squares.
+
+    Residuals over (sample, channel): ``sqrt(w cos_i cos_o) (rho_f - rho_m)`` for "l2",
+    ``sqrt(w) (ln(1 + cos_i rho_f) - ln(1 + cos_i rho_m))`` for "log". Jacobian, analytic:
+    ``d r / d x[k, c] = s basis_k`` on channel c and ``d r / d u_j = s (sum_k d basis_k / d u_j
+    x[k, c] + d offset_c / d u_j)``, with ``s = sqrt(w cos_i cos_o)`` or
+    ``sqrt(w) cos_i / (1 + cos_i rho_f)``.
+    """
+    from scipy.optimize import least_squares
+
+    K, S, n = prob.K, len(u0), len(d)
+    lo = np.concatenate([prob.x_lo.ravel(), prob.u_lo])
+    hi = np.concatenate([prob.x_hi.ravel(), prob.u_hi])
+    z0 = np.clip(np.concatenate([np.asarray(x0, float).ravel(), u0]), lo, hi)
+    ci = d.ci[:, None]
+    if metric == "l2":
+        sw = np.sqrt(d.w * (d.ci * d.co)[:, None])
+        target = sw * d.y
+    else:
+        sw = np.sqrt(d.w)
+        target = d.log_measured
+        floor = -0.5 / ci  # keeps 1 + cos_i rho > 0 while a step explores negative values
+    chan = np.arange(3)
+    cache: dict = {}
+
+    def terms(z):
+        key = z.tobytes()
+        if cache.get("key") != key:
+            b, o, db, do = prob.basis_derivatives(z[K * 3:], d)
+            x = z[: K * 3].reshape(K, 3)
+            rho = b @ x + o
+            if metric == "log":
+                rho = np.maximum(rho, floor)
+            cache.update(key=key, b=b, db=db, do=do, x=x, rho=rho)
+        return cache
+
+    def fun(z):
+        t = terms(z)
+        if metric == "l2":
+            return (sw * t["rho"] - target).ravel()
+        return (sw * (np.log1p(ci * t["rho"]) - target)).ravel()
+
+    def jac(z):
+        t = terms(z)
+        s = sw if metric == "l2" else sw * ci / (1.0 + ci * t["rho"])  # (n, 3)
+        J = np.zeros((n, 3, K * 3 + S))
+        for k in range(K):
+            J[:, chan, k * 3 + chan] = s * t["b"][:, k, None]
+        if S:
+            dr = np.einsum("nks,kc->ncs", t["db"], t["x"]) + t["do"]
+            J[:, :, K * 3:] = s[:, :, None] * dr
+        return J.reshape(n * 3, K * 3 + S)
+
+    res = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                        tr_solver=TR_SOLVER, max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
+    z = res.x
+    return float(np.sum(res.fun**2)), z[: K * 3].reshape(K, 3), z[K * 3:]
+
+
+def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
+           n_starts: int, polish: int, max_nfev: int, coarse: int,
+           tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Best (x, u): projected multi-start and refinement of the best starts on a coarse
+    subsample (``coarse`` samples; all of ``d`` when 0), then refinement of the winner on ``d``."""
+    c = _subsample(d, rng, coarse, keep_peak=False) if coarse else d
+    if metric == "l2":
+        W = c.w * (c.ci * c.co)[:, None]
+    else:  # first-order expansion of the log residual around the measurement
+        W = c.w * (c.ci[:, None] / (1.0 + c.ci[:, None] * c.y)) ** 2
+    proj = _Projection(prob, c, W)
+    starts = _starts(prob, n_starts, rng)
+    found = [proj.value(u, metric) for u in starts]
+    values = np.array([f for f, _ in found])
+    best = None
+    coarse_tol = (max(tol, 1e-6), min(max_nfev, 20)) if c is not d else (tol, max_nfev)
+    for i in _pick(starts, values, polish):
+        f, x, u = _refine(prob, c, metric, found[i][1], starts[i], coarse_tol[1], coarse_tol[0])
+        if best is None or f < best[0]:
+            best = (f, x, u)
+    _, x, u = best
+    if c is not d:  # re-project the colours on the full subsample, then refine everything
+        Wd = d.w * ((d.ci * d.co)[:, None] if metric == "l2"
+                    else (d.ci[:, None] / (1.0 + d.ci[:, None] * d.y)) ** 2)
+        x2 = _Projection(prob, d, Wd).value(u, metric)[1]
+        _, x, u = _refine(prob, d, metric, x2, u, max_nfev, tol)
+    return x, u
+
+
+def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
+         polish=6, max_nfev=40, coarse=COARSE_SAMPLES, tol=1e-6) -> Fit:
+    t0 = time.perf_counter()
+    metric = _check_metric(metric)
+    m = resolve(model)
+    rng = np.random.default_rng(seed)
+    full = _prepare(measured, cutoff_deg)
+    target = TARGET_SAMPLES if target is None else target
+    d = _subsample(full, rng, target) if target else full
+    prob = _Problem(m)
+    x, u = _solve(prob, d, metric, rng, n_starts=n_starts, polish=polish, max_nfev=max_nfev,
+                  coarse=coarse if len(d) > 1.5 * coarse else 0, tol=tol)
+    params = prob.params(x, u)
+    if prob.kernel is not None:
+        errors = _errors_fused(prob, params, full)
+    else:
+        errors = _errors(m.evaluate(params, np.asarray(full.wi), np.asarray(full.wo)), full)
+    return Fit(m.name, metric, params, errors, len(d), time.perf_counter() - t0)
+
+
+def _one_blas_thread():
+    """BLAS (OpenBLAS under numpy and scipy) on one thread: the solver's SVDs are small, and
+    two BLAS threads per fit only fight for the cores (2.9-3.4x slower on two cores)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
+def _kernel(name: str) -> Callable | None:
+    """The analytic basis/derivative kernel of a model, if :mod:`._kernels` has one."""
+    from . import _kernels as _fit_kernels
+
+    return _fit_kernels.KERNELS.get(name)
