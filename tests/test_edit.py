@@ -282,6 +282,7 @@ def test_concurrent_edits_from_threads(merl_case):
 
 
 @pytest.mark.realdata
+@pytest.mark.slow
 def test_real_merl_material_hue_edit(merl_from_nbrdf):
     from brdf_usd.colour import hue_rotate
     from brdf_usd.measured import load
@@ -489,6 +490,7 @@ def test_measured_runs_index_every_measured_sample_once(valid):
 
 
 @pytest.mark.parametrize("parallel", [True, False])
+@pytest.mark.slow
 def test_a_reused_buffer_gives_the_same_table_as_a_new_editor(parallel):
     """Every pass keeps unmeasured coefficients, so the colour pass may skip them in a reused
     buffer: whatever edit came before, the result is the one a new editor gives."""
@@ -522,6 +524,7 @@ def test_results_the_caller_keeps_are_never_overwritten_by_later_edits():
     assert np.array_equal(view, view_copy)
 
 
+@pytest.mark.slow
 def test_threads_editing_at_once_never_share_a_buffer():
     from concurrent.futures import ThreadPoolExecutor
 

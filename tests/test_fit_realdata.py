@@ -18,7 +18,7 @@ from brdf_usd.models import MODELS
 F = importlib.import_module("brdf_usd.fit")
 FV = importlib.import_module("brdf_usd.fit.solver")
 
-pytestmark = pytest.mark.realdata
+pytestmark = [pytest.mark.realdata, pytest.mark.slow]
 
 MERL_NAMES = (
     "gold-metallic-paint", "blue-metallic-paint", "red-plastic", "alum-bronze", "chrome",

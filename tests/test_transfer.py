@@ -164,6 +164,7 @@ def merl_table():
 
 
 @pytest.mark.parametrize("kind", TRANSFERS)
+@pytest.mark.slow
 def test_kernels_match_numpy_on_a_merl_table(merl_table, kind):
     m, truth = merl_table
     edits = [{"roughness": 0.2}, {"specular": (0.3, 0.6, 0.9)},

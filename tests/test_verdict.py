@@ -87,6 +87,7 @@ def _four_verdicts(tmp_path, stage, prim, sets, capsys):
 
 
 @pytest.mark.parametrize("edit", list(EDITS))
+@pytest.mark.slow
 def test_one_verdict_on_merl(tmp_path, edit, capsys):
     from brdf_usd.measured.synthetic import synthetic_merl
 

@@ -112,6 +112,7 @@ def test_a_failing_validator_stops_the_publish_before_anything_is_written(asset,
         publish_pyblish(asset, previews=False)
 
 
+@pytest.mark.slow
 def test_cli_publish_through_pyblish(asset):
     from tests.usd.assets import usdbrdf
 
