@@ -3,13 +3,31 @@
 Fit an analytic model to a measured BRDF, edit the fitted parameters, and carry the edit into the
 measured data itself: the change from ``rho(p_fit)`` to ``rho(p_edit)`` transferred onto every
 measured coefficient (:mod:`brdf_usd.edit.transfer`; Tsirikoglou et al. 2016, "Differential
-appearance editing for measured BRDFs").
+appearance editing for measured BRDFs", SIGGRAPH 2016 talk).
 
+On a measured-like MERL table built here (:mod:`brdf_usd.measured.synthetic`; a real file loads
+the same way):
+
+>>> import tempfile
+>>> from pathlib import Path
+>>> import numpy as np
 >>> import brdf_usd
->>> m = brdf_usd.load("gold.binary")                         # doctest: +SKIP
->>> f = brdf_usd.fit(m, model="ggx", metric="log")           # doctest: +SKIP
->>> e = brdf_usd.edit(m, f, {"roughness": 0.2})              # doctest: +SKIP
->>> e.save("gold_edited.binary")                             # doctest: +SKIP
+>>> from brdf_usd.measured.synthetic import synthetic_merl
+>>> table, truth = synthetic_merl(seed=1, preset="gold")
+>>> tmp = tempfile.TemporaryDirectory()
+>>> m = brdf_usd.load(table.save(Path(tmp.name) / "gold.binary"))  # format from the content
+>>> m.format
+'merl'
+>>> f = brdf_usd.fit(m, model="ggx", metric="log")
+>>> round(f.params["roughness"], 2), truth["roughness"]
+(0.28, 0.28)
+>>> e = brdf_usd.edit(m, f, {"roughness": 0.2})                    # transfer="auto"
+>>> e.save(Path(tmp.name) / "gold_sharper.binary").name            # atomic; source kept
+'gold_sharper.binary'
+>>> n = np.array([0.0, 0.0, 1.0])
+>>> bool(np.all(e.evaluate(n, n) > m.evaluate(n, n)))              # a sharper highlight
+True
+>>> tmp.cleanup()
 
 Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
 (before anything builds the schema registry). Heavy modules load lazily.

@@ -24,6 +24,16 @@ Accuracy, measured against closed forms (cosine powers, normalized Phong lobes o
 1e6, GGX's mirror limit) and against a 16x finer grid (GGX roughness 0.01 to 1,
 Ashikhmin-Shirley exponent 1 to 1e5, ABC fits of MERL materials): relative error below 5e-3,
 typically 3e-4, for theta_i from 0 to 89 degrees, with 8192 nodes per incident angle.
+
+>>> import numpy as np
+>>> from brdf_usd.models import LAMBERT, MODELS
+>>> from brdf_usd.physics import model_albedo
+>>> theta = np.radians([0.0, 45.0, 85.0])
+>>> model_albedo(LAMBERT, {"diffuse": (0.8, 0.5, 0.2)}, theta).round(6).tolist()
+[[0.8, 0.5, 0.2], [0.8, 0.5, 0.2], [0.8, 0.5, 0.2]]
+>>> metal = {"diffuse": 0.0, "specular": 1.0, "roughness": 0.3}       # a perfect conductor
+>>> bool(np.all(model_albedo(MODELS["ggx"], metal, theta) <= 1.0))    # masking loses energy
+True
 """
 
 from __future__ import annotations
@@ -44,8 +54,8 @@ RhoFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: docstring) and the measurement noise and interpolation error of tabulated data.
 ALBEDO_TOLERANCE = 1.0 + 0.01
 #: A relative RMS difference between rho(wi, wo) and rho(wo, wi) above this is non-reciprocal.
-#: Measurements are not exactly reciprocal: the 14 RGL files in ../shared/data/rgl give 0 to
-#: 0.066 (chm_orange); MERL tables are reciprocal by construction (phi_d folding).
+#: Measurements are not exactly reciprocal: 14 RGL tensor-file measurements give 0 to 0.066
+#: (chm_orange); MERL tables are reciprocal by construction (phi_d folding).
 RECIPROCITY_TOLERANCE = 0.10
 #: An edit fails reciprocity where it raises the error above this many times the source's own
 #: (and above :data:`RECIPROCITY_TOLERANCE`): a measurement that is itself non-reciprocal is
