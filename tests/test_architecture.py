@@ -42,7 +42,6 @@ TOP = 3
 #: into cli/ and the request parsing leaves usd/ops.py): (importing module, imported package).
 #: Any other violation fails; an entry that no longer occurs is reported as a skip.
 KNOWN = {
-    ("brdf_usd.usd.cli", "cli"),  # usd/cli.py imports brdf_usd.cli.common
     ("brdf_usd.usd.ops", "cli"),  # usd/ops.py imports brdf_usd.cli.common.parse_value
 }
 

@@ -133,7 +133,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
 
             raise SystemExit(run_editor(str(path), material=material, port=port,
                                         open_browser=not no_browser))
-        from ..usd.cli import edit_stage_command
+        from .stage import edit_stage_command
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,
                                             light_d, blend, as_json, transfer))

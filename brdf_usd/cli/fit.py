@@ -41,7 +41,7 @@ def command(path, models, metric, cutoff_deg, output, material, force, as_json):
     BrdfFitAPI attributes on each measured Material (reused while the file hash matches).
     """
     if is_stage(path):
-        from ..usd.cli import fit_stage_command
+        from .stage import fit_stage_command
 
         raise SystemExit(fit_stage_command(str(path), list(models), metric, force, material,
                                            as_json))

@@ -51,7 +51,7 @@ Examples:
 def command(path, as_json):
     """Describe PATH: a measured file (format, size, hash, value ranges) or a USD stage."""
     if is_stage(path):
-        from ..usd.cli import inspect_stage_command
+        from .stage import inspect_stage_command
 
         raise SystemExit(inspect_stage_command(str(path), as_json))
     info = describe(path)

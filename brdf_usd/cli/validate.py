@@ -25,7 +25,7 @@ def command(path, as_json):
     Exit code 0 when plausible, 1 when not (the report says why), 2 for bad input.
     """
     if is_stage(path):
-        from ..usd.cli import validate_stage_command
+        from .stage import validate_stage_command
 
         raise SystemExit(validate_stage_command(str(path), as_json))
     from ..measured import load

@@ -1,4 +1,4 @@
-"""The stage commands (brdf_usd.usd.cli) in-process and ``usdbrdf`` as a subprocess."""
+"""The stage commands (brdf_usd.cli.stage) in-process and ``usdbrdf`` as a subprocess."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from brdf_usd.usd import cli as C
+from brdf_usd.cli import stage as C
 from brdf_usd.usd import ops
 
 from .assets import GOLD, PLASTIC, ROOT, usdbrdf

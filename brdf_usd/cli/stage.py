@@ -1,4 +1,4 @@
-"""Stage commands behind ``usdbrdf fit|edit|inspect|validate`` (dispatched by brdf_usd/cli/).
+"""Stage commands behind ``usdbrdf fit|edit|inspect|validate``: :mod:`brdf_usd.usd.ops`, printed.
 
 Each function prints its own output (text, or JSON with ``as_json``) and returns the exit code;
 bad input raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass (one line, exit 2).
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import click
 
-from ..cli.common import echo_json, echo_verdict, format_params
-from . import ops
+from ..usd import ops
+from .common import echo_json, echo_verdict, format_params
 
 
 def fit_stage_command(stage_path: str, models: list[str], metric: str, force: bool,
