@@ -1,8 +1,9 @@
 """Benchmark cases for ``usdbrdf bench``: one module per area, each exposing ``CASES``.
 
-A case measures a figure the issues name, as a median over repeated runs, and where it makes
-sense a naive baseline timed in the same process (machines are shared and noisy, so the ratio
-is the robust figure). Cases build their own data (synthetic tables) so they run anywhere.
+A case measures one of the project's performance figures, as a median over repeated runs, and
+where it makes sense a naive baseline timed in the same process (machines are shared and noisy,
+so the ratio is the robust figure). Cases build their own data (synthetic tables) so they run
+anywhere.
 """
 
 from __future__ import annotations

@@ -7,16 +7,15 @@ parameters. Three distances to B's real measurement, in the log metric of :mod:`
 transfer), B's own fit (which *is* the edited analytic model, since the edited parameters are
 B's fit) and A unedited. The figure per pair is ``d(fit of B) / d(edited A)``: above 1, the
 edited measurement is closer to the real sibling than the analytic model with the same
-parameters. ``PAIRS`` are the issue's; ``HELD_OUT`` played no part in choosing the transfer's
-constants (:mod:`brdf_usd.edit.transfer`).
+parameters. ``PAIRS`` are the pairs the benchmark was specified with; ``HELD_OUT`` played no
+part in choosing the transfer's constants (:mod:`brdf_usd.edit.transfer`).
 
 The blackout figure: the share of measured non-zero coefficients an edit sets to zero (or
 below), for GGX roughness x0.5 / x1.5 and ABC B x2 / x0.5, on MERL and RGL materials.
 
-Real data: MERL tables are rebuilt from their neural fits with
-``../shared/tools/nbrdf_to_merl.py`` into a temporary folder (``BRDF_USD_SHARED`` names the
-shared folder; default ``../shared`` beside the checkout or the working directory); RGL files
-from ``../shared/data/rgl``. Nothing is written elsewhere.
+Real data, from the shared data folder (``BRDF_USD_SHARED``, else ``shared`` beside the
+checkout, else ``../shared``; see :func:`shared_folder`): MERL materials rebuilt from their neural
+fits into a temporary folder, and the RGL tensor-file measurements. Nothing is written elsewhere.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Benchmarks of the GLSL previews (issue 4): render, parameter change, table upload.
+"""Benchmarks of the GLSL previews: render, parameter change, table upload.
 
 Every figure names its device (``GL_RENDERER``: llvmpipe on CPU-only machines). Baselines are
 timed in the same process: the numpy reference renderer of the same picture, and for the

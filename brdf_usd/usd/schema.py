@@ -23,7 +23,7 @@ MEASURED_API = "MeasuredBrdfAPI"
 FIT_API = "BrdfFitAPI"
 EDIT_API = "BrdfEditAPI"
 
-# Attribute names of the USD contract (DESIGN.md).
+# Attribute names of the USD contract (the schemas in plugInfo.json and generatedSchema.usda).
 MEASURED_FILE = "brdf:measured:file"
 MEASURED_FORMAT = "brdf:measured:format"
 MEASURED_SHA = "brdf:measured:sha256"
