@@ -93,14 +93,14 @@ def run_convert(repeats: int) -> list[Result]:
 
     reps = max(1, min(repeats, 3))
     t = median_time(once, reps)
-    from ..measured import rgl
+    from ..measured.rgl import kernel
 
-    kept = rgl.NUMBA_MIN_PAIRS
-    rgl.NUMBA_MIN_PAIRS = 1 << 62  # the vectorized numpy path
+    kept = kernel.NUMBA_MIN_PAIRS
+    kernel.NUMBA_MIN_PAIRS = 1 << 62  # the vectorized numpy path
     try:
         numpy_t = median_time(once, reps, warmup=0)
     finally:
-        rgl.NUMBA_MIN_PAIRS = kept
+        kernel.NUMBA_MIN_PAIRS = kept
     m = RglBrdf(data)
     n = 2000
     idx = np.random.default_rng(1).integers(0, len(wi), n)

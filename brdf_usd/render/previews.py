@@ -93,8 +93,8 @@ def rgl_arrays(measured) -> dict[str, np.ndarray]:
             "marg": v.marg.astype(np.float32),
             "rgb": np.ascontiguousarray(rgb.reshape(t * r, r, 3)),
             "mask": measured.mask.reshape(t * r, r).astype(np.float32),
-            "ndf": np.asarray(measured._ndf, np.float32),
-            "sigma": np.asarray(measured._sigma, np.float32),
+            "ndf": np.asarray(measured.ndf, np.float32),
+            "sigma": np.asarray(measured.sigma, np.float32),
         }
         _texel_cache[measured] = arrays
     return arrays

@@ -428,7 +428,7 @@ def test_tensor_file_writer_lays_out_files_as_the_rgl_tools(files, loaded):
 
 
 def test_numba_kernel_matches_the_numpy_reconstruction(loaded, monkeypatch):
-    import brdf_usd.measured.rgl as rgl
+    from brdf_usd.measured.rgl import kernel as rgl
 
     m = loaded["ilm_solo_m_68_rgb"]
     rng = np.random.default_rng(11)
