@@ -38,12 +38,9 @@ FORBIDDEN = {
 }
 #: On top, only the CLI imports the other fronts (it launches the editor, runs the benchmarks).
 TOP = 3
-#: Known violations being removed now (issue 10, item 1: one edit-request path; usd/cli.py moves
-#: into cli/ and the request parsing leaves usd/ops.py): (importing module, imported package).
-#: Any other violation fails; an entry that no longer occurs is reported as a skip.
-KNOWN = {
-    ("brdf_usd.usd.ops", "cli"),  # usd/ops.py imports brdf_usd.cli.common.parse_value
-}
+#: Known violations being removed (importing module, imported package): none left. Any other
+#: violation fails; an entry that no longer occurs is reported as a skip.
+KNOWN: set[tuple[str, str]] = set()
 
 
 def _modules():

@@ -541,3 +541,27 @@ def test_threads_editing_at_once_never_share_a_buffer():
 
     with ThreadPoolExecutor(3) as pool:
         assert all(all(ok) for ok in pool.map(run, range(3)))
+
+
+def test_edit_request_is_the_one_request_path():
+    """Numbers in, deltas out: set replaces a delta, offsets replace one component of a colour's
+    perceptual delta, old deltas are kept, an all-zero offset is no delta."""
+    from brdf_usd.edit import edit_request
+
+    m = MODELS["ggx"]
+    base = m.check({"diffuse": (0.2, 0.3, 0.4), "specular": (0.5, 0.4, 0.3), "roughness": 0.5})
+    d = edit_request(m, base, set={"roughness": 0.25}, hue={"specular": 60.0})
+    assert d == {"roughness": pytest.approx(math.log(0.5)), "specular": (60.0, 0.0, 0.0)}
+    d = edit_request(m, base, saturation={"specular": -0.1}, old_deltas=d)
+    assert d["specular"] == (60.0, -0.1, 0.0) and "roughness" in d
+    d = edit_request(m, base, set={"roughness": 0.5}, hue={"specular": 0.0},
+                     saturation={"specular": 0.0}, old_deltas=d)
+    assert d == {}
+    with pytest.raises(ParameterValueError, match="hue roughness: not a colour parameter"):
+        edit_request(m, base, hue={"roughness": 10.0})
+    with pytest.raises(ParameterValueError, match="lightness diffuse: 'x' is not a number"):
+        edit_request(m, base, lightness={"diffuse": "x"})
+    with pytest.raises(ParameterValueError, match="roughness"):
+        edit_request(m, base, set={"roughness": 3.0})
+    with pytest.raises(UnknownParameterError):
+        edit_request(m, base, set={"nope": 1.0})

@@ -78,8 +78,8 @@ def build_stage(folder: Path, n: int = N_MATERIALS) -> Path:
     del stage
     for m in [f"/World/Looks/mat{k:02d}" for k in range(n)]:
         rough = f0.params["roughness"] * 0.8
-        ops.edit_stage(stage_path, m, "ggx", sets={"roughness": f"{rough:.6g}"},
-                       hue={"specular": "+30"})
+        ops.edit_stage(stage_path, m, "ggx", sets={"roughness": float(f"{rough:.6g}")},
+                       hue={"specular": 30.0})
     return stage_path
 
 

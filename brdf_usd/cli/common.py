@@ -94,6 +94,28 @@ def parse_value(text: str, name: str) -> float | tuple[float, ...]:
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
+def parse_offset(text: str, flag: str, name: str) -> float:
+    """``+60`` -> 60.0 (a colour offset of ``--hue``/``--saturation``/``--lightness``); the
+    error names the flag and the parameter."""
+    try:
+        return float(str(text).strip())
+    except ValueError:
+        raise ParameterValueError(f"{flag} {name}={text!r}: not a number") from None
+
+
+def parse_blend(text: str | None) -> float | str:
+    """``--blend``: ``auto`` or a number in [0, 1], 0 when not given
+    (:func:`brdf_usd.edit.check_blend`; the error names the flag)."""
+    from ..edit import check_blend
+
+    if text is None:
+        return 0.0
+    try:
+        return check_blend(text)
+    except ParameterValueError as exc:
+        raise ParameterValueError(f"--{exc}") from None
+
+
 def progress(iterable, total: int | None = None, desc: str = ""):
     """A progress bar on a terminal (stderr), silent when piped."""
     if not sys.stderr.isatty():

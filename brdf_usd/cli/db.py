@@ -157,7 +157,7 @@ Example:
 def edit(db, model, sets, k, blend, output, as_json):
     """Edit through DB (large edits): apply the edit to the nearest material(s)."""
     from ..database import Database, edit_nearest
-    from .edit import parse_blend
+    from .common import parse_blend
 
     if output is None:
         raise OutputError("give -o/--output for the edited file (library files are never "

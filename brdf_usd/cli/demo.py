@@ -68,7 +68,7 @@ def run_demo(folder: Path, data: Path | None = None, *, previews: bool = True) -
     edit = None
     for hue in HUES:
         try:
-            edit = ops.edit_stage(stage, first, "ggx", hue={"specular": f"{hue:+g}"})
+            edit = ops.edit_stage(stage, first, "ggx", hue={"specular": float(f"{hue:+g}")})
             break
         except BrdfUsdError:
             continue
@@ -77,7 +77,7 @@ def run_demo(folder: Path, data: Path | None = None, *, previews: bool = True) -
     if len(fits) > 1:
         rough = fits[1].fit.params["roughness"]
         ops.edit_stage(stage, fits[1].material, "ggx",
-                       sets={"roughness": f"{min(1.0, 1.5 * rough):.4g}"})
+                       sets={"roughness": float(f"{min(1.0, 1.5 * rough):.4g}")})
     steps["edit"] = time.perf_counter() - t
     t = time.perf_counter()
     report = publish(stage, with_previews=previews)

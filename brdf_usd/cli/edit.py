@@ -15,25 +15,9 @@ from .common import (
     format_params,
     is_stage,
     parse_assignments,
+    parse_blend,
     parse_value,
 )
-
-
-def parse_blend(text: str | None) -> float | str:
-    """``auto`` or a float in [0, 1]; the error names the flag."""
-    if text is None:
-        return 0.0
-    if text.strip().lower() == "auto":
-        return "auto"
-    try:
-        value = float(text)
-    except ValueError:
-        raise ParameterValueError(
-            f"--blend {text!r}: expected 'auto' or a number in [0, 1]"
-        ) from None
-    if not 0.0 <= value <= 1.0:
-        raise ParameterValueError(f"--blend {text!r}: must be 'auto' or in [0, 1]")
-    return value
 
 
 def edited_parameters(model, fitted: dict, sets: dict, hue: dict, sat: dict, light: dict) -> dict:

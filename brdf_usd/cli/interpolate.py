@@ -81,7 +81,7 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     from ..database import interpolate, interpolation_weights
     from ..fit import fit
     from ..measured import load
-    from .edit import parse_blend
+    from .common import parse_blend
 
     if output is None:
         raise OutputError("give -o/--output for the interpolated file (sources are never "

@@ -9,7 +9,14 @@ from __future__ import annotations
 import click
 
 from ..usd import ops
-from .common import echo_json, echo_verdict, format_params
+from .common import (
+    echo_json,
+    echo_verdict,
+    format_params,
+    parse_blend,
+    parse_offset,
+    parse_value,
+)
 
 
 def fit_stage_command(stage_path: str, models: list[str], metric: str, force: bool,
@@ -32,9 +39,16 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
                        sets: dict[str, str], hue: dict[str, str], saturation: dict[str, str],
                        lightness: dict[str, str], blend: str | None, as_json: bool,
                        transfer: str | None = None) -> int:
-    """Store an edit of one material as deltas against its fit, in the stage's edits layer."""
-    r = ops.edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
-                       transfer)
+    """Store an edit of one material as deltas against its fit, in the stage's edits layer.
+
+    The flags' text is parsed to numbers here; :func:`brdf_usd.usd.ops.edit_stage` takes
+    numbers."""
+    offsets = [{name: parse_offset(text, flag, name) for name, text in items.items()}
+               for flag, items in (("--hue", hue), ("--saturation", saturation),
+                                   ("--lightness", lightness))]
+    r = ops.edit_stage(stage_path, material, model,
+                       {name: parse_value(str(text), name) for name, text in sets.items()},
+                       *offsets, None if blend is None else parse_blend(blend), transfer)
     check = ops.material_verdict(stage_path, r.material)
     if as_json:
         echo_json({**r.to_dict(), "plausibility": check.to_dict()})

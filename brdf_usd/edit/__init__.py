@@ -103,6 +103,7 @@ if TYPE_CHECKING:
         auto_blend,
         check_blend,
         edit_deltas,
+        edit_request,
     )
     from .session import EditSession
 
@@ -129,6 +130,7 @@ _EXPORTS = {
     "auto_blend": "deltas",
     "check_blend": "deltas",
     "edit_deltas": "deltas",
+    "edit_request": "deltas",
     "EditSession": "session",
 }
 
@@ -208,4 +210,5 @@ __all__ = [
     "check_blend",
     "edit",
     "edit_deltas",
+    "edit_request",
 ]

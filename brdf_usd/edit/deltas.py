@@ -118,6 +118,70 @@ def _delta(m: Model, spec, b: Value, e: Value) -> Value:
     return tuple(float(v) for v in d) if spec.kind == "colour" else float(d[0])
 
 
+#: The colour offsets of an edit request, in the order of a perceptual delta's components.
+OFFSETS = ("hue", "saturation", "lightness")
+
+
+def edit_request(
+    model: str | Model,
+    base_params: Mapping[str, Value],
+    *,
+    set: Mapping[str, Value] | None = None,
+    hue: Mapping[str, float] | None = None,
+    saturation: Mapping[str, float] | None = None,
+    lightness: Mapping[str, float] | None = None,
+    old_deltas: Mapping[str, Value] | None = None,
+) -> dict[str, Value]:
+    """The deltas of an edit request against the fit ``base_params``: the one request path of
+    ``usdbrdf edit`` on a stage, :func:`brdf_usd.usd.ops.edit_stage` and the web editor.
+
+    ``set``: absolute edited values (a number, or 3 for a colour), each replacing its
+    parameter's delta (:func:`edit_deltas`; the base value itself clears it). ``hue`` (degrees),
+    ``saturation`` and ``lightness``: offsets of perceptual colour parameters, each replacing
+    that component of the colour's delta. Deltas of parameters not named keep their
+    ``old_deltas`` values, so requests accumulate; an all-zero colour offset is no delta.
+
+    Raises :class:`~brdf_usd.errors.UnknownParameterError` for a name the model lacks, and
+    :class:`~brdf_usd.errors.ParameterValueError` naming the request key and parameter for a
+    value out of bounds, an offset of a non-colour parameter or an offset that is not a finite
+    number. The result is not checked against the bounds: :func:`apply_deltas` does that.
+    """
+    m = _model(model)
+    base = m.check(base_params)
+    deltas = dict(old_deltas or {})
+    for name, value in (set or {}).items():
+        spec = m.parameter(name)
+        value = spec.check(value, m.name)
+        d = edit_deltas(m, base, {**base, name: value})
+        if name in d:
+            deltas[name] = d[name]
+        else:
+            deltas.pop(name, None)
+    for index, (key, items) in enumerate(zip(OFFSETS, (hue, saturation, lightness),
+                                             strict=True)):
+        for name, value in (items or {}).items():
+            spec = m.parameter(name)
+            if spec.kind != "colour" or spec.space != "perceptual":
+                raise ParameterValueError(
+                    f"{key} {name}: not a colour parameter of {m.name!r}; colour parameters: "
+                    f"{choices(m.colour_names)}")
+            current = list(deltas.get(name, (0.0, 0.0, 0.0)))
+            current[index] = _offset(value, f"{key} {name}")
+            deltas[name] = tuple(current)
+    for name in [k for k, d in deltas.items() if isinstance(d, tuple) and not any(d)]:
+        del deltas[name]  # an all-zero offset is no edit
+    return deltas
+
+
+def _offset(value: Any, where: str) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ParameterValueError(f"{where}: {value!r} is not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterValueError(f"{where}: {value!r} is not finite")
+    return v
+
+
 def apply_deltas(
     model: str | Model, base_params: Mapping[str, Value], deltas: Mapping[str, Any]
 ) -> Params:
@@ -207,8 +271,10 @@ __all__ = [
     "AUTO_BLEND_START",
     "MAX_CHROMA_OFFSET",
     "MAX_HUE_OFFSET",
+    "OFFSETS",
     "apply_deltas",
     "auto_blend",
     "check_blend",
     "edit_deltas",
+    "edit_request",
 ]

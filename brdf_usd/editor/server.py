@@ -81,6 +81,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
 
+from ..edit.deltas import OFFSETS
 from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 from ..errors import (
     BrdfUsdError,
@@ -98,8 +99,6 @@ SIZE_RANGE = (32, 512)
 #: Keys a request state may have.
 STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "transfer",
               "size")
-#: The colour offsets of a state, in the order of a stored (dhue, dsat, dlight) delta.
-OFFSETS = ("hue", "saturation", "lightness")
 #: Largest request body accepted (bytes), and the deepest JSON nesting.
 MAX_BODY = 1 << 20
 MAX_DEPTH = 16
@@ -162,13 +161,6 @@ def _mapping(value: Any, key: str) -> Mapping:
         raise ParameterValueError(f"{key!r} must be an object of parameter names to values, "
                                   f"got {value!r}")
     return value
-
-
-def _as_text(value) -> str:
-    """A value as ``usdbrdf edit`` takes it on the command line (exact: repr of floats)."""
-    if isinstance(value, (tuple, list)):
-        return ",".join(repr(float(v)) for v in value)
-    return repr(float(value))
 
 
 class _Request:
@@ -366,7 +358,7 @@ class EditorSession:
 
     def request(self, body: Any, fresh: bool = True) -> _Request:
         """Check a state and resolve its edited parameters as ``ops.edit_stage`` does."""
-        from ..edit import apply_deltas, check_blend, edit_deltas
+        from ..edit import apply_deltas, check_blend, edit_request
         from ..models import MODELS
         from ..usd import author as A
         from ..usd import ops
@@ -388,32 +380,18 @@ class EditorSession:
         old = A.read_edit(mat.prim)
         base = ops.current_fit(mat, model or (old.model if old else None), sha)
         m = MODELS[base.model]
-        deltas = dict(old.deltas) if old is not None and old.model == base.model else {}
+        sets = {}
         for name, value in _mapping(body.get("set"), "set").items():
-            p = m.parameter(name)
+            m.parameter(name)
             where = f"set {name}"
             if isinstance(value, (list, tuple)):
-                value = [_number(v, where) for v in value]
+                sets[name] = [_number(v, where) for v in value]
             else:
-                value = _number(value, where)
-            value = p.check(value, m.name)
-            d = edit_deltas(m, base.params, {**base.params, name: value})
-            if name in d:
-                deltas[name] = d[name]
-            else:
-                deltas.pop(name, None)
-        for index, key in enumerate(OFFSETS):
-            for name, value in _mapping(body.get(key), key).items():
-                p = m.parameter(name)
-                if p.kind != "colour" or p.space != "perceptual":
-                    raise ParameterValueError(
-                        f"{key} {name}: not a colour parameter of {m.name!r}; colour "
-                        f"parameters: {choices(m.colour_names)}")
-                current = list(deltas.get(name, (0.0, 0.0, 0.0)))
-                current[index] = _number(value, f"{key} {name}")
-                deltas[name] = tuple(current)
-        for name in [k for k, d in deltas.items() if isinstance(d, tuple) and not any(d)]:
-            del deltas[name]  # an all-zero offset is no edit (as save stores it)
+                sets[name] = _number(value, where)
+        offsets = {key: _mapping(body.get(key), key) for key in OFFSETS}
+        deltas = edit_request(
+            m, base.params, set=sets, **offsets,
+            old_deltas=old.deltas if old is not None and old.model == base.model else None)
         if "blend" in body:
             blend = check_blend(body["blend"])
         else:
@@ -532,13 +510,12 @@ class EditorSession:
         for p in m.parameters:
             if p.kind == "colour" and p.space == "perceptual" and p.name in req.deltas:
                 for key, v in zip(OFFSETS, req.deltas[p.name], strict=True):
-                    offsets[key][p.name] = _as_text(v)
+                    offsets[key][p.name] = v
             else:  # the edited value (the fit's own value clears a stored delta)
-                sets[p.name] = _as_text(req.edited[p.name])
-        blend = "auto" if req.blend == "auto" else _as_text(req.blend)
+                sets[p.name] = req.edited[p.name]
         record = ops.edit_stage(self.stage_path, req.material.path, m.name, sets,
                                 offsets["hue"], offsets["saturation"], offsets["lightness"],
-                                blend, req.transfer)
+                                req.blend, req.transfer)
         layer = A.find_edits_layer(self._stage())
         after = self.material(req.material.path, m.name)
         return {"saved": True, **record.to_dict(),

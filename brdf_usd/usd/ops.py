@@ -24,6 +24,7 @@ from ..errors import (
     StageError,
     choices,
 )
+from ..models.base import Value
 from . import author as A
 from . import schema as S
 from .lock import stage_lock
@@ -204,13 +205,6 @@ def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
 # -- edit ------------------------------------------------------------------------------------
 
 
-def _parse_float(text: str, flag: str, name: str) -> float:
-    try:
-        return float(str(text).strip())
-    except ValueError:
-        raise ParameterValueError(f"{flag} {name}={text!r}: not a number") from None
-
-
 def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
     """(base fit, edit, edited parameters) of a material; edit and params None if unedited.
 
@@ -304,18 +298,20 @@ class EditRecord:
 
 
 def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
-               model: str | None = None, sets: Mapping[str, str] | None = None,
-               hue: Mapping[str, str] | None = None,
-               saturation: Mapping[str, str] | None = None,
-               lightness: Mapping[str, str] | None = None,
+               model: str | None = None, sets: Mapping[str, Value] | None = None,
+               hue: Mapping[str, float] | None = None,
+               saturation: Mapping[str, float] | None = None,
+               lightness: Mapping[str, float] | None = None,
                blend: str | float | None = None,
                transfer: str | None = None) -> EditRecord:
     """Store an edit of one material as deltas against its current fit (in the edits layer).
 
-    ``sets`` are absolute edited values (``"0.2"``, ``"0.9,0.6,0.2"``); ``hue``, ``saturation``
-    and ``lightness`` are offsets of colour parameters against the fit (``"+60"``). Deltas of
-    parameters not named keep their stored values, so edits accumulate over calls; naming a
-    parameter again replaces its delta (repeating a command changes nothing). ``transfer``
+    ``sets`` are absolute edited values (``0.2``, ``(0.9, 0.6, 0.2)``); ``hue``, ``saturation``
+    and ``lightness`` are offsets of colour parameters against the fit (``60.0``), as
+    :func:`brdf_usd.edit.edit_request` takes them. Deltas of parameters not named keep their
+    stored values, so edits accumulate over calls; naming a parameter again replaces its delta
+    (repeating a command changes nothing). ``blend``: a number in [0, 1] or ``"auto"``
+    (:func:`brdf_usd.edit.check_blend`); None keeps the stored one. ``transfer``
     (:data:`brdf_usd.edit.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
     (``"auto"`` for a new edit). Runs under the stage's publish lock.
     """
@@ -326,7 +322,7 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
 
 
 def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer):
-    from ..edit import apply_deltas, edit_deltas
+    from ..edit import apply_deltas, check_blend, edit_request
     from ..models import MODELS
 
     stage = open_stage(stage_path)
@@ -341,37 +337,13 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
         A.check_models([model], mat.path)
     base = current_fit(mat, model or (old.model if old else None))
     m = MODELS[base.model]
-    deltas = dict(old.deltas) if old is not None and old.model == base.model else {}
-    for name, text in (sets or {}).items():
-        p = m.parameter(name)
-        from ..cli.common import parse_value
-
-        value = p.check(parse_value(str(text), name), m.name)
-        d = edit_deltas(m, base.params, {**base.params, name: value})
-        if name in d:
-            deltas[name] = d[name]
-        else:
-            deltas.pop(name, None)
-    for index, (flag, items) in enumerate((("--hue", hue), ("--saturation", saturation),
-                                           ("--lightness", lightness))):
-        for name, text in (items or {}).items():
-            p = m.parameter(name)
-            if p.kind != "colour" or p.space != "perceptual":
-                raise ParameterValueError(
-                    f"{flag} {name}: not a colour parameter of {m.name!r}; colour parameters: "
-                    f"{choices(m.colour_names)}")
-            current = list(deltas.get(name, (0.0, 0.0, 0.0)))
-            current[index] = _parse_float(text, flag, name)
-            deltas[name] = tuple(current)
+    deltas = edit_request(
+        m, base.params, set=sets, hue=hue, saturation=saturation, lightness=lightness,
+        old_deltas=old.deltas if old is not None and old.model == base.model else None)
     blend_mode, blend_v = (old.blend_mode, old.blend) if old else ("fixed", 0.0)
     if blend is not None:
-        if str(blend).strip().lower() == "auto":
-            blend_mode, blend_v = "auto", 0.0
-        else:
-            blend_v = _parse_float(str(blend), "--blend", "blend")
-            if not 0.0 <= blend_v <= 1.0:
-                raise ParameterValueError(f"--blend {blend}: must be in [0, 1] or 'auto'")
-            blend_mode = "fixed"
+        blend_v = check_blend(blend)
+        blend_mode, blend_v = ("auto", 0.0) if blend_v == "auto" else ("fixed", blend_v)
     try:
         edited = m.check(apply_deltas(m, base.params, deltas))
     except BrdfUsdError as exc:

@@ -61,7 +61,7 @@ def _publish(stage_path, out=None):
 
 
 def test_pyblish_publish_of_a_real_stage(asset, registered):
-    ops.edit_stage(asset, GOLD, hue={"specular": "+60"})
+    ops.edit_stage(asset, GOLD, hue={"specular": 60.0})
     context = _publish(asset)
     results = context.data["results"]
     assert [r["error"] for r in results if r["error"]] == []
@@ -89,7 +89,7 @@ def test_pyblish_publish_of_a_real_stage(asset, registered):
 def test_a_failing_validator_stops_the_publish_before_anything_is_written(asset, registered):
     from pxr import Usd
 
-    ops.edit_stage(asset, GOLD, hue={"specular": "+60"})
+    ops.edit_stage(asset, GOLD, hue={"specular": 60.0})
     stage = open_stage(asset)
     layer = A.find_edits_layer(stage)
     with Usd.EditContext(stage, layer):
@@ -116,7 +116,7 @@ def test_a_failing_validator_stops_the_publish_before_anything_is_written(asset,
 def test_cli_publish_through_pyblish(asset):
     from tests.usd.assets import usdbrdf
 
-    ops.edit_stage(asset, GOLD, sets={"roughness": "0.22"})
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.22})
     r = usdbrdf("publish", str(asset), "--pyblish", "--json", "--no-previews", cwd=ROOT,
                 env={**os.environ})
     assert r.returncode == 0, r.stderr

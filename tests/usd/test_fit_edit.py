@@ -47,7 +47,7 @@ def test_fits_are_reused_while_the_file_matches(asset):
 def test_hash_mismatch_refit_or_clear_error(asset, tables):
     replace_table(asset, "gold", tables["gold_b"])
     with pytest.raises(HashMismatchError) as exc:
-        ops.edit_stage(asset, GOLD, sets={"roughness": "0.2"})
+        ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
     assert GOLD in str(exc.value) and "usdbrdf fit" in str(exc.value)
     problems = ops.validate_stage(asset)["materials"][GOLD]
     assert any("sha256" in p for p in problems)
@@ -62,7 +62,7 @@ def test_edit_is_stored_as_deltas_in_the_edits_layer_only(asset):
     looks_before = looks.read_bytes()
     root_before = asset.read_text()
     fit = _fit(asset)
-    rec = ops.edit_stage(asset, GOLD, sets={"roughness": "0.2"}, hue={"specular": "+60"},
+    rec = ops.edit_stage(asset, GOLD, sets={"roughness": 0.2}, hue={"specular": 60.0},
                          blend="auto")
     # deltas in each parameter's edit space: log ratio for roughness, hue offset for colours
     assert rec.deltas["roughness"] == pytest.approx(math.log(0.2 / fit.params["roughness"]))
@@ -85,11 +85,11 @@ def test_edit_is_stored_as_deltas_in_the_edits_layer_only(asset):
 
 
 def test_edits_accumulate_and_repeat_idempotently(asset):
-    ops.edit_stage(asset, GOLD, hue={"specular": "+30"})
-    ops.edit_stage(asset, GOLD, sets={"roughness": "0.25"})
+    ops.edit_stage(asset, GOLD, hue={"specular": 30.0})
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.25})
     edits = asset.with_name("shot.edits.usda")
     before = edits.read_bytes()
-    rec = ops.edit_stage(asset, GOLD, sets={"roughness": "0.25"})
+    rec = ops.edit_stage(asset, GOLD, sets={"roughness": 0.25})
     assert set(rec.deltas) == {"specular", "roughness"}
     assert edits.read_bytes() == before
 
@@ -101,7 +101,7 @@ def test_refit_after_remeasurement_keeps_the_artists_intent(asset, tables):
     from brdf_usd.usd.publish import publish
 
     fit_a = _fit(asset)
-    ops.edit_stage(asset, GOLD, sets={"roughness": "0.2"}, hue={"specular": "+60"})
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2}, hue={"specular": 60.0})
     replace_table(asset, "gold", tables["gold_b"])  # re-measured
     ops.fit_stage(asset, ["ggx"])
     fit_b = _fit(asset)
@@ -125,13 +125,13 @@ def test_refit_after_remeasurement_keeps_the_artists_intent(asset, tables):
 
 def test_out_of_bounds_edit_is_refused_with_the_parameter(asset):
     with pytest.raises(ParameterValueError, match="roughness"):
-        ops.edit_stage(asset, GOLD, sets={"roughness": "3"})
+        ops.edit_stage(asset, GOLD, sets={"roughness": 3.0})
     with pytest.raises(ParameterValueError, match="colour parameters"):
-        ops.edit_stage(asset, GOLD, hue={"roughness": "+10"})
+        ops.edit_stage(asset, GOLD, hue={"roughness": 10.0})
     with pytest.raises(StageError, match="give --material"):
-        ops.edit_stage(asset, None, sets={"roughness": "0.2"})
+        ops.edit_stage(asset, None, sets={"roughness": 0.2})
 
 
 def test_edit_without_a_fit_says_what_to_run(asset):
     with pytest.raises(StageError, match=r"usdbrdf fit .* --model abc"):
-        ops.edit_stage(asset, GOLD, model="abc", sets={"C": "1.0"})
+        ops.edit_stage(asset, GOLD, model="abc", sets={"C": 1.0})

@@ -35,7 +35,7 @@ def _validation_errors(stage_path):
 
 
 def _edited(asset):
-    ops.edit_stage(asset, GOLD, sets={"roughness": "0.2"}, hue={"specular": "+60"})
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2}, hue={"specular": 60.0})
     return asset
 
 
@@ -134,7 +134,7 @@ def test_out_of_bounds_edits_fail_validation_and_nothing_is_written(asset):
 
 def test_implausible_edit_fails_validation(asset):
     # a white diffuse: the edited table itself reflects ~1.5x what it receives at grazing
-    ops.edit_stage(asset, PLASTIC, sets={"diffuse": "0.9,0.9,0.9"})
+    ops.edit_stage(asset, PLASTIC, sets={"diffuse": (0.9, 0.9, 0.9)})
     problems = ops.validate_stage(asset)["materials"][PLASTIC]
     assert any("albedo" in p for p in problems)
     with pytest.raises(ValidationError, match="albedo"):
@@ -267,7 +267,7 @@ def test_an_edit_waits_for_a_running_publish(asset):
     edits = asset.with_name("shot.edits.usda")
     code = ("from brdf_usd.usd import ops; import brdf_usd.edit, brdf_usd.fit; "
             "print('ready', flush=True); "
-            f"ops.edit_stage({str(asset)!r}, {GOLD!r}, sets={{'roughness': '0.21'}})")
+            f"ops.edit_stage({str(asset)!r}, {GOLD!r}, sets={{'roughness': 0.21}})")
     with stage_lock(asset):  # a publish holds the stage
         before = edits.read_bytes()
         proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,

@@ -96,7 +96,7 @@ def test_unknown_prim_lists_measured_materials(composed):
                  "/World/LooksC/from_payload"):
         assert path in msg
     with pytest.raises(PrimNotFoundError, match="from_payload"):
-        ops.edit_stage(composed / "root.usda", "/World/Nope", sets={"roughness": "0.2"})
+        ops.edit_stage(composed / "root.usda", "/World/Nope", sets={"roughness": 0.2})
 
 
 def test_stage_without_measured_materials(tmp_path):
