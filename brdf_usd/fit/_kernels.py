@@ -16,14 +16,9 @@ from collections.abc import Callable
 import numpy as np
 
 from ..models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
+from ..models.base import schlick_weight
 
 INV_PI = 1.0 / np.pi
-
-
-def _schlick(cos_d: np.ndarray) -> np.ndarray:
-    m = np.clip(1.0 - cos_d, 0.0, 1.0)
-    m2 = m * m
-    return m2 * m2 * m
 
 
 def ggx(p, geometry, deriv: bool = False):
@@ -38,7 +33,7 @@ def ggx(p, geometry, deriv: bool = False):
     so = np.sqrt(a2 + (1.0 - a2) * cos_o * cos_o)
     # D G1(i) G1(o) / (4 cos_i cos_o) with G1(c) = 2c / (c + s): the cosines cancel.
     k = (a2 * INV_PI) / (t * t * (cos_i + si) * (cos_o + so))
-    w = _schlick(cos_d)
+    w = schlick_weight(cos_d)
     basis = np.empty((k.size, 2))
     basis[:, 0] = INV_PI
     basis[:, 1] = k * (1.0 - w)
@@ -67,7 +62,7 @@ def ashikhmin_shirley(p, geometry, deriv: bool = False):
     ch = np.clip(cos_h, 1e-300, 1.0)
     with np.errstate(under="ignore"):
         k2 = (n + 1.0) / (8.0 * np.pi) * ch**n / (cos_d * np.maximum(cos_i, cos_o))
-    w = _schlick(cos_d)
+    w = schlick_weight(cos_d)
     basis = np.empty((k1.size, 2))
     basis[:, 0] = k1
     basis[:, 1] = k2 * (1.0 - w)
