@@ -1,8 +1,8 @@
 """GLSL previews of measured, fitted and edited BRDFs on a lookdev sphere (moderngl, EGL).
 
-The measured table goes to the GPU once: MERL as an RGBA32F 3D texture in its bin layout, RGL
-as its own small tables with the format's warp evaluated in GLSL (rgl.glsl; any other format is
-resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
+The measured table goes to the GPU once, as its format's texture adapter lays it out
+(:mod:`.tables`: MERL bins in a 3D texture, RGL's own tables with its warp in GLSL; any other
+format resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
 model are compile-time variants; parameters and the blend are uniforms, so an edit re-renders
 without touching the table. :func:`brdf_usd.render.reference.render` is the numpy reference of
 the same picture (tests compare every pixel).
@@ -24,6 +24,7 @@ from ..errors import ParameterValueError, UnknownModelError, choices
 from .context import check_errors, get_context, park
 from .scene import Lights, Scene
 from .shaders import program
+from .tables import adapter, table_texels  # noqa: F401 (re-exported: bench, tests)
 
 #: What a preview can show.
 SHADES = ("measured", "analytic", "edited")
@@ -59,95 +60,6 @@ def pack_params(model: str, params: Mapping | None) -> np.ndarray:
     for i, name in enumerate(GLSL_PARAMS[model]):
         out[i] = np.broadcast_to(np.asarray(p[name], np.float64), 3)
     return out
-
-
-# -- the measured table as the GPU sees it -------------------------------------------------
-
-_merl_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_texel_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-#: Most theta_i slices an RGL file may have for the GLSL lookup (uniform array size).
-RGL_MAX_THETA = 32
-
-
-def is_rgl(measured) -> bool:
-    """True for an RGL tensor file small enough for the GLSL warp (else it is resampled)."""
-    from ..measured.rgl import RglBrdf
-
-    return isinstance(measured, RglBrdf) and len(measured.theta_i) <= RGL_MAX_THETA
-
-
-def rgl_arrays(measured) -> dict[str, np.ndarray]:
-    """The float32 textures of rgl.glsl (layouts in its header), cached per file."""
-    arrays = _texel_cache.get(measured)
-    if arrays is None:
-        v = measured.vndf
-        s = v.data.shape[0]
-        h, w = v.shape
-        t, r, _ = measured.shape
-        rgb = np.moveaxis(np.asarray(measured.rgb[0], np.float32), 1, -1)  # (T, R, R, 3)
-        arrays = {
-            "vndf": v.data.reshape(s * h, w).astype(np.float32),
-            "cond": v.cond.reshape(s * h, w).astype(np.float32),
-            "marg": v.marg.astype(np.float32),
-            "rgb": np.ascontiguousarray(rgb.reshape(t * r, r, 3)),
-            "mask": measured.mask.reshape(t * r, r).astype(np.float32),
-            "ndf": np.asarray(measured.ndf, np.float32),
-            "sigma": np.asarray(measured.sigma, np.float32),
-        }
-        _texel_cache[measured] = arrays
-    return arrays
-
-
-def merl_table(measured):
-    """``measured`` as a MERL table: itself for MERL, else resampled once at the MERL bins.
-
-    Uses ``brdf_usd.measured.convert.to_merl`` where it exists; otherwise evaluates the
-    format's own ``evaluate`` (linear) at the bin centres, bins below the horizon unmeasured.
-    """
-    from ..measured.merl import MerlBrdf
-
-    if isinstance(measured, MerlBrdf):
-        return measured
-    table = _merl_cache.get(measured)
-    if table is None:
-        try:
-            from ..measured.convert import to_merl
-        except ImportError:
-            to_merl = None
-        if to_merl is not None:
-            table = to_merl(measured)
-        else:
-            from ..measured.merl import bin_directions
-
-            wi, wo = bin_directions()
-            rho = measured.evaluate(wi, wo)
-            table = MerlBrdf.from_values(rho, (wi[:, 2] > 0) & (wo[:, 2] > 0))
-        _merl_cache[measured] = table
-    return table
-
-
-def table_texels(measured) -> np.ndarray:
-    """The 3D texture data (90 theta_h, 90 theta_d, 180 phi_d, 4) float32: (rho m, m).
-
-    m = 1 where MERL's red channel is measured (the mask the numpy lookup uses), rho in 1/sr
-    (0 in channels not measured). Cached per table.
-    """
-    from ..measured.merl import SCALE, SHAPE
-
-    table = merl_table(measured)
-    texels = _texel_cache.get(table)
-    if texels is None:
-        from ._texels import fill_texels
-
-        raw = np.ascontiguousarray(table.raw, np.float64)
-        texels = np.empty((raw.shape[1], 4), np.float32)
-        fill_texels(raw, SCALE, texels)
-        texels = texels.reshape(*SHAPE, 4)
-        texels.flags.writeable = False
-        _texel_cache[table] = texels
-    return texels
 
 
 # -- what is shaded ------------------------------------------------------------------------
@@ -213,34 +125,32 @@ class Shading:
         get_model(self.model)
 
     @property
+    def table(self):
+        """The texture adapter of the measured table (:func:`.tables.adapter`), None when
+        analytic."""
+        return None if self.shade == "analytic" else adapter(self.measured)
+
+    @property
     def rgl(self) -> bool:
         """Whether the measured lookup is the RGL warp (rgl.glsl) rather than MERL bins."""
-        return self.shade != "analytic" and is_rgl(self.measured)
+        return self.table is not None and self.table.format == "rgl"
 
     def defines(self, hardware_filter: bool = False) -> dict[str, object]:
         """Preprocessor defines of the shader variant."""
         d: dict[str, object] = {"SHADE_" + self.shade.upper(): None}
-        if self.rgl:
-            d["FORMAT_RGL"] = None
-            d["RGL_MAX_THETA"] = RGL_MAX_THETA
+        table = self.table
+        if table is not None:
+            d.update(table.defines)
         if self.interpolation == "nearest":
             d["MERL_NEAREST"] = None
-        elif hardware_filter and self.shade != "analytic" and not self.rgl:
+        elif hardware_filter and table is not None and table.texture3d:
             d["MERL_HW_FILTER"] = None
         return d
 
     def lookup(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(rho (..., 3), measured (...,) bool) of the measured BRDF as the shaders look it up.
-
-        MERL (and formats resampled to MERL bins): the table's ``evaluate`` and whether any
-        measured bin contributes; RGL: ``RglBrdf.evaluate_measured`` (the nearest sample's
-        mask).
-        """
-        if self.rgl:
-            return self.measured.evaluate_measured(wi, wo, self.interpolation)
-        table = merl_table(self.measured)
-        m = table.evaluate(wi, wo, self.interpolation)
-        return m, measured_mask(table).evaluate(wi, wo, self.interpolation)[..., 0] > 0.5
+        """(rho (..., 3), measured (...,) bool) of the measured BRDF as the shaders look it up
+        (its texture adapter's ``lookup``)."""
+        return adapter(self.measured).lookup(self.measured, wi, wo, self.interpolation)
 
     def evaluate(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """The numpy evaluation of the same BRDF (float64, (..., 3)): the reference.
@@ -265,21 +175,6 @@ class Shading:
         t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau)
         e = (1.0 - self.blend) * t + self.blend * re
         return np.where(measured[..., None], e, m)
-
-
-_mask_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def measured_mask(table):
-    """A MERL table that evaluates to 1 where ``table``'s lookup finds a measured bin, else 0."""
-    from ..measured.merl import SCALE, MerlBrdf
-
-    mask = _mask_cache.get(table)
-    if mask is None:
-        m = table.raw[0] >= 0.0
-        mask = MerlBrdf(np.where(m[None, :], 1.0 / SCALE[:, None], -1.0))
-        _mask_cache[table] = mask
-    return mask
 
 
 # -- the renderer --------------------------------------------------------------------------
@@ -310,9 +205,10 @@ class Renderer:
         self.fbo = self.ctx.framebuffer(color_attachments=[self._colour])
         self._table = None
         self._table_key = None
+        #: The 2D textures of a format adapter that has them (RGL), by name.
         self._rgl: dict = {}
         self._rgl_key = None
-        self._rgl_uniforms = None
+        self._rgl_uniforms: dict = {}
         self._vaos: dict = {}
         #: Whether the texture unit's trilinear weights are exact (then one fetch per lookup).
         self.hardware_filter = hardware_filter_exact(self.ctx) if hardware_filter is None else (
@@ -322,31 +218,29 @@ class Renderer:
 
     def upload(self, measured) -> None:
         """Put ``measured``'s table on the GPU (once; the same table again is free)."""
-        if is_rgl(measured):
-            self._upload_rgl(measured)
+        table = adapter(measured)
+        if not table.texture3d:
+            self._upload_textures(table, measured)
             return
-        table = merl_table(measured)
-        if self._table_key is not None and self._table_key() is table:
+        merl = table.table(measured)
+        if self._table_key is not None and self._table_key() is merl:
             return
-        texels = table_texels(table)
-        self.write_table(texels)
-        self._table_key = weakref.ref(table)
+        self.write_table(table.texels(merl))
+        self._table_key = weakref.ref(merl)
 
-    def _upload_rgl(self, measured) -> None:
+    def _upload_textures(self, table, measured) -> None:
         if self._rgl_key is not None and self._rgl_key() is measured:
             return
         for tex in self._rgl.values():
             tex.release()
         self._rgl = {}
-        for name, a in rgl_arrays(measured).items():
+        for name, a in table.textures(measured).items():
             comps = a.shape[2] if a.ndim == 3 else 1
             tex = self.ctx.texture((a.shape[1], a.shape[0]), comps, np.ascontiguousarray(a),
                                    dtype="f4")
             tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
-            self._rgl[name] = tex
-        theta = np.zeros(RGL_MAX_THETA, np.float32)
-        theta[: len(measured.theta_i)] = measured.theta_i
-        self._rgl_uniforms = (theta, len(measured.theta_i), int(measured.jacobian))
+            self._rgl[table.prefix + name] = tex
+        self._rgl_uniforms = table.uniforms(measured)
         self._rgl_key = weakref.ref(measured)
 
     def write_table(self, texels: np.ndarray) -> None:
@@ -375,16 +269,18 @@ class Renderer:
         return vao
 
     def _bind(self, prog, shading: Shading) -> None:
-        if shading.rgl:
+        table = shading.table
+        if table is not None and not table.texture3d:
             self.upload(shading.measured)
             for unit, (name, tex) in enumerate(self._rgl.items(), start=3):
                 tex.use(unit)
-                _set(prog, f"u_rgl_{name}", unit)
-            theta, nt, jacobian = self._rgl_uniforms
-            _write(prog, "u_rgl_theta", theta)
-            _set(prog, "u_rgl_nt", nt)
-            _set(prog, "u_rgl_jacobian", jacobian)
-        elif shading.shade != "analytic":
+                _set(prog, name, unit)
+            for name, value in self._rgl_uniforms.items():
+                if isinstance(value, np.ndarray):
+                    _write(prog, name, value)
+                else:
+                    _set(prog, name, value)
+        elif table is not None:
             self.upload(shading.measured)
             self._table.use(0)
             _set(prog, "u_table", 0)
