@@ -22,8 +22,6 @@ LAYERS = {
     "errors": 0, "files": 0, "_parallel": 0,
     # core: the numerical method, no USD, no GL, no CLI.
     "measured": 1, "models": 1, "fit": 1, "edit": 1, "physics": 1, "colour": 1, "transfer": 1,
-    # (the numba kernels of fit and edit, until they move inside fit/ and edit/)
-    "_fit_kernels": 1, "_edit_kernels": 1, "_transfer_kernels": 1,
     # above the core: the USD layer, the GLSL previews and the material library.
     "usd": 2, "render": 2, "library": 2, "database": 2,
     # on top: the user-facing fronts.
@@ -38,9 +36,6 @@ FORBIDDEN = {
 }
 #: On top, only the CLI imports the other fronts (it launches the editor, runs the benchmarks).
 TOP = 3
-#: Known violations being removed (importing module, imported package): none left. Any other
-#: violation fails; an entry that no longer occurs is reported as a skip.
-KNOWN: set[tuple[str, str]] = set()
 
 
 def _modules():
@@ -121,16 +116,8 @@ def _scan():
 
 
 def test_no_module_imports_against_the_arrows():
-    new = [f"{m}:{line} imports {d}: {why}" for m, line, d, why in _scan()
-           if (m, _top(d)) not in KNOWN]
-    assert not new, "\n".join(new)
-
-
-def test_known_exceptions_are_still_needed():
-    seen = {(m, _top(d)) for m, _, d, _ in _scan()}
-    gone = sorted(KNOWN - seen)
-    if gone:
-        pytest.skip(f"known import exceptions no longer occur, remove them from KNOWN: {gone}")
+    found = [f"{m}:{line} imports {d}: {why}" for m, line, d, why in _scan()]
+    assert not found, "\n".join(found)
 
 
 def test_every_top_level_package_has_a_layer():
