@@ -1,0 +1,164 @@
+"""The parameter space of the models: distances and interpolation of parameter sets, each
+parameter in its own space (:attr:`brdf_usd.models.base.Parameter.space`).
+
+Distances, interpolation and neighbours live in each parameter's own space
+(:attr:`brdf_usd.models.base.Parameter.space`), each normalised so parameters are comparable:
+
+- ``"log"`` scalars: ``|ln p - ln q| / (ln hi - ln lo)`` (so ``d(0.1, 0.2) == d(0.2, 0.4)``);
+- ``"linear"`` scalars: ``|p - q| / (hi - lo)``;
+- ``"perceptual"`` colours: the Euclidean distance in neutral-aligned Oklab
+  (:func:`brdf_usd.colour.rgb_to_lch` in Cartesian form) divided by the lightness range of the
+  greys inside the parameter's bounds (black to white for ``[0, 1]``);
+- other colours: per-channel as for scalars, the RMS over the channels.
+
+The distance of two parameter sets is the root sum of squares over the parameters compared
+(all the model's, or those given). Interpolation ``p1 + t (p2 - p1)`` is linear in the same
+spaces (Oklab for perceptual colours, mapped back into the bounds); ``t_i = 0`` and ``t_i = 1``
+give ``p1`` and ``p2`` exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+from ..errors import ParameterValueError
+from . import MODELS
+from .base import Model, Parameter, Params, Value
+
+
+def as_model(model: str | Model) -> Model:
+    return model if isinstance(model, Model) else MODELS[model]
+
+
+def _lab(rgb) -> np.ndarray:
+    from ..colour import rgb_to_lch
+
+    L, C, h = np.moveaxis(rgb_to_lch(np.asarray(rgb, np.float64)), -1, 0)
+    hr = np.radians(h)
+    return np.stack([L, C * np.cos(hr), C * np.sin(hr)], axis=-1)
+
+
+def _colour_scale(spec: Parameter) -> float:
+    from ..colour import lightness_range
+
+    lo, hi = lightness_range((max(0.0, float(spec.bounds[0])), float(spec.bounds[1])))
+    return hi - lo
+
+
+def _log(v: np.ndarray, spec: Parameter) -> np.ndarray:
+    floor = max(float(spec.bounds[0]), 1e-12)
+    return np.log(np.maximum(v, floor))
+
+
+def _to_space(spec: Parameter, value: Value) -> np.ndarray:
+    """A parameter value as coordinates in its space, normalised to unit range."""
+    v = np.atleast_1d(np.asarray(value, np.float64))
+    lo, hi = (float(b) for b in spec.bounds)
+    if spec.kind == "colour" and spec.space == "perceptual":
+        return _lab(v) / _colour_scale(spec)
+    if spec.space == "log":
+        out = _log(v, spec) / (math.log(hi) - math.log(max(lo, 1e-12)))
+    else:
+        out = v / (hi - lo)
+    return out / math.sqrt(v.size)  # colours: RMS over channels
+
+
+def distance(
+    model: str | Model,
+    p: Mapping[str, Value],
+    q: Mapping[str, Value],
+    names: Iterable[str] | None = None,
+) -> float:
+    """Normalised distance of two parameter sets in the parameters' own spaces.
+
+    Parameters
+    ----------
+    model : model name or :class:`~brdf_usd.models.base.Model`.
+    p, q : parameters; missing ones take the model's defaults.
+    names : parameters to compare (default: all of the model's).
+
+    Returns
+    -------
+    ``sqrt(sum_i d_i^2)`` with ``d_i`` each parameter's normalised distance (module docstring).
+    """
+    m = as_model(model)
+    pc, qc = m.check(p), m.check(q)
+    names = m.names if names is None else tuple(names)
+    total = 0.0
+    for name in names:
+        spec = m.parameter(name)
+        diff = _to_space(spec, pc[name]) - _to_space(spec, qc[name])
+        total += float(np.sum(diff * diff))
+    return math.sqrt(total)
+
+
+def check_t(model: Model, t: float | Mapping[str, float]) -> dict[str, float]:
+    """``t`` (a float or a dict by parameter, ``"*"`` for the rest, else 0.5) as a checked
+    dict over every parameter; :class:`ParameterValueError` outside [0, 1]."""
+    def one(value, where: str) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParameterValueError(f"{where} {value!r}: expected a number in [0, 1]") from None
+        if not 0.0 <= v <= 1.0:  # also rejects NaN
+            raise ParameterValueError(f"{where} {value!r}: must be in [0, 1]")
+        return v
+
+    if isinstance(t, Mapping):
+        out = {n: 0.5 for n in model.names}
+        default = t.get("*")
+        if default is not None:
+            out = {n: one(default, "t") for n in model.names}
+        for name, value in t.items():
+            if name == "*":
+                continue
+            model.parameter(name)
+            out[name] = one(value, f"t for {model.name} parameter {name!r}")
+        return out
+    v = one(t, "t")
+    return {n: v for n in model.names}
+
+
+def lerp_params(
+    model: str | Model,
+    p1: Mapping[str, Value],
+    p2: Mapping[str, Value],
+    t: float | Mapping[str, float],
+) -> Params:
+    """``p1 + t (p2 - p1)`` in each parameter's space; ``t`` a float or a dict by parameter.
+
+    A dict may give ``"*"`` for the parameters it does not name (else 0.5). ``t_i`` outside
+    [0, 1] raises :class:`ParameterValueError`. ``t_i = 0`` / ``1`` return ``p1`` / ``p2`` exactly.
+    """
+    m = as_model(model)
+    a, b = m.check(p1), m.check(p2)
+    ts = check_t(m, t)
+    out: dict[str, Value] = {}
+    for spec in m.parameters:
+        ti, va, vb = ts[spec.name], a[spec.name], b[spec.name]
+        if ti == 0.0 or va == vb:
+            out[spec.name] = va
+            continue
+        if ti == 1.0:
+            out[spec.name] = vb
+            continue
+        x = np.atleast_1d(np.asarray(va, np.float64))
+        y = np.atleast_1d(np.asarray(vb, np.float64))
+        lo, hi = (float(v) for v in spec.bounds)
+        if spec.kind == "colour" and spec.space == "perceptual":
+            from ..colour import lch_to_rgb
+
+            lab = _lab(x) + ti * (_lab(y) - _lab(x))
+            L, A, B = lab
+            lch = np.array([L, math.hypot(A, B), math.degrees(math.atan2(B, A)) % 360.0])
+            v = np.clip(lch_to_rgb(lch), lo, hi)
+        elif spec.space == "log":
+            lx, ly = _log(x, spec), _log(y, spec)
+            v = np.clip(np.exp(lx + ti * (ly - lx)), lo, hi)
+        else:
+            v = np.clip(x + ti * (y - x), lo, hi)
+        out[spec.name] = tuple(float(c) for c in v) if spec.kind == "colour" else float(v[0])
+    return m.check(out)
