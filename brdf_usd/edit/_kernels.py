@@ -31,7 +31,6 @@ import numpy as np
 from numba import njit, prange
 
 from .._parallel import LOCK
-from ..models import ggx as _ggx
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .transfer import ADDITIVE, RATIO
 
@@ -735,11 +734,12 @@ def model_rho(model, params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray | Non
 # -- the editor's fast path -------------------------------------------------------------------
 
 
-def _kind(model) -> int | None:
-    from ..models import abc as _abc
-    from ..models import ashikhmin_shirley as _as
+#: The lobe kernel of each model spec's ``kernel`` name (:class:`~brdf_usd.models.base.Model`).
+_KINDS = {"ggx": GGX, "ashikhmin_shirley": ASHIKHMIN_SHIRLEY, "abc": ABC}
 
-    return {_ggx._rho: GGX, _as._rho: ASHIKHMIN_SHIRLEY, _abc._rho: ABC}.get(model.rho)
+
+def _kind(model) -> int | None:
+    return _KINDS.get(model.kernel)
 
 
 class FastPath:

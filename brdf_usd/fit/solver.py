@@ -42,7 +42,7 @@ class _Problem:
         x0 = np.asarray(model.to_linear(self.base), float)
         self.K = x0.shape[0]
         self.x_lo, self.x_hi = self._linear_bounds()
-        self.kernel = _kernel(model.name)
+        self.kernel = _kernel(model.kernel)
 
     def _linear_bounds(self):
         """Box hull of x over the corners of the colour parameters' bounds (per channel).
@@ -334,7 +334,7 @@ def _one_blas_thread():
     return threadpool_limits(1, user_api="blas")
 
 
-def _kernel(name: str) -> Callable | None:
+def _kernel(name: str | None) -> Callable | None:
     """The analytic basis/derivative kernel of a model, if :mod:`._kernels` has one."""
     from . import _kernels as _fit_kernels
 

@@ -87,4 +87,5 @@ def _basis(p, wi, wo):
 MODEL = Model(
     "abc", PARAMETERS, _rho, _basis, *identity_linear(("diffuse", "A")),
     doc="ABC microfacet model (Löw et al. 2012), the paper's parameterization",
+    kernel="abc",
 )

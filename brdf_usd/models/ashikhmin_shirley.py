@@ -105,4 +105,5 @@ def _from_linear(params: Mapping[str, Value], x: np.ndarray) -> Params:
 MODEL = Model(
     "ashikhmin_shirley", PARAMETERS, _rho, _basis, _to_linear, _from_linear,
     doc="Ashikhmin-Shirley 2000, isotropic, with its coupled diffuse term",
+    kernel="ashikhmin_shirley",
 )

@@ -77,6 +77,9 @@ class Model:
     ``basis`` gives the linear structure used by variable projection and fast colour edits:
     ``rho = sum_k basis[..., k] * x[k] + offset`` per channel, with ``x`` (K, 3) the model's
     linear unknowns (``to_linear``/``from_linear`` map colour parameters to and from ``x``).
+    ``kernel`` names the model's numba formulas (``"ggx"``, ``"ashikhmin_shirley"``, ``"abc"``
+    in :mod:`brdf_usd.edit._kernels` and :mod:`brdf_usd.fit._kernels`), which compute exactly
+    ``rho`` and ``basis``; None (a model of your own) uses the generic numpy path.
     """
 
     name: str
@@ -86,6 +89,7 @@ class Model:
     to_linear: Callable[[Mapping[str, Value]], np.ndarray]
     from_linear: Callable[[Mapping[str, Value], np.ndarray], Params]
     doc: str = ""
+    kernel: str | None = None
     by_name: dict[str, Parameter] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):

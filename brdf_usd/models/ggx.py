@@ -77,4 +77,5 @@ def _basis(p, wi, wo):
 MODEL = Model(
     "ggx", PARAMETERS, _rho, _basis, *identity_linear(("diffuse", "specular")),
     doc="GGX microfacet specular (Walter et al. 2007) + Lambert diffuse",
+    kernel="ggx",
 )
