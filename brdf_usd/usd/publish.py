@@ -332,17 +332,12 @@ def extract(ctx: Context) -> None:
 
 
 def previews(ctx: Context) -> bool:
-    """Write a preview per material with ``brdf_usd.render.previews.write_material_preview``.
-
-    Expected signature: ``write_material_preview(measured_path: Path, out_dir: Path,
-    name: str) -> Path`` returning a content-addressed image in ``out_dir``. Does nothing (and
-    returns False) while that function does not exist or no OpenGL context can be made.
+    """Write a preview per material with ``brdf_usd.render.previews.write_material_preview``
+    (a content-addressed image in ``ctx.out``); does nothing (and returns False) when no
+    OpenGL context can be made.
     """
-    try:
-        from ..render.previews import write_material_preview
-    except ImportError:
-        return False
     from ..errors import RenderError
+    from ..render.previews import write_material_preview
 
     try:
         for item in ctx.items:

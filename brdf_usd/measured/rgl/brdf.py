@@ -288,7 +288,7 @@ class RglBrdf(MeasuredBrdf):
         with np.errstate(invalid="ignore"):
             above = finite & (wi[:, 2] > 0) & (wo[:, 2] > 0)
         idx = np.flatnonzero(above)
-        if idx.size >= kernel.NUMBA_MIN_PAIRS and kernel.compiled() is not None:
+        if idx.size >= kernel.NUMBA_MIN_PAIRS:
             self._kernel_eval(wi, wo, interpolation == "nearest", out, measured)
         elif idx.size:
             value, measured[idx] = self._brdf_cos(wi[idx], wo[idx], interpolation)

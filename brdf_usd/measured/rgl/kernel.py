@@ -12,18 +12,15 @@ _prange = range
 
 
 def compiled():
-    """The compiled evaluation kernel, or None when numba is unavailable (numpy path)."""
+    """The compiled evaluation kernel (compiled on the first call)."""
     if not _KERNEL:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - numba is a dependency
-            _KERNEL.append(None)
-        else:
-            g = globals()
-            g["_prange"] = numba.prange
-            g["_lerp_lookup"] = numba.njit(cache=True)(_lerp_lookup)
-            g["_bilinear_at"] = numba.njit(cache=True)(_bilinear_at)
-            _KERNEL.append(numba.njit(parallel=True, cache=True)(_evaluate_pairs))
+        import numba
+
+        g = globals()
+        g["_prange"] = numba.prange
+        g["_lerp_lookup"] = numba.njit(cache=True)(_lerp_lookup)
+        g["_bilinear_at"] = numba.njit(cache=True)(_bilinear_at)
+        _KERNEL.append(numba.njit(parallel=True, cache=True)(_evaluate_pairs))
     return _KERNEL[0]
 
 

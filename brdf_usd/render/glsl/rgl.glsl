@@ -1,5 +1,5 @@
 // RGL tensor-file lookup (Dupuy & Jakob 2018), the reconstruction of
-// brdf_usd/measured/rgl.py (RglBrdf.evaluate_measured), which follows Mitsuba 3's `measured`:
+// brdf_usd/measured/rgl/brdf.py (RglBrdf.evaluate_measured), which follows Mitsuba 3's `measured`:
 // wo -> half vector -> half-vector square u -> inverse VNDF warp -> sample square, where rgb is
 // interpolated (bilinear, and linear between the two nearest theta_i slices), clamped at 0 and
 // scaled by ndf(u) / (4 sigma(wi)) to BRDF * cos(theta_o). All weights computed here in float
