@@ -401,14 +401,10 @@ def _is_model(obj) -> bool:
 
 
 def _model(model):
-    from .models import LAMBERT, MODELS
-    from .models.base import Model
+    """:func:`brdf_usd.models.resolve`, which also knows Lambert by name here."""
+    from .models import LAMBERT, resolve
 
-    if isinstance(model, Model):
-        return model
-    if model == LAMBERT.name:
-        return LAMBERT
-    return MODELS[model]
+    return LAMBERT if model == LAMBERT.name else resolve(model)
 
 
 def _as_callable(brdf) -> RhoFn:

@@ -138,9 +138,9 @@ def lobe_change(model, fit_params: Mapping, edited_params: Mapping, wi: np.ndarr
     directions ``wi, wo`` (n, 3), with ``rho_s`` the model at the edit's nonlinear (lobe)
     parameters and the fit's colours, ``energy`` (n, 3) the weight of each sample and channel
     (the measurement's projected-solid-angle energy); 0 for an edit of colours only."""
-    from ..models import MODELS
+    from ..models import resolve
 
-    m = model if hasattr(model, "parameters") else MODELS[model]
+    m = resolve(model)
     p = m.check(fit_params)
     edited = m.check(edited_params, base=p)
     shape = {**p, **{s.name: edited[s.name] for s in m.parameters if s.kind != "colour"}}
