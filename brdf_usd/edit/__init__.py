@@ -80,8 +80,12 @@ names, loading them on first use.
 ``brdf_usd.edit`` is the function :func:`edit`, whether or not this package was imported:
 ``import brdf_usd`` loads this (light) package and then binds ``brdf_usd.edit`` to the
 function, and Python binds a submodule to its parent's attribute only on its first import.
-Reach the package with ``from brdf_usd.edit import ...`` (or ``importlib.import_module``);
-``import brdf_usd.edit as e`` gives the function, as the attribute does.
+This is what the README's ``brdf_usd.edit(m, f, {...})`` needs (the package and the function
+cannot both be the attribute; the old callable-module hack made the module callable instead).
+Reach the package and its modules with ``from brdf_usd.edit import ...`` (``from
+brdf_usd.edit import transfer``) or ``importlib.import_module("brdf_usd.edit.transfer")``:
+``import brdf_usd.edit as e`` gives the function, as the attribute does, and ``import
+brdf_usd.edit.transfer as t`` fails (Python looks ``transfer`` up on the function).
 """
 
 from __future__ import annotations

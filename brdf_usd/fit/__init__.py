@@ -67,7 +67,8 @@ loading them on first use.
 
 ``brdf_usd.fit`` is the function :func:`fit`, whether or not this package was imported (see
 :mod:`brdf_usd.edit`: the same holds for ``brdf_usd.edit``). Reach the package with ``from
-brdf_usd.fit import ...`` or ``importlib.import_module("brdf_usd.fit")``.
+brdf_usd.fit import ...`` (``from brdf_usd.fit import metrics``) or
+``importlib.import_module("brdf_usd.fit.metrics")``, not ``import brdf_usd.fit.metrics as m``.
 """
 
 from __future__ import annotations
