@@ -16,8 +16,9 @@ import numpy as np
 from ..errors import FormatError, ParameterValueError
 from ..fit import Fit
 from ..measured.base import MeasuredBrdf
+from ..models import resolve
 from ..models.base import Model, Params, Value
-from ..models.space import as_model, check_t, distance, lerp_params
+from ..models.space import check_t, distance, lerp_params
 
 
 def check_same_sampling(a: MeasuredBrdf, b: MeasuredBrdf, what: tuple[str, str]) -> None:
@@ -77,7 +78,7 @@ def interpolation_weights(
     """``(p_I, w1, w2)`` of :func:`interpolate`: the interpolated parameters and the weights
     ``w1 = d(p_I, p2) / (d(p_I, p1) + d(p_I, p2))``, ``w2 = 1 - w1`` (``w1 = 1`` exactly when
     ``p_I == p1``, ``w2 = 1`` when ``p_I == p2``; equal fits weigh by the mean ``t``)."""
-    m = as_model(model)
+    m = resolve(model)
     p1, p2 = m.check(p1), m.check(p2)
     pi = lerp_params(m, p1, p2, t)
     if pi == p1 and pi != p2:
@@ -121,7 +122,7 @@ def interpolate(
             f"interpolation needs two fits of the same model, got {f1.model!r} and {f2.model!r}"
         )
     check_same_sampling(m1, m2, (_label(m1, "material 1"), _label(m2, "material 2")))
-    m = as_model(f1.model)
+    m = resolve(f1.model)
     p1, p2 = m.check(f1.params), m.check(f2.params)
     pi, w1, w2 = interpolation_weights(m, p1, p2, t)
     if w1 == 1.0:

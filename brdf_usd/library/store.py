@@ -41,8 +41,9 @@ from ..errors import (
 from ..files import atomic_write, sha256_file
 from ..fit import Fit
 from ..measured.base import MeasuredBrdf
+from ..models import resolve
 from ..models.base import Value
-from ..models.space import as_model, distance
+from ..models.space import distance
 from .interpolate import blend_tables, check_same_sampling
 
 #: Version of the ``index.json`` layout.
@@ -157,7 +158,7 @@ class Database:
     def fit(self, name: str, model: str = "ggx", metric: str = "log") -> Fit:
         """The stored fit of a material (fitted and stored on first use)."""
         rec = self.entry(name)
-        m = as_model(model)
+        m = resolve(model)
         stored = rec["fits"].get(m.name)
         if stored is not None:
             return Fit.from_dict(stored)
@@ -197,7 +198,7 @@ class Database:
             raise ParameterValueError(
                 f"material name {name!r}: use letters, digits, '.', '_' or '-' (not first)"
             )
-        models = [as_model(m).name for m in models]
+        models = [resolve(m).name for m in models]
         measured = load(path)  # FormatError / UnknownFormatError name the file
         sha = sha256_file(path)
         old = self._materials.get(name)
@@ -250,7 +251,7 @@ class Database:
         Only the parameters given in ``params`` are compared (all, if it names them all).
         Returns ``[(name, distance), ...]`` nearest first (ties by name).
         """
-        m = as_model(model)
+        m = resolve(model)
         if not self._materials:
             raise DatabaseError(f"{self.folder}: the database is empty; add materials first")
         if int(k) < 1:

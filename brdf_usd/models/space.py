@@ -25,12 +25,8 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from ..errors import ParameterValueError
-from . import MODELS
+from . import resolve
 from .base import Model, Parameter, Params, Value
-
-
-def as_model(model: str | Model) -> Model:
-    return model if isinstance(model, Model) else MODELS[model]
 
 
 def _lab(rgb) -> np.ndarray:
@@ -84,7 +80,7 @@ def distance(
     -------
     ``sqrt(sum_i d_i^2)`` with ``d_i`` each parameter's normalised distance (module docstring).
     """
-    m = as_model(model)
+    m = resolve(model)
     pc, qc = m.check(p), m.check(q)
     names = m.names if names is None else tuple(names)
     total = 0.0
@@ -133,7 +129,7 @@ def lerp_params(
     A dict may give ``"*"`` for the parameters it does not name (else 0.5). ``t_i`` outside
     [0, 1] raises :class:`ParameterValueError`. ``t_i = 0`` / ``1`` return ``p1`` / ``p2`` exactly.
     """
-    m = as_model(model)
+    m = resolve(model)
     a, b = m.check(p1), m.check(p2)
     ts = check_t(m, t)
     out: dict[str, Value] = {}
