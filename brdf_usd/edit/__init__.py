@@ -36,10 +36,10 @@ BRDF units, summed over the measured coefficients and channels::
     b = clip((f - AUTO_BLEND_START) / (AUTO_BLEND_FULL - AUTO_BLEND_START), 0, 1)
 
 so an edit that the transfer carries unchanged gives ``b = 0``, and ``b`` grows monotonically
-with what the transfer changes. For scale, on MERL materials rebuilt from their neural fits
-(``../shared/tools/nbrdf_to_merl.py``) with their GGX log fits, under the additive transfer:
-roughness x0.8 clamps f <= 0.02 (b = 0) for gold-metallic-paint, blue-metallic-paint,
-alum-bronze and red-plastic; x0.5 clamps 0.12, 0.16, 0.14 and 0.003 (b = 0.42, 0.60, 0.54, 0).
+with what the transfer changes. For scale, on MERL materials rebuilt from their neural fits,
+with their GGX log fits, under the additive transfer: roughness x0.8 clamps f <= 0.02 (b = 0)
+for gold-metallic-paint, blue-metallic-paint, alum-bronze and red-plastic; x0.5 clamps 0.12,
+0.16, 0.14 and 0.003 (b = 0.42, 0.60, 0.54, 0).
 ``usdbrdf bench --area method`` measures what the blend does against real sibling materials.
 
 Speed

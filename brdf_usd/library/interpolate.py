@@ -101,7 +101,7 @@ def interpolate(
     t: float | Mapping[str, float],
     blend: float | str = 0.0,
 ) -> MeasuredBrdf:
-    """Interpolate two measured materials through their fits (method 5 of DESIGN.md).
+    """Interpolate two measured materials through their fits (the method's interpolation).
 
     Parameters
     ----------
