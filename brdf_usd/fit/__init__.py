@@ -73,8 +73,9 @@ brdf_usd.fit import ...`` (``from brdf_usd.fit import metrics``) or
 
 from __future__ import annotations
 
-from importlib import import_module
 from typing import TYPE_CHECKING
+
+from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from ..measured.base import MeasuredBrdf
@@ -164,18 +165,7 @@ def error_table(paths, models=("ggx", "ashikhmin_shirley", "abc")) -> str:
     return "\n".join(rows)
 
 
-def __getattr__(name: str):
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(list(globals()) + list(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)
 
 
 __all__ = [

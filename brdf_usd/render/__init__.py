@@ -12,7 +12,7 @@ in :mod:`.sheet`, the numpy reference renderer in :mod:`.reference`.
 
 from __future__ import annotations
 
-from importlib import import_module
+from .._lazy import lazy_exports
 
 _LAZY = {
     "Renderer": "previews", "Shading": "previews", "write_material_preview": "previews",
@@ -23,14 +23,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    try:
-        module = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'brdf_usd.render' has no attribute {name!r}") from None
-    value = getattr(import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _LAZY)
 
 
 __all__ = sorted(_LAZY)
