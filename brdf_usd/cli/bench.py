@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from .common import echo_json, progress
+from .._progress import progress
+from .common import echo_json
 
 
 def method_command(as_json: bool) -> None:

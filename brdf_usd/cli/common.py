@@ -116,15 +116,6 @@ def parse_blend(text: str | None) -> float | str:
         raise ParameterValueError(f"--{exc}") from None
 
 
-def progress(iterable, total: int | None = None, desc: str = ""):
-    """A progress bar on a terminal (stderr), silent when piped."""
-    if not sys.stderr.isatty():
-        return iterable
-    from tqdm import tqdm
-
-    return tqdm(iterable, total=total, desc=desc, leave=False, file=sys.stderr)
-
-
 def format_params(params: dict, indent: str = "  ") -> str:
     """Parameters one per line, colours as r, g, b."""
     lines = []

@@ -63,11 +63,11 @@ Example:
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def add(db, files, models, metric, names, as_json):
     """Add measured FILES to the database DB (created if absent), fitting each."""
+    from .._progress import progress
     from ..database import Database
     from ..errors import ParameterValueError
     from ..measured import load
     from ..models import MODELS
-    from .common import progress
 
     if names and len(names) != len(files):
         raise ParameterValueError(f"--name given {len(names)} times for {len(files)} files; "

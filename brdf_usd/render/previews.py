@@ -11,7 +11,6 @@ the same picture (tests compare every pixel).
 from __future__ import annotations
 
 import math
-import sys
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import progress as bar
 from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer, transfer_code
 from ..errors import ParameterValueError, UnknownModelError, choices
 from .context import check_errors, get_context, park
@@ -313,7 +313,8 @@ class Renderer:
         bg = tuple(float(v) for v in self.scene.background)
         self.fbo.clear(*bg, 0.0)
         batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
-        for i, batch in enumerate(_progress(batches, progress)):
+        show = progress if len(batches) > 1 else False
+        for i, batch in enumerate(bar(batches, desc="render passes", enabled=show)):
             k = len(batch)
             dirs = np.zeros((MAX_LIGHTS, 3), np.float32)
             rad = np.zeros((MAX_LIGHTS, 3), np.float32)
@@ -482,17 +483,6 @@ def _write(prog, name: str, array: np.ndarray) -> None:
     except KeyError:
         return
     u.write(np.ascontiguousarray(array, np.float32)[: u.array_length].tobytes())
-
-
-def _progress(items: list, progress: bool | None):
-    """A tqdm bar over render passes on a terminal (or when asked), silent otherwise."""
-    if progress is None:
-        progress = len(items) > 1 and sys.stderr.isatty()
-    if not progress:
-        return items
-    from tqdm import tqdm
-
-    return tqdm(items, desc="render passes", leave=False, file=sys.stderr)
 
 
 # -- preview files -------------------------------------------------------------------------

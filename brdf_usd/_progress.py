@@ -1,0 +1,34 @@
+"""Progress bars: one home for every long loop (fits, publish, library builds, previews).
+
+A tqdm bar on stderr when stderr is a terminal (or when asked), nothing otherwise; the CLI's
+``--quiet`` turns every bar off through :func:`set_enabled`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterable
+
+_enabled: bool | None = None  # None: on when stderr is a terminal
+
+
+def set_enabled(enabled: bool | None) -> None:
+    """Force bars on (True) or off (False), or back to "on a terminal" (None)."""
+    global _enabled
+    _enabled = enabled
+
+
+def progress(iterable: Iterable, total: int | None = None, desc: str = "",
+             enabled: bool | None = None) -> Iterable:
+    """``iterable`` wrapped in a progress bar when bars are on, else ``iterable`` itself.
+
+    ``enabled`` overrides the global switch for one loop (None: follow it).
+    """
+    on = enabled if enabled is not None else _enabled
+    if on is None:
+        on = sys.stderr.isatty()
+    if not on:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, leave=False, file=sys.stderr)
