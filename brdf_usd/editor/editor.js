@@ -1,4 +1,4 @@
-// usdbrdf editor: the page over the JSON API of brdf_usd/editor/server.py (no dependencies).
+// usdbrdf editor: the page over the JSON API of brdf_usd/editor/http.py (no dependencies).
 // State = what `usdbrdf edit` takes: {prim, model, set, hue, saturation, lightness, blend,
 // transfer}.
 "use strict";

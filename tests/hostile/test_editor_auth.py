@@ -106,7 +106,7 @@ def test_tokens_differ_per_server_and_are_compared_in_constant_time(stage_copy, 
     import hmac
 
     from brdf_usd.editor import EditorServer
-    from brdf_usd.editor import server as mod
+    from brdf_usd.editor import http as mod
 
     calls = []
 
@@ -189,7 +189,7 @@ def _raw_post(server, cookie: str, head: dict, body: bytes = b"") -> tuple[int, 
 
 
 def test_request_bodies_are_bounded(server, client):
-    from brdf_usd.editor.server import MAX_BODY
+    from brdf_usd.editor.http import MAX_BODY
 
     status, data = _raw_post(server, client.cookie, {"Content-Length": str(MAX_BODY + 1)})
     assert status == 413 and str(MAX_BODY) in data["error"]
@@ -389,7 +389,7 @@ def test_browser_the_private_page_run_editor_opens_lands_on_the_editor(browser, 
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
-    from brdf_usd.editor.server import open_in_browser
+    from brdf_usd.editor.http import open_in_browser
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     opened = []

@@ -1,14 +1,9 @@
-"""The interactive editor of ``usdbrdf edit STAGE``: a local web page over a stage's materials.
+"""The editor's transport: a local web server and JSON API over a :class:`.session.EditorSession`.
 
 A stdlib :class:`~http.server.ThreadingHTTPServer` bound to 127.0.0.1 (a free port unless one
 is given) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside this module)
-and a small JSON API. Everything it does goes through the pieces the CLI uses: discovery and
-fits from :mod:`brdf_usd.usd`, edits as deltas (:func:`brdf_usd.edit.edit_deltas` /
-:func:`~brdf_usd.edit.apply_deltas`), the share of the residual the transfer changes from
-:class:`brdf_usd.edit.EditSession`, GLSL previews (:mod:`brdf_usd.render`, in a child process, see
-:mod:`.render_worker`), the plausibility verdict of :mod:`brdf_usd.physics`, and Save is
-:func:`brdf_usd.usd.ops.edit_stage` itself, so a save equals ``usdbrdf edit STAGE --material
-PRIM --set ... --hue ...`` and lands in the stage's edits layer (never the asset's own layers).
+and a small JSON API; the work behind it is :mod:`.session` (a *state* is described
+there).
 
 API (JSON in and out; errors are ``{"error": message}``):
 
@@ -36,13 +31,6 @@ API (JSON in and out; errors are ``{"error": message}``):
 ``POST /api/quit``
     Stops the editor (:func:`run_editor` returns 0).
 
-A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
-colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
-"lightness": {colour: offset}, "blend": number | "auto", "transfer": "auto" | "ratio" |
-"additive", "size": pixels}``: ``set`` values are
-absolute, ``hue``/``saturation``/``lightness`` offsets against the fit (the stored colour
-deltas); what it does not name keeps the stored edit's value, as on the command line.
-
 A bad request (unknown prim, model, parameter or key, a value out of bounds, malformed or too
 deeply nested JSON) answers HTTP 400 with the package's error message (it names the prim or
 parameter and lists the valid choices), a body over :data:`MAX_BODY` 413; an unexpected failure
@@ -62,16 +50,13 @@ CSP ``frame-ancestors 'none'``).
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import hmac
 import html
 import json
-import math
 import secrets
 import sys
 import threading
-import time
 import traceback
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -81,24 +66,15 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
 
-from ..edit.deltas import OFFSETS
-from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 from ..errors import (
     BrdfUsdError,
     OutputError,
     ParameterValueError,
-    RenderError,
-    UnknownParameterError,
     choices,
 )
 from ..files import jsonable
+from .session import DEFAULT_SIZE, SIZE_RANGE, EditorSession
 
-#: Preview size in pixels, and the sizes a request may ask for.
-DEFAULT_SIZE = 192
-SIZE_RANGE = (32, 512)
-#: Keys a request state may have.
-STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "transfer",
-              "size")
 #: Largest request body accepted (bytes), and the deepest JSON nesting.
 MAX_BODY = 1 << 20
 MAX_DEPTH = 16
@@ -121,8 +97,6 @@ STATIC = {
 }
 #: Interfaces where the Host header must name this server.
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
-#: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
-MAX_CHROMA = 0.4
 
 
 def static_file(name: str) -> bytes:
@@ -133,395 +107,6 @@ def static_file(name: str) -> bytes:
         return (resources.files(__package__) / name).read_bytes()
     except (ModuleNotFoundError, TypeError, FileNotFoundError):  # pragma: no cover
         return (Path(__file__).with_name(name)).read_bytes()
-
-
-def srgb_hex(rgb) -> str:
-    """A linear Rec.709 colour as a display ``#rrggbb`` (sRGB transfer, clipped to [0, 1])."""
-    out = []
-    for v in rgb:
-        v = min(1.0, max(0.0, float(v))) if math.isfinite(float(v)) else 0.0
-        s = 12.92 * v if v <= 0.0031308 else 1.055 * v ** (1 / 2.4) - 0.055
-        out.append(round(s * 255))
-    return "#" + "".join(f"{c:02x}" for c in out)
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterValueError(f"{where}: {value!r} is not a number")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterValueError(f"{where}: {value!r} is not finite")
-    return v
-
-
-def _mapping(value: Any, key: str) -> Mapping:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ParameterValueError(f"{key!r} must be an object of parameter names to values, "
-                                  f"got {value!r}")
-    return value
-
-
-class _Request:
-    """A checked state: the material, its base fit, the deltas and edited parameters."""
-
-    def __init__(self, material, sha256, base, model, deltas, edited, blend, size, transfer):
-        self.material = material
-        self.sha256 = sha256
-        self.base = base
-        self.model = model
-        self.deltas = deltas
-        self.edited = edited
-        self.blend = blend
-        self.size = size
-        self.transfer = transfer
-
-
-class EditorSession:
-    """The work behind the API, on one stage (call it from one thread at a time).
-
-    Parameters
-    ----------
-    stage_path : the stage (its measured materials need fits: ``usdbrdf fit STAGE``).
-    size : default preview size in pixels.
-    """
-
-    def __init__(self, stage_path: str, size: int = DEFAULT_SIZE):
-        from ..usd.stage import open_stage, select_materials
-
-        self.stage_path = str(stage_path)
-        self.size = int(size)
-        select_materials(open_stage(self.stage_path), None)  # a StageError names the problem
-        from .render_worker import RenderProcess
-
-        self.renderer = RenderProcess(self.size)
-        self._measured: dict[tuple[str, str], object] = {}
-        self._editor: tuple[tuple, object] | None = None
-        self._originals: dict[tuple, str] = {}
-        self._held = None
-        self._source_rec: tuple[tuple, float] | None = None  # (file, sha) -> reciprocity
-
-    def close(self) -> None:
-        self.renderer.close()
-
-    def warm(self, prim: str | None = None) -> None:
-        """Do the first-use work (imports, the table, the editor's caches) of one material's
-        stored state ahead of the page's first preview; failures wait for the real request."""
-        with contextlib.suppress(BrdfUsdError):
-            from ..usd.stage import find_materials
-
-            prim = prim or next(
-                (m.path for m in find_materials(self._stage()) if m.asset), None)
-            if prim is None:
-                return
-            stored = self.material(prim)["stored"]
-            req = self.request(stored)
-            self._editor_for(req).clamped_fraction(req.edited)
-            from ..colour import rgb_to_lch
-            from ..physics import THETA_I, hemisphere_quadrature
-
-            rgb_to_lch((0.5, 0.5, 0.5))
-            hemisphere_quadrature(THETA_I)
-            self._verdict(req, self._editor_for(req), 0.0)
-
-    # -- reading ---------------------------------------------------------------------------
-
-    def _stage(self, fresh: bool = True):
-        """The stage, held (the prims handed out expire with it); ``fresh``: reopened, so that
-        other processes' saves are picked up (previews reuse the last one: a slider move does
-        not recompose the stage)."""
-        from ..usd.stage import open_stage
-
-        if fresh or self._held is None:
-            self._held = open_stage(self.stage_path)
-        return self._held
-
-    def _material(self, prim: Any, fresh: bool = True):
-        from ..usd.stage import find_materials, get_material
-
-        stage = self._stage(fresh)
-        if not prim or not isinstance(prim, str):
-            raise ParameterValueError(
-                f"give 'prim', one of the measured materials of {self.stage_path}: "
-                f"{choices(m.path for m in find_materials(stage))}")
-        return get_material(stage, prim)
-
-    def materials(self) -> dict:
-        """``GET /api/materials``."""
-        from ..usd import author as A
-        from ..usd.stage import find_materials
-
-        stage = self._stage()
-        layer = A.find_edits_layer(stage)
-        out = []
-        for m in find_materials(stage):
-            item: dict = {"path": m.path, "name": m.name, "file": m.asset, "format": m.format,
-                          "models": [], "stale_models": [], "edited": False, "edit_model": None,
-                          "problem": None}
-            try:
-                sha = m.sha256()
-            except BrdfUsdError as exc:
-                item["problem"] = str(exc)
-                out.append(item)
-                continue
-            fits = A.read_fits(m.prim)
-            item["models"] = [k for k, f in fits.items() if f.sha256 == sha]
-            item["stale_models"] = [k for k, f in fits.items() if f.sha256 != sha]
-            edit = A.read_edit(m.prim)
-            if edit is not None:
-                item["edited"], item["edit_model"] = True, edit.model
-            if not item["models"]:
-                item["problem"] = (f"{m.path}: no fit matches its measured file; run "
-                                   f"`usdbrdf fit {self.stage_path}`")
-            out.append(item)
-        return {"stage": self.stage_path,
-                "edits_layer": layer.realPath if layer is not None else None,
-                "materials": out}
-
-    def material(self, prim: Any, model: str | None = None) -> dict:
-        """``GET /api/material``."""
-        from ..colour import lightness_range, rgb_to_lch
-        from ..models import MODELS
-        from ..usd import author as A
-        from ..usd import ops
-
-        mat = self._material(prim)
-        sha = mat.sha256()
-        if model is not None:
-            A.check_models([model], mat.path)
-        base = ops.current_fit(mat, model or None, sha)
-        m = MODELS[base.model]
-        fits = A.read_fits(mat.prim)
-        edit = A.read_edit(mat.prim)
-        stored, problem = self._stored_state(mat, base, edit)
-        params = []
-        for p in m.parameters:
-            item = {"name": p.name, "kind": p.kind, "space": p.space,
-                    "bounds": list(p.bounds), "default": p.default, "doc": p.doc,
-                    "fit": base.params[p.name]}
-            if p.kind == "colour" and p.space == "perceptual":
-                L, C, _ = (float(v) for v in rgb_to_lch(base.params[p.name]))
-                lo_l, hi_l = lightness_range((max(0.0, p.bounds[0]), p.bounds[1]))
-                hi_l = min(hi_l, max(1.0, 2.0 * L))
-                ranges = {"hue": [-180.0, 180.0],
-                          "saturation": [-C, max(MAX_CHROMA, 2.0 * C) - C],
-                          "lightness": [lo_l - L, hi_l - L]}
-                for key in OFFSETS:
-                    v = stored[key].get(p.name, 0.0)
-                    ranges[key] = [min(ranges[key][0], v), max(ranges[key][1], v)]
-                item.update(control="hsl", ranges=ranges, fit_hex=srgb_hex(base.params[p.name]))
-            elif p.kind == "colour":
-                item.update(control="rgb", fit_hex=srgb_hex(base.params[p.name]))
-            else:
-                item.update(control="log" if p.space == "log" else "linear")
-            params.append(item)
-        return {
-            "path": mat.path, "name": mat.name, "file": mat.asset, "format": mat.format,
-            "sha256": sha, "model": base.model,
-            "models": [k for k, f in fits.items() if f.sha256 == sha],
-            "fit": {"model": base.model, "metric": base.metric, "error": base.error,
-                    "params": base.params},
-            "parameters": params, "stored": stored, "has_edit": edit is not None,
-            "edit_model": edit.model if edit is not None else None, "problem": problem,
-        }
-
-    def _stored_state(self, mat, base, edit) -> tuple[dict, str | None]:
-        """The stored edit as a state (the fit itself when there is none for this model)."""
-        from ..edit import apply_deltas
-        from ..models import MODELS
-
-        m = MODELS[base.model]
-        same = edit is not None and edit.model == base.model
-        deltas = dict(edit.deltas) if same else {}
-        state: dict = {"prim": mat.path, "model": base.model, "set": {},
-                       **{k: {} for k in OFFSETS},
-                       "blend": edit.blend_value if same else 0.0,
-                       "transfer": edit.transfer if edit is not None else DEFAULT_TRANSFER}
-        problem = None
-        for p in m.parameters:
-            if p.kind == "colour" and p.space == "perceptual":
-                d = deltas.get(p.name, (0.0, 0.0, 0.0))
-                for key, v in zip(OFFSETS, d, strict=True):
-                    state[key][p.name] = float(v)
-                continue
-            try:
-                value = apply_deltas(m, base.params, {p.name: deltas[p.name]})[p.name] \
-                    if p.name in deltas else base.params[p.name]
-            except BrdfUsdError as exc:
-                problem = f"{mat.path}: the stored edit is out of bounds on this fit ({exc})"
-                value = base.params[p.name]
-            state["set"][p.name] = list(value) if isinstance(value, tuple) else value
-        return state, problem
-
-    # -- a state ---------------------------------------------------------------------------
-
-    def request(self, body: Any, fresh: bool = True) -> _Request:
-        """Check a state and resolve its edited parameters as ``ops.edit_stage`` does."""
-        from ..edit import apply_deltas, check_blend, edit_request
-        from ..models import MODELS
-        from ..usd import author as A
-        from ..usd import ops
-
-        if not isinstance(body, Mapping):
-            raise ParameterValueError(f"the request must be a JSON object with keys "
-                                      f"{choices(STATE_KEYS)}, got {type(body).__name__}")
-        unknown = [k for k in body if k not in STATE_KEYS]
-        if unknown:
-            raise ParameterValueError(
-                f"unknown request key {unknown[0]!r}; valid keys: {choices(STATE_KEYS)}")
-        mat = self._material(body.get("prim"), fresh)
-        sha = mat.sha256()
-        model = body.get("model")
-        if model is not None:
-            if not isinstance(model, str):
-                raise ParameterValueError(f"'model' must be a model name, got {model!r}")
-            A.check_models([model], mat.path)
-        old = A.read_edit(mat.prim)
-        base = ops.current_fit(mat, model or (old.model if old else None), sha)
-        m = MODELS[base.model]
-        sets = {}
-        for name, value in _mapping(body.get("set"), "set").items():
-            m.parameter(name)
-            where = f"set {name}"
-            if isinstance(value, (list, tuple)):
-                sets[name] = [_number(v, where) for v in value]
-            else:
-                sets[name] = _number(value, where)
-        offsets = {key: _mapping(body.get(key), key) for key in OFFSETS}
-        deltas = edit_request(
-            m, base.params, set=sets, **offsets,
-            old_deltas=old.deltas if old is not None and old.model == base.model else None)
-        if "blend" in body:
-            blend = check_blend(body["blend"])
-        else:
-            blend = old.blend_value if old is not None and old.model == base.model else 0.0
-        if "transfer" in body:
-            transfer = check_transfer(body["transfer"])
-        else:
-            transfer = old.transfer if old is not None else DEFAULT_TRANSFER
-        size = body.get("size", self.size)
-        if (isinstance(size, bool) or not isinstance(size, int)
-                or not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]):
-            raise ParameterValueError(
-                f"'size' {size!r} must be a whole number of pixels in [{SIZE_RANGE[0]}, "
-                f"{SIZE_RANGE[1]}]")
-        try:
-            edited = m.check(apply_deltas(m, base.params, deltas))
-        except UnknownParameterError:
-            raise
-        except BrdfUsdError as exc:
-            raise ParameterValueError(f"{mat.path}: {exc}") from None
-        return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer)
-
-    def _editor_for(self, req: _Request):
-        """The :class:`~brdf_usd.edit.EditSession` of the material and fit (the latest one kept)."""
-        from ..edit import EditSession
-        from ..measured import load
-
-        file = str(req.material.require_file())
-        key = (file, req.sha256, req.model.name, json.dumps(req.base.params, sort_keys=True),
-               req.transfer)
-        if self._editor is not None and self._editor[0] == key:
-            return self._editor[1]
-        measured = self._measured.get((file, req.sha256))
-        if measured is None:
-            self._measured.clear()
-            measured = self._measured[(file, req.sha256)] = load(file)
-        self._editor = None  # let the old caches go before building the new ones
-        fit_error = req.base.error if req.base.metric == "log" else None
-        editor = EditSession(measured, req.model, req.base.params, prepare=False,
-                             transfer=req.transfer, fit_error=fit_error)
-        self._editor = (key, editor)
-        return editor
-
-    def _verdict(self, req: _Request, editor, blend: float):
-        """The plausibility verdict (:func:`brdf_usd.physics.verdict`) of the edited table
-        itself, as ``usdbrdf edit``, validate and the publish gate judge it (the source's
-        reciprocity error measured once per table)."""
-        from ..physics import reciprocity_error, verdict
-
-        key = (str(req.material.require_file()), req.sha256)
-        if self._source_rec is None or self._source_rec[0] != key:
-            self._source_rec = (key, reciprocity_error(editor.measured))
-        return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
-
-    def preview(self, body: Any) -> dict:
-        """``POST /api/preview``."""
-        from ..edit import auto_blend
-        from ..physics import plausibility
-        from ..render.previews import Shading
-
-        t0 = time.perf_counter()
-        req = self.request(body, fresh=False)
-        editor = self._editor_for(req)
-        fraction = editor.clamped_fraction(req.edited)
-        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
-        name = req.model.name
-        shading = Shading.for_editor(editor, req.edited, blend)
-        edited_report = self._verdict(req, editor, blend)
-        model_report = plausibility(name, req.edited, reciprocity=False)  # for information
-        file = str(req.material.require_file())
-        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
-        render_error = None
-        original_key = (file, req.sha256, req.size)
-        how = (shading.transfer, list(shading.eps_rho), shading.tau)
-        shadings = [("edited", name, req.base.params, req.edited, blend, *how),
-                    ("analytic", name, req.edited, None, 0.0, *how)]
-        if original_key not in self._originals:
-            shadings.append(("measured", name, None, None, 0.0, *how))
-        try:
-            pngs, _device = self.renderer.render({
-                "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
-                "shadings": shadings})
-        except RenderError as exc:
-            render_error = str(exc)
-        else:
-            urls = ["data:image/png;base64," + base64.b64encode(p).decode("ascii")
-                    for p in pngs]
-            images["edited"], images["analytic"] = urls[0], urls[1]
-            if len(urls) > 2:
-                if len(self._originals) > 8:
-                    self._originals.clear()
-                self._originals[original_key] = urls[2]
-            images["measured"] = self._originals.get(original_key)
-        swatches = {p.name: {"fit": srgb_hex(req.base.params[p.name]),
-                             "edited": srgb_hex(req.edited[p.name])}
-                    for p in req.model.parameters if p.kind == "colour"}
-        return {
-            "prim": req.material.path, "model": name, "images": images,
-            "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
-            "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
-            "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
-            "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
-            "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
-                             "ok": edited_report.ok},
-            "size": req.size, "seconds": time.perf_counter() - t0,
-        }
-
-    def save(self, body: Any) -> dict:
-        """``POST /api/save``: the whole state through :func:`brdf_usd.usd.ops.edit_stage`."""
-        from ..usd import author as A
-        from ..usd import ops
-
-        req = self.request(body)  # every check before anything is written
-        m = req.model
-        sets, offsets = {}, {k: {} for k in OFFSETS}
-        for p in m.parameters:
-            if p.kind == "colour" and p.space == "perceptual" and p.name in req.deltas:
-                for key, v in zip(OFFSETS, req.deltas[p.name], strict=True):
-                    offsets[key][p.name] = v
-            else:  # the edited value (the fit's own value clears a stored delta)
-                sets[p.name] = req.edited[p.name]
-        record = ops.edit_stage(self.stage_path, req.material.path, m.name, sets,
-                                offsets["hue"], offsets["saturation"], offsets["lightness"],
-                                req.blend, req.transfer)
-        layer = A.find_edits_layer(self._stage())
-        after = self.material(req.material.path, m.name)
-        return {"saved": True, **record.to_dict(),
-                "edits_layer": layer.realPath if layer is not None else None,
-                "stored": after["stored"]}
-
 
 # -- HTTP ------------------------------------------------------------------------------------
 
