@@ -444,7 +444,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     fitp = MODELS["ggx"].check({"diffuse": (0.02, 0.02, 0.02), "specular": (0.9, 0.6, 0.3),
                                 "roughness": 0.3})
     ed = EditSession(m, "ggx", fitp, transfer="additive")
-    assert ed._fast is not None and ed._fast.stream_plan(ed) is not None
+    assert ed._fast is not None and ed._fast.stream_plan(ed.arrays) is not None
     p = {"specular": (0.3, 0.6, 0.95), "diffuse": (0.0, 0.05, 0.1)}
     wi, wo = m.directions
     q = MODELS["ggx"].check(p, base=fitp)

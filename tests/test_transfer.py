@@ -198,8 +198,9 @@ def test_lost_fraction_reacts_to_the_transfer(merl_table):
         assert f[0] == 0.0 and all(a < b for a, b in itertools.pairwise(f))
     add = EditSession(m, "ggx", truth, transfer="additive")
     u = add._unclamped(add.edited({"roughness": 0.15}))[0]
-    gap = np.where(add._valid, np.maximum(0.0, -u) * add._W / add._s, 0.0).sum()
-    assert add.clamped_fraction({"roughness": 0.15}) == pytest.approx(gap / add._energy, rel=1e-9)
+    a = add.arrays
+    gap = np.where(a.valid, np.maximum(0.0, -u) * a.weights / a.s, 0.0).sum()
+    assert add.clamped_fraction({"roughness": 0.15}) == pytest.approx(gap / a.energy, rel=1e-9)
 
 
 def test_front_function_takes_the_transfer_and_the_fit_error(merl_table):

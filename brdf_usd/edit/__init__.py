@@ -72,7 +72,8 @@ out of gamut is reduced at constant hue and lightness, as :func:`brdf_usd.colour
 
 Layout
 ------
-:mod:`.session` (:class:`EditSession`, the numeric edit with its caches), :mod:`.deltas` (edit
+:mod:`.session` (:class:`EditSession`, the numeric edit with its caches), :mod:`.arrays`
+(:class:`EditArrays`, the channel-major arrays both its paths read), :mod:`.deltas` (edit
 requests, deltas and the blend), :mod:`.transfer` (the residual transfers), :mod:`._kernels`
 and :mod:`._transfer_kernels` (numba). This front holds :func:`edit` and re-exports the public
 names, loading them on first use.
@@ -137,6 +138,7 @@ _EXPORTS = {
     "edit_deltas": "deltas",
     "edit_request": "deltas",
     "EditSession": "session",
+    "EditArrays": "arrays",
 }
 
 

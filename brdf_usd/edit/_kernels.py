@@ -743,10 +743,15 @@ def _kind(model) -> int | None:
 
 
 class FastPath:
-    """Kernels bound to one editor's model; methods return None where no kernel applies."""
+    """Kernels bound to one model at its sample directions; the passes read an
+    :class:`~brdf_usd.edit.arrays.EditArrays` and return None where no kernel applies.
 
-    def __init__(self, model, wi, wo):
+    ``parallel``: run on all cores where the table is large enough (else one).
+    """
+
+    def __init__(self, model, wi, wo, parallel: bool = True):
         self.kind = _kind(model)
+        self.parallel = bool(parallel)
         self._wi, self._wo = wi, wo
 
     def prepare(self) -> None:
@@ -759,24 +764,27 @@ class FastPath:
             return None
         return shared_geometry(self.kind, self._wi, self._wo)
 
-    def scaled_rho(self, ed, p) -> np.ndarray | None:
+    def _par(self, a) -> bool:
+        return self.parallel and a.size >= _PAR_MIN
+
+    def scaled_rho(self, a, p) -> np.ndarray | None:
         """s rho(p) (3, N) on measured coefficients, 0 on unmeasured ones; None without a kernel."""
         geo = self.geometry
         if geo is None:
             return None
-        return lobe_rho(self.kind, geo, p, ed._s_compact, ed._valid, self._parallel(ed))
+        return lobe_rho(self.kind, geo, p, a.s_compact, a.valid, self._par(a))
 
-    def stream_plan(self, ed) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    def stream_plan(self, a) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """(runs, groups, packed basis (K, M), packed offset (M,) or None) of the maskless
         colour pass (see :func:`measured_runs`); None where it does not apply (validity
         differing across channels, per-sample factors)."""
         if "_stream" not in self.__dict__:
-            v = ed._valid
-            ok = ed._s_compact.shape[1] == 1 and bool(np.array_equal(v[0], v[1])
-                                                      and np.array_equal(v[0], v[2]))
+            v = a.valid
+            ok = a.s_compact.shape[1] == 1 and bool(np.array_equal(v[0], v[1])
+                                                    and np.array_equal(v[0], v[2]))
             if ok:
                 runs = measured_runs(v[0])
-                basis, offset = ed._basis_offset
+                basis, offset = a.basis_offset
                 packed = np.ascontiguousarray(basis[:, v[0]])
                 off = None if offset is None else np.ascontiguousarray(offset[v[0]])
                 self._stream = (runs, run_groups(runs), packed, off)
@@ -784,93 +792,79 @@ class FastPath:
                 self._stream = None
         return self._stream
 
-    @staticmethod
-    def _args(ed):
-        return ed._c, ed._s_compact, ed._valid
-
-    @staticmethod
-    def _parallel(ed) -> bool:
-        return ed.parallel and ed._c.shape[1] >= _PAR_MIN
-
-    def _lobe_params(self, p):
-        return lobe_params(self.kind, p)
-
-    def removed(self, ed, p, dx) -> float | None:
-        c, s, valid = self._args(ed)
-        neg = ed._has_negative
-        tk, eps, tau = ed._tkind, ed._eps_rho, ed.tau_for(p)
+    def removed(self, a, p, dx, tk: int, tau: float) -> float | None:
+        """sum_k W_k |T_k - u_k| / s_k of an edit (see ``EditSession.clamped_fraction``)."""
+        c, s, valid, neg, eps = a.c, a.s_compact, a.valid, a.has_negative, a.eps_rho
         if dx is not None:
-            resid = c if tk == ADDITIVE else ed._resid
-            if self._parallel(ed):
+            resid = c if tk == ADDITIVE else a.residual
+            if self._par(a):
                 with _PAR_LOCK:
-                    return float(_lin_removed_par(c, s, valid, ed._basis, dx, neg, ed._W, resid,
-                                                  tk, eps, tau))
-            return float(_lin_removed_range(0, c.shape[1], c, s, valid, ed._basis, dx, neg,
-                                            ed._W, resid, tk, eps, tau))
+                    return float(_lin_removed_par(c, s, valid, a.basis, dx, neg, a.weights,
+                                                  resid, tk, eps, tau))
+            return float(_lin_removed_range(0, a.size, c, s, valid, a.basis, dx, neg,
+                                            a.weights, resid, tk, eps, tau))
         geo = self.geometry
         if geo is None:
             return None
-        kd, f0, q = self._lobe_params(p)
-        if self._parallel(ed):
+        kd, f0, q = lobe_params(self.kind, p)
+        if self._par(a):
             with _PAR_LOCK:
                 return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
-                                               ed._resid, neg, ed._W, tk, eps, tau))
-        return float(_lobe_removed_range(0, c.shape[1], self.kind, geo, kd, f0, q, c, s, valid,
-                                         ed._resid, neg, ed._W, tk, eps, tau))
+                                               a.residual, neg, a.weights, tk, eps, tau))
+        return float(_lobe_removed_range(0, a.size, self.kind, geo, kd, f0, q, c, s, valid,
+                                         a.residual, neg, a.weights, tk, eps, tau))
 
-    def apply(self, ed, p, dx, b: float, out: np.ndarray | None = None,
+    def apply(self, a, p, dx, b: float, tk: int, tau: float, out: np.ndarray | None = None,
               primed: bool = False) -> np.ndarray | None:
         """The edited (3, N) coefficients, written into ``out`` when given; ``primed``: ``out``
-        already holds c on every unmeasured coefficient (an earlier result of ``ed``)."""
-        c, s, valid = self._args(ed)
-        neg = ed._has_negative
-        tk, eps, tau = ed._tkind, ed._eps_rho, ed.tau_for(p)
+        already holds c on every unmeasured coefficient (an earlier result)."""
+        c, s, valid, neg, eps = a.c, a.s_compact, a.valid, a.has_negative, a.eps_rho
         if dx is None and self.geometry is None:
             return None
         if out is None:
             out, primed = np.empty_like(c), False
+        par = self._par(a)
         if dx is not None and b == 0.0:
-            plan = self.stream_plan(ed)
+            plan = self.stream_plan(a)
             if plan is not None and (tk == ADDITIVE or plan[3] is not None):
                 runs, groups, packed, off = plan
                 fill = not primed  # a new buffer: unmeasured coefficients are copied from c
-                par = self._parallel(ed)
                 with _PAR_LOCK:
                     if tk == ADDITIVE and par:
                         _lin_runs_par(groups, runs, c, s, packed, dx, fill, out)
                     elif tk == ADDITIVE:
                         _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
                     elif par:
-                        _lin_runs_t_par(groups, runs, c, s, packed, off, ed._x_fit, dx, fill,
+                        _lin_runs_t_par(groups, runs, c, s, packed, off, a.x_fit, dx, fill,
                                         out, tk, eps, tau)
                     else:
-                        _lin_runs_t_range(0, len(runs), runs, c, s, packed, off, ed._x_fit, dx,
+                        _lin_runs_t_range(0, len(runs), runs, c, s, packed, off, a.x_fit, dx,
                                           fill, out, tk, eps, tau)
                 return out
         if dx is not None:
             # the residual (the fitted table) enters the blend and the ratio and auto transfers
-            resid = ed._resid if (b > 0.0 or tk != ADDITIVE) else c
-            if self._parallel(ed):
+            resid = a.residual if (b > 0.0 or tk != ADDITIVE) else c
+            if par:
                 with _PAR_LOCK:
-                    _lin_apply_par(c, s, valid, ed._basis, dx, resid, neg, b, out, tk, eps, tau)
+                    _lin_apply_par(c, s, valid, a.basis, dx, resid, neg, b, out, tk, eps, tau)
             else:
-                _lin_apply_range(0, c.shape[1], c, s, valid, ed._basis, dx, resid, neg, b, out,
+                _lin_apply_range(0, a.size, c, s, valid, a.basis, dx, resid, neg, b, out,
                                  tk, eps, tau)
             return out
-        kd, f0, q = self._lobe_params(p)
-        if self._parallel(ed):
+        kd, f0, q = lobe_params(self.kind, p)
+        if par:
             with _PAR_LOCK:
-                _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, ed._resid, neg,
-                                b, out, tk, eps, tau)
+                _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
+                                neg, b, out, tk, eps, tau)
         else:
-            _lobe_apply_range(0, c.shape[1], self.kind, self.geometry, kd, f0, q, c, s, valid,
-                              ed._resid, neg, b, out, tk, eps, tau)
+            _lobe_apply_range(0, a.size, self.kind, self.geometry, kd, f0, q, c, s, valid,
+                              a.residual, neg, b, out, tk, eps, tau)
         return out
 
 
 _GEOMETRY_BUILDERS.update({GGX: ggx_geometry, ASHIKHMIN_SHIRLEY: as_geometry, ABC: abc_geometry})
 
 
-def fast_model(model, wi, wo) -> FastPath:
+def fast_model(model, wi, wo, parallel: bool = True) -> FastPath:
     """The kernels for one model at the given sample directions."""
-    return FastPath(model, wi, wo)
+    return FastPath(model, wi, wo, parallel)

@@ -17,6 +17,7 @@ import numpy as np
 from ..measured.base import MeasuredBrdf
 from ..models import resolve as _model
 from ..models.base import Model, Params, Value
+from .arrays import EditArrays
 from .deltas import _SAME_RTOL, auto_blend, check_blend
 from .transfer import (
     ADDITIVE,
@@ -27,7 +28,6 @@ from .transfer import (
     TAU,
     check_eps,
     check_transfer,
-    eps_for,
     lobe_change,
     lobe_tau,
     tau_for,
@@ -83,27 +83,16 @@ class EditSession:
         self.model = _model(model)
         self.fit_params: Params = self.model.check(fit_params)
         self.parallel = bool(parallel)
-        m = self.model
-        c = np.asarray(measured.coefficients, np.float64)
-        n = c.shape[0]
-        self._c = np.ascontiguousarray(c.T)  # (3, N), a view for channel-major formats (MERL)
-        self._valid = np.ascontiguousarray(np.broadcast_to(measured.valid, (n, 3)).T)
-        s = np.asarray(measured.factors, np.float64)
-        self._s = np.broadcast_to(s, (n, 3)).T  # (3, N), stride 0 where s is per channel
-        if s.ndim < 2 or s.shape[0] == 1:  # per channel: (3, 1) for the kernels
-            self._s_compact = np.ascontiguousarray(np.broadcast_to(s, (1, 3)).T)
-        else:
-            self._s_compact = np.ascontiguousarray(self._s)
-        self._has_negative = bool(np.any((self._c < 0.0) & self._valid))
-        wi, wo = measured.directions
-        self._wi, self._wo = wi, wo
-        self._x_fit = np.asarray(m.to_linear(self.fit_params), np.float64)
-        self._fit_error = fit_error
-        self._fast = None
+        fast = None
         if kernels:
             from ._kernels import fast_model  # numba: compiled, or read from its cache
 
-            self._fast = fast_model(m, wi, wo)
+            wi, wo = measured.directions
+            fast = fast_model(self.model, wi, wo, self.parallel)
+        self._fast = fast
+        #: The arrays both paths read (:class:`~brdf_usd.edit.arrays.EditArrays`).
+        self.arrays = EditArrays(measured, self.model, self.fit_params, self.eps, fast)
+        self._fit_error = fit_error
         self._last_fraction: tuple[Params, float] | None = None
         self._last_tau: tuple[Params, float] | None = None
         self._buffer: np.ndarray | None = None
@@ -114,20 +103,19 @@ class EditSession:
 
     def prepare(self) -> EditSession:
         """Compute every cache now (rho(p_fit), the linear basis, the kernels' geometry)."""
-        _ = self._resid, self._basis, self._W, self._energy, self._eps_rho, self._tau
-        if self._fast is not None:
-            self._fast.prepare()
+        self.arrays.prepare()
+        _ = self._tau
         return self
 
-    @cached_property
-    def _eps_rho(self) -> np.ndarray:
-        """eps_rho (3,) of the ratio and auto transfers (:func:`brdf_usd.transfer.eps_for`)."""
-        return eps_for(self.model, self.fit_params, self.eps)
+    @property
+    def eps_rho(self) -> np.ndarray:
+        """eps_rho (3,) of the ratio and auto transfers (:func:`brdf_usd.edit.transfer.eps_for`)."""
+        return self.arrays.eps_rho
 
     @cached_property
     def _tau(self) -> float:
         """tau of the auto transfer, from the fit's log-metric error (estimated on the strided
-        samples when not given, :meth:`_log_error`; :func:`brdf_usd.transfer.tau_for`)."""
+        samples when not given, :meth:`_log_error`; :func:`brdf_usd.edit.transfer.tau_for`)."""
         if self._tkind != AUTO:
             return TAU
         if self._fit_error is None:
@@ -137,7 +125,8 @@ class EditSession:
     @cached_property
     def _strided(self) -> np.ndarray:
         """Indices of at most LOBE_SAMPLES measured samples, evenly strided."""
-        any_valid = np.flatnonzero(self._valid.any(axis=0))
+        a = self.arrays
+        any_valid = np.flatnonzero(a.valid.any(axis=0))
         if any_valid.size == 0:
             return any_valid
         return any_valid[np.linspace(0, any_valid.size - 1, min(LOBE_SAMPLES, any_valid.size),
@@ -146,24 +135,26 @@ class EditSession:
     @cached_property
     def _lobe_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(wi, wo, energy (n, 3)) of the strided samples: where
-        :func:`brdf_usd.transfer.lobe_change` is summed."""
+        :func:`brdf_usd.edit.transfer.lobe_change` is summed."""
+        a = self.arrays
         idx = self._strided
         with np.errstate(invalid="ignore", divide="ignore"):
-            rho = np.abs(self._c[:, idx] / self._s[:, idx])
-        energy = np.where(self._valid[:, idx] & np.isfinite(rho), rho * self._W[idx], 0.0).T
-        return self._wi[idx], self._wo[idx], energy
+            rho = np.abs(a.c[:, idx] / a.s[:, idx])
+        energy = np.where(a.valid[:, idx] & np.isfinite(rho), rho * a.weights[idx], 0.0).T
+        return a.wi[idx], a.wo[idx], energy
 
     def _log_error(self, cutoff_deg: float = 80.0) -> float:
         """The fit's log-metric error (:func:`brdf_usd.fit.fit_errors`: its weights and
         cut-off) estimated on the strided samples, for an editor made without one."""
+        a = self.arrays
         idx = self._strided
-        wi, wo = self._wi[idx], self._wo[idx]
+        wi, wo = a.wi[idx], a.wo[idx]
         cut = math.cos(math.radians(cutoff_deg))
         keep = (wi[:, 2] >= cut) & (wo[:, 2] >= cut)
         w = np.asarray(self.measured.weights, np.float64)[idx][keep]
         with np.errstate(invalid="ignore", divide="ignore"):
-            y = (self._c[:, idx] / self._s[:, idx]).T[keep]
-        ok = self._valid[:, idx].T[keep] & np.isfinite(y) & (w[:, None] > 0)
+            y = (a.c[:, idx] / a.s[:, idx]).T[keep]
+        ok = a.valid[:, idx].T[keep] & np.isfinite(y) & (w[:, None] > 0)
         ci = wi[keep, 2][:, None]
         rf = self.model.evaluate(self.fit_params, wi[keep], wo[keep])
         r = np.log1p(ci * rf) - np.log1p(ci * np.clip(np.where(ok, y, 0.0), 0.0, None))
@@ -177,8 +168,9 @@ class EditSession:
 
     def tau_for(self, params: Mapping[str, Value]) -> float:
         """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`), shrunk by
-        the edit's lobe change (:func:`brdf_usd.transfer.lobe_tau`); ``TAU`` for the other
+        the edit's lobe change (:func:`brdf_usd.edit.transfer.lobe_tau`); ``TAU`` for the other
         transfers, which do not use it."""
+        a = self.arrays
         if self._tkind != AUTO:
             return TAU
         p = self.edited(params)
@@ -186,49 +178,10 @@ class EditSession:
         if hit is not None and hit[0] == p:
             return hit[1]
         wi, wo, energy = self._lobe_samples
-        lobe = lobe_change(self.model, self.fit_params, p, wi, wo, energy, self._eps_rho)
+        lobe = lobe_change(self.model, self.fit_params, p, wi, wo, energy, a.eps_rho)
         tau = lobe_tau(self._tau, lobe)
         self._last_tau = (p, tau)
         return tau
-
-    @cached_property
-    def _W(self) -> np.ndarray:
-        """Projected-solid-angle weights w cos_i cos_o (N,) of the clamped fraction."""
-        wi, wo = self._wi, self._wo
-        cos = np.clip(wi[:, 2], 0.0, None) * np.clip(wo[:, 2], 0.0, None)
-        return np.ascontiguousarray(np.asarray(self.measured.weights, np.float64) * cos)
-
-    @cached_property
-    def _energy(self) -> float:
-        """sum_k W_k |c_k| / s_k over the measured coefficients (with s > 0)."""
-        ok = self._valid & (self._s > 0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return float(np.sum(np.where(ok, self._W * np.abs(self._c) / self._s, 0.0)))
-
-    @cached_property
-    def _resid(self) -> np.ndarray:
-        """c - s rho(p_fit), (3, N): the fitted table, kept as the residual the edit adds to;
-        unmeasured entries hold c itself (the kernels then output them without reading c)."""
-        if self._fast is not None:
-            s_rho = self._fast.scaled_rho(self, self.fit_params)
-            if s_rho is not None:  # 0 where unmeasured, so the residual there is c itself
-                return np.subtract(self._c, s_rho, out=s_rho)
-        rho_fit = self.model.evaluate(self.fit_params, self._wi, self._wo).T
-        return np.ascontiguousarray(np.where(self._valid, self._c - self._s * rho_fit, self._c))
-
-    @cached_property
-    def _basis(self) -> np.ndarray:
-        """The model's linear basis at the fitted nonlinear parameters, (K, N)."""
-        return self._basis_offset[0]
-
-    @cached_property
-    def _basis_offset(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """(basis (K, N), offset (N,) or None where it is per channel): rho = basis x + offset."""
-        basis, offset = self.model.linear_basis(self.fit_params, self._wi, self._wo)
-        n = self._c.shape[1]
-        offset = np.asarray(offset, np.float64)
-        off = np.ascontiguousarray(np.broadcast_to(offset, (n,))) if offset.ndim <= 1 else None
-        return np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T), off
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -238,46 +191,50 @@ class EditSession:
 
     def _linear_delta(self, p: Params) -> np.ndarray | None:
         """``x_edit - x_fit`` (K, 3) when ``p`` differs from the fit in linear parameters only."""
+        a = self.arrays
         m = self.model
         x = np.asarray(m.to_linear(p), np.float64)
         back = m.from_linear(self.fit_params, x)
         if all(_same(back[k], p[k], _SAME_RTOL) for k in p):
-            return x - self._x_fit
+            return x - a.x_fit
         return None
 
     # -- the passes ---------------------------------------------------------------------------
 
     def _unclamped(self, p: Params):
         """(u (3, N), how: 'linear' with dx or 'full' with s rho(p_edit) (3, N)), numpy."""
+        a = self.arrays
         dx = self._linear_delta(p)
         if dx is not None:
-            return self._c + self._s * (dx.T @ self._basis), ("linear", dx)
-        rho = self.model.evaluate(p, self._wi, self._wo).T
-        par = self._s * rho
-        return self._resid + par, ("full", par)
+            return a.c + a.s * (dx.T @ a.basis), ("linear", dx)
+        rho = self.model.evaluate(p, a.wi, a.wo).T
+        par = a.s * rho
+        return a.residual + par, ("full", par)
 
     def _floor(self) -> np.ndarray | float:
-        return np.minimum(self._c, 0.0) if self._has_negative else 0.0
+        a = self.arrays
+        return np.minimum(a.c, 0.0) if a.has_negative else 0.0
 
     def _transferred(self, p: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(T (3, N) the transferred coefficients, u = c + s (rho_edit - rho_fit), s rho_edit),
-        numpy (:func:`brdf_usd.transfer.transfer`)."""
+        numpy (:func:`brdf_usd.edit.transfer.transfer`)."""
+        a = self.arrays
         u, (how, extra) = self._unclamped(p)
         if how == "linear":
-            par = (self._c - self._resid) + (u - self._c)  # s rho_fit + s d_rho
+            par = (a.c - a.residual) + (u - a.c)  # s rho_fit + s d_rho
         else:
             par = extra
         if self._tkind == ADDITIVE:
             return np.maximum(u, self._floor()), u, par
-        fit = self._c - self._resid
-        t = transfer(self._tkind, self._c, fit, par, self._s * self._eps_rho[:, None],
-                     self.tau_for(p))
+        fit = a.c - a.residual
+        t = transfer(self._tkind, a.c, fit, par, a.s * a.eps_rho[:, None], self.tau_for(p))
         return t, u, par
 
     def clamped_fraction(self, params: Mapping[str, Value]) -> float:
         """Fraction f of the measurement's energy by which the transfer departs from carrying
         the residual as it is: what the clamp removes under ``"additive"``, what the ratio and
         auto transfers rescale or shrink otherwise (module docstring); 0 for no edit."""
+        a = self.arrays
         p = self.edited(params)
         if self._last_fraction is not None and self._last_fraction[0] == p:
             return self._last_fraction[1]
@@ -285,8 +242,8 @@ class EditSession:
             f = 0.0
         else:
             removed = self._removed(p)
-            if self._energy > 0:
-                f = min(1.0, removed / self._energy)
+            if a.energy > 0:
+                f = min(1.0, removed / a.energy)
             else:
                 f = 0.0 if removed <= 0 else 1.0
         self._last_fraction = (p, f)
@@ -295,13 +252,14 @@ class EditSession:
     def _removed(self, p: Params) -> float:
         """sum_k W_k |T_k - u_k| / s_k over measured coefficients (T the transferred
         coefficient, u = c + s (rho_edit - rho_fit); for additive, the clamp's gap)."""
+        a = self.arrays
         if self._fast is not None:
-            r = self._fast.removed(self, p, self._linear_delta(p))
+            r = self._fast.removed(a, p, self._linear_delta(p), self._tkind, self.tau_for(p))
             if r is not None:
                 return r
         t, u, _ = self._transferred(p)
         with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.where(self._valid, np.abs(t - u) * self._W / self._s, 0.0)
+            r = np.where(a.valid, np.abs(t - u) * a.weights / a.s, 0.0)
         return float(np.sum(r))
 
     def coefficients(self, params: Mapping[str, Value], blend: float | str = 0.0) -> np.ndarray:
@@ -317,23 +275,25 @@ class EditSession:
 
         ``out`` is an earlier result of this editor: every pass leaves the unmeasured
         coefficients as they are, so it already holds them (the colour pass relies on it)."""
+        a = self.arrays
         p = self.edited(params)
         b = check_blend(blend)
         if b == "auto":
             b = auto_blend(self.clamped_fraction(p))
         if p == self.fit_params and b == 0.0:
-            return self._c
+            return a.c
         if b == 1.0:
-            par = self._s * self.model.evaluate(p, self._wi, self._wo).T
-            return np.where(self._valid, par, self._c)
+            par = a.s * self.model.evaluate(p, a.wi, a.wo).T
+            return np.where(a.valid, par, a.c)
         if self._fast is not None:
-            res = self._fast.apply(self, p, self._linear_delta(p), b, out, primed=out is not None)
+            res = self._fast.apply(a, p, self._linear_delta(p), b, self._tkind, self.tau_for(p),
+                                   out, primed=out is not None)
             if res is not None:
                 return res
         res, _, par = self._transferred(p)
         if b > 0.0:
             res = (1.0 - b) * res + b * par
-        return np.where(self._valid, res, self._c)
+        return np.where(a.valid, res, a.c)
 
     def apply(self, params: Mapping[str, Value], blend: float | str = 0.0) -> MeasuredBrdf:
         """The edited BRDF (same format and sampling; unmeasured coefficients untouched).
@@ -343,6 +303,7 @@ class EditSession:
         params : edited parameters; those not given keep their fitted values.
         blend : in [0, 1] (0 differential, 1 parametric) or ``"auto"`` (:func:`auto_blend`).
         """
+        a = self.arrays
         # The kernels write into a buffer kept between edits (a fresh 35 MB array costs its
         # page faults every time). A format may adopt the buffer as its table (MERL does); it
         # is then reused only once nothing refers to it any more (the result and every view
@@ -356,8 +317,8 @@ class EditSession:
             del adopted
         res = self._coefficients(params, blend, buf)
         # the passes keep unmeasured coefficients as they are: the format may adopt the array
-        result = self.measured.replace(res.T, merged=res is not self._c)
-        if res is not self._c and res.base is None and res.shape == self._c.shape:
+        result = self.measured.replace(res.T, merged=res is not a.c)
+        if res is not a.c and res.base is None and res.shape == a.c.shape:
             with self._buffer_lock:
                 if np.may_share_memory(result.coefficients, res):
                     self._adopted = res

@@ -98,7 +98,7 @@ class Shading:
         measurement, transfer, eps and tau)."""
         return cls("edited", editor.model.name, editor.fit_params, edited_params, blend,
                    editor.measured, interpolation, editor.transfer,
-                   tuple(float(v) for v in editor._eps_rho), float(editor.tau_for(edited_params)))
+                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited_params)))
 
     @property
     def eps_rho(self) -> np.ndarray:
