@@ -103,6 +103,16 @@ def parse_offset(text: str, flag: str, name: str) -> float:
         raise ParameterValueError(f"{flag} {name}={text!r}: not a number") from None
 
 
+def parse_request(sets: dict[str, str], hue: dict[str, str], saturation: dict[str, str],
+                  lightness: dict[str, str]) -> dict:
+    """The edit flags' text as the numbers :func:`brdf_usd.edit.edit_request` takes:
+    ``{"set": {name: value}, "hue": ..., "saturation": ..., "lightness": ...}``."""
+    out: dict = {"set": {name: parse_value(str(text), name) for name, text in sets.items()}}
+    for flag, items in (("hue", hue), ("saturation", saturation), ("lightness", lightness)):
+        out[flag] = {name: parse_offset(text, f"--{flag}", name) for name, text in items.items()}
+    return out
+
+
 def parse_blend(text: str | None) -> float | str:
     """``--blend``: ``auto`` or a number in [0, 1], 0 when not given
     (:func:`brdf_usd.edit.check_blend`; the error names the flag)."""

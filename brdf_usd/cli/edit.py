@@ -16,42 +16,18 @@ from .common import (
     is_stage,
     parse_assignments,
     parse_blend,
-    parse_value,
+    parse_request,
 )
 
 
-def edited_parameters(model, fitted: dict, sets: dict, hue: dict, sat: dict, light: dict) -> dict:
-    """Fitted parameters with absolute ``--set`` values, then colour offsets applied, checked."""
-    from ..colour import adjust
+def edited_parameters(model, fitted: dict, request: dict) -> dict:
+    """The edited parameters of a file edit: the flags' numbers (:func:`.common.parse_request`)
+    through :func:`brdf_usd.edit.edit_request` against the fit, as a stage edit resolves them
+    (absolute ``--set`` values; colour offsets against the fit, replacing that component of a
+    set colour's delta), then checked against the bounds."""
+    from ..edit import apply_deltas, edit_request
 
-    params = dict(fitted)
-    for name, text in sets.items():
-        model.parameter(name)
-        params[name] = parse_value(text, name)
-    params = model.check(params)
-    for flag, table in (("--hue", hue), ("--saturation", sat), ("--lightness", light)):
-        for name, text in table.items():
-            spec = model.parameter(name)
-            if spec.kind != "colour":
-                raise ParameterValueError(
-                    f"{flag} {name}: {name!r} is a scalar; colour parameters of {model.name!r}: "
-                    f"{', '.join(model.colour_names)}"
-                )
-            value = parse_value(text, name)
-            if not isinstance(value, float):
-                raise ParameterValueError(f"{flag} {name}={text}: expected one number")
-    for name in sorted({*hue, *sat, *light}):
-        lo, hi = model.parameter(name).bounds
-        params[name] = tuple(
-            float(v) for v in adjust(
-                params[name],
-                hue=float(hue.get(name, 0.0)),
-                saturation=float(sat.get(name, 0.0)),
-                lightness=float(light.get(name, 0.0)),
-                bounds=(max(0.0, lo), hi),
-            )
-        )
-    return model.check(params)
+    return model.check(apply_deltas(model, fitted, edit_request(model, fitted, **request)))
 
 
 @click.command(
@@ -149,7 +125,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     else:
         f = fit(measured, model=model or "ggx", metric=metric)
     m = MODELS[f.model]
-    params = edited_parameters(m, f.params, sets_d, hue_d, sat_d, light_d)
+    params = edited_parameters(m, f.params, parse_request(sets_d, hue_d, sat_d, light_d))
     editor = EditSession(measured, m, f.params, transfer=transfer or DEFAULT_TRANSFER,
                          fit_error=f.errors.get("log"))
     clamped = editor.clamped_fraction(params)

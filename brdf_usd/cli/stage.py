@@ -14,8 +14,7 @@ from .common import (
     echo_verdict,
     format_params,
     parse_blend,
-    parse_offset,
-    parse_value,
+    parse_request,
 )
 
 
@@ -43,12 +42,9 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
 
     The flags' text is parsed to numbers here; :func:`brdf_usd.usd.ops.edit_stage` takes
     numbers."""
-    offsets = [{name: parse_offset(text, flag, name) for name, text in items.items()}
-               for flag, items in (("--hue", hue), ("--saturation", saturation),
-                                   ("--lightness", lightness))]
-    r = ops.edit_stage(stage_path, material, model,
-                       {name: parse_value(str(text), name) for name, text in sets.items()},
-                       *offsets, None if blend is None else parse_blend(blend), transfer)
+    req = parse_request(sets, hue, saturation, lightness)
+    r = ops.edit_stage(stage_path, material, model, req["set"], req["hue"], req["saturation"],
+                       req["lightness"], None if blend is None else parse_blend(blend), transfer)
     check = ops.material_verdict(stage_path, r.material)
     if as_json:
         echo_json({**r.to_dict(), "plausibility": check.to_dict()})

@@ -178,7 +178,7 @@ def test_hue_offsets_respect_the_parameter_bounds_not_unit_colours():
     abc = MODELS["abc"]
     fitted = abc.check({"diffuse": (0.01, 0.006, 0.0004), "A": (1.69, 1.15, 0.42), "B": 53.7,
                         "C": 1.51, "ior": 9.03})
-    edited = edited_parameters(abc, fitted, {}, {"A": "+30"}, {}, {})
+    edited = edited_parameters(abc, fitted, {"set": {}, "hue": {"A": 30.0}})
     # A is a lobe scale above 1: the hue turns, the lightness stays (no clip to white)
     assert max(edited["A"]) > 1.0
     before, after = rgb_to_lch(np.array(fitted["A"])), rgb_to_lch(np.array(edited["A"]))

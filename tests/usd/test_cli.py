@@ -125,3 +125,24 @@ def test_stage_paths_dispatched_by_the_cli(asset, capsys):
     capsys.readouterr()
     assert main(["edit", str(asset), "--material", "/Nope", "--set", "roughness=0.2"]) == 2
     assert "/Nope" in capsys.readouterr().err
+
+
+def test_file_and_stage_edits_resolve_the_same_flags_alike(asset, capsys):
+    """One request path: ``usdbrdf edit FILE`` and ``usdbrdf edit STAGE`` turn the same flags
+    (an absolute colour with a hue offset of the same colour, a scalar) into the same edit."""
+    from brdf_usd.cli.common import parse_request
+    from brdf_usd.cli.edit import edited_parameters
+    from brdf_usd.models import MODELS
+    from brdf_usd.usd.stage import get_material, open_stage
+
+    flags = ({"roughness": "0.2", "specular": "0.9,0.6,0.2"}, {"specular": "+60"}, {},
+             {"specular": "-0.05"})
+    assert C.edit_stage_command(str(asset), GOLD, "ggx", *flags, None, True) == 0
+    stage_edit = json.loads(capsys.readouterr().out)["edited"]
+    mat = get_material(open_stage(str(asset)), GOLD)
+    fit = ops.current_fit(mat, "ggx", mat.sha256())
+    file_edit = edited_parameters(MODELS["ggx"], fit.params, parse_request(*flags))
+    assert file_edit.keys() == stage_edit.keys()
+    for name, value in file_edit.items():
+        assert value == pytest.approx(stage_edit[name], rel=1e-12), name
+    assert file_edit["specular"] != pytest.approx((0.9, 0.6, 0.2))  # the hue offset applies
