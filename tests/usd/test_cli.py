@@ -139,7 +139,8 @@ def test_file_and_stage_edits_resolve_the_same_flags_alike(asset, capsys):
              {"specular": "-0.05"})
     assert C.edit_stage_command(str(asset), GOLD, "ggx", *flags, None, True) == 0
     stage_edit = json.loads(capsys.readouterr().out)["edited"]
-    mat = get_material(open_stage(str(asset)), GOLD)
+    stage = open_stage(str(asset))  # held: its prims expire with it
+    mat = get_material(stage, GOLD)
     fit = ops.current_fit(mat, "ggx", mat.sha256())
     file_edit = edited_parameters(MODELS["ggx"], fit.params, parse_request(*flags))
     assert file_edit.keys() == stage_edit.keys()
