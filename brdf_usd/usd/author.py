@@ -194,12 +194,6 @@ def _kind(p) -> str:
     return "colour" if p.kind == "colour" else "scalar"
 
 
-def _model(name: str):
-    from ..models import MODELS
-
-    return MODELS[name]
-
-
 # -- fits ------------------------------------------------------------------------------------
 
 
@@ -243,7 +237,8 @@ def read_fit(prim, model: str) -> StageFit | None:
     """The fit of ``model`` on a Material, or None when there is none."""
     if model not in fit_models(prim):
         return None
-    m = _model(model)
+    from ..models import resolve  # deferred: numpy only when a model is needed
+    m = resolve(model)
     params = {}
     for p in m.parameters:
         value = _from_usd(attr_value(prim, S.fit_attr(model, p.name), _kind(p)))
@@ -283,7 +278,8 @@ def write_fit(prim, fit, sha256: str) -> None:
     """Author ``BrdfFitAPI:<model>`` from a :class:`~brdf_usd.fit.Fit` (in the edit target)."""
     from pxr import Sdf
 
-    m = _model(fit.model)
+    from ..models import resolve  # deferred: numpy only when a model is needed
+    m = resolve(fit.model)
     if fit.model not in fit_models(prim):
         prim.ApplyAPI(S.FIT_API, fit.model)
     for p in m.parameters:
@@ -357,7 +353,8 @@ def read_edit(prim) -> StageEdit | None:
         return None
     model = str(attr_value(prim, S.EDIT_MODEL, "text"))
     check_models([model], f"{prim.GetPath()}: {S.EDIT_MODEL}")
-    m = _model(model)
+    from ..models import resolve  # deferred: numpy only when a model is needed
+    m = resolve(model)
     deltas = {}
     for p in m.parameters:
         attr = prim.GetAttribute(S.edit_attr(p.name))
@@ -377,7 +374,8 @@ def write_edit(prim, edit: StageEdit, base_params: Mapping | None = None) -> Non
     """Author ``BrdfEditAPI`` (deltas, blend, base fit identity) in the edit target."""
     from pxr import Sdf
 
-    m = _model(edit.model)
+    from ..models import resolve  # deferred: numpy only when a model is needed
+    m = resolve(edit.model)
     if not prim.HasAPI(S.EDIT_API):
         prim.ApplyAPI(S.EDIT_API)
     prim.GetAttribute(S.EDIT_MODEL).Set(edit.model)
