@@ -30,10 +30,6 @@ LOG_BOUND = {"ggx": GGX_LOG_BOUND, "ashikhmin_shirley": 0.07, "abc": 0.06}
 
 
 def _rgl_files(rgl_dir):
-    from brdf_usd.measured.rgl import RglBrdf
-
-    if getattr(RglBrdf, "__abstractmethods__", None):
-        pytest.skip("the RGL format (brdf_usd/measured/rgl.py) is still a placeholder")
     files = sorted(rgl_dir.glob("*.bsdf"))
     assert len(files) == 14
     return files
