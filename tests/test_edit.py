@@ -460,7 +460,7 @@ def test_colour_only_edit_of_a_merl_table_streams_exactly_the_formula():
     [True, False, True, True, False, False, True],
 ])
 def test_measured_runs_index_every_measured_sample_once(valid):
-    from brdf_usd.edit._kernels import measured_runs, run_groups
+    from brdf_usd.edit._linear_kernels import measured_runs, run_groups
 
     v = np.array(valid)
     runs = measured_runs(v)
@@ -474,7 +474,7 @@ def test_measured_runs_index_every_measured_sample_once(valid):
     g = run_groups(runs, size=2)
     assert g[0] == 0 and g[-1] == len(runs) and np.all(np.diff(g) >= 0) and len(g) >= 2
     # the pass over the runs: the formula on measured samples, c itself elsewhere
-    from brdf_usd.edit._kernels import _lin_runs_par, _lin_runs_range
+    from brdf_usd.edit._linear_kernels import _lin_runs_par, _lin_runs_range
 
     rng = np.random.default_rng(1)
     c = rng.normal(size=(3, v.size))

@@ -44,14 +44,16 @@ for gold-metallic-paint, blue-metallic-paint, alum-bronze and red-plastic; x0.5 
 
 Speed
 -----
-:class:`~brdf_usd.edit.session.EditSession` caches what does not change between edits: the
-coefficients in channel-major layout, factors, the fitted table as the residual ``c - s
+:class:`~brdf_usd.edit.session.EditSession` caches what does not change between edits (its
+:class:`~brdf_usd.edit.arrays.EditArrays`, which both paths read): the coefficients in
+channel-major layout, factors, the fitted table as the residual ``c - s
 rho(p_fit)``, the projected weights, and the model's linear basis at the fitted nonlinear
 parameters. An edit of the model's linear (colour) parameters only is ``c + s * sum_k basis_k
 (x_edit - x_fit)_k``, without evaluating the model. Hot loops run in numba kernels
-(:mod:`brdf_usd.edit._kernels`, loaded on first use): colour-only edits for every model, full edits
-for GGX, Ashikhmin-Shirley and ABC; full edits of any other model use the same formulas in numpy
-(one model evaluation per edit, as the fitted table is cached). float64 throughout: a float32 basis
+(:mod:`brdf_usd.edit._kernels`, loaded on first use): colour-only edits for every model
+(:mod:`._linear_kernels`), full edits for GGX, Ashikhmin-Shirley and ABC (:mod:`._lobe_kernels`);
+full edits of any other model use the same formulas in numpy (one model evaluation per edit, as
+the fitted table is cached). float64 throughout: a float32 basis
 saved under 7% of a colour edit (the passes are memory-bound), not worth its rounding.
 
 Edit deltas (USD ``BrdfEditAPI``)
@@ -74,9 +76,10 @@ Layout
 ------
 :mod:`.session` (:class:`EditSession`, the numeric edit with its caches), :mod:`.arrays`
 (:class:`EditArrays`, the channel-major arrays both its paths read), :mod:`.deltas` (edit
-requests, deltas and the blend), :mod:`.transfer` (the residual transfers), :mod:`._kernels`
-and :mod:`._transfer_kernels` (numba). This front holds :func:`edit` and re-exports the public
-names, loading them on first use.
+requests, deltas and the blend), :mod:`.transfer` (the residual transfers); numba:
+:mod:`._kernels` (the fast path), :mod:`._linear_kernels`, :mod:`._lobe_kernels`,
+:mod:`._transfer_kernels` and :mod:`._numba` (their shared settings). This front holds
+:func:`edit` and re-exports the public names, loading them on first use.
 
 ``brdf_usd.edit`` is the function :func:`edit`, whether or not this package was imported:
 ``import brdf_usd`` loads this (light) package and then binds ``brdf_usd.edit`` to the

@@ -1,0 +1,392 @@
+"""numba kernels of full edits of the lobe models (GGX, Ashikhmin-Shirley, ABC).
+
+They evaluate the model at the edited parameters from cached per-sample geometry and apply
+``u = (c - s rho_fit) + s rho_edit`` in one pass, with the formulas of the numpy path (the tests
+check every registered model's kernels against ``Model.evaluate``). A model names its kernel in
+its spec (``Model.kernel``); any other model uses the numpy path for edits of its nonlinear
+parameters. A GGX edit costs about three copies of the table.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
+from ._numba import BLOCK, CHUNK, FAST, INV_PI, PAR_LOCK, PAR_MIN
+from .transfer import ADDITIVE
+
+# -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
+#
+# Both models are, per channel, rho = dif kd + t1 f0 + t2 with per-sample shapes: ``dif`` the
+# diffuse shape (geo row 0, independent of the parameters), and t1 = k (1 - w), t2 = k w from the
+# specular shape k and the Schlick weight w, recomputed per block at the edited nonlinear
+# parameter q. GGX (kind 0): kd = diffuse, f0 = specular, q = alpha^2 = roughness^4, rows
+# 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o, w, above; with S_v = sqrt(q + (1 - q) cos_v^2),
+# G1(v) / (2 cos_v) = 1 / (cos_v + S_v), so D G1(wi) G1(wo) / (4 cos_i cos_o)
+# = q / (pi t^2 (cos_i + S_i)(cos_o + S_o)), t = sin^2 h + q cos^2 h: one division, no 1/cos
+# at grazing angles and no 1 - cos^2 cancellation for narrow lobes. Ashikhmin-Shirley (kind 1):
+# kd = Rd (1 - Rs), f0 = Rs, q = n, rows K1 (the coupled diffuse shape), ln cos_h,
+# 1 / (cos_d max(cos_i, cos_o)), w; k = (n + 1) / (8 pi) exp(n ln cos_h) / (cos_d max(...)).
+# ABC (kind 2): kd = diffuse, f0 = A, q = (B, C, ior), rows 1/pi or 0, 1 - cos_h,
+# G / (pi cos_i cos_o), wi.h; t1 = k = F(wi.h; ior) (1 + B (1 - cos_h))^-C G / (pi cos_i cos_o),
+# t2 = 0.
+
+GGX, ASHIKHMIN_SHIRLEY, ABC = 0, 1, 2
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def _ggx_terms(lo, hi, geo, q, t1, t2):
+    a2 = q[0]
+    s2, c2, gci, gco = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi], geo[4, lo:hi]
+    gw, above = geo[5, lo:hi], geo[6, lo:hi]
+    b = 1.0 - a2
+    num = a2 / math.pi
+    for i in range(s2.shape[0]):
+        ci = gci[i]
+        co = gco[i]
+        t = s2[i] + a2 * c2[i]
+        k = above[i] * num / (t * t * (ci + math.sqrt(a2 + b * ci * ci))
+                              * (co + math.sqrt(a2 + b * co * co)))
+        w = gw[i]
+        t1[i] = k * (1.0 - w)
+        t2[i] = k * w
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def _as_terms(lo, hi, geo, q, t1, t2):
+    n = q[0]
+    logch, inv, gw = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
+    norm = (n + 1.0) / (8.0 * math.pi)
+    for i in range(logch.shape[0]):
+        k = norm * math.exp(n * logch[i]) * inv[i]
+        w = gw[i]
+        t1[i] = k * (1.0 - w)
+        t2[i] = k * w
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def _abc_terms(lo, hi, geo, q, t1, t2):
+    b, c, ior = q[0], q[1], q[2]
+    omc, gfac, cd = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
+    e2 = ior * ior - 1.0
+    for i in range(omc.shape[0]):
+        x = cd[i]
+        g = math.sqrt(e2 + x * x)
+        a = (g - x) / (g + x)
+        r = (x * (g + x) - 1.0) / (x * (g - x) + 1.0)
+        f = 0.5 * a * a * (1.0 + r * r)
+        if f != f:  # ior = 1 and wi.h = 0: 0/0, no index contrast, no reflection
+            f = 0.0
+        t1[i] = f * math.exp(-c * math.log1p(b * omc[i])) * gfac[i]
+        t2[i] = 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _terms(kind, lo, hi, geo, q, t1, t2):
+    if kind == GGX:
+        _ggx_terms(lo, hi, geo, q, t1, t2)
+    elif kind == ASHIKHMIN_SHIRLEY:
+        _as_terms(lo, hi, geo, q, t1, t2)
+    else:
+        _abc_terms(lo, hi, geo, q, t1, t2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
+    for i in range(m):
+        rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out,
+                      tkind, eps, tau):
+    per_channel = s.shape[1] == 1
+    t1 = np.empty(BLOCK)
+    t2 = np.empty(BLOCK)
+    par = np.empty(BLOCK)
+    fit = np.empty(BLOCK)
+    for lo in range(start, stop, BLOCK):
+        hi = min(stop, lo + BLOCK)
+        m = hi - lo
+        _terms(kind, lo, hi, geo, q, t1, t2)
+        dif = geo[0, lo:hi]
+        for ch in range(3):
+            cc, vv, rr, oo = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi], out[ch, lo:hi]
+            ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
+            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+            _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
+            if tkind == ADDITIVE:
+                # resid holds c where unmeasured, so the common case need not read c at all
+                _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b,
+                        oo)
+            else:
+                for i in range(m):
+                    fit[i] = cc[i] - rr[i]
+                _finish_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W,
+                        tkind, eps, tau):
+    per_channel = s.shape[1] == 1
+    t1 = np.empty(BLOCK)
+    t2 = np.empty(BLOCK)
+    par = np.empty(BLOCK)
+    fit = np.empty(BLOCK)
+    tot = 0.0
+    for lo in range(start, stop, BLOCK):
+        hi = min(stop, lo + BLOCK)
+        m = hi - lo
+        _terms(kind, lo, hi, geo, q, t1, t2)
+        dif = geo[0, lo:hi]
+        for ch in range(3):
+            cc, vv, rr = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi]
+            ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
+            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+            _scale(par, ss, per_channel, m)
+            if tkind == ADDITIVE:
+                tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
+            else:
+                for i in range(m):
+                    fit[i] = cc[i] - rr[i]
+                tot += _lost_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
+                               W[lo:hi])
+    return tot
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau):
+    n = c.shape[1]
+    chunks = (n + CHUNK - 1) // CHUNK
+    for j in prange(chunks):
+        _lobe_apply_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0, q, c, s,
+                          valid, resid, neg, b, out, tkind, eps, tau)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau):
+    n = c.shape[1]
+    chunks = (n + CHUNK - 1) // CHUNK
+    part = np.zeros(chunks)
+    for j in prange(chunks):
+        part[j] = _lobe_removed_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0,
+                                      q, c, s, valid, resid, neg, W, tkind, eps, tau)
+    return part.sum()
+
+
+# -- per-sample geometry (numba) -----------------------------------------------------------------
+#
+# The rows are what the numpy formulas of the models compute at each direction pair (local frame
+# of models.base.local_frame: h = (wi + wo) / |wi + wo|, cos_d = wi . h, above = cos_i > 0 and
+# cos_o > 0), in one pass with the same operations in the same order (the GGX and ABC rows equal
+# those of numpy bit for bit; Ashikhmin-Shirley's pow and log may differ from numpy's in the last
+# bit); non-finite values become 0 as the kernels expect, except where a row says otherwise.
+
+_DBL_MAX = np.finfo(np.float64).max
+_NO_EPS = np.zeros(3)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _frame(wi, wo, i):
+    ci, co = wi[i, 2], wo[i, 2]
+    hx, hy, hz = wi[i, 0] + wo[i, 0], wi[i, 1] + wo[i, 1], wi[i, 2] + wo[i, 2]
+    n = math.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx / n, hy / n, hz / n
+    cd = wi[i, 0] * hx + wi[i, 1] * hy + wi[i, 2] * hz
+    return ci, co, hx, hy, hz, cd, ci > 0.0 and co > 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _clip01(x):
+    """np.clip(x, 0, 1): NaN stays NaN."""
+    if x < 0.0:
+        return 0.0
+    if x > 1.0:
+        return 1.0
+    return x
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _finite(x):
+    """np.nan_to_num(x, nan=0, posinf=0) (neginf: the most negative double)."""
+    if x != x or x == math.inf:
+        return 0.0
+    if x == -math.inf:
+        return -_DBL_MAX
+    return x
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _schlick(cd):
+    m = _clip01(1.0 - cd)
+    m2 = m * m
+    return m2 * m2 * m
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ggx_rows(wi, wo, geo):
+    for i in range(wi.shape[0]):
+        ci, co, hx, hy, hz, cd, above = _frame(wi, wo, i)
+        geo[0, i] = INV_PI if above else 0.0
+        geo[1, i] = _finite(hx**2 + hy**2)
+        geo[2, i] = _finite(hz**2)
+        geo[3, i] = _finite(_clip01(ci))
+        geo[4, i] = _finite(_clip01(co))
+        geo[5, i] = _finite(_schlick(cd))
+        geo[6, i] = 1.0 if above else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _abc_rows(wi, wo, geo):
+    for i in range(wi.shape[0]):
+        ci, co, _, _, hz, cd, above = _frame(wi, wo, i)
+        ch = _clip01(hz)
+        t = 2.0 * ch * _minimum(ci, co) / cd
+        g = _minimum(1.0, t)
+        gfac = g * INV_PI / (ci * co)
+        geo[0, i] = INV_PI if above else 0.0
+        geo[1, i] = _finite(1.0 - ch)
+        geo[2, i] = _finite(gfac) if above else 0.0
+        geo[3, i] = _finite(_clip01(cd))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _minimum(a, b):
+    """np.minimum: NaN propagates."""
+    if a != a or b != b:
+        return a + b
+    return a if a < b else b
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _as_rows(wi, wo, norm, geo):
+    for i in range(wi.shape[0]):
+        ci0, co0, _, _, hz, cd, above = _frame(wi, wo, i)
+        ci, co = _clip01(ci0), _clip01(co0)
+        k1 = norm * (1.0 - (1.0 - 0.5 * ci) ** 5.0) * (1.0 - (1.0 - 0.5 * co) ** 5.0)
+        geo[0, i] = k1 if above and k1 == k1 else 0.0  # ci, co in [0, 1]: k1 is finite
+        # ln cos_h in [-inf, 0]; the most negative double where it is -inf or undefined or the
+        # sample is below the horizon: exp(n x) is then 0 for every exponent n >= 1
+        ln = math.log(_clip01(hz))
+        geo[1, i] = ln if above and ln > -math.inf else -_DBL_MAX
+        inv = 1.0 / (cd * max(ci0, co0))
+        geo[2, i] = inv if above and abs(inv) < math.inf else 0.0
+        geo[3, i] = _schlick(1.0 if cd != cd else cd) if above else 0.0
+
+
+def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(wi, np.float64).reshape(-1, 3),
+            np.ascontiguousarray(wo, np.float64).reshape(-1, 3))
+
+
+def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o (clipped to
+    [0, 1]), Schlick weight, above the horizon (1 or 0)."""
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((7, wi.shape[0]))
+    _ggx_rows(wi, wo, geo)
+    return geo
+
+
+def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(4, N) rows of the ABC kernels: 1/pi, 1 - cos_h, G / (pi cos_i cos_o) and wi.h, with the
+    factors 0 below the horizon (G = min(1, 2 cos_h min(cos_i, cos_o) / cos_d))."""
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((4, wi.shape[0]))
+    _abc_rows(wi, wo, geo)
+    return geo
+
+
+def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
+    and the Schlick weight, all 0 (ln: the most negative double) below the horizon."""
+    from ..models.ashikhmin_shirley import DIFFUSE_NORM
+
+    wi, wo = _pairs(wi, wo)
+    geo = np.empty((4, wi.shape[0]))
+    _as_rows(wi, wo, DIFFUSE_NORM, geo)
+    return geo
+
+
+_GEOMETRY_BUILDERS = {}  # kind -> builder, filled below
+_GEOMETRY: dict = {}  # (kind, id(wi), id(wo)) -> (wi, wo, rows): a small cache
+_GEOMETRY_SIZE = 4
+
+
+def shared_geometry(kind: int, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """The kernels' per-sample rows for a sampling, cached by the direction arrays' identity.
+
+    Every MERL table shares one set of bin-centre directions, so the geometry is computed once
+    per process and model kind, not once per table: publishing ten tables pays for it once.
+    """
+    key = (kind, id(wi), id(wo))
+    hit = _GEOMETRY.get(key)
+    if hit is not None and hit[0] is wi and hit[1] is wo:
+        return hit[2]
+    rows = _GEOMETRY_BUILDERS[kind](wi, wo)
+    rows.flags.writeable = False
+    while len(_GEOMETRY) >= _GEOMETRY_SIZE:
+        _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
+    _GEOMETRY[key] = (wi, wo, rows)
+    return rows
+
+
+def lobe_params(kind: int, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kd, f0, q) of the lobe kernels for checked parameters ``p`` of a model ``kind``."""
+    kd = np.asarray(p["diffuse"], np.float64)
+    if kind == GGX:
+        return kd, np.asarray(p["specular"], np.float64), np.array([p["roughness"] ** 4])
+    if kind == ASHIKHMIN_SHIRLEY:
+        f0 = np.asarray(p["specular"], np.float64)
+        return kd * (1.0 - f0), f0, np.array([p["exponent"]], np.float64)
+    q = np.array([p["B"], p["C"], p["ior"]], np.float64)
+    return kd, np.asarray(p["A"], np.float64), q
+
+
+def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
+             parallel: bool) -> np.ndarray:
+    """s rho(p) (3, N) where ``valid`` (3, N), 0 elsewhere (and below the horizon).
+
+    The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
+    """
+    zeros = np.zeros(valid.shape)  # calloc: costs nothing until read
+    out = np.empty(valid.shape)
+    kd, f0, q = lobe_params(kind, p)
+    if parallel:
+        with PAR_LOCK:
+            _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
+                            ADDITIVE, _NO_EPS, 0.0)
+    else:
+        _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
+                          False, 0.0, out, ADDITIVE, _NO_EPS, 0.0)
+    return out
+
+
+def model_rho(model, params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray | None:
+    """rho(params) (3, N) of a lobe model at (N, 3) directions from its kernel; None for a
+    model without one.
+
+    The per-sample geometry is cached by the direction arrays' identity
+    (:func:`shared_geometry`): evaluating many parameters at the same arrays (the albedo
+    quadrature of :mod:`brdf_usd.physics`) costs one pass each.
+    """
+    kind = _kind(model)
+    if kind is None:
+        return None
+    n = wi.shape[0]
+    return lobe_rho(kind, shared_geometry(kind, wi, wo), model.check(params),
+                    np.ones((3, 1)), np.ones((3, n), bool), n >= PAR_MIN)
+
+
+#: The lobe kernel of each model spec's ``kernel`` name (:class:`~brdf_usd.models.base.Model`).
+_KINDS = {"ggx": GGX, "ashikhmin_shirley": ASHIKHMIN_SHIRLEY, "abc": ABC}
+
+
+def _kind(model) -> int | None:
+    return _KINDS.get(model.kernel)
+
+
+_GEOMETRY_BUILDERS.update({GGX: ggx_geometry, ASHIKHMIN_SHIRLEY: as_geometry, ABC: abc_geometry})
