@@ -35,6 +35,7 @@ Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's 
 
 from __future__ import annotations
 
+import logging
 from importlib import import_module
 from typing import TYPE_CHECKING
 
@@ -42,13 +43,20 @@ from .errors import BrdfUsdError
 
 __version__ = "0.1.0"
 
+# A library logs and lets the application (the CLI, a DCC) decide where the records go.
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
 
 def _register_schemas() -> None:
+    """Register the schemas when USD is there; without the ``usd`` extra (a numeric-core
+    install) there is nothing to register, and the USD commands name the extra when used."""
+    from .usd.schema import register
+
     try:
-        from .usd.schema import register
-    except ImportError:  # the USD layer is optional at import time (e.g. during a partial build)
-        return
-    register()
+        register()
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").partition(".")[0] != "pxr":
+            raise
 
 
 _register_schemas()

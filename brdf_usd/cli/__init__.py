@@ -1,17 +1,27 @@
 """The ``usdbrdf`` command line: one module per subcommand, loaded only when used.
 
 Bad input raises :class:`~brdf_usd.errors.BrdfUsdError`; :func:`main` turns it into one line on
-stderr and exit code 2, never a traceback.
+stderr and exit code 2, never a traceback. So does a missing optional extra (``usdbrdf preview``
+without moderngl names the ``preview`` extra). Diagnostics go through :mod:`logging` (logger
+``brdf_usd``) to stderr: ``-v`` shows INFO, ``-vv`` DEBUG, ``-q`` warnings and errors only and
+no progress bars.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import sys
+from collections.abc import Iterator
 from importlib import import_module
 
 import click
 
+from .. import _progress
+from .._extras import missing_extra
 from ..errors import BrdfUsdError
+
+log = logging.getLogger(__name__)
 
 #: subcommand -> (module, one-line summary shown by ``usdbrdf --help``)
 COMMANDS = {
@@ -43,8 +53,21 @@ class LazyGroup(click.Group):
         except ModuleNotFoundError as exc:
             if exc.name == f"brdf_usd.cli.{name}":
                 return None
-            raise
+            extra = missing_extra(exc, f"{ctx.command_path} {name}")
+            if extra is None:
+                raise
+            raise extra from exc
         return module.command
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (ImportError, BrdfUsdError) as exc:  # a missing extra: name it, one line
+            extra = missing_extra(exc, " ".join(filter(None, (ctx.command_path,
+                                                              ctx.invoked_subcommand))))
+            if extra is None:
+                raise
+            raise extra from exc
 
     def format_commands(self, ctx, formatter):
         rows = [(name, summary) for name, summary in COMMANDS.items()]
@@ -54,14 +77,64 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="brdf_usd", prog_name="usdbrdf")
-def cli() -> None:
+@click.option("-v", "--verbose", count=True,
+              help="Show what is done on stderr: -v INFO, -vv DEBUG (with tracebacks).")
+@click.option("-q", "--quiet", is_flag=True,
+              help="Warnings and errors only on stderr, and no progress bars.")
+def cli(verbose: int, quiet: bool) -> None:
     """usdbrdf: fit, edit, publish and preview measured BRDFs referenced from USD stages.
 
     \b
     Example:
       usdbrdf demo /tmp/demo          # the whole job on a built-in asset
       usdbrdf fit gold.binary --model ggx --metric log --json
+      usdbrdf -v fit shot.usda        # and say what is read, fitted and written
     """
+    if verbose and quiet:
+        raise click.UsageError("-q/--quiet and -v/--verbose exclude each other")
+    level = logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING
+    _StderrHandler.install(level)
+    if quiet:
+        _progress.set_enabled(False)
+
+
+class _StderrHandler(logging.Handler):
+    """Log records of ``brdf_usd`` as ``usdbrdf: info: ...`` lines on the current stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        from .common import one_line
+
+        try:
+            where = f" [{record.name}]" if self.level <= logging.DEBUG else ""
+            text = one_line(f"usdbrdf: {record.levelname.lower()}{where}: {record.getMessage()}")
+            if record.exc_info:
+                text += "\n" + logging.Formatter().formatException(record.exc_info)
+            click.echo(text, err=True)
+        except Exception:  # pragma: no cover - logging's own contract: never raise
+            self.handleError(record)
+
+    @classmethod
+    def install(cls, level: int) -> None:
+        """One handler on the ``brdf_usd`` logger at ``level`` (replacing an earlier one)."""
+        package = logging.getLogger("brdf_usd")
+        for handler in [h for h in package.handlers if isinstance(h, cls)]:
+            package.removeHandler(handler)
+        package.addHandler(cls(level))
+        package.setLevel(level)
+
+
+@contextlib.contextmanager
+def _output_scope() -> Iterator[None]:
+    """Restore the ``brdf_usd`` logger and the progress-bar switch after one run of
+    :func:`main` (it may run in-process, more than once: tests, a DCC's Python)."""
+    package = logging.getLogger("brdf_usd")
+    saved = package.level, list(package.handlers), _progress._enabled
+    try:
+        yield
+    finally:
+        package.setLevel(saved[0])
+        package.handlers[:] = saved[1]
+        _progress.set_enabled(saved[2])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,17 +146,18 @@ def main(argv: list[str] | None = None) -> int:
     """
     from .common import oiio_pending, usd_diagnostics
 
-    with usd_diagnostics() as notes:
-        code, error = _run(argv)
-    notes += oiio_pending()
-    if error is not None:
-        if notes:
-            more = f"; {len(notes) - 1} more" if len(notes) > 1 else ""
-            error += f" [{notes[0]}{more}]"
-        _say(f"usdbrdf: error: {error}")
-    else:
-        for note in notes:
-            _say(f"usdbrdf: warning: {note}")
+    with _output_scope():
+        with usd_diagnostics() as notes:
+            code, error = _run(argv)
+        notes += oiio_pending()
+        if error is not None:
+            if notes:
+                more = f"; {len(notes) - 1} more" if len(notes) > 1 else ""
+                error += f" [{notes[0]}{more}]"
+            _say(f"usdbrdf: error: {error}")
+        else:
+            for note in notes:
+                _say(f"usdbrdf: warning: {note}")
     return code
 
 
@@ -98,6 +172,7 @@ def _run(argv: list[str] | None) -> tuple[int, str | None]:
     try:
         cli.main(args=argv, prog_name="usdbrdf", standalone_mode=False)
     except BrdfUsdError as exc:
+        log.debug("the error's traceback (-vv)", exc_info=True)
         return 2, str(exc)
     except click.exceptions.Abort:
         _say("usdbrdf: aborted")

@@ -73,9 +73,12 @@ brdf_usd.fit import ...`` (``from brdf_usd.fit import metrics``) or
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING
 
 from .._lazy import lazy_exports
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from ..measured.base import MeasuredBrdf
@@ -128,7 +131,11 @@ def fit(
     from .solver import _one_blas_thread, _run
 
     with _one_blas_thread():
-        return _run(measured, model, metric, cutoff_deg, seed)
+        result = _run(measured, model, metric, cutoff_deg, seed)
+    log.info("fitted %s (%s metric) to %s in %.2f s: error %.5g on %d samples", model, metric,
+             measured.path or f"a {measured.format} BRDF", result.seconds,
+             result.errors.get(metric, float("nan")), result.samples)
+    return result
 
 
 def thorough_fit(

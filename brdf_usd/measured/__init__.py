@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -10,6 +11,8 @@ from ..files import open_regular
 from .base import MeasuredBrdf
 from .merl import MerlBrdf
 from .rgl import RglBrdf
+
+log = logging.getLogger(__name__)
 
 #: Registered formats by name.
 FORMATS: dict[str, type[MeasuredBrdf]] = {"merl": MerlBrdf, "rgl": RglBrdf}
@@ -49,7 +52,9 @@ def detect_format(path: str | os.PathLike) -> type[MeasuredBrdf]:
 
 def load(path: str | os.PathLike) -> MeasuredBrdf:
     """Read a measured BRDF file, its format found from content and extension."""
-    return detect_format(path).read(path)
+    measured = detect_format(path).read(path)
+    log.info("read %s (%s)", path, measured.format)
+    return measured
 
 
 __all__ = [

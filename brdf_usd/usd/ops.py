@@ -165,6 +165,7 @@ def fit_stage(stage_path: str | os.PathLike, models: list[str] | tuple[str, ...]
 def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
     from dataclasses import replace
 
+    from .._progress import progress
     from ..fit import fit
 
     stage = open_stage(stage_path)
@@ -187,7 +188,7 @@ def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
         A.check_writable(stage)
         loaded: dict[str, object] = {}
         results = []
-        for m, sha, model in todo:
+        for m, sha, model in progress(todo, total=len(todo), desc="fitting materials"):
             measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
             results.append((m, sha, model, replace(fit(measured, model=model, metric=metric),
                                                    measured_sha256=sha)))
