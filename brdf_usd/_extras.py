@@ -50,7 +50,7 @@ def require(module: str, extra: str | None = None, what: str = "this") -> Module
     try:
         return import_module(module)
     except ModuleNotFoundError as exc:
-        if (exc.name or "").partition(".")[0] != top:
+        if not exc.name or not f"{module}.".startswith(f"{exc.name}."):
             raise  # the module is there; something it imports is not
         raise MissingExtraError(extra or EXTRAS.get(top, top), top, what) from exc
 
