@@ -30,7 +30,10 @@ True
 >>> tmp.cleanup()
 
 Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
-(before anything builds the schema registry). Heavy modules load lazily.
+(before anything builds the schema registry) when USD is there. Heavy modules load lazily; the
+numeric core needs numpy, scipy, numba and colour-science only, and USD, the previews, the editor
+and Pyblish come with extras (:mod:`brdf_usd._extras` names the missing one). Diagnostics go to
+the ``brdf_usd`` logger (a ``NullHandler`` here: the application decides where they go).
 """
 
 from __future__ import annotations

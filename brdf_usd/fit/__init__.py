@@ -133,7 +133,7 @@ def fit(
     with _one_blas_thread():
         result = _run(measured, model, metric, cutoff_deg, seed)
     log.info("fitted %s (%s metric) to %s in %.2f s: error %.5g on %d samples", model, metric,
-             measured.path or f"a {measured.format} BRDF", result.seconds,
+             getattr(measured, "path", None) or "a BRDF in memory", result.seconds,
              result.errors.get(metric, float("nan")), result.samples)
     return result
 
