@@ -30,11 +30,15 @@ True
 >>> tmp.cleanup()
 
 Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
-(before anything builds the schema registry). Heavy modules load lazily.
+(before anything builds the schema registry) when USD is there. Heavy modules load lazily; the
+numeric core needs numpy, scipy, numba and colour-science only, and USD, the previews, the editor
+and Pyblish come with extras (:mod:`brdf_usd._extras` names the missing one). Diagnostics go to
+the ``brdf_usd`` logger (a ``NullHandler`` here: the application decides where they go).
 """
 
 from __future__ import annotations
 
+import logging
 from importlib import import_module
 from typing import TYPE_CHECKING
 
@@ -42,13 +46,20 @@ from .errors import BrdfUsdError
 
 __version__ = "0.1.0"
 
+# A library logs and lets the application (the CLI, a DCC) decide where the records go.
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
 
 def _register_schemas() -> None:
+    """Register the schemas when USD is there; without the ``usd`` extra (a numeric-core
+    install) there is nothing to register, and the USD commands name the extra when used."""
+    from .usd.schema import register
+
     try:
-        from .usd.schema import register
-    except ImportError:  # the USD layer is optional at import time (e.g. during a partial build)
-        return
-    register()
+        register()
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").partition(".")[0] != "pxr":
+            raise
 
 
 _register_schemas()
