@@ -1,4 +1,4 @@
-"""``usdbrdf convert``: convert between measured formats (RGL -> MERL, MERL -> MERL, RGL -> RGL)."""
+"""``usdbrdf convert``: convert between measured formats (RGL <-> MERL, MERL/RGL re-saves)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from .common import echo_json
     epilog="""\b
 Examples:
   usdbrdf convert chm_orange_rgb.bsdf chm_orange.binary     # RGL -> MERL (resampled)
+  usdbrdf convert gold.binary gold.bsdf                     # MERL -> RGL (resampled)
   usdbrdf convert gold_edited.binary gold_copy.binary --json
 """,
 )
@@ -25,8 +26,9 @@ def command(input_path, output_path, as_json):
 
     .binary/.merl writes a MERL table (an RGL file is resampled at the MERL bin centres;
     directions below the horizon or outside the measured domain become unmeasured); .bsdf
-    writes an RGL tensor file, only from an RGL file (same sampling). OUT is written
-    atomically; IN is never modified.
+    writes an RGL tensor file (a MERL table is resampled with a parameterisation built
+    for its lobe, as Mitsuba 3's measured BSDF reads it; an RGL file is re-saved). OUT is
+    written atomically; IN is never modified.
     """
     from ..measured.convert import convert
 

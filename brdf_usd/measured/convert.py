@@ -1,8 +1,8 @@
-"""Conversion between measured formats: RGL -> MERL by resampling, MERL -> MERL and RGL -> RGL
-by re-saving (the same sampling, e.g. after an edit).
+"""Conversion between measured formats: RGL -> MERL and MERL -> RGL by resampling, MERL -> MERL
+and RGL -> RGL by re-saving (the same sampling, e.g. after an edit).
 
-An RGL file's sampling (its VNDF warp) belongs to its own measurement, so RGL output is only
-written from RGL input; any format resamples to MERL at the MERL bin centres.
+Any format resamples to MERL at the MERL bin centres; any isotropic RGB format resamples to RGL
+with a parameterisation built for its own lobe (:mod:`brdf_usd.measured.rgl.writer`).
 """
 
 from __future__ import annotations
@@ -40,6 +40,16 @@ def to_merl(measured: MeasuredBrdf) -> MerlBrdf:
     return MerlBrdf.from_values(np.where(ok[:, None], rho, 0.0), ok)
 
 
+def to_rgl(measured: MeasuredBrdf) -> RglBrdf:
+    """Resample a measured BRDF as an RGL tensor file (:func:`~.rgl.writer.resample`), an
+    RGL file being returned as it is."""
+    if isinstance(measured, RglBrdf):
+        return measured
+    from .rgl.writer import resample
+
+    return resample(measured)
+
+
 def output_format(path: str | os.PathLike) -> str:
     """The output format named by a path's extension; the error lists the valid ones."""
     ext = Path(path).suffix.lower()
@@ -55,7 +65,8 @@ def output_format(path: str | os.PathLike) -> str:
 def convert(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     """Convert the measured file ``in_path`` to ``out_path``, the format from its extension.
 
-    RGL -> MERL resamples (:func:`to_merl`); MERL -> MERL and RGL -> RGL re-save. The output is
+    RGL -> MERL resamples (:func:`to_merl`), MERL -> RGL too (:func:`to_rgl`); MERL -> MERL
+    and RGL -> RGL re-save. The output is
     written atomically once everything is computed (never a partial file) and the input is
     never modified. Returns a summary (formats, sizes, measured fraction, seconds).
     """
@@ -68,13 +79,18 @@ def convert(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
         raise OutputError(f"{out_path}: is the input file; the source measured file is never "
                           f"modified, choose another output path")
     measured = load(in_path)
-    if fmt == "rgl" and not isinstance(measured, RglBrdf):
+    if fmt == "rgl" and getattr(measured, "isotropic", True) is False:
         raise OutputError(
-            f"{out_path}: cannot write {measured.format} data as an RGL tensor file (its "
-            f"sampling comes from its own measurement); valid outputs for {in_path.name}: "
-            f"{choices(e for e, f in OUTPUT_EXTENSIONS.items() if f == 'merl')}"
+            f"{out_path}: cannot write anisotropic {measured.format} data as an RGL tensor "
+            f"file (this writer makes isotropic files, phi_i with one entry); valid outputs for "
+            f"{in_path.name}: {choices(e for e, f in OUTPUT_EXTENSIONS.items() if f == 'merl')}"
         )
-    result = to_merl(measured) if fmt == "merl" else measured
+    if fmt == "merl":
+        result = to_merl(measured)
+    elif isinstance(measured, RglBrdf):
+        result = measured
+    else:
+        result = to_rgl(measured)
     result.save(out_path)
     measured_fraction = float(np.mean(result.valid[:, 0]))
     return {
@@ -90,4 +106,4 @@ def convert(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     }
 
 
-__all__ = ["OUTPUT_EXTENSIONS", "convert", "output_format", "to_merl"]
+__all__ = ["OUTPUT_EXTENSIONS", "convert", "output_format", "to_merl", "to_rgl"]

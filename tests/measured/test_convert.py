@@ -105,9 +105,6 @@ def test_edited_rgl_re_saves_as_rgl(orange, tmp_path):
 def test_bad_conversions_raise_and_write_nothing(tmp_path):
     merl = MerlBrdf(np.full((3, N_BINS), 1500.0))
     src = merl.save(tmp_path / "grey.binary")
-    with pytest.raises(OutputError, match=r"cannot write merl data as an RGL tensor file.*"
-                                          r"'\.binary' or '\.merl'"):
-        convert(src, tmp_path / "grey.bsdf")
     with pytest.raises(UnknownFormatError, match=r"'\.exr'; valid output extensions"):
         convert(src, tmp_path / "grey.exr")
     with pytest.raises(OutputError, match="is the input file"):
@@ -130,7 +127,7 @@ def test_cli_convert_in_process(tmp_path, capsys):
     assert main(["convert", str(src), str(tmp_path / "out.binary"), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["output_format"] == "merl" and info["measured_fraction"] == 1.0
-    assert main(["convert", str(src), str(tmp_path / "out.bsdf")]) == 2
+    assert main(["convert", str(src), str(tmp_path / "out.exr")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("usdbrdf: error: ") and err.count("\n") == 1
     assert main(["convert", "--help"]) == 0

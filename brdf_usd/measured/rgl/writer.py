@@ -1,0 +1,261 @@
+"""Write any isotropic measured BRDF as an RGL tensor file: build the format's adaptive
+parameterisation (Dupuy & Jakob 2018) for the material and sample the source there.
+
+NDF from retro-reflection (the paper's Sec. 4, power iteration): for a microfacet surface the
+retro-reflection is f(w, w) = F D(w) G1(w) / (4 cos^2 theta) with G1(w) = cos theta / sigma(w),
+so D(w) is proportional to f(w, w) cos(theta) sigma(w), where the projected area
+sigma(w) = int D(m) <w, m> dm depends on D itself. Iterating D <- f cos(theta) sigma[D],
+normalised so that int D(m) cos(theta_m) dm = 1 (sigma(normal) = 1), converges in a few steps.
+The retro-reflection is read from the data itself (no fitted model), so the sample placement
+follows the measured lobe, diffuse floor included, as in the RGL database.
+
+The parameterisation: ``ndf`` and ``sigma`` tables (2 x 128, isotropic rows) over
+u = (sqrt(theta / (pi/2)), (phi + pi) / (2 pi)); per incident elevation theta_i the visible
+NDF D_wi(h) = <wi, h> D(h) / sigma(wi) tabulated over the half-vector square (density
+D_wi(h) 2 pi^2 u_x sin(theta_h) per unit u); the ``rgb`` samples sit at the forward warp of a
+regular R x R grid of the sample square and hold c = rho(wi, wo) cos(theta_o) 4 sigma(wi) / D(h)
+(the reconstruction multiplies by D / (4 sigma)); ``luminance`` (their Y) drives the renderer's
+importance sampling. Samples the source does not measure (below the horizon, holes, grazing
+incidence) are filled with the nearest measured sample of their slice (then of the previous
+slice), so that interpolation next to them reads measured values, and are left out of ``valid``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from ..base import MeasuredBrdf
+from .brdf import LUMINANCE_WEIGHTS, RglBrdf
+from .tensor import tensor_file
+from .warp import HALF_PI, u2phi, u2theta
+
+#: Nodes of the ``ndf`` and ``sigma`` tables along theta (as in the RGL database).
+NDF_RESOLUTION = 128
+#: Nodes of each VNDF slice along each axis (as in the RGL database).
+VNDF_RESOLUTION = 128
+#: Default incident elevations (uniform in theta over [0, pi/2]) and sample-grid resolution.
+THETA_COUNT = 24
+RESOLUTION = 96
+#: Power iterations of the retro-reflection NDF estimate.
+POWER_ITERATIONS = 12
+#: Smallest NDF value, relative to its peak (keeps every half vector reachable).
+NDF_FLOOR = 1e-5
+
+Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def _spherical(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    st = np.sin(theta)
+    return np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], axis=-1)
+
+
+def _ring_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """int_0^{2 pi} max(0, a + b cos(phi)) dphi for b >= 0 (closed form)."""
+    b = np.maximum(b, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi0 = np.arccos(np.clip(-a / b, -1.0, 1.0))
+    part = 2.0 * (a * phi0 + b * np.sin(phi0))
+    return np.where(a >= b, 2.0 * np.pi * a, np.where(a <= -b, 0.0, np.nan_to_num(part)))
+
+
+def projected_area(ndf: np.ndarray, theta: np.ndarray, quadrature: int = 4096) -> np.ndarray:
+    """sigma(theta) = int D(m) max(0, <w, m>) dm of an isotropic NDF table.
+
+    ``ndf`` (n,) holds D at u_j = j / (n - 1) with theta_m = u^2 pi/2 (piecewise linear in u,
+    as the reconstruction interpolates it); ``theta`` (M,) the elevations of w.
+    """
+    n = len(ndf)
+    u = (np.arange(quadrature) + 0.5) / quadrature
+    d = np.interp(u, np.linspace(0.0, 1.0, n), ndf)
+    tm = u2theta(u)
+    dtheta = np.pi * u / quadrature  # dtheta/du du
+    t = np.asarray(theta, np.float64)[:, None]
+    ring = _ring_integral(np.cos(t) * np.cos(tm), np.sin(t) * np.sin(tm))
+    return (ring * d * np.sin(tm) * dtheta).sum(axis=1)
+
+
+def retro_ndf(evaluate: Evaluate, resolution: int = NDF_RESOLUTION,
+              iterations: int = POWER_ITERATIONS) -> np.ndarray:
+    """The isotropic NDF (resolution,) at u_j = j / (resolution - 1) from retro-reflection.
+
+    ``evaluate(wi, wo)`` gives rho (M, 3) in 1/sr; its luminance at wi = wo = w(theta_j) is
+    the retro-reflection. Where it is not positive and finite (unmeasured), the nearest
+    measured elevation's value is used. See the module docstring for the iteration.
+    """
+    u = np.linspace(0.0, 1.0, resolution)
+    theta = np.minimum(u2theta(u), HALF_PI - 1e-6)
+    w = _spherical(theta, np.zeros_like(theta))
+    retro = np.asarray(evaluate(w, w), np.float64) @ LUMINANCE_WEIGHTS
+    ok = np.isfinite(retro) & (retro > 0)
+    if not ok.any():
+        raise ValueError("the source has no positive retro-reflection: no NDF can be built")
+    retro = np.interp(u, u[ok], retro[ok])
+    cos = np.cos(u2theta(u))
+    d = retro * cos
+    for _ in range(iterations):
+        d = d / projected_area(d, np.zeros(1))[0]
+        d = np.maximum(retro * cos * projected_area(d, u2theta(u)), 0.0)
+    d = np.maximum(d, NDF_FLOOR * d.max())
+    return d / projected_area(d, np.zeros(1))[0]
+
+
+def vndf_density(ndf: np.ndarray, theta_i: np.ndarray,
+                 resolution: int = VNDF_RESOLUTION) -> np.ndarray:
+    """(T, resolution, resolution) visible-NDF densities over the half-vector square.
+
+    Rows: u_y (phi_h - phi_i), columns: u_x (theta_h); D_wi(h) times the Jacobian of the
+    square (up to a constant per slice, which the warp normalises away).
+    """
+    u = np.linspace(0.0, 1.0, resolution)
+    ux, uy = np.meshgrid(u, u)  # (y, x)
+    tm, pm = u2theta(ux), u2phi(uy)
+    h = _spherical(tm, pm)
+    d = np.interp(ux, np.linspace(0.0, 1.0, len(ndf)), ndf)
+    ti = np.minimum(np.asarray(theta_i, np.float64), HALF_PI - 1e-6)
+    wi = _spherical(ti, np.zeros_like(ti))
+    dots = np.maximum(np.einsum("tc,yxc->tyx", wi, h), 0.0)
+    return dots * (d * ux * np.sin(tm))[None]
+
+
+def _fill(c: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Unmeasured samples (T, R, R, 3) take the nearest measured one of their slice (or the
+    previous slice's value where a slice has none)."""
+    from scipy.ndimage import distance_transform_edt
+
+    out = c.copy()
+    for t in range(len(c)):
+        if ok[t].any():
+            _, (iy, ix) = distance_transform_edt(~ok[t], return_indices=True)
+            out[t] = c[t][iy, ix]
+        elif t > 0:
+            out[t] = out[t - 1]
+    return out
+
+
+def measured_at(source: MeasuredBrdf, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """(M,) bool: where ``source`` holds a measurement for the pairs (nearest sample)."""
+    from ..merl import MerlBrdf, bin_indices, flat_index
+
+    above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    if isinstance(source, RglBrdf):
+        return source.evaluate_measured(wi, wo)[1] & above
+    if isinstance(source, MerlBrdf):
+        idx = flat_index(*bin_indices(wi, wo))
+        return source.valid[idx, 0] & above
+    return above
+
+
+def parameterisation(ndf: np.ndarray, theta_i: np.ndarray, resolution: int,
+                     description: str = "") -> dict:
+    """The tensor-file fields of a parameterisation, the ``rgb``/``luminance`` placeholders."""
+    n_t = len(theta_i)
+    u = np.linspace(0.0, 1.0, len(ndf))
+    sigma = projected_area(ndf, u2theta(u))
+    vndf = vndf_density(ndf, theta_i)
+    return {
+        "version": np.array([1, 0], np.uint32),
+        "description": description,
+        "phi_i": np.zeros(1, np.float32),
+        "theta_i": np.asarray(theta_i, np.float32),
+        "sigma": np.repeat(sigma[None], 2, axis=0).astype(np.float32),
+        "ndf": np.repeat(np.asarray(ndf)[None], 2, axis=0).astype(np.float32),
+        "vndf": vndf[None].astype(np.float32),
+        "luminance": np.ones((1, n_t, resolution, resolution), np.float32),
+        "rgb": np.zeros((1, n_t, 3, resolution, resolution), np.float32),
+        "jacobian": np.ones(1, np.uint8),
+        "valid": np.full((n_t * resolution * resolution + 7) // 8, 255, np.uint8),
+    }
+
+
+def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
+             theta_i: np.ndarray | None = None, resolution: int = RESOLUTION,
+             description: str | None = None,
+             evaluate: Evaluate | None = None) -> RglBrdf:
+    """The RGL tensor file of a measured BRDF (in memory; ``.save(path)`` writes it).
+
+    Parameters
+    ----------
+    source : an isotropic measured BRDF (MERL, RGL, ...).
+    ndf : the isotropic NDF table to place the samples with (see :func:`retro_ndf`); default:
+        the retro-reflection NDF of the source's data.
+    theta_i : incident elevations (increasing, within [0, pi/2]); default :data:`THETA_COUNT`
+        uniform ones.
+    resolution : R of the R x R sample grid per elevation.
+    description : the file's description (default: names the source).
+    evaluate : rho(wi, wo) to sample instead of ``source.evaluate`` (an edited BRDF);
+        ``source`` then only says where the data is measured.
+    """
+    if getattr(source, "isotropic", True) is False:
+        raise ValueError("an anisotropic BRDF cannot be written as an isotropic RGL file")
+    evaluate = evaluate or source.evaluate
+    if ndf is None:
+        ndf = retro_ndf(evaluate)
+    theta_i = (np.linspace(0.0, HALF_PI, THETA_COUNT) if theta_i is None
+               else np.asarray(theta_i, np.float64))
+    if description is None:
+        where = f" {source.path.name}" if source.path is not None else ""
+        description = f"resampled from {source.format}{where} by brdf_usd"
+    fields = parameterisation(ndf, theta_i, resolution, description)
+    geometry = RglBrdf(tensor_file(fields))
+    wi, wo = geometry.directions
+    s = geometry.factors[:, 0]
+    ok = measured_at(source, wi, wo) & (s > 0)
+    rho = np.asarray(evaluate(wi, wo), np.float64)
+    ok &= np.isfinite(rho).all(axis=1)
+    c = np.where(ok[:, None], np.maximum(rho, 0.0) * s[:, None], 0.0)
+    shape = geometry.shape
+    c = _fill(c.reshape((*shape, 3)), ok.reshape(shape))
+    lum = np.maximum(c @ LUMINANCE_WEIGHTS, 0.0)
+    lum = lum + 1e-6 * max(float(lum.max()), 1e-30)  # never an all-zero sampling density
+    fields["rgb"] = np.moveaxis(c, -1, 1)[None].astype(np.float32)
+    fields["luminance"] = lum[None].astype(np.float32)
+    fields["valid"] = np.packbits(ok)
+    out = RglBrdf(tensor_file(fields))
+    for name in ("vndf", "_geometry", "factors", "directions"):  # same placement
+        out.__dict__[name] = geometry.__dict__[name]
+    out.source = source.source or source.path
+    return out
+
+
+def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
+    base = model.check(fit_params)
+    edited = model.check(params, base)
+    return {n for n in model.names if not np.array_equal(np.asarray(base[n]),
+                                                         np.asarray(edited[n]))}
+
+
+def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,
+                   transfer: str = "auto", theta_i: np.ndarray | None = None,
+                   resolution: int | None = None) -> RglBrdf:
+    """An edited RGL file whose samples are placed for the edited lobe.
+
+    ``measured`` is the source measurement, ``fit`` its fit (``.model``/``.params`` or its
+    dict) and ``params`` the edited parameters, as for :func:`brdf_usd.edit`. A colour-only
+    edit of an RGL source keeps its grid (the exact :meth:`RglBrdf.replace` path). Otherwise the
+    NDF comes from the retro-reflection of the edited model (:func:`retro_ndf` on
+    rho(p_edit)), the source is resampled at the samples it places, and the edit (measured +
+    transfer) is applied there. The grid defaults to the source's (RGL) or the writer's.
+    """
+    from ...edit import edit
+    from ...models import resolve
+
+    model_name = fit["model"] if isinstance(fit, Mapping) else fit.model
+    fit_params = fit["params"] if isinstance(fit, Mapping) else fit.params
+    model = resolve(model_name)
+    changed = _changed(model, fit_params, params)
+    if isinstance(measured, RglBrdf) and changed <= set(model.colour_names):
+        return edit(measured, fit, params, blend=blend, transfer=transfer)
+    if isinstance(measured, RglBrdf):
+        theta_i = measured.theta_i if theta_i is None else theta_i
+        resolution = resolution or measured.resolution
+    edited = model.check(params, model.check(fit_params))
+    ndf = retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo))
+    placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution or RESOLUTION)
+    return edit(placed, fit, params, blend=blend, transfer=transfer)
+
+
+__all__ = ["NDF_RESOLUTION", "RESOLUTION", "THETA_COUNT", "VNDF_RESOLUTION", "measured_at",
+           "parameterisation", "projected_area", "replace_edited", "resample", "retro_ndf",
+           "vndf_density"]

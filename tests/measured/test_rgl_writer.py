@@ -1,0 +1,167 @@
+"""The RGL writer: its parameterisation against closed forms (GGX projected area, NDF recovered
+from a microfacet retro-reflection), MERL -> RGL round trips through our reader, ``usdbrdf
+convert`` to .bsdf, and the re-placement of samples for edited lobes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from brdf_usd.cli import main
+from brdf_usd.edit import edit
+from brdf_usd.measured import load
+from brdf_usd.measured.rgl import REQUIRED, RglBrdf, tensor_file
+from brdf_usd.measured.rgl.writer import (
+    projected_area,
+    replace_edited,
+    resample,
+    retro_ndf,
+)
+from brdf_usd.measured.synthetic import synthetic_merl
+from brdf_usd.models.ggx import ggx_ndf
+
+ALPHA = 0.2
+GOLD = {"diffuse": (0.05, 0.03, 0.02), "specular": (0.95, 0.64, 0.27), "roughness": 0.4,
+        "coat": 0.0, "retro": False, "noise": 0.0, "holes": 0.0}
+FIT = {"model": "ggx", "params": {k: GOLD[k] for k in ("diffuse", "specular", "roughness")}}
+
+
+def _ggx_lambda(cos_t, alpha):
+    tan2 = (1.0 - cos_t**2) / cos_t**2
+    return 0.5 * (np.sqrt(1.0 + alpha**2 * tan2) - 1.0)
+
+
+def _table(alpha, n=128):
+    u = np.linspace(0.0, 1.0, n)
+    return ggx_ndf(np.cos(u**2 * np.pi / 2), alpha)
+
+
+def _directions(rng, n, max_deg=80.0):
+    z = rng.uniform(np.cos(np.radians(max_deg)), 1.0, n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    s = np.sqrt(1.0 - z * z)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def gold():
+    return synthetic_merl(**GOLD)[0]
+
+
+@pytest.fixture(scope="module")
+def gold_rgl(gold):
+    return resample(gold)
+
+
+def test_projected_area_is_the_ggx_closed_form():
+    # sigma(w) = cos(theta) (1 + Lambda(theta)) for GGX (Heitz 2014)
+    theta = np.radians([0.0, 20.0, 45.0, 70.0, 85.0])
+    sigma = projected_area(_table(ALPHA, 512), theta)
+    expected = np.cos(theta) * (1.0 + _ggx_lambda(np.cos(theta), ALPHA))
+    np.testing.assert_allclose(sigma, expected, rtol=2e-3)
+
+
+def test_retro_reflection_power_iteration_recovers_the_ndf():
+    # height-correlated microfacet retro-reflection f(w, w) = F D G1 / (4 cos^2): the NDF is
+    # its fixed point, whatever F
+    def evaluate(wi, wo):
+        c = wi[:, 2]
+        g1 = 1.0 / (1.0 + _ggx_lambda(c, ALPHA))
+        f = 0.7 * ggx_ndf(c, ALPHA) * g1 / (4 * c * c)
+        return np.repeat(f[:, None], 3, axis=1)
+
+    d = retro_ndf(evaluate)
+    u = np.linspace(0.0, 1.0, len(d))
+    inside = u**2 * 90 < 80  # the NDF table far from grazing
+    np.testing.assert_allclose(d[inside], _table(ALPHA)[inside], rtol=0.01)
+    assert projected_area(d, np.zeros(1))[0] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_written_file_has_every_field_mitsuba_reads(gold_rgl, tmp_path):
+    path = gold_rgl.save(tmp_path / "gold.bsdf")
+    back = RglBrdf.read(path)
+    assert set(REQUIRED) <= set(back._fields)
+    assert back._fields["rgb"].shape == (1, 24, 3, 96, 96)
+    assert back._fields["vndf"].shape == (1, 24, 128, 128)
+    assert back._fields["ndf"].shape == back._fields["sigma"].shape == (2, 128)
+    assert back.jacobian and back.sigma[0, 0] == pytest.approx(1.0, rel=1e-5)
+    # valid: measured and above the horizon; luminance is the Y of rgb (clamped, floored)
+    above = back.directions[1][:, 2] > 1e-6
+    assert np.array_equal(back.valid[:, 0], back.mask.ravel() & (back.factors[:, 0] > 0))
+    assert back.valid[:, 0].sum() <= above.sum() and back.valid[:, 0].mean() > 0.4
+    lum = np.moveaxis(back.rgb[0], 1, -1) @ [0.212671, 0.715160, 0.072169]
+    np.testing.assert_allclose(back.luminance[0], lum, rtol=1e-4, atol=1e-5 * lum.max())
+
+
+def test_reader_evaluates_the_written_file_close_to_the_merl_source(gold, gold_rgl):
+    rng = np.random.default_rng(3)
+    wi, wo = _directions(rng, 4000), _directions(rng, 4000)
+    ref = gold.evaluate(wi, wo)
+    ours = gold_rgl.evaluate(wi, wo)
+    ok = (wo[:, 2] > 0.17) & (ref > 0).all(axis=1)
+    rel = (np.abs(ours - ref) / ref)[ok]
+    assert np.median(rel) < 0.005 and np.percentile(rel, 95) < 0.02
+    # near-specular pairs: the lobe itself
+    wi = _directions(rng, 2000, 75.0)
+    wo = wi * [-1, -1, 1] + rng.normal(0, 0.05, wi.shape)
+    wo[:, 2] = np.abs(wo[:, 2])
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    ref, ours = gold.evaluate(wi, wo), gold_rgl.evaluate(wi, wo)
+    ok = (wo[:, 2] > 0.17) & (ref > 0).all(axis=1)
+    assert np.percentile((np.abs(ours - ref) / ref)[ok], 95) < 0.02
+
+
+def test_rgl_source_resamples_through_the_writer(gold_rgl):
+    again = resample(gold_rgl, resolution=48)
+    rng = np.random.default_rng(4)
+    wi, wo = _directions(rng, 3000, 70.0), _directions(rng, 3000, 70.0)
+    ref, out = gold_rgl.evaluate(wi, wo), again.evaluate(wi, wo)
+    ok = (ref > 0).all(axis=1)
+    assert np.percentile((np.abs(out - ref) / ref)[ok], 95) < 0.03
+
+
+def test_cli_convert_merl_to_rgl_and_refuses_spectral(gold, tmp_path, capsys):
+    src = gold.save(tmp_path / "gold.binary")
+    before = src.read_bytes()
+    assert main(["convert", str(src), str(tmp_path / "gold.bsdf"), "--json"]) == 0
+    back = load(tmp_path / "gold.bsdf")
+    assert isinstance(back, RglBrdf) and src.read_bytes() == before
+    # a spectral RGL file cannot be written as (nor read as) an RGB one: one line, exit 2
+    fields = {n: np.zeros(1, np.float32) for n in ("theta_i", "phi_i")}
+    fields["spectra"] = np.zeros((1, 2, 4, 2, 2), np.float32)
+    spectral = tmp_path / "paint_spec.bsdf"
+    spectral.write_bytes(tensor_file(fields))
+    capsys.readouterr()
+    assert main(["convert", str(spectral), str(tmp_path / "out.bsdf")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "spectral" in err
+    assert not (tmp_path / "out.bsdf").exists()
+
+
+def test_colour_only_edit_keeps_the_grid_exactly(gold_rgl):
+    params = {"specular": (0.5, 0.6, 0.9)}
+    out = replace_edited(gold_rgl, FIT, params)
+    assert out.to_bytes() == edit(gold_rgl, FIT, params).to_bytes()
+    for name in ("ndf", "sigma", "vndf", "theta_i"):
+        f = out._fields[name]
+        assert out.to_bytes()[f.offset:f.offset + f.nbytes] == \
+            gold_rgl.to_bytes()[f.offset:f.offset + f.nbytes]
+
+
+def test_lobe_edit_replaces_the_samples_and_evaluates_to_the_edit(gold, gold_rgl):
+    params = {"roughness": 0.2}
+    out = replace_edited(gold_rgl, FIT, params, transfer="ratio")
+    # the NDF follows the sharper lobe: a higher peak than the source's
+    assert out.ndf[0, 0] > 2.5 * gold_rgl.ndf[0, 0]
+    reference = edit(gold, FIT, params, transfer="ratio")  # measured + transfer on MERL
+    rng = np.random.default_rng(5)
+    wi = _directions(rng, 3000, 70.0)
+    wo = wi * [-1, -1, 1] + rng.normal(0, 0.08, wi.shape)
+    wo[:, 2] = np.abs(wo[:, 2])
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    ref, got = reference.evaluate(wi, wo), out.evaluate(wi, wo)
+    old = edit(gold_rgl, FIT, params, transfer="ratio").evaluate(wi, wo)  # the old grid
+    ok = (wo[:, 2] > 0.17) & (ref > 0).all(axis=1)
+    rel_new = np.percentile((np.abs(got - ref) / ref)[ok], 95)
+    rel_old = np.percentile((np.abs(old - ref) / ref)[ok], 95)
+    assert rel_new < 0.03 and rel_new < rel_old
