@@ -1,0 +1,60 @@
+"""``usdbrdf render``: a path-traced reference of a measured file on the lookdev sphere."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .common import echo_json
+
+ENGINES = ("mitsuba",)
+
+
+@click.command(
+    "render",
+    epilog="""\b
+Examples:
+  usdbrdf render gold.binary --engine mitsuba -o gold.exr        # MERL: via a temporary RGL
+  usdbrdf render chm_orange_rgb.bsdf --engine mitsuba -o orange.exr --size 512 --spp 64
+""",
+)
+@click.argument("path", metavar="FILE", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--engine", type=click.Choice(ENGINES), default="mitsuba", show_default=True,
+              help="Renderer (Mitsuba 3, the extra brdf_usd[mitsuba]).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Linear EXR to write (atomically).")
+@click.option("--size", type=click.IntRange(8, 4096), default=256, show_default=True,
+              help="Image size in pixels.")
+@click.option("--spp", type=click.IntRange(1, 65536), default=16, show_default=True,
+              help="Samples per pixel (per light).")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def command(path, engine, output, size, spp, as_json):
+    """Path-trace the measured FILE (MERL or RGL) on the GLSL preview's sphere, camera and
+    three-light rig with Mitsuba 3's measured BSDF; write linear radiance to an EXR.
+
+    A MERL table is written as a temporary RGL tensor file first (usdbrdf convert does the
+    same). Pixels off the sphere are 0.
+    """
+    import time
+
+    from ..errors import OutputError
+    from ..measured import load
+    from ..render.mitsuba import import_mitsuba, render
+
+    if output.suffix.lower() != ".exr":
+        raise OutputError(f"{output}: the reference is linear radiance; name an .exr file")
+    import_mitsuba()  # a missing extra is one line before any work
+    t0 = time.perf_counter()
+    measured = load(path)
+    image = render(measured, size, spp=spp)
+    from ..render.images import write_exr
+
+    write_exr(output, image, {"engine": engine, "source": str(path), "spp": spp})
+    info = {"input": str(path), "output": str(output), "engine": engine, "size": size,
+            "spp": spp, "seconds": time.perf_counter() - t0}
+    if as_json:
+        echo_json(info)
+        return
+    click.echo(f"{output}: {engine} {size}x{size}, {spp} spp of {path}, "
+               f"{info['seconds']:.2f} s")

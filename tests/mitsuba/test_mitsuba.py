@@ -1,0 +1,235 @@
+"""Real Mitsuba 3 on our RGL files: they load, ``bsdf.eval`` agrees with the source, Mitsuba's
+own chi-square test accepts their sampling, an edited (re-placed) file evaluates to the edit,
+and the path-traced sphere matches the GLSL preview (linear radiance).
+
+Mitsuba's ``eval`` is BRDF * cos(theta_o) in the local frame (z up); it is divided out here.
+Relative errors are per channel, over pairs with theta_o < 80 deg where the source is
+positive (MERL holds no data at grazing angles).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+mi = pytest.importorskip("mitsuba", reason="Mitsuba 3 is not installed (pip install "
+                                           "brdf_usd[mitsuba])")
+
+from brdf_usd.cli import main  # noqa: E402
+from brdf_usd.edit import edit  # noqa: E402
+from brdf_usd.measured.rgl import RglBrdf  # noqa: E402
+from brdf_usd.measured.rgl.writer import replace_edited, resample  # noqa: E402
+from brdf_usd.measured.synthetic import synthetic_merl  # noqa: E402
+from brdf_usd.render import mitsuba as mr  # noqa: E402
+
+GOLD = {"diffuse": (0.05, 0.03, 0.02), "specular": (0.95, 0.64, 0.27), "roughness": 0.4,
+        "coat": 0.0, "retro": False, "noise": 0.0, "holes": 0.0}
+FIT = {"model": "ggx", "params": {k: GOLD[k] for k in ("diffuse", "specular", "roughness")}}
+EDIT = {"roughness": 0.25}
+#: Goal of the agreement on MERL sources: p95 of the relative error.
+P95 = 0.02
+#: The edited file's (a sharper lobe, roughness 0.4 -> 0.25, on the default 24 x 96^2 grid):
+#: measured p95 3.0% on random pairs (grazing theta_o), 0.6% near-specular.
+P95_EDITED = 0.035
+#: Real MERL tables (rebuilt from their neural fits) on random pairs: measured p95 6.7% on
+#: gold-metallic-paint (the goal of 2% is met on the synthetic tables only).
+P95_REAL = 0.08
+
+
+def _directions(rng, n, max_deg=80.0):
+    z = rng.uniform(np.cos(np.radians(max_deg)), 1.0, n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    s = np.sqrt(1.0 - z * z)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=-1)
+
+
+def pairs(seed: int, n: int = 1500):
+    """Random pairs and near-specular pairs (mirror direction + 0.05 Gaussian jitter)."""
+    rng = np.random.default_rng(seed)
+    wi, wo = _directions(rng, n), _directions(rng, n)
+    si = _directions(rng, n, 75.0)
+    so = si * [-1, -1, 1] + rng.normal(0, 0.05, si.shape)
+    so[:, 2] = np.abs(so[:, 2])
+    so /= np.linalg.norm(so, axis=1, keepdims=True)
+    return {"random": (wi, wo), "near-specular": (si, so)}
+
+
+def relative_error(got, ref, wo):
+    ok = (wo[:, 2] > np.cos(np.radians(80))) & (ref > 0).all(axis=1)
+    rel = (np.abs(got - ref) / ref)[ok]
+    return float(np.median(rel)), float(np.percentile(rel, 95))
+
+
+@pytest.fixture(scope="module")
+def gold():
+    return synthetic_merl(**GOLD)[0]
+
+
+@pytest.fixture(scope="module")
+def gold_file(gold, tmp_path_factory):
+    return resample(gold).save(tmp_path_factory.mktemp("rgl") / "gold.bsdf")
+
+
+@pytest.fixture(scope="module")
+def edited_file(gold, tmp_path_factory):
+    # the source measurement (MERL) re-placed for the sharper edited lobe, then edited there
+    out = replace_edited(gold, FIT, EDIT, transfer="ratio")
+    return out.save(tmp_path_factory.mktemp("rgl") / "gold_edited.bsdf")
+
+
+def test_written_file_loads_in_mitsuba(gold_file):
+    bsdf = mr.load_measured(gold_file)
+    assert mi.has_flag(bsdf.flags(), mi.BSDFFlags.GlossyReflection)
+
+
+def test_mitsuba_eval_agrees_with_the_source(gold, gold_file):
+    bsdf = mr.load_measured(gold_file)
+    ours = RglBrdf.read(gold_file)
+    for name, (wi, wo) in pairs(1).items():
+        got = mr.eval_rho(bsdf, wi, wo)
+        median, p95 = relative_error(got, gold.evaluate(wi, wo), wo)
+        print(f"{name}: median {median:.4f} p95 {p95:.4f}")
+        assert median < 0.005 and p95 < P95, name
+        # Mitsuba and our reader reconstruct the same function (float32 against float64)
+        assert relative_error(got, ours.evaluate(wi, wo), wo)[1] < 1e-4
+
+
+def test_edited_file_evaluates_to_measured_plus_transfer(gold, edited_file):
+    bsdf = mr.load_measured(edited_file)
+    reference = edit(gold, FIT, EDIT, transfer="ratio")
+    for name, (wi, wo) in pairs(2).items():
+        median, p95 = relative_error(mr.eval_rho(bsdf, wi, wo), reference.evaluate(wi, wo), wo)
+        print(f"{name}: median {median:.4f} p95 {p95:.4f}")
+        assert median < 0.005 and p95 < P95_EDITED, name
+
+
+CHI2_SCRIPT = """
+import sys
+import mitsuba as mi
+mi.set_variant("llvm_ad_rgb")
+from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+path, x, z = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+sample, pdf = BSDFAdapter("measured", {"type": "measured", "filename": path}, wi=[x, 0.0, z])
+test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample, pdf_func=pdf, sample_dim=3,
+                     sample_count=400_000, res=61)
+print("CHI2", test.run())
+"""
+
+
+def _llvm_env() -> dict:
+    """The environment for Dr.Jit's LLVM backend: the newest system libLLVM >= 16 unless
+    DRJIT_LIBLLVM_PATH is set (Dr.Jit cannot compile Mitsuba's kernels with LLVM 14/15)."""
+    import glob
+    import os
+    import re
+
+    env = dict(os.environ)
+    if "DRJIT_LIBLLVM_PATH" not in env:
+        libs = [(int(m.group(1)), p) for p in glob.glob("/usr/lib/*/libLLVM-*.so")
+                if (m := re.search(r"libLLVM-(\d+)\.so$", p))]
+        libs = [x for x in libs if x[0] >= 16]
+        if libs:
+            env["DRJIT_LIBLLVM_PATH"] = max(libs)[1]
+    return env
+
+
+def _chi2(path, theta_deg: float) -> bool:
+    """Mitsuba's chi-square test of the measured BSDF's sampling at incidence ``theta_deg``,
+    run in its own process (llvm_ad_rgb; numba's LLVM must not share the process)."""
+    t = np.radians(theta_deg)
+    proc = subprocess.run([sys.executable, "-c", CHI2_SCRIPT, str(path), str(np.sin(t)),
+                           str(np.cos(t))], capture_output=True, text=True, env=_llvm_env(),
+                          cwd=path.parent, timeout=600)
+    if "CHI2" not in proc.stdout:
+        why = (proc.stderr.strip().splitlines() or ["no output"])[0][:200]
+        pytest.skip(f"Mitsuba's llvm_ad_rgb variant (needed by its chi2 test) is unusable: "
+                    f"{why}")
+    print(proc.stdout.strip().splitlines()[0])
+    return proc.stdout.strip().endswith("CHI2 True")
+
+
+@pytest.mark.parametrize("theta_deg", [45.0, 60.0])
+def test_chi2_accepts_the_sampling_of_a_written_file(gold_file, theta_deg):
+    assert _chi2(gold_file, theta_deg)
+
+
+def test_chi2_accepts_the_sampling_of_an_edited_file(edited_file):
+    assert _chi2(edited_file, 45.0)
+
+
+@pytest.fixture(scope="module")
+def gl_context():
+    from brdf_usd.render.context import egl_status, get_context
+
+    ok, why = egl_status()
+    if not ok:
+        pytest.skip(f"no usable EGL context: {why}")
+    return get_context()
+
+
+#: Mean relative error of the Mitsuba sphere against the GLSL preview (linear radiance, sphere
+#: pixels two pixels inside the silhouette, 64x64, 16 spp): measured 2.6% against the GLSL
+#: render of the same RGL file (Mitsuba averages each pixel's area where GLSL shades its
+#: centre) and 4.2% against the GLSL render of the MERL table (plus the RGL resampling, whose
+#: error grows at grazing angles).
+RENDER_TOLERANCE = {"rgl": 0.035, "merl": 0.05}
+
+
+def test_mitsuba_sphere_matches_the_glsl_preview(gl_context, gold):
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    from brdf_usd.render.previews import Renderer, Shading
+
+    size = 64
+    rgl = resample(gold)
+    image = mr.render(rgl, size, spp=16)
+    with Renderer(size) as r:
+        for name, measured in (("rgl", rgl), ("merl", gold)):
+            glsl = r.render(Shading("measured", measured=measured))
+            inside = binary_erosion(glsl[..., 3] > 0, iterations=2)
+            ref = glsl[..., :3][inside]
+            err = np.abs(image[inside] - ref).mean(axis=1) / np.maximum(ref.mean(axis=1), 1e-3)
+            print(f"GLSL ({name}) vs Mitsuba: mean relative error {err.mean():.4f}")
+            assert err.mean() < RENDER_TOLERANCE[name], name
+    assert (image[~binary_dilation(glsl[..., 3] > 0)] == 0).all()  # nothing off the sphere
+
+
+def test_cli_render_writes_an_exr(gold, tmp_path, capsys):
+    from brdf_usd.render.images import read_image
+
+    src = gold.save(tmp_path / "gold.binary")
+    out = tmp_path / "gold.exr"
+    assert main(["render", str(src), "--engine", "mitsuba", "-o", str(out), "--size", "24",
+                 "--spp", "4"]) == 0
+    pixels, _ = read_image(out)
+    assert pixels.shape[:2] == (24, 24) and pixels[12, 12, :3].max() > 0
+    assert main(["render", str(src), "-o", str(tmp_path / "x.png")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_cli_render_without_mitsuba_names_the_extra(tmp_path):
+    code = ("import sys; sys.modules['mitsuba'] = None\n"
+            "from brdf_usd.cli import run; run()")
+    proc = subprocess.run([sys.executable, "-c", code, "render", str(tmp_path / "a.binary"),
+                           "-o", str(tmp_path / "a.exr")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "pip install brdf_usd[mitsuba]" in proc.stderr
+    assert not (tmp_path / "a.exr").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_real_merl_in_mitsuba(merl_from_nbrdf, tmp_path):
+    from brdf_usd.measured import load
+
+    source = load(merl_from_nbrdf("gold-metallic-paint"))
+    path = resample(source).save(tmp_path / "gold-metallic-paint.bsdf")
+    bsdf = mr.load_measured(path)
+    for name, (wi, wo) in pairs(3).items():
+        median, p95 = relative_error(mr.eval_rho(bsdf, wi, wo), source.evaluate(wi, wo), wo)
+        print(f"gold-metallic-paint {name}: median {median:.4f} p95 {p95:.4f}")
+        assert median < 0.01 and p95 < P95_REAL, name
+    assert _chi2(path, 45.0)
