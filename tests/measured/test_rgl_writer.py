@@ -112,7 +112,9 @@ def test_reader_evaluates_the_written_file_close_to_the_merl_source(gold, gold_r
 
 
 def test_rgl_source_resamples_through_the_writer(gold_rgl):
-    again = resample(gold_rgl, resolution=48)
+    same = resample(gold_rgl)  # its own NDF and grid: the samples land on its own
+    np.testing.assert_allclose(same.rgb, gold_rgl.rgb, rtol=1e-4, atol=1e-6 * gold_rgl.rgb.max())
+    again = resample(gold_rgl, theta_i=np.linspace(0, np.pi / 2, 24), resolution=48)
     rng = np.random.default_rng(4)
     wi, wo = _directions(rng, 3000, 70.0), _directions(rng, 3000, 70.0)
     ref, out = gold_rgl.evaluate(wi, wo), again.evaluate(wi, wo)

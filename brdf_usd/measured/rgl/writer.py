@@ -170,7 +170,7 @@ def parameterisation(ndf: np.ndarray, theta_i: np.ndarray, resolution: int,
 
 
 def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
-             theta_i: np.ndarray | None = None, resolution: int = RESOLUTION,
+             theta_i: np.ndarray | None = None, resolution: int | None = None,
              description: str | None = None,
              evaluate: Evaluate | None = None) -> RglBrdf:
     """The RGL tensor file of a measured BRDF (in memory; ``.save(path)`` writes it).
@@ -179,10 +179,12 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
     ----------
     source : an isotropic measured BRDF (MERL, RGL, ...).
     ndf : the isotropic NDF table to place the samples with (see :func:`retro_ndf`); default:
-        the retro-reflection NDF of the source's data.
-    theta_i : incident elevations (increasing, within [0, pi/2]); default :data:`THETA_COUNT`
-        uniform ones.
-    resolution : R of the R x R sample grid per elevation.
+        an RGL source's own, else the retro-reflection NDF of the source's data.
+    theta_i : incident elevations (increasing, within [0, pi/2]); default: an RGL source's
+        own, else :data:`THETA_COUNT` uniform ones.
+    resolution : R of the R x R sample grid per elevation (default: an RGL source's own, else
+        :data:`RESOLUTION`). With all three of an RGL source's, the samples land on its own
+        (the round trip reproduces it to float32 rounding).
     description : the file's description (default: names the source).
     evaluate : rho(wi, wo) to sample instead of ``source.evaluate`` (an edited BRDF);
         ``source`` then only says where the data is measured.
@@ -190,10 +192,15 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
     if getattr(source, "isotropic", True) is False:
         raise ValueError("an anisotropic BRDF cannot be written as an isotropic RGL file")
     evaluate = evaluate or source.evaluate
+    if isinstance(source, RglBrdf):
+        ndf = source.ndf[0] if ndf is None else ndf
+        theta_i = source.theta_i if theta_i is None else theta_i
+        resolution = resolution or source.resolution
     if ndf is None:
         ndf = retro_ndf(evaluate)
     theta_i = (np.linspace(0.0, HALF_PI, THETA_COUNT) if theta_i is None
                else np.asarray(theta_i, np.float64))
+    resolution = resolution or RESOLUTION
     if description is None:
         where = f" {source.path.name}" if source.path is not None else ""
         description = f"resampled from {source.format}{where} by brdf_usd"
@@ -252,7 +259,7 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
         resolution = resolution or measured.resolution
     edited = model.check(params, model.check(fit_params))
     ndf = retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo))
-    placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution or RESOLUTION)
+    placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
     return edit(placed, fit, params, blend=blend, transfer=transfer)
 
 
