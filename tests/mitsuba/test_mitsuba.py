@@ -114,7 +114,7 @@ from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 path, x, z = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 sample, pdf = BSDFAdapter("measured", {"type": "measured", "filename": path}, wi=[x, 0.0, z])
 test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample, pdf_func=pdf, sample_dim=3,
-                     sample_count=400_000, res=61)
+                     sample_count=400_000, res=61, ires=16)
 print("CHI2", test.run())
 """
 
@@ -138,7 +138,12 @@ def _llvm_env() -> dict:
 
 def _chi2(path, theta_deg: float) -> bool:
     """Mitsuba's chi-square test of the measured BSDF's sampling at incidence ``theta_deg``,
-    run in its own process (llvm_ad_rgb; numba's LLVM must not share the process)."""
+    run in its own process (llvm_ad_rgb; numba's LLVM must not share the process).
+
+    ``ires=16`` integrates the pdf over each histogram cell finely enough near the pole, where
+    the measured BSDF's pdf has its 1 / (u sin theta_h) Jacobian (Mitsuba's own tests of
+    peaked BSDFs use it too): with the default 4, low incidence is rejected on real database
+    files as well (chm_orange_rgb at 30 deg), with 16 they pass."""
     t = np.radians(theta_deg)
     proc = subprocess.run([sys.executable, "-c", CHI2_SCRIPT, str(path), str(np.sin(t)),
                            str(np.cos(t))], capture_output=True, text=True, env=_llvm_env(),
@@ -151,13 +156,13 @@ def _chi2(path, theta_deg: float) -> bool:
     return proc.stdout.strip().endswith("CHI2 True")
 
 
-@pytest.mark.parametrize("theta_deg", [45.0, 60.0])
+@pytest.mark.parametrize("theta_deg", [10.0, 60.0])
 def test_chi2_accepts_the_sampling_of_a_written_file(gold_file, theta_deg):
     assert _chi2(gold_file, theta_deg)
 
 
 def test_chi2_accepts_the_sampling_of_an_edited_file(edited_file):
-    assert _chi2(edited_file, 45.0)
+    assert _chi2(edited_file, 30.0)
 
 
 @pytest.fixture(scope="module")
@@ -232,4 +237,4 @@ def test_real_merl_in_mitsuba(merl_from_nbrdf, tmp_path):
         median, p95 = relative_error(mr.eval_rho(bsdf, wi, wo), source.evaluate(wi, wo), wo)
         print(f"gold-metallic-paint {name}: median {median:.4f} p95 {p95:.4f}")
         assert median < 0.01 and p95 < P95_REAL, name
-    assert _chi2(path, 45.0)
+    assert _chi2(path, 30.0)
