@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import echo_json
+from .common import echo_json, is_stage
 
 ENGINES = ("mitsuba",)
 
@@ -17,9 +17,12 @@ ENGINES = ("mitsuba",)
 Examples:
   usdbrdf render gold.binary --engine mitsuba -o gold.exr        # MERL: via a temporary RGL
   usdbrdf render chm_orange_rgb.bsdf --engine mitsuba -o orange.exr --size 512 --spp 64
+  usdbrdf render asset.usda --material /Asset/Looks/gold -o gold.exr   # a stage's material
 """,
 )
-@click.argument("path", metavar="FILE", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("path", metavar="FILE|STAGE", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--material", help="Stage: the Material prim to render (needed when the stage "
+                                 "has more than one measured material).")
 @click.option("--engine", type=click.Choice(ENGINES), default="mitsuba", show_default=True,
               help="Renderer (Mitsuba 3, the extra brdf_usd[mitsuba]).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
@@ -29,9 +32,10 @@ Examples:
 @click.option("--spp", type=click.IntRange(1, 65536), default=16, show_default=True,
               help="Samples per pixel (per light).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def command(path, engine, output, size, spp, as_json):
-    """Path-trace the measured FILE (MERL or RGL) on the GLSL preview's sphere, camera and
-    three-light rig with Mitsuba 3's measured BSDF; write linear radiance to an EXR.
+def command(path, material, engine, output, size, spp, as_json):
+    """Path-trace the measured FILE (MERL or RGL), or the measured file of a STAGE's Material,
+    on the GLSL preview's sphere, camera and three-light rig with Mitsuba 3's measured BSDF;
+    write linear radiance to an EXR.
 
     A MERL table is written as a temporary RGL tensor file first (usdbrdf convert does the
     same). Pixels off the sphere are 0.
@@ -46,15 +50,32 @@ def command(path, engine, output, size, spp, as_json):
         raise OutputError(f"{output}: the reference is linear radiance; name an .exr file")
     import_mitsuba()  # a missing extra is one line before any work
     t0 = time.perf_counter()
-    measured = load(path)
+    source = path
+    if is_stage(path):
+        source = _stage_file(path, material)
+    elif material:
+        raise OutputError(f"{path}: --material needs a USD stage, not a measured file")
+    measured = load(source)
     image = render(measured, size, spp=spp)
     from ..render.images import write_exr
 
-    write_exr(output, image, {"engine": engine, "source": str(path), "spp": spp})
-    info = {"input": str(path), "output": str(output), "engine": engine, "size": size,
-            "spp": spp, "seconds": time.perf_counter() - t0}
+    write_exr(output, image, {"engine": engine, "source": str(source), "spp": spp})
+    info = {"input": str(path), "measured": str(source), "output": str(output),
+            "engine": engine, "size": size, "spp": spp, "seconds": time.perf_counter() - t0}
     if as_json:
         echo_json(info)
         return
     click.echo(f"{output}: {engine} {size}x{size}, {spp} spp of {path}, "
                f"{info['seconds']:.2f} s")
+
+
+def _stage_file(path: Path, material: str | None) -> Path:
+    """The measured file of the stage's Material ``material`` (or of its only one)."""
+    from ..errors import StageError
+    from ..usd.stage import open_stage, select_materials
+
+    materials = select_materials(open_stage(path), material)
+    if len(materials) > 1:
+        raise StageError(f"{path}: {len(materials)} measured materials; choose one with "
+                         f"--material ({', '.join(m.path for m in materials)})")
+    return materials[0].require_file()

@@ -238,3 +238,26 @@ def test_real_merl_in_mitsuba(merl_from_nbrdf, tmp_path):
         print(f"gold-metallic-paint {name}: median {median:.4f} p95 {p95:.4f}")
         assert median < 0.01 and p95 < P95_REAL, name
     assert _chi2(path, 30.0)
+
+
+def test_cli_render_a_stage_material(gold, tmp_path, capsys):
+    from brdf_usd.render.images import read_image
+    from brdf_usd.usd.build import build_demo_asset
+
+    src = gold.save(tmp_path / "gold.binary")
+    stage = build_demo_asset(tmp_path / "asset", {"gold": src})
+    args = ["--size", "16", "--spp", "2"]
+    assert main(["render", str(stage), "--material", "/World/Looks/gold", "-o",
+                 str(tmp_path / "stage.exr"), *args]) == 0
+    assert main(["render", str(src), "-o", str(tmp_path / "file.exr"), *args]) == 0
+    # the stage's material is its measured file: the same picture
+    np.testing.assert_array_equal(read_image(tmp_path / "stage.exr")[0],
+                                  read_image(tmp_path / "file.exr")[0])
+    capsys.readouterr()
+    assert main(["render", str(stage), "--material", "/World/Looks/nope", "-o",
+                 str(tmp_path / "x.exr")]) == 2
+    assert main(["render", str(src), "--material", "/World/Looks/gold", "-o",
+                 str(tmp_path / "y.exr")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "measured materials" in err and "needs a USD stage" in err
+    assert not (tmp_path / "x.exr").exists() and not (tmp_path / "y.exr").exists()
