@@ -70,11 +70,15 @@ def test_retro_reflection_power_iteration_recovers_the_ndf():
         f = 0.7 * ggx_ndf(c, ALPHA) * g1 / (4 * c * c)
         return np.repeat(f[:, None], 3, axis=1)
 
-    d = retro_ndf(evaluate)
+    d = retro_ndf(evaluate, mix=0.0)
     u = np.linspace(0.0, 1.0, len(d))
     inside = u**2 * 90 < 80  # the NDF table far from grazing
     np.testing.assert_allclose(d[inside], _table(ALPHA)[inside], rtol=0.01)
     assert projected_area(d, np.zeros(1))[0] == pytest.approx(1.0, rel=1e-9)
+    # the defensive mixture: (1 - m) D + m / pi, still normalised
+    mixed = retro_ndf(evaluate, mix=0.25)
+    np.testing.assert_allclose(mixed, 0.75 * d + 0.25 / np.pi, rtol=1e-3)
+    assert projected_area(mixed, np.zeros(1))[0] == pytest.approx(1.0, rel=1e-9)
 
 
 def test_written_file_has_every_field_mitsuba_reads(gold_rgl, tmp_path):

@@ -31,12 +31,13 @@ FIT = {"model": "ggx", "params": {k: GOLD[k] for k in ("diffuse", "specular", "r
 EDIT = {"roughness": 0.25}
 #: Goal of the agreement on MERL sources: p95 of the relative error.
 P95 = 0.02
-#: The edited file's (a sharper lobe, roughness 0.4 -> 0.25, on the default 24 x 96^2 grid):
-#: measured p95 3.0% on random pairs (grazing theta_o), 0.6% near-specular.
-P95_EDITED = 0.035
-#: Real MERL tables (rebuilt from their neural fits) on random pairs: measured p95 6.7% on
-#: gold-metallic-paint (the goal of 2% is met on the synthetic tables only).
-P95_REAL = 0.08
+#: The same goal for the edited file (a sharper lobe, roughness 0.4 -> 0.25, on the default
+#: 24 x 96^2 grid): measured p95 1.5% on random pairs, 0.7% near-specular.
+P95_EDITED = P95
+#: Real MERL tables (rebuilt from their neural fits): measured p95 3.3% on random pairs of
+#: gold-metallic-paint (1.8% near-specular); the table itself varies by p95 5.5% from bin to
+#: bin (nearest against trilinear lookup), detail a 221k-sample file cannot follow.
+P95_REAL = 0.045
 
 
 def _directions(rng, n, max_deg=80.0):
@@ -176,9 +177,9 @@ def gl_context():
 
 
 #: Mean relative error of the Mitsuba sphere against the GLSL preview (linear radiance, sphere
-#: pixels two pixels inside the silhouette, 64x64, 16 spp): measured 2.6% against the GLSL
+#: pixels two pixels inside the silhouette, 64x64, 16 spp): measured 2.1% against the GLSL
 #: render of the same RGL file (Mitsuba averages each pixel's area where GLSL shades its
-#: centre) and 4.2% against the GLSL render of the MERL table (plus the RGL resampling, whose
+#: centre) and 3.6% against the GLSL render of the MERL table (plus the RGL resampling, whose
 #: error grows at grazing angles).
 RENDER_TOLERANCE = {"rgl": 0.035, "merl": 0.05}
 
