@@ -251,9 +251,10 @@ def test_cli_render_a_stage_material(gold, tmp_path, capsys):
     assert main(["render", str(stage), "--material", "/World/Looks/gold", "-o",
                  str(tmp_path / "stage.exr"), *args]) == 0
     assert main(["render", str(src), "-o", str(tmp_path / "file.exr"), *args]) == 0
-    # the stage's material is its measured file: the same picture
-    np.testing.assert_array_equal(read_image(tmp_path / "stage.exr")[0],
-                                  read_image(tmp_path / "file.exr")[0])
+    # the stage's material is its measured file: the same picture (up to float32 rounding:
+    # Mitsuba's threads accumulate in no fixed order)
+    np.testing.assert_allclose(read_image(tmp_path / "stage.exr")[0],
+                               read_image(tmp_path / "file.exr")[0], rtol=1e-5, atol=1e-7)
     capsys.readouterr()
     assert main(["render", str(stage), "--material", "/World/Looks/nope", "-o",
                  str(tmp_path / "x.exr")]) == 2
