@@ -263,3 +263,20 @@ def test_cli_render_a_stage_material(gold, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 2 and "measured materials" in err and "needs a USD stage" in err
     assert not (tmp_path / "x.exr").exists() and not (tmp_path / "y.exr").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_real_rgl_round_trip_in_mitsuba(rgl_dir, tmp_path):
+    from brdf_usd.measured import load
+
+    from ..conftest import need
+
+    original = need(rgl_dir / "chm_orange_rgb.bsdf")
+    path = resample(load(original)).save(tmp_path / "chm_orange_rewritten.bsdf")
+    ours, theirs = mr.load_measured(path), mr.load_measured(original)
+    for name, (wi, wo) in pairs(4, 800).items():
+        median, p95 = relative_error(mr.eval_rho(ours, wi, wo), mr.eval_rho(theirs, wi, wo), wo)
+        print(f"chm_orange round trip {name}: median {median:.2e} p95 {p95:.2e}")
+        assert p95 < 1e-3, name
+    assert _chi2(path, 30.0)
