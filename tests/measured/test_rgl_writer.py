@@ -10,6 +10,7 @@ import pytest
 from brdf_usd.cli import main
 from brdf_usd.edit import edit
 from brdf_usd.measured import load
+from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.measured.rgl import REQUIRED, RglBrdf, tensor_file
 from brdf_usd.measured.rgl.writer import (
     projected_area,
@@ -141,6 +142,11 @@ def test_cli_convert_merl_to_rgl_and_refuses_spectral(gold, tmp_path, capsys):
     assert main(["convert", str(spectral), str(tmp_path / "out.bsdf")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "spectral" in err
+    # a black table has no lobe to place samples for: one line, exit 2, nothing written
+    black = MerlBrdf(np.zeros((3, N_BINS))).save(tmp_path / "black.binary")
+    assert main(["convert", str(black), str(tmp_path / "out.bsdf")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no positive retro-reflection" in err
     assert not (tmp_path / "out.bsdf").exists()
 
 

@@ -26,6 +26,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from ...errors import OutputError
 from ..base import MeasuredBrdf
 from .brdf import LUMINANCE_WEIGHTS, RglBrdf
 from .tensor import tensor_file
@@ -96,7 +97,8 @@ def retro_ndf(evaluate: Evaluate, resolution: int = NDF_RESOLUTION,
     retro = np.asarray(evaluate(w, w), np.float64) @ LUMINANCE_WEIGHTS
     ok = np.isfinite(retro) & (retro > 0)
     if not ok.any():
-        raise ValueError("the source has no positive retro-reflection: no NDF can be built")
+        raise OutputError("cannot write an RGL tensor file: the source has no positive "
+                          "retro-reflection (all black or unmeasured), so no NDF can be built")
     retro = np.interp(u, u[ok], retro[ok])
     cos = np.cos(u2theta(u))
     d = retro * cos
@@ -197,7 +199,8 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
         ``source`` then only says where the data is measured.
     """
     if getattr(source, "isotropic", True) is False:
-        raise ValueError("an anisotropic BRDF cannot be written as an isotropic RGL file")
+        raise OutputError("cannot write an anisotropic BRDF as an RGL tensor file (this writer "
+                          "makes isotropic files, phi_i with one entry)")
     evaluate = evaluate or source.evaluate
     if isinstance(source, RglBrdf):
         ndf = source.ndf[0] if ndf is None else ndf
