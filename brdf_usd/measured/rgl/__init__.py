@@ -23,8 +23,10 @@ A sample is measured where the file's ``valid`` bit mask says so (it marks the s
 is above the horizon) and wo is above the horizon; its weight is the solid angle dwi dwo of the
 part of the (theta_i ring) x (visible hemisphere) that it stands for.
 
-The writer keeps the source bytes and rewrites only the ``rgb`` and ``luminance`` payloads, so an
-unedited file is written back byte for byte.
+``RglBrdf.replace`` keeps the source bytes and rewrites only the ``rgb`` and ``luminance``
+payloads, so an unedited file is written back byte for byte. :mod:`.writer` builds a new
+parameterisation (NDF, sigma, VNDF and luminance warps, rgb samples) for any isotropic measured
+BRDF, and re-places the samples of an edit whose lobe changed.
 """
 
 
