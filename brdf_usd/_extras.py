@@ -21,6 +21,8 @@ EXTRAS = {
     "moderngl": "preview",
     "glcontext": "preview",
     "pyblish": "pipeline",
+    "mitsuba": "mitsuba",
+    "drjit": "mitsuba",
 }
 
 
