@@ -25,7 +25,8 @@ from brdf_usd.files import sha256_file
 from brdf_usd.measured.synthetic import synthetic_merl
 
 ROOT = Path(__file__).resolve().parent.parent
-BLOCKED = ("pxr", "OpenImageIO", "moderngl", "glcontext", "MaterialX", "pyblish")
+BLOCKED = ("pxr", "OpenImageIO", "moderngl", "glcontext", "MaterialX", "pyblish", "mitsuba",
+           "drjit")
 #: Run first in the child: the optional packages are "not installed".
 PRELUDE = f"""
 import importlib.abc, sys
