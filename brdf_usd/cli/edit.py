@@ -129,7 +129,12 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     editor = EditSession(measured, m, f.params, transfer=transfer or DEFAULT_TRANSFER,
                          fit_error=f.errors.get("log"))
     clamped = editor.clamped_fraction(params)
-    edited = editor.apply(params, blend=blend_v)
+    if measured.format == "rgl":  # a lobe edit re-places the samples (brdf_usd.edit)
+        from ..edit import edit
+
+        edited = edit(measured, f, params, blend=blend_v, transfer=editor.transfer)
+    else:
+        edited = editor.apply(params, blend=blend_v)
     edited.save(output)
     from ..physics import verdict
 

@@ -145,6 +145,10 @@ _EXPORTS = {
 }
 
 
+#: How :func:`edit` samples the edited table: re-placed for an edited RGL lobe, or kept.
+PLACEMENTS = ("auto", "keep")
+
+
 def edit(
     measured: MeasuredBrdf,
     fit: Any,
@@ -152,6 +156,7 @@ def edit(
     blend: float | str = 0.0,
     transfer: str = "auto",
     eps: float = _EPS_REL,
+    placement: str = "auto",
 ) -> MeasuredBrdf:
     """Edit a measured BRDF differentially against its fit (the package's ``brdf_usd.edit``).
 
@@ -165,6 +170,11 @@ def edit(
     transfer : ``"auto"`` (default), ``"ratio"`` or ``"additive"`` (:mod:`brdf_usd.edit.transfer`).
     eps : the ratio's regulariser, relative to the fit's albedo (default
         :data:`~brdf_usd.edit.transfer.EPS_REL`).
+    placement : ``"auto"`` (default): an RGL source whose edit changes the lobe (a non-colour
+        parameter) gets its samples re-placed for the edited lobe, the measurement interpolated
+        in its own parameterisation (:func:`brdf_usd.measured.rgl.writer.replace_edited`);
+        colour-only edits, where the old grid is exact, and other formats keep their sampling.
+        ``"keep"``: always the source's sampling.
 
     Returns
     -------
@@ -188,6 +198,13 @@ def edit(
             "or its to_dict()"
         ) from None
     check_blend(blend)
+    if placement not in PLACEMENTS:
+        raise ParameterValueError(f"placement {placement!r}: expected one of "
+                                  f"{', '.join(map(repr, PLACEMENTS))}")
+    if placement == "auto" and getattr(measured, "format", None) == "rgl":
+        from ..measured.rgl.writer import replace_edited
+
+        return replace_edited(measured, fit, params, blend=blend, transfer=transfer, eps=eps)
     errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
     log_error = errors.get("log") if isinstance(errors, Mapping) else None
     eps = EPS_REL if eps is _EPS_REL else eps

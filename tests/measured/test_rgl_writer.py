@@ -172,8 +172,10 @@ def test_lobe_edit_replaces_the_samples_and_evaluates_to_the_edit(gold, gold_rgl
     wo[:, 2] = np.abs(wo[:, 2])
     wo /= np.linalg.norm(wo, axis=1, keepdims=True)
     ref, got = reference.evaluate(wi, wo), out.evaluate(wi, wo)
-    old = edit(gold_rgl, FIT, params, transfer="ratio").evaluate(wi, wo)  # the old grid
+    old = edit(gold_rgl, FIT, params, transfer="ratio", placement="keep").evaluate(wi, wo)
     ok = (wo[:, 2] > 0.17) & (ref > 0).all(axis=1)
     rel_new = np.percentile((np.abs(got - ref) / ref)[ok], 95)
     rel_old = np.percentile((np.abs(old - ref) / ref)[ok], 95)
     assert rel_new < 0.03 and rel_new < rel_old
+    # brdf_usd.edit re-places an RGL lobe edit by default: the same file
+    assert edit(gold_rgl, FIT, params, transfer="ratio").to_bytes() == out.to_bytes()

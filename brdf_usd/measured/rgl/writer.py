@@ -245,7 +245,7 @@ def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
 
 def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,
                    transfer: str = "auto", theta_i: np.ndarray | None = None,
-                   resolution: int | None = None) -> RglBrdf:
+                   resolution: int | None = None, **edit_options) -> RglBrdf:
     """An edited RGL file whose samples are placed for the edited lobe.
 
     ``measured`` is the source measurement, ``fit`` its fit (``.model``/``.params`` or its
@@ -254,6 +254,7 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     NDF comes from the retro-reflection of the edited model (:func:`retro_ndf` on
     rho(p_edit)), the source is resampled at the samples it places, and the edit (measured +
     transfer) is applied there. The grid defaults to the source's (RGL) or the writer's.
+    ``edit_options`` go to :func:`brdf_usd.edit` (e.g. ``eps``).
     """
     from ...edit import edit
     from ...models import resolve
@@ -263,14 +264,16 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     model = resolve(model_name)
     changed = _changed(model, fit_params, params)
     if isinstance(measured, RglBrdf) and changed <= set(model.colour_names):
-        return edit(measured, fit, params, blend=blend, transfer=transfer)
+        return edit(measured, fit, params, blend=blend, transfer=transfer, placement="keep",
+                    **edit_options)
     if isinstance(measured, RglBrdf):
         theta_i = measured.theta_i if theta_i is None else theta_i
         resolution = resolution or measured.resolution
     edited = model.check(params, model.check(fit_params))
     ndf = retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo))
     placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
-    return edit(placed, fit, params, blend=blend, transfer=transfer)
+    return edit(placed, fit, params, blend=blend, transfer=transfer, placement="keep",
+                **edit_options)
 
 
 __all__ = ["NDF_RESOLUTION", "RESOLUTION", "THETA_COUNT", "UNIFORM_MIX", "VNDF_RESOLUTION",
