@@ -4,10 +4,13 @@
 >>> report = publish("shot.usda", out="published")          # doctest: +SKIP
 >>> report.written                                          # doctest: +SKIP
 
-The Pyblish plugins (collect -> validate -> extract -> integrate, family ``usdbrdf.material``)
-live in the folder :func:`plugin_dir` returns; put it on ``PYBLISHPLUGINPATH`` or call
-:func:`register_pyblish`, then run ``pyblish.util.publish`` with ``context.data["usdbrdfStage"]``
-set (or ``$USDBRDF_STAGE``). :func:`publish_pyblish` does exactly that.
+The Pyblish plugins (collect -> validate -> extract -> integrate, family ``usdbrdf.material``,
+one plugin per file, hosts ``python``, ``shell`` and ``usdbrdf``) live in the folder
+:func:`plugin_dir` returns; put it on ``PYBLISHPLUGINPATH`` or call :func:`register_pyblish`,
+then run ``pyblish.util.publish`` with ``context.data["usdbrdfStage"]`` (or
+``context.data["currentFile"]``, or ``$USDBRDF_STAGE``) set. :func:`publish_pyblish` does
+exactly that. Each instance carries plain data (``primPath``, ``stagePath``, ...) and, once
+integrated, its ``representations`` (name, ext, files, stagingDir, path, sha256).
 """
 
 from __future__ import annotations
@@ -17,6 +20,10 @@ from pathlib import Path
 
 from .usd.lock import DEFAULT_WAIT
 from .usd.publish import PublishReport
+
+#: The Pyblish host :func:`publish_pyblish` registers (the plugins also run in ``python``, the
+#: host Pyblish always registers, and ``shell``, its command line's).
+HOST = "usdbrdf"
 
 
 def plugin_dir() -> Path:
@@ -64,13 +71,24 @@ def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None
 
     open_stage(stage_path)
     register_pyblish()
+    pyblish.api.register_host(HOST)
     context = pyblish.api.Context()
-    context.data["usdbrdfStage"] = str(stage_path)
+    context.data["currentFile"] = str(stage_path)
     if out is not None:
         context.data["usdbrdfOut"] = str(out)
     context.data["usdbrdfWait"] = wait
     context.data["usdbrdfPreviews"] = previews
-    pyblish.util.publish(context)
+    try:
+        pyblish.util.publish(context)
+    finally:  # a run cut short (by a plugin pyblish did not reach) leaves nothing behind
+        from .usd.publish import discard
+
+        lock = context.data.pop("usdbrdfLock", None)
+        session = context.data.get("usdbrdfSession")
+        if session is not None and session.staging is not None:
+            discard(session)
+        if lock is not None:
+            lock.close()
     errors = [r["error"] for r in context.data.get("results", []) if r.get("error")]
     if errors:
         first = errors[0]

@@ -1,10 +1,14 @@
 """Pyblish collector: one ``usdbrdf.material`` instance per measured material of a stage.
 
-The stage comes from ``context.data["usdbrdfStage"]`` (or ``$USDBRDF_STAGE``), the output folder
-from ``context.data["usdbrdfOut"]`` (or ``$USDBRDF_OUT``; default ``published/`` beside it).
+The stage comes from ``context.data["usdbrdfStage"]``, else ``context.data["currentFile"]``
+(what a host integration sets), else ``$USDBRDF_STAGE``; the output folder from
+``context.data["usdbrdfOut"]`` (or ``$USDBRDF_OUT``; default ``published/`` beside it).
+Instances carry plain data (names, paths, flags); the publish in flight lives in
+``context.data["usdbrdfSession"]``.
 """
 
 import os
+from typing import ClassVar
 
 import pyblish.api
 
@@ -14,22 +18,29 @@ class CollectUsdBrdfMaterials(pyblish.api.ContextPlugin):
 
     order = pyblish.api.CollectorOrder
     label = "Collect measured materials (usdbrdf)"
+    hosts: ClassVar[list[str]] = ["python", "shell", "usdbrdf"]
 
     def process(self, context):
         from brdf_usd.errors import StageError
         from brdf_usd.usd import publish
 
-        stage = context.data.get("usdbrdfStage") or os.environ.get("USDBRDF_STAGE")
+        stage = (context.data.get("usdbrdfStage") or context.data.get("currentFile")
+                 or os.environ.get("USDBRDF_STAGE"))
         if not stage:
             raise StageError("usdbrdf: no stage to publish; set context.data['usdbrdfStage'] "
-                             "or $USDBRDF_STAGE")
+                             "(or 'currentFile') or $USDBRDF_STAGE")
         out = context.data.get("usdbrdfOut") or os.environ.get("USDBRDF_OUT") or None
-        ctx = publish.collect(stage, out)
-        context.data["usdbrdf"] = ctx
-        for item in ctx.items:
+        session = publish.collect(stage, out,
+                                  with_previews=bool(context.data.get("usdbrdfPreviews", True)))
+        context.data["usdbrdfSession"] = session
+        context.data["usdbrdfStage"] = str(session.stage_path)
+        for item in session.items:
             instance = context.create_instance(item.name, family="usdbrdf.material")
-            instance.data["families"] = ["usdbrdf.material"]
-            instance.data["usdbrdfItem"] = item
-            instance.data["primPath"] = item.path
+            instance.data.update({
+                "families": ["usdbrdf.material"], "label": item.path,
+                "primPath": item.path, "stagePath": str(session.stage_path),
+                "publishDir": str(session.out), "edited": item.edited, "model": item.model,
+                "sourceSha256": item.sha256, "representations": [],
+            })
             self.log.info("collected %s (%s)", item.path,
                           "edited" if item.edited else "unedited")

@@ -1,34 +1,52 @@
-"""Pyblish integrator: author the published state and fallbacks in the stage's edits layer."""
+"""Pyblish integrator: finish the version (its layer, manifest, read-only folder), point the
+stage at it, and give each instance its ``representations``."""
+
+from typing import ClassVar
 
 import pyblish.api
 
 
 class IntegrateUsdBrdfStage(pyblish.api.ContextPlugin):
-    """brdf:published:*, the measured shader, UsdPreviewSurface and OpenPBR; release the lock."""
+    """Write the version's layer and manifest, point the stage at it; release the lock."""
 
     order = pyblish.api.IntegratorOrder
-    label = "Integrate into the stage (usdbrdf)"
+    hosts: ClassVar[list[str]] = ["python", "shell", "usdbrdf"]
+    label = "Integrate version into the stage (usdbrdf)"
 
     def process(self, context):
         from brdf_usd.errors import ValidationError
         from brdf_usd.usd import publish
 
-        ctx = context.data.get("usdbrdf")
+        session = context.data.get("usdbrdfSession")
         lock = context.data.pop("usdbrdfLock", None)
         try:
-            if ctx is None:
+            if session is None or lock is None:
                 return
-            missing = [i.path for i in ctx.items if i.table is None or i.mtlx is None]
+            missing = [i.path for i in session.items if i.table is None or i.mtlx is None]
             if missing:
-                raise ValidationError(f"{ctx.stage_path}: not integrated, extraction failed "
-                                      f"for {', '.join(missing)}")
-            if context.data.get("usdbrdfPreviews", True):
-                publish.previews(ctx)
-            publish.integrate(ctx)
-            context.data["usdbrdfReport"] = publish.report(ctx)
-            if ctx.unresolved:
-                raise ValidationError(f"{ctx.stage_path}: unresolved dependencies: "
-                                      f"{', '.join(ctx.unresolved)}")
+                raise ValidationError(f"{session.stage_path}: not integrated, extraction "
+                                      f"failed for {', '.join(missing)}")
+            if session.staging is not None:
+                session.previews_made = session.with_previews and all(
+                    i.preview is not None for i in session.items)
+            publish.integrate(session)
+            report = publish.report(session)
+            context.data["usdbrdfReport"] = report
+            context.data["usdbrdfVersion"] = {
+                "version": report.version, "folder": report.version_dir,
+                "new": report.new_version, "layer": str(session.version.layer),
+                "manifest": str(session.version.manifest_path)}
+            for instance in context:
+                if instance.data.get("family") == "usdbrdf.material":
+                    item = session.item(instance.data["primPath"])
+                    instance.data["representations"] = publish.representations(session, item)
+            if session.unresolved:
+                raise ValidationError(f"{session.stage_path}: unresolved dependencies: "
+                                      f"{', '.join(session.unresolved)}")
+        except BaseException:
+            if session is not None:
+                publish.discard(session)
+            raise
         finally:
             if lock is not None:
                 lock.close()

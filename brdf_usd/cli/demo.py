@@ -127,6 +127,5 @@ def command(folder, data, no_previews, as_json):
     click.echo(f"  edit {e['material']}: " + ", ".join(
         f"{k} delta {v}" for k, v in e["deltas"].items()))
     p = result["publish"]
-    print_report(PublishReport(p["stage"], p["out"], p["materials"], p["written"],
-                               p["unresolved"], p["seconds"]))
+    print_report(PublishReport.from_dict(p))
     click.echo("next: usdbrdf inspect " + result["stage"])

@@ -1,28 +1,34 @@
-"""Publish a stage: collect -> validate -> extract -> integrate (the Pyblish stages).
+"""Publish a stage as a new immutable version: collect -> validate -> plan -> extract ->
+previews -> integrate (the Pyblish stages).
 
 - **collect**: every measured material with its current fit, its edit (deltas) and the edited
-  parameters; a ``recipe`` hash of everything the published table depends on.
+  parameters; a ``recipe`` hash of everything the published table depends on, and the
+  publish's ``fingerprint`` (every recipe, the GGX fits the fallbacks use, the preview
+  settings and :data:`~brdf_usd.render.previews.PREVIEW_VERSION`).
 - **validate**: schema, files and hashes, parameter bounds, the plausibility verdict of the
-  edited table itself (:func:`brdf_usd.physics.verdict`), a writable output folder. Any
-  problem raises :class:`ValidationError` listing all of them, before anything is written.
-- **extract**: regenerates each edited table in its source format, content-addressed
-  ``<material>.<sha256[:16]>.<ext>`` in the output folder, written atomically (the source is
-  never touched), and a sidecar MaterialX document ``<material>.<sha256[:16]>.mtlx`` that
-  passes MaterialX's validate. A table whose recipe matches the last publish and whose file is
-  still there is not recomputed; a file already present under its content address is not
-  rewritten. Unedited materials publish their measured file as it is.
-- **previews** (hook): when :func:`brdf_usd.render.previews.write_material_preview` exists, a
-  preview image per material, linked with ``UsdMedia.AssetPreviewsAPI``.
-- **integrate**: authors, in the edits layer, ``brdf:published:file`` + ``sha256`` +
-  ``brdf:published:mtlx``, the measured shader's ``inputs:file`` on
-  ``outputs:usdbrdf:surface``, a ``UsdPreviewSurface`` on ``outputs:surface`` and an OpenPBR
-  surface on ``outputs:mtlx:surface``; the layer is saved only when something changed. It then
-  checks that every dependency of the stage resolves (``UsdUtils.ComputeAllDependencies``).
+  edited table itself (:func:`brdf_usd.physics.verdict`), a writable output folder and edits
+  layer. Any problem raises :class:`ValidationError` listing all of them, before anything is
+  written. The edited table the verdict judged is kept for extract (up to
+  :data:`STASH_BYTES`), so a table is read and edited once per publish.
+- **plan** (under the lock): when the version the stage points at, or the latest one, was made
+  from the same fingerprint, nothing is made (the stage is pointed at it); otherwise a hidden
+  staging folder is made for the next version (:mod:`.versions`).
+- **extract**: each edited table in its source format, content-addressed
+  ``<material>.<sha256[:16]>.<ext>``, and a MaterialX sidecar ``<material>.<sha256[:16]>.mtlx``
+  that passes MaterialX's validate. A table whose recipe is the latest version's is hard-linked
+  from it (verified by its hash) instead of recomputed. Unedited materials publish their
+  measured file as it is (referenced, not copied).
+- **previews**: one per material, keyed by the table's sha256, the material name and
+  ``PREVIEW_VERSION`` (:func:`preview_key`; the renderer's defaults are used), rendered once
+  into ``.cache/previews/<key>/`` of the output folder and hard-linked into each version.
+- **integrate**: writes the version's layer ``publish.usda`` (``brdf:published:file`` +
+  ``sha256`` + ``mtlx``, the measured shader on ``outputs:usdbrdf:surface``, a
+  ``UsdPreviewSurface``, an OpenPBR surface, the preview link and provenance), its
+  ``manifest.json``, renames the version into place read-only, and points the edits layer's one
+  version sublayer at it; then checks that every dependency of the stage resolves.
 
-:func:`publish` runs the four stages under the stage's publish lock. Leftover temporary files
-of a publish that was killed mid-way are removed by the next one (under the lock); a killed
-publish never leaves a partial file under a published name, since every file is renamed into
-place only once complete.
+:func:`publish` runs these under the stage's publish lock. A failure, or a kill, leaves at most
+a staging folder, removed by the next publish; finished versions are never written again.
 """
 
 from __future__ import annotations
@@ -32,28 +38,35 @@ import json
 import os
 import re
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BrdfUsdError, ValidationError
+from ..errors import BrdfUsdError, OutputError, ValidationError
 from ..files import atomic_write, sha256_bytes, sha256_file
 from . import author as A
 from . import fallbacks as F
 from . import schema as S
+from . import versions as V
 from .lock import DEFAULT_WAIT, stage_lock
 from .previews import link_preview
-from .stage import MeasuredMaterial, attr_value, open_stage, select_materials
+from .stage import MeasuredMaterial, open_stage, select_materials
 
 #: Leftover temporary files of :func:`brdf_usd.files.atomic_write` for published names.
 _TMP = re.compile(r"^\..+\.[0-9a-f]{16}\.[A-Za-z0-9]+\..+\.tmp$")
 HASH_CHARS = 16
+#: Bytes of edited tables validate may keep in memory for extract (beyond: recomputed).
+STASH_BYTES = 512 * 2**20
+
+_stash_lock = threading.Lock()
+_stashed = [0]
 
 
 @dataclass
 class Item:
-    """One measured material being published (a Pyblish instance carries one)."""
+    """One measured material being published (a Pyblish instance names one by prim path)."""
 
     material: MeasuredMaterial
     sha256: str = ""
@@ -68,13 +81,19 @@ class Item:
     ggx_params: dict | None = None
     recipe: str = ""
     problems: list[str] = field(default_factory=list)
-    # filled by extract
+    # filled by extract and previews
     table: Path | None = None
     table_sha256: str = ""
     mtlx: Path | None = None
     preview: Path | None = None
+    preview_key: str = ""
     written: list[Path] = field(default_factory=list)
     reused: bool = False
+    rendered: bool = False
+    hashes: dict = field(default_factory=dict)  # file name in the version -> sha256
+    linked: int = 0  # files hard-linked from an earlier version or the preview cache
+    _edited: object = field(default=None, repr=False)  # validate's edited table, for extract
+    _stash_size: int = 0
 
     @property
     def name(self) -> str:
@@ -86,6 +105,10 @@ class Item:
 
     def fallback(self) -> dict:
         return F.ggx_like(self.model, self.params, self.ggx_params)
+
+    def inputs(self) -> dict:
+        """What this material's published files are made from (part of the fingerprint)."""
+        return {"recipe": self.recipe, "ggx": self.ggx_params}
 
     def to_dict(self) -> dict:
         return {
@@ -107,13 +130,28 @@ class Context:
     out: Path
     stage: object = None
     items: list[Item] = field(default_factory=list)
+    with_previews: bool = True
+    fingerprint: str = ""
     unresolved: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    # filled by plan and integrate
+    latest: tuple | None = None  # (Version, manifest) of the latest intact version
+    staging: Path | None = None
+    number: int = 0
+    version: V.Version | None = None
+    manifest: dict | None = None  # of ctx.version
+    new_version: bool = False
+    pointed: bool = False  # the pointer was rewritten
+    previews_made: bool = False
+    written: list[Path] = field(default_factory=list)  # files of the new version, and renders
+
+    def item(self, prim_path: str) -> Item:
+        return next(i for i in self.items if i.path == prim_path)
 
 
 @dataclass
 class PublishReport:
-    """What a publish did: per material results, the files written, the output folder."""
+    """What a publish did: per material results, the files written, the version."""
 
     stage: str
     out: str
@@ -121,6 +159,12 @@ class PublishReport:
     written: list[str]
     unresolved: list[str]
     seconds: dict
+    version: str = ""
+    version_dir: str = ""
+    new_version: bool = False
+    pointed: bool = False
+    previews_rendered: int = 0
+    reused_files: int = 0
 
     @property
     def ok(self) -> bool:
@@ -128,8 +172,16 @@ class PublishReport:
 
     def to_dict(self) -> dict:
         return {"stage": self.stage, "out": self.out, "ok": self.ok,
+                "version": self.version, "version_dir": self.version_dir,
+                "new_version": self.new_version, "pointed": self.pointed,
                 "materials": self.materials, "written": self.written,
+                "previews_rendered": self.previews_rendered, "reused_files": self.reused_files,
                 "unresolved": self.unresolved, "seconds": self.seconds}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PublishReport:
+        names = cls.__dataclass_fields__
+        return cls(**{k: v for k, v in d.items() if k in names})
 
 
 def default_out(stage_path: str | os.PathLike) -> Path:
@@ -181,15 +233,35 @@ def collect_item(material: MeasuredMaterial) -> Item:
     return item
 
 
-def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None) -> Context:
+def preview_settings(with_previews: bool) -> dict | None:
+    """What previews depend on beyond each table: the renderer's version of the picture
+    (its defaults are used, so a change of them bumps ``PREVIEW_VERSION``)."""
+    if not with_previews:
+        return None
+    from ..render.previews import PREVIEW_VERSION
+
+    return {"version": PREVIEW_VERSION}
+
+
+def fingerprint(items: list[Item], with_previews: bool) -> str:
+    """sha256 of everything a version is made from: per material its recipe and GGX fit, the
+    preview settings, the manifest format."""
+    data = {"materials": {i.path: i.inputs() for i in items},
+            "previews": preview_settings(with_previews), "format": V.MANIFEST_FORMAT}
+    return sha256_bytes(json.dumps(data, sort_keys=True, default=list).encode())
+
+
+def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
+            with_previews: bool = True) -> Context:
     """Open the stage and collect every measured material."""
     t0 = time.perf_counter()
     stage_path = Path(stage_path)
     stage = open_stage(stage_path)
     ctx = Context(stage_path=stage_path,
                   out=Path(out).resolve() if out is not None else default_out(stage_path),
-                  stage=stage)
+                  stage=stage, with_previews=with_previews)
     ctx.items = [collect_item(m) for m in select_materials(stage, None)]
+    ctx.fingerprint = fingerprint(ctx.items, with_previews)
     ctx.seconds["collect"] = time.perf_counter() - t0
     return ctx
 
@@ -197,10 +269,32 @@ def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None)
 # -- validate ------------------------------------------------------------------------------
 
 
+def _nbytes(measured) -> int:
+    return sum(int(v.nbytes) for v in vars(measured).values() if hasattr(v, "nbytes"))
+
+
+def _stash(item: Item, edited, *, counted: bool = True) -> None:
+    """Keep ``edited`` on the item (counted against :data:`STASH_BYTES` unless told not)."""
+    size = _nbytes(edited) if counted else 0
+    with _stash_lock:
+        if _stashed[0] + size <= STASH_BYTES:
+            _stashed[0] += size
+            item._edited, item._stash_size = edited, size
+
+
+def _unstash(item: Item):
+    """The edited table kept on the item (None when none), no longer kept."""
+    edited, item._edited = item._edited, None
+    with _stash_lock:
+        _stashed[0] -= item._stash_size
+    item._stash_size = 0
+    return edited
+
+
 def validate_item(item: Item) -> list[str]:
     """Problems of one item (bounds, hashes and files come from collect; the plausibility
     verdict of the edited table here, skipped for a recipe that was published before, since it
-    passed then)."""
+    passed then). The judged table is kept on the item for extract."""
     problems = list(item.problems)
     published = A.provenance(item.material.prim, "published").get("recipe") if item.recipe else None
     if not problems and item.edited and published != item.recipe:
@@ -209,9 +303,11 @@ def validate_item(item: Item) -> list[str]:
         from .ops import edit_verdict
 
         measured = load(item.material.require_file())
-        _, report = edit_verdict(measured, item.model, item.fit_params, item.fit_error,
-                                 item.params, item.blend, item.transfer)
+        edited, report = edit_verdict(measured, item.model, item.fit_params, item.fit_error,
+                                      item.params, item.blend, item.transfer)
         problems.extend(f"{item.path}: the edited measurement: {m}" for m in report.messages)
+        if not report.messages:
+            _stash(item, edited)
     return problems
 
 
@@ -233,6 +329,17 @@ def check_output(out: Path) -> list[str]:
     return []
 
 
+def check_context(ctx: Context) -> list[str]:
+    """Problems of the publish as a whole: the output folder, the edits layer."""
+    problems = check_output(ctx.out)
+    if not problems:
+        try:  # the edits layer too, or the pointer could not be written after the version
+            A.check_writable(ctx.stage)
+        except BrdfUsdError as exc:
+            problems = [str(exc)]
+    return problems
+
+
 def validate(ctx: Context) -> None:
     """Raise :class:`ValidationError` listing every problem; nothing has been written."""
     t0 = time.perf_counter()
@@ -240,16 +347,94 @@ def validate(ctx: Context) -> None:
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-validate") as pool:
         problems = [p for found in pool.map(validate_item, ctx.items) for p in found]
     if not problems:
-        problems = check_output(ctx.out)
-    if not problems:
-        try:  # the edits layer too, or integrate would fail after extract wrote the tables
-            A.check_writable(ctx.stage)
-        except BrdfUsdError as exc:
-            problems = [str(exc)]
+        problems = check_context(ctx)
     ctx.seconds["validate"] = time.perf_counter() - t0
     if problems:
+        release(ctx)
         raise ValidationError(
             f"{ctx.stage_path}: publish stopped before writing anything: " + "; ".join(problems))
+
+
+def release(ctx: Context) -> None:
+    """Drop the edited tables validate kept (a publish that stops early)."""
+    for item in ctx.items:
+        _unstash(item)
+
+
+# -- plan (under the lock) -----------------------------------------------------------------
+
+
+def _intact(version: V.Version) -> dict | None:
+    """A version's manifest when its files are all there with their sizes, else None."""
+    try:
+        manifest = V.read_manifest(version)
+    except OutputError:
+        return None
+    return manifest if not V.check_files(version, manifest, hashes=False) else None
+
+
+def _previews_possible() -> bool:
+    from ..render.context import egl_status
+
+    return bool(egl_status()[0])
+
+
+def plan(ctx: Context) -> bool:
+    """Decide what this publish makes (call under the lock); True when a new version is
+    needed (a staging folder is then ready in ``ctx.staging``), False when the version the
+    stage points at, or the latest, was made from the same inputs (``ctx.version``)."""
+    clean_partial(ctx.out)
+    V.clean_staging(ctx.out)
+    found = V.list_versions(ctx.out)
+    layer = A.find_edits_layer(ctx.stage)
+    pointed = V.pointed_version(layer, ctx.out) if layer is not None else None
+    candidates = [v for v in found if v.number == pointed] + found[-1:]
+    for version in candidates:
+        manifest = _intact(version)
+        if manifest is None:
+            continue
+        if version == found[-1]:
+            ctx.latest = (version, manifest)
+        if manifest.get("fingerprint") != ctx.fingerprint:
+            continue
+        if ctx.with_previews and not manifest.get("previews") and _previews_possible():
+            continue  # made where no OpenGL context could be made; now one can
+        ctx.version, ctx.manifest = version, manifest
+        _fill_from(ctx, version, manifest)
+        release(ctx)
+        return False
+    if found and ctx.latest is None:
+        with contextlib.suppress(OutputError):  # a damaged latest still lends its tables
+            ctx.latest = (found[-1], V.read_manifest(found[-1]))
+    ctx.number = (found[-1].number if found else 0) + 1
+    ctx.staging = V.staging_folder(ctx.out, ctx.number)
+    ctx.new_version = True
+    return True
+
+
+def _fill_from(ctx: Context, version: V.Version, manifest: dict) -> None:
+    """Item files from an existing version's manifest."""
+    entries = {m.get("material"): m for m in manifest["materials"] if isinstance(m, dict)}
+    for item in ctx.items:
+        m = entries.get(item.path, {})
+        item.table = _resolve(version.folder, m.get("table"))
+        item.table_sha256 = str(m.get("table_sha256") or "")
+        item.mtlx = _resolve(version.folder, m.get("mtlx"))
+        item.preview = _resolve(version.folder, m.get("preview"))
+        item.reused = True
+    ctx.previews_made = bool(manifest.get("previews"))
+
+
+def _resolve(folder: Path, name) -> Path | None:
+    return (folder / name).resolve() if isinstance(name, str) and name else None
+
+
+def discard(ctx: Context) -> None:
+    """Remove the staging folder of a publish that failed."""
+    release(ctx)
+    if ctx.staging is not None:
+        V.remove_tree(ctx.staging)
+        ctx.staging = None
 
 
 # -- extract -------------------------------------------------------------------------------
@@ -258,43 +443,60 @@ def validate(ctx: Context) -> None:
 def _write_addressed(out: Path, stem: str, ext: str, data: bytes, item: Item) -> tuple[Path, str]:
     sha = sha256_bytes(data)
     path = out / f"{stem}.{sha[:HASH_CHARS]}{ext}"
-    if not (path.is_file() and path.stat().st_size == len(data) and sha256_file(path) == sha):
+    if not (path.is_file() and path.stat().st_size == len(data)):
         with atomic_write(path) as f:
             f.write(data)
-        item.written.append(path)
+    item.written.append(path)
+    item.hashes[path.name] = sha
     return path, sha
 
 
-def _previous(item: Item) -> tuple[Path | None, str]:
-    """The table of the last publish when its recipe is the current one, else (None, "")."""
-    prim = item.material.prim
-    if A.provenance(prim, "published").get("recipe") != item.recipe:
+def _previous(item: Item, latest: tuple | None) -> tuple[Path | None, str]:
+    """The latest version's table of this item when its recipe is the current one."""
+    if latest is None or not item.edited:
         return None, ""
-    table = attr_value(prim, S.PUBLISHED_FILE, "asset")
-    if table is None or not table.resolvedPath:
-        return None, ""
-    return Path(table.resolvedPath), str(attr_value(prim, S.PUBLISHED_SHA, "text") or "")
+    version, manifest = latest
+    for m in manifest["materials"]:
+        if (isinstance(m, dict) and m.get("material") == item.path
+                and m.get("recipe") == item.recipe and m.get("edited")):
+            name = m.get("table")
+            sha = str(m.get("table_sha256") or "")
+            if isinstance(name, str) and "/" not in name and sha:
+                return version.folder / name, sha
+    return None, ""
 
 
-def extract_item(item: Item, out: Path) -> None:
-    """Write the item's edited table and its MaterialX sidecar (content-addressed, atomic)."""
+def extract_item(item: Item, ctx: Context) -> None:
+    """Write the item's edited table and its MaterialX sidecar into the staging folder."""
     from ..measured import load
 
+    out = ctx.staging
     if item.edited:
-        table, sha = _previous(item)
-        if (table is not None and table.parent == out and table.is_file() and sha
-                and table.name.split(".")[-2] == sha[:HASH_CHARS]
-                and sha256_file(table) == sha):  # reused only once its content is verified
-            item.table, item.table_sha256, item.reused = table, sha, True
-        else:
+        table, sha = _previous(item, ctx.latest)
+        target = out / table.name if table is not None else None
+        if table is not None and table.is_file():
+            V.link_or_copy(table, target)
+            if sha256_file(target) == sha:  # reused only once its content is verified
+                item.table, item.table_sha256, item.reused = target, sha, True
+                item.written.append(target)
+                item.linked += 1
+                item.hashes[target.name] = sha
+                _unstash(item)
+            else:
+                target.unlink()
+        if item.table is None:
             from .ops import edited_table
 
-            measured = load(item.material.require_file())
-            edited = edited_table(measured, item.model, item.fit_params, item.fit_error,
-                                  item.params, item.blend, item.transfer)
-            ext = type(measured).extensions[0]
+            edited = _unstash(item)
+            if edited is None:
+                measured = load(item.material.require_file())
+                edited = edited_table(measured, item.model, item.fit_params, item.fit_error,
+                                      item.params, item.blend, item.transfer)
+            ext = type(edited).extensions[0]
             item.table, item.table_sha256 = _write_addressed(
                 out, item.name, ext, edited.to_bytes(), item)
+            if ctx.with_previews:
+                _stash(item, edited, counted=False)  # for the preview, freed right after
     else:
         item.table, item.table_sha256 = item.material.require_file(), item.sha256
     text = F.mtlx_document(item.name, F.openpbr_inputs(item.fallback()))
@@ -318,115 +520,307 @@ def clean_partial(out: Path) -> list[Path]:
 
 def extract(ctx: Context) -> None:
     t0 = time.perf_counter()
-    ctx.out.mkdir(parents=True, exist_ok=True)
-    clean_partial(ctx.out)
     # Two items at a time: one item's hashing and writing (which release the GIL) overlap the
     # next one's edit; the edit kernels serialise their own parallel passes.
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-extract") as pool:
-        for _ in pool.map(lambda item: extract_item(item, ctx.out), ctx.items):
+        for _ in pool.map(lambda item: extract_item(item, ctx), ctx.items):
             pass
     ctx.seconds["extract"] = time.perf_counter() - t0
 
 
-# -- previews (hook for brdf_usd.render) ----------------------------------------------------
+# -- previews ------------------------------------------------------------------------------
+
+
+def preview_key(item: Item) -> str:
+    """What a material's preview depends on: its table's sha256, its name (in the image's
+    metadata) and the preview settings; the renderer's defaults stand behind
+    ``PREVIEW_VERSION``."""
+    data = {"table": item.table_sha256, "name": item.name, "settings": preview_settings(True)}
+    return sha256_bytes(json.dumps(data, sort_keys=True).encode())[:32]
+
+
+def _cached(folder: Path) -> Path | None:
+    pngs = sorted(folder.glob("*.png")) if folder.is_dir() else []
+    if len(pngs) == 1 and pngs[0].with_suffix(".exr").is_file():
+        return pngs[0]
+    return None
+
+
+def preview_item(item: Item, ctx: Context) -> None:
+    """The item's preview into the staging folder: from the cache when its key was rendered
+    before, else rendered into the cache first (raises RenderError without OpenGL)."""
+    from ..render.previews import write_material_preview
+
+    item.preview_key = preview_key(item)
+    folder = ctx.out / V.CACHE_DIR / "previews" / item.preview_key
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    png = _cached(folder)
+    if png is None:
+        from ..measured import load
+
+        measured = _unstash(item)
+        if measured is None:
+            measured = load(item.table)  # the one read of a table that is not in memory
+        tmp = Path(tempfile.mkdtemp(prefix=f".{item.preview_key}.", dir=folder.parent))
+        try:
+            write_material_preview(measured, tmp, item.name)
+            with contextlib.suppress(OSError):  # another publisher may have made it first
+                os.rename(tmp, folder)
+        finally:
+            if tmp.exists():
+                V.remove_tree(tmp)
+        png = _cached(folder)
+        if png is None:
+            raise OutputError(f"{folder}: the preview was not written")
+        item.rendered = True
+        ctx.written += [png, png.with_suffix(".exr")]
+    for src in (png, png.with_suffix(".exr")):
+        dst = ctx.staging / src.name
+        if not dst.exists():
+            V.link_or_copy(src, dst)
+            item.linked += 0 if item.rendered else 1
+        item.written.append(dst)
+    item.preview = ctx.staging / png.name
 
 
 def previews(ctx: Context) -> bool:
-    """Write a preview per material with ``brdf_usd.render.previews.write_material_preview``
-    (a content-addressed image in ``ctx.out``); does nothing (and returns False) when no
-    OpenGL context can be made.
-    """
+    """A preview per material (see :func:`preview_item`); does nothing (and returns False)
+    when no OpenGL context can be made."""
     from ..errors import RenderError
-    from ..render.previews import write_material_preview
 
+    t0 = time.perf_counter()
     try:
         for item in ctx.items:
-            item.preview = Path(write_material_preview(item.table, ctx.out, item.name))
+            preview_item(item, ctx)
+        ctx.previews_made = True
     except RenderError:
-        return False
-    return True
+        for item in ctx.items:
+            item.preview = None
+            _unstash(item)
+        ctx.previews_made = False
+    ctx.seconds["previews"] = time.perf_counter() - t0
+    return ctx.previews_made
 
 
 # -- integrate -----------------------------------------------------------------------------
 
 
+def author_version_layer(path: Path, ctx: Context) -> None:
+    """The version's layer: the published opinions of every material, on ``over`` prims (the
+    layer holds nothing else, so it composes under the edits layer of the working stage)."""
+    from pxr import Sdf, Usd
+
+    layer = Sdf.Layer.CreateNew(str(path))
+    if layer is None:
+        raise OutputError(f"{path}: cannot create the version's layer")
+    layer.documentation = (f"Published state of {ctx.stage_path.name} by brdf_usd "
+                           f"({path.parent.name}); sublayered by the stage's edits layer.")
+    stage = Usd.Stage.Open(layer)
+    for item in ctx.items:
+        prim = stage.OverridePrim(item.path)
+        table_asset = A.anchored(layer, item.table)
+        prim.CreateAttribute(S.PUBLISHED_FILE, Sdf.ValueTypeNames.Asset).Set(
+            Sdf.AssetPath(table_asset))
+        prim.CreateAttribute(S.PUBLISHED_SHA, Sdf.ValueTypeNames.String).Set(item.table_sha256)
+        prim.CreateAttribute(S.PUBLISHED_MTLX, Sdf.ValueTypeNames.Asset).Set(
+            Sdf.AssetPath(A.anchored(layer, item.mtlx)))
+        F.author_measured_shader(prim, table_asset, item.material.format, S.RENDER_CONTEXT)
+        fb = item.fallback()
+        F.author_preview_surface(prim, fb)
+        F.author_openpbr(prim, F.openpbr_inputs(fb))
+        if item.preview is not None:
+            link_preview(prim, A.anchored(layer, item.preview))
+        A.set_provenance(prim, "published", {
+            "recipe": item.recipe, "source_sha256": item.sha256,
+            "table_sha256": item.table_sha256})
+    if not layer.Save():
+        raise OutputError(f"{path}: cannot save the version's layer")
+
+
+def _manifest(ctx: Context, files: dict) -> dict:
+    from .. import __version__
+
+    def rel(p: Path | None) -> str | None:
+        if p is None:
+            return None
+        return p.name if p.parent == ctx.staging else os.path.relpath(p, ctx.staging)
+
+    return {
+        "format": V.MANIFEST_FORMAT, "version": V.version_name(ctx.number),
+        "created": V.now(), "tool": f"brdf_usd {__version__}", "stage": str(ctx.stage_path),
+        "fingerprint": ctx.fingerprint, "previews": ctx.previews_made,
+        "inputs": {"materials": {i.path: i.inputs() for i in ctx.items},
+                   "previews": preview_settings(ctx.with_previews)},
+        "materials": [{"material": i.path, "name": i.name, "edited": i.edited,
+                       "model": i.model, "recipe": i.recipe, "source_sha256": i.sha256,
+                       "table": rel(i.table), "table_sha256": i.table_sha256,
+                       "mtlx": rel(i.mtlx), "preview": rel(i.preview),
+                       "preview_key": i.preview_key or None} for i in ctx.items],
+        "files": files,
+    }
+
+
 def integrate(ctx: Context) -> None:
-    """Author the published state and fallbacks in the edits layer; check dependencies."""
-    from pxr import Sdf, UsdUtils
+    """Finish the version (layer, manifest, rename, read-only), point the stage at it, and
+    check that every dependency of the stage resolves."""
+    from pxr import UsdUtils
 
     t0 = time.perf_counter()
-    stage = ctx.stage
-    with A.editing(stage) as layer:
-        for item in ctx.items:
-            prim = stage.GetPrimAtPath(item.path)
-            table_asset = A.anchored(layer, item.table)
-            mtlx_asset = A.anchored(layer, item.mtlx)
-            changed = False
-            for name, kind, value in (
-                (S.PUBLISHED_FILE, Sdf.ValueTypeNames.Asset, Sdf.AssetPath(table_asset)),
-                (S.PUBLISHED_SHA, Sdf.ValueTypeNames.String, item.table_sha256),
-                (S.PUBLISHED_MTLX, Sdf.ValueTypeNames.Asset, Sdf.AssetPath(mtlx_asset)),
-            ):
-                attr = prim.GetAttribute(name) or prim.CreateAttribute(name, kind)
-                old = attr.Get()
-                same = (old.path == value.path) if isinstance(value, Sdf.AssetPath) and old \
-                    else old == value
-                if not same:
-                    attr.Set(value)
-                    changed = True
-            F.author_measured_shader(prim, table_asset, item.material.format, S.RENDER_CONTEXT)
-            fb = item.fallback()
-            F.author_preview_surface(prim, fb)
-            F.author_openpbr(prim, F.openpbr_inputs(fb))
-            if item.preview is not None:
-                link_preview(prim, A.anchored(layer, item.preview))
-            if changed or A.provenance(prim, "published").get("recipe") != item.recipe:
-                A.set_provenance(prim, "published", {
-                    "recipe": item.recipe, "source_sha256": item.sha256,
-                    "table_sha256": item.table_sha256})
+    if ctx.staging is not None:
+        layer_path = ctx.staging / V.LAYER_NAME
+        author_version_layer(layer_path, ctx)
+        known = {name: sha for i in ctx.items for name, sha in i.hashes.items()}
+        files = {p.name: V.file_entry(p, known.get(p.name))
+                 for p in sorted(ctx.staging.iterdir()) if p.is_file()}
+        ctx.manifest = _manifest(ctx, files)
+        V.write_manifest(ctx.staging, ctx.manifest)
+        ctx.version = V.finish(ctx.staging, ctx.out, ctx.number)
+        ctx.staging = None
+        for item in ctx.items:  # paths of the finished version
+            for attr in ("table", "mtlx", "preview"):
+                p = getattr(item, attr)
+                if p is not None and p.parent.name.endswith(".staging"):
+                    setattr(item, attr, ctx.version.folder / p.name)
+            item.written = [ctx.version.folder / p.name for p in item.written]
+        ctx.written += [ctx.version.folder / n for n in (V.LAYER_NAME, V.MANIFEST_NAME)]
+        ctx.written += [p for i in ctx.items for p in i.written]
+    if ctx.version is not None:
+        ctx.pointed = V.point_to(ctx.stage, ctx.version)
     _layers, _assets, unresolved = UsdUtils.ComputeAllDependencies(
-        stage.GetRootLayer().realPath)
+        ctx.stage.GetRootLayer().realPath)
     ctx.unresolved = [str(u) for u in unresolved]
     ctx.seconds["integrate"] = time.perf_counter() - t0
+
+
+def representations(ctx: Context, item: Item) -> list[dict]:
+    """The item's published files as pipelines list them (OpenPype/AYON style): ``name``,
+    ``ext``, ``files``, ``stagingDir``, plus ``path`` and ``sha256``."""
+    files = (ctx.manifest or {}).get("files", {})
+    exr = item.preview.with_suffix(".exr") if item.preview is not None else None
+    out = []
+    for name, path in (("table", item.table), ("mtlx", item.mtlx), ("preview", item.preview),
+                       ("previewExr", exr)):
+        if path is None:
+            continue
+        entry = files.get(path.name) if ctx.version and path.parent == ctx.version.folder \
+            else None
+        sha = entry["sha256"] if entry else (item.table_sha256 if name == "table"
+                                             else sha256_file(path))
+        out.append({"name": name, "ext": path.suffix.lstrip("."), "files": path.name,
+                    "stagingDir": str(path.parent), "path": str(path), "sha256": sha})
+    return out
 
 
 # -- the whole run -------------------------------------------------------------------------
 
 
 def report(ctx: Context) -> PublishReport:
+    written = list(dict.fromkeys(str(p) for p in ctx.written))
     return PublishReport(
         stage=str(ctx.stage_path), out=str(ctx.out),
         materials=[i.to_dict() for i in ctx.items],
-        written=[str(p) for i in ctx.items for p in i.written],
+        written=written if ctx.new_version else [],
         unresolved=list(ctx.unresolved),
         seconds={k: round(v, 4) for k, v in ctx.seconds.items()},
+        version=ctx.version.name if ctx.version else "",
+        version_dir=str(ctx.version.folder) if ctx.version else "",
+        new_version=ctx.new_version, pointed=ctx.pointed,
+        previews_rendered=sum(i.rendered for i in ctx.items),
+        reused_files=sum(i.linked for i in ctx.items) if ctx.new_version else 0,
     )
 
 
 def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
             wait: float = DEFAULT_WAIT, with_previews: bool = True) -> PublishReport:
-    """Publish a stage (collect, validate, extract, previews, integrate) under its lock.
+    """Publish a stage as a new version (collect, validate, plan, extract, previews, integrate)
+    under its lock; an unchanged stage makes no version.
 
     Parameters
     ----------
     stage_path : the stage (its root layer gains the edits layer as a sublayer if missing).
-    out : output folder for published tables and sidecars (default ``published/`` beside
-        the stage).
+    out : the folder of the versions (default ``published/`` beside the stage).
     wait : seconds to wait for another publish of the same stage before
         :class:`~brdf_usd.errors.PublishLockedError`.
-    with_previews : run the previews hook when the renderer provides it.
+    with_previews : render (or reuse) a preview per material when OpenGL is available.
     """
     t0 = time.perf_counter()
     stage_path = Path(stage_path)
     open_stage(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path, wait):
-        ctx = collect(stage_path, out)
+        ctx = collect(stage_path, out, with_previews=with_previews)
         validate(ctx)
-        extract(ctx)
-        if with_previews:
-            t1 = time.perf_counter()
-            previews(ctx)
-            ctx.seconds["previews"] = time.perf_counter() - t1
-        integrate(ctx)
+        try:
+            if plan(ctx):
+                extract(ctx)
+                if with_previews:
+                    previews(ctx)
+            integrate(ctx)
+        except BaseException:
+            discard(ctx)
+            raise
     ctx.seconds["total"] = time.perf_counter() - t0
     return report(ctx)
+
+
+# -- versions of a stage -------------------------------------------------------------------
+
+
+def _pointed(stage_path: Path, out: Path) -> int | None:
+    stage = open_stage(stage_path)
+    layer = A.find_edits_layer(stage)
+    return V.pointed_version(layer, out) if layer is not None else None
+
+
+def list_published(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
+                   verify: bool = True) -> list[dict]:
+    """The stage's published versions, oldest first: version, date, materials, files, whether
+    the manifest is readable and every file matches it (sha256 when ``verify``), and whether the
+    stage points at it. Raises :class:`OutputError` when there is none."""
+    stage_path = Path(stage_path)
+    out = Path(out).resolve() if out is not None else default_out(stage_path)
+    found = V.list_versions(out)
+    if not found:
+        raise OutputError(f"{stage_path}: no published versions in {out}; run `usdbrdf "
+                          "publish` first")
+    pointed = _pointed(stage_path, out)
+    rows = []
+    for version in found:
+        row = {"version": version.name, "folder": str(version.folder),
+               "current": version.number == pointed, "created": None, "materials": None,
+               "files": None, "ok": False, "problems": []}
+        try:
+            manifest = V.read_manifest(version)
+        except OutputError as exc:
+            row["problems"] = [str(exc)]
+        else:
+            row.update(created=manifest.get("created"), materials=len(manifest["materials"]),
+                       files=len(manifest["files"]))
+            row["problems"] = V.check_files(version, manifest, hashes=verify)
+            row["ok"] = not row["problems"]
+        rows.append(row)
+    return rows
+
+
+def prune(stage_path: str | os.PathLike, keep: int, out: str | os.PathLike | None = None, *,
+          wait: float = DEFAULT_WAIT) -> list[str]:
+    """Remove the versions older than the last ``keep`` (never the one the stage points at),
+    under the stage's lock; return the removed folders."""
+    from ..errors import ParameterValueError
+
+    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
+        raise ParameterValueError(f"--prune {keep!r}: the number of versions to keep must be a "
+                                  "whole number >= 1")
+    stage_path = Path(stage_path)
+    out = Path(out).resolve() if out is not None else default_out(stage_path)
+    open_stage(stage_path)
+    with stage_lock(stage_path, wait):
+        found = V.list_versions(out)
+        if not found:
+            raise OutputError(f"{stage_path}: no published versions in {out}; nothing to prune")
+        pointed = _pointed(stage_path, out)
+        removed = []
+        for version in found[:-keep]:
+            if version.number != pointed:
+                V.discard_version(version)
+                removed.append(str(version.folder))
+    return removed

@@ -18,7 +18,7 @@ from tests.usd.assets import GOLD, PLASTIC, ROOT, run_python, tree
 PLUGINS = {
     "CollectUsdBrdfMaterials": 0.0, "ValidateUsdBrdfMaterial": 1.0,
     "ValidateUsdBrdfOutput": 1.0, "ExtractUsdBrdfLock": 1.9, "ExtractUsdBrdfTable": 2.0,
-    "IntegrateUsdBrdfStage": 3.0,
+    "ExtractUsdBrdfPreview": 2.1, "IntegrateUsdBrdfStage": 3.0,
 }
 
 
@@ -47,12 +47,31 @@ def test_plugins_found_through_pyblishpluginpath():
     assert found["ValidateUsdBrdfMaterial"][1] == ["usdbrdf.material"]
 
 
+def test_one_plugin_per_file_each_with_hosts(registered):
+    import pyblish.api
+
+    per_file = {}
+    for f in sorted(registered.glob("*.py")):
+        module = {"__name__": f.stem}
+        exec(compile(f.read_text(), str(f), "exec"), module)
+        per_file[f.name] = sorted(n for n, v in module.items() if isinstance(v, type)
+                                  and issubclass(v, pyblish.api.Plugin)
+                                  and v.__module__ == f.stem)
+    assert all(len(names) == 1 for names in per_file.values()), per_file
+    assert sorted(n for names in per_file.values() for n in names) == sorted(PLUGINS)
+    # brdf_usd.pipeline registers exactly these (pyblish's own plugin folder aside)
+    ours = {p.__name__: p for p in pyblish.api.discover() if p.__name__ in PLUGINS}
+    assert set(ours) == set(PLUGINS)
+    for plugin in ours.values():
+        assert {"python", "shell", "usdbrdf"} <= set(plugin.hosts)
+
+
 def _publish(stage_path, out=None):
     import pyblish.api
     import pyblish.util
 
     context = pyblish.api.Context()
-    context.data["usdbrdfStage"] = str(stage_path)
+    context.data["currentFile"] = str(stage_path)  # as a host integration sets it
     if out is not None:
         context.data["usdbrdfOut"] = str(out)
     context.data["usdbrdfPreviews"] = False
@@ -71,19 +90,43 @@ def test_pyblish_publish_of_a_real_stage(asset, registered):
     instances = {i.data["primPath"]: i for i in context}
     assert set(instances) == {GOLD, PLASTIC}
     assert {i.data["family"] for i in context} == {"usdbrdf.material"}
+    # instances carry plain data only (JSON round trip), no Python objects
+    for i in context:
+        assert json.loads(json.dumps(i.data)) == i.data
+        assert i.data["stagePath"] == str(asset)
     stage = open_stage(asset)
     prim = stage.GetPrimAtPath(GOLD)
     table = Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath)
-    assert table.parent == asset.parent / "published"
+    assert table.parent == asset.parent / "published" / "v001"
     assert table.name == f"gold.{sha256_file(table)[:16]}.binary"
     assert sha256_file(table) == prim.GetAttribute("brdf:published:sha256").Get()
     assert context.data["usdbrdfReport"].unresolved == []
+    assert context.data["usdbrdfVersion"]["version"] == "v001"
+    # representations: every published file of the material, with its real sha256
+    reps = {r["name"]: r for r in instances[GOLD].data["representations"]}
+    assert set(reps) == {"table", "mtlx"}
+    assert reps["table"]["path"] == str(table) and reps["table"]["ext"] == "binary"
+    for r in reps.values():
+        path = Path(r["stagingDir"]) / r["files"]
+        assert str(path) == r["path"] and sha256_file(path) == r["sha256"]
+    plastic = {r["name"]: r for r in instances[PLASTIC].data["representations"]}
+    source = asset.parent / "asset" / "tables" / "red_plastic.binary"
+    assert Path(plastic["table"]["path"]) == source.resolve()
+    assert plastic["table"]["sha256"] == sha256_file(source)
     # the same stage through the plain hook: identical result, nothing new to write
     from brdf_usd.pipeline import publish
 
     report = publish(asset, previews=False)
-    assert report.written == []
+    assert report.written == [] and report.version == "v001"
     assert report.materials[0]["file"] == str(table)
+    # and through Pyblish again: no new version, the representations of the current one
+    again = _publish(asset)
+    assert [r["error"] for r in again.data["results"] if r["error"]] == []
+    assert not again.data["usdbrdfVersion"]["new"]
+    assert [p.name for p in (asset.parent / "published").iterdir()] == ["v001"]
+    reps = {r["name"]: r for i in again if i.data["primPath"] == GOLD
+            for r in i.data["representations"]}
+    assert reps["table"]["path"] == str(table)
 
 
 def test_a_failing_validator_stops_the_publish_before_anything_is_written(asset, registered):
@@ -121,7 +164,7 @@ def test_cli_publish_through_pyblish(asset):
                 env={**os.environ})
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
-    assert report["ok"] and len(report["written"]) == 3
+    assert report["ok"] and len(report["written"]) == 5 and report["version"] == "v001"
     gold = report["materials"][0]
     assert gold["material"] == GOLD and gold["edited"]
     assert gold["params"]["roughness"] == pytest.approx(0.22)

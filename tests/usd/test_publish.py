@@ -53,8 +53,9 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
     assert report.ok and report.unresolved == []
     gold, plastic = report.materials
     table = Path(gold["file"])
-    # content-addressed <material>.<hash>.<ext> in the output folder, next to the stage
-    assert table.parent == asset.parent / "published"
+    # content-addressed <material>.<hash>.<ext> in the first version, next to the stage
+    assert table.parent == asset.parent / "published" / "v001"
+    assert report.version == "v001" and report.new_version
     assert table.name == f"gold.{sha256_file(table)[:16]}.binary"
     assert sha256_file(table) == gold["sha256"]
     assert sha256_file(source) == source_sha  # the source is never touched
@@ -99,15 +100,21 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
     errors = [e for e in _validation_errors(asset) if e[0] != "MissingShaderIdInRegistry"]
     assert errors == []
     assert stage.GetRootLayer().subLayerPaths[0] == "./shot.edits.usda"
+    # the edits layer points at the version through its one sublayer
+    edits = A.find_edits_layer(stage)
+    assert list(edits.subLayerPaths) == ["./published/v001/publish.usda"]
 
 
 def test_publishing_again_writes_nothing_new(asset):
     _edited(asset)
     first = publish(asset, with_previews=False)
-    assert len(first.written) == 3  # gold table + 2 sidecars
+    v1 = asset.parent / "published" / "v001"
+    # gold table + 2 sidecars + the version's layer and manifest
+    assert sorted(first.written) == sorted(str(p) for p in v1.iterdir())
+    assert len(first.written) == 5
     before = tree(asset.parent)
     second = publish(asset, with_previews=False)
-    assert second.written == []
+    assert second.written == [] and not second.new_version and second.version == "v001"
     assert tree(asset.parent) == before  # no file written, not even the edits layer
     assert [m["file"] for m in second.materials] == [m["file"] for m in first.materials]
 
@@ -176,19 +183,20 @@ def test_killed_publish_leaves_no_partial_file_and_the_next_succeeds(asset):
     deadline = time.monotonic() + 120
     killed = False
     while time.monotonic() < deadline and proc.poll() is None:
-        if out.is_dir() and any(p.name.endswith(".tmp") for p in out.iterdir()):
+        staging = [p for p in out.iterdir() if p.name.endswith(".staging")] \
+            if out.is_dir() else []
+        if staging and any(p.name.endswith(".tmp") for p in staging[0].iterdir()):
             proc.send_signal(signal.SIGKILL)  # mid-way through writing the table
             killed = True
             break
         time.sleep(0.002)
     proc.wait()
     assert killed, "the publish finished before it could be killed"
-    for p in out.iterdir():
-        if not p.name.startswith("."):  # every file under a published name is complete
-            assert p.name.split(".")[1] == sha256_file(p)[:16]
+    assert not (out / "v001").exists()  # no version, not even a partial one
     report = publish(asset, with_previews=False)
-    assert report.ok
-    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]  # leftovers removed
+    assert report.ok and report.version == "v001"
+    assert [p.name for p in out.iterdir()] == ["v001"]  # the staging folder removed
+    assert not [p for p in (out / "v001").iterdir() if p.name.endswith(".tmp")]
     stage = open_stage(asset)
     prim = stage.GetPrimAtPath(GOLD)
     table = Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath)
@@ -207,10 +215,11 @@ def test_two_publishes_at_once_are_serialised_by_the_lock(asset):
     assert [p.returncode for p in procs] == [0, 0], [r[1] for r in results]
     reports = [json.loads(r[0]) for r in results]
     # one did the work; the other waited for the lock and found nothing left to do
-    assert sorted(len(r["written"]) for r in reports) == [0, 3]
+    assert sorted(len(r["written"]) for r in reports) == [0, 5]
+    assert {r["version"] for r in reports} == {"v001"}
     assert reports[0]["materials"][0]["file"] == reports[1]["materials"][0]["file"]
     out = asset.parent / "published"
-    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    assert [p.name for p in out.iterdir()] == ["v001"]
     stage = open_stage(asset)
     prim = stage.GetPrimAtPath(GOLD)
     table = Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath)
@@ -251,7 +260,7 @@ def test_publish_writes_previews_linked_from_each_material(asset):
     stage = open_stage(asset)
     for m in report.materials:
         png = Path(m["preview"])
-        assert png.is_file() and png.parent == asset.parent / "published"
+        assert png.is_file() and png.parent == asset.parent / "published" / "v001"
         api = UsdMedia.AssetPreviewsAPI(stage.GetPrimAtPath(m["material"]))
         thumb = api.GetDefaultThumbnails().defaultImage
         assert Path(thumb.resolvedPath) == png

@@ -1,0 +1,256 @@
+"""Versioned, immutable publish products (``published/v001/``, ``v002/``, ...) and the one
+sublayer of the edits layer that points the working stage at one of them.
+
+A version is a folder holding everything one publish made (edited tables, MaterialX sidecars,
+previews), its layer ``publish.usda`` (the published opinions) and ``manifest.json`` (the
+sha256 of every other file of the version, and the inputs it was made from). It is built in a
+hidden staging folder beside the versions and renamed into place only once complete, then made
+read-only; a version is never written again. The working stage's edits layer sublayers exactly
+one ``vNNN/publish.usda``: switching versions is rewriting that one entry (the layer is saved by
+USD through a temporary file and a rename, so the switch is atomic).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import re
+import shutil
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import OutputError, StageError
+from ..files import atomic_write, sha256_file
+
+LAYER_NAME = "publish.usda"
+MANIFEST_NAME = "manifest.json"
+#: Bumped when the layout of a version (its files, its manifest) changes.
+MANIFEST_FORMAT = 1
+#: Previews rendered once per key, shared by every version (hard links into the versions).
+CACHE_DIR = ".cache"
+
+_VERSION = re.compile(r"^v(\d{3,})$")
+_STAGING = re.compile(r"^\.v\d{3,}\.[0-9]+\.staging$")
+#: A sublayer path that points at a version's layer.
+_POINTER = re.compile(r"(^|/)v(\d{3,})/" + re.escape(LAYER_NAME) + r"$")
+
+
+def version_name(number: int) -> str:
+    """``v001`` for 1 (at least three digits)."""
+    return f"v{number:03d}"
+
+
+@dataclass(frozen=True)
+class Version:
+    """One finished version folder."""
+
+    number: int
+    folder: Path
+
+    @property
+    def name(self) -> str:
+        return version_name(self.number)
+
+    @property
+    def layer(self) -> Path:
+        return self.folder / LAYER_NAME
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.folder / MANIFEST_NAME
+
+
+def list_versions(out: Path) -> list[Version]:
+    """Finished versions in ``out``, oldest first."""
+    found = []
+    if out.is_dir():
+        for p in out.iterdir():
+            m = _VERSION.match(p.name)
+            if m and p.is_dir() and not p.is_symlink():
+                found.append(Version(int(m.group(1)), p))
+    return sorted(found, key=lambda v: v.number)
+
+
+def read_manifest(version: Version) -> dict:
+    """The manifest of a version; :class:`OutputError` naming it when unreadable or malformed."""
+    path = version.manifest_path
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise OutputError(f"{path}: manifest missing") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise OutputError(f"{path}: manifest unreadable ({exc})") from None
+    if (not isinstance(data, dict) or not isinstance(data.get("files"), dict)
+            or not isinstance(data.get("materials"), list)
+            or data.get("format") != MANIFEST_FORMAT):
+        raise OutputError(f"{path}: not a usdbrdf manifest (format {MANIFEST_FORMAT})")
+    return data
+
+
+def check_files(version: Version, manifest: dict, *, hashes: bool = True) -> list[str]:
+    """What is wrong with a version's files against its manifest: missing, changed (sha256;
+    only size and modification time when ``hashes`` is False: any write changes them), or not
+    listed. Empty when intact."""
+    problems = []
+    listed = manifest["files"]
+    for name, entry in sorted(listed.items()):
+        path = version.folder / name
+        if not isinstance(entry, dict) or "/" in name:
+            problems.append(f"{name}: not a manifest entry")
+            continue
+        try:
+            st = path.stat()
+        except OSError:
+            problems.append(f"{name}: missing")
+            continue
+        if st.st_size != entry.get("size"):
+            problems.append(f"{name}: size changed")
+        elif not hashes and st.st_mtime_ns != entry.get("mtime_ns"):
+            problems.append(f"{name}: modified")
+        elif hashes and sha256_file(path) != entry.get("sha256"):
+            problems.append(f"{name}: content changed")
+    for p in version.folder.iterdir():
+        if p.name not in listed and p.name != MANIFEST_NAME:
+            problems.append(f"{p.name}: not in the manifest")
+    return problems
+
+
+def file_entry(path: Path, sha256: str | None = None) -> dict:
+    """A manifest entry (size, modification time, sha256) of one file; the hash is computed
+    when not given. (Hard links and permission changes leave the modification time alone.)"""
+    st = path.stat()
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": sha256 or sha256_file(path)}
+
+
+# -- building a version --------------------------------------------------------------------
+
+
+def staging_folder(out: Path, number: int) -> Path:
+    """A new, empty hidden folder in ``out`` to build version ``number`` in."""
+    out.mkdir(parents=True, exist_ok=True)
+    folder = out / f".{version_name(number)}.{os.getpid()}.staging"
+    if folder.exists():
+        remove_tree(folder)
+    folder.mkdir()
+    return folder
+
+
+def write_manifest(folder: Path, manifest: dict) -> Path:
+    """Write ``manifest.json`` into a staging folder (atomically)."""
+    path = folder / MANIFEST_NAME
+    with atomic_write(path) as f:
+        f.write(json.dumps(manifest, indent=1, sort_keys=True).encode())
+    return path
+
+
+def finish(staging: Path, out: Path, number: int) -> Version:
+    """Rename a complete staging folder into place as the next free version number from
+    ``number`` on, and make it read-only; return it."""
+    while True:
+        target = out / version_name(number)
+        if not target.exists():
+            try:
+                os.rename(staging, target)  # fails when another publisher took that number
+                break
+            except OSError:
+                if not target.exists():
+                    raise
+        number += 1
+    make_read_only(target)
+    return Version(number, target)
+
+
+def make_read_only(folder: Path) -> None:
+    """Files 0444 and the folder 0555 (the owner restores write access to prune)."""
+    for p in folder.iterdir():
+        if p.is_file() and not p.is_symlink():
+            with contextlib.suppress(OSError):
+                os.chmod(p, 0o444)
+    os.chmod(folder, 0o555)
+
+
+def remove_tree(folder: Path) -> None:
+    """Remove a version or staging folder, read-only or not."""
+    with contextlib.suppress(OSError):
+        os.chmod(folder, stat.S_IRWXU)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def discard_version(version: Version) -> None:
+    """Remove a finished version: renamed to a staging name first, so that a removal cut
+    short never leaves a partial folder under a version's name."""
+    doomed = version.folder.with_name(f".{version.name}.{os.getpid()}.staging")
+    with contextlib.suppress(OSError):
+        os.chmod(version.folder, stat.S_IRWXU)  # a folder's write access is needed to rename it
+    os.rename(version.folder, doomed)
+    remove_tree(doomed)
+
+
+def clean_staging(out: Path) -> list[Path]:
+    """Remove staging folders of publishes that were killed mid-way (call under the lock)."""
+    removed = []
+    if out.is_dir():
+        for p in out.iterdir():
+            if _STAGING.match(p.name) and p.is_dir():
+                remove_tree(p)
+                removed.append(p)
+    return removed
+
+
+def link_or_copy(src: Path, dst: Path) -> None:
+    """``dst`` as a hard link to ``src`` (same content, no copy), else a copy."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+# -- the pointer ---------------------------------------------------------------------------
+
+
+def pointer_index(layer) -> int | None:
+    """Index of the version pointer in a layer's ``subLayerPaths``, None when it has none."""
+    for i, p in enumerate(layer.subLayerPaths):
+        if _POINTER.search(p.replace("\\", "/")):
+            return i
+    return None
+
+
+def pointed_version(layer, out: Path) -> int | None:
+    """The number of the version of ``out`` the layer's pointer names, else None."""
+    i = pointer_index(layer)
+    if i is None:
+        return None
+    path = Path(layer.realPath).parent / layer.subLayerPaths[i]
+    m = _VERSION.match(path.parent.name)
+    try:
+        same = path.parent.parent.resolve() == out.resolve()
+    except OSError:
+        same = False
+    return int(m.group(1)) if m and same else None
+
+
+def point_to(stage, version: Version) -> bool:
+    """Make the stage's edits layer sublayer ``version``'s layer (replacing the pointer it has,
+    if any; weakest of its sublayers otherwise), and save it. Returns whether it changed."""
+    from . import author as A
+
+    layer = A.edits_layer(stage)
+    asset = A.anchored(layer, version.layer)
+    i = pointer_index(layer)
+    if i is not None and layer.subLayerPaths[i] == asset:
+        return False
+    if i is None:
+        layer.subLayerPaths.append(asset)
+    else:
+        layer.subLayerPaths[i] = asset
+    if not layer.Save():
+        raise StageError(f"{layer.identifier}: cannot save the edits layer")
+    return True
