@@ -167,8 +167,9 @@ def test_a_flipped_published_byte_is_found_and_repaired(cli, asset):
     assert code == 0, err
     code, out, _ = cli("validate", asset)
     assert code == 0, out
-    table = next((asset.parent / "published").glob("gold.*.binary"))
+    table = next((asset.parent / "published" / "v001").glob("gold.*.binary"))
     good = sha256_file(table)
+    table.chmod(0o644)  # finished versions are read-only: the damage is deliberate
     with open(table, "r+b") as f:
         f.seek(1000)
         b = f.read(1)
@@ -178,7 +179,9 @@ def test_a_flipped_published_byte_is_found_and_repaired(cli, asset):
     assert code == 1 and "gold" in out and "brdf:published:sha256" in out
     code, _, err = cli("publish", asset)
     assert code == 0, err
-    assert sha256_file(table) == good
+    # the damaged version is left as it is; the repair is a new version the stage points at
+    repaired = asset.parent / "published" / "v002" / table.name
+    assert sha256_file(repaired) == good
     assert cli("validate", asset)[0] == 0
 
 
