@@ -614,7 +614,8 @@ def author_version_layer(path: Path, ctx: Context) -> None:
     if layer is None:
         raise OutputError(f"{path}: cannot create the version's layer")
     layer.documentation = (f"Published state of {ctx.stage_path.name} by brdf_usd "
-                           f"({path.parent.name}); sublayered by the stage's edits layer.")
+                           f"({V.version_name(ctx.number)}); sublayered by the stage's edits "
+                           "layer.")
     stage = Usd.Stage.Open(layer)
     for item in ctx.items:
         prim = stage.OverridePrim(item.path)
@@ -633,6 +634,7 @@ def author_version_layer(path: Path, ctx: Context) -> None:
         A.set_provenance(prim, "published", {
             "recipe": item.recipe, "source_sha256": item.sha256,
             "table_sha256": item.table_sha256})
+    V.over_ancestors(layer)
     if not layer.Save():
         raise OutputError(f"{path}: cannot save the version's layer")
 

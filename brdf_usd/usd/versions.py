@@ -245,12 +245,80 @@ def point_to(stage, version: Version) -> bool:
     layer = A.edits_layer(stage)
     asset = A.anchored(layer, version.layer)
     i = pointer_index(layer)
-    if i is not None and layer.subLayerPaths[i] == asset:
+    legacy = clear_legacy(layer)
+    if i is not None and layer.subLayerPaths[i] == asset and not legacy:
         return False
     if i is None:
         layer.subLayerPaths.append(asset)
-    else:
+    elif layer.subLayerPaths[i] != asset:
         layer.subLayerPaths[i] = asset
     if not layer.Save():
         raise StageError(f"{layer.identifier}: cannot save the edits layer")
     return True
+
+
+#: What publishes before versions authored on each material in the edits layer.
+_LEGACY_ATTRS = ("brdf:published:file", "brdf:published:sha256", "brdf:published:mtlx",
+                 "outputs:surface", "outputs:mtlx:surface", "outputs:usdbrdf:surface")
+_LEGACY_CHILDREN = ("MeasuredBrdf", "UsdPreviewSurface", "OpenPBRSurface")
+
+
+def clear_legacy(layer) -> bool:
+    """Remove, from the edits layer, the published state earlier publishes authored there (it
+    would hide the version's); only on prims that carry ``brdf:published:file`` in it.
+    Returns whether anything was removed (the layer is not saved)."""
+    from pxr import Sdf
+
+    paths = []
+    layer.Traverse(Sdf.Path.absoluteRootPath,
+                   lambda p: paths.append(p) if p.IsPrimPath() else None)
+    changed = False
+    for path in paths:
+        spec = layer.GetPrimAtPath(path)
+        if spec is None or _LEGACY_ATTRS[0] not in spec.properties:
+            continue
+        changed = True
+        for name in _LEGACY_ATTRS:
+            prop = spec.properties.get(name)
+            if prop is not None:
+                spec.RemoveProperty(prop)
+        for name in _LEGACY_CHILDREN:
+            child = spec.nameChildren.get(name)
+            if child is not None:
+                del spec.nameChildren[name]
+        custom = dict(spec.customData)
+        ours = dict(custom.get("usdbrdf") or {})
+        if ours.pop("published", None) is not None:
+            if ours:
+                custom["usdbrdf"] = ours
+            else:
+                custom.pop("usdbrdf")
+            spec.ClearInfo("customData")
+            for k, v in custom.items():
+                spec.SetInfoDictionaryValue("customData", k, v)
+        info = dict(spec.assetInfo)
+        if info.pop("previews", None) is not None:
+            spec.ClearInfo("assetInfo")
+            for k, v in info.items():
+                spec.SetInfoDictionaryValue("assetInfo", k, v)
+        if spec.HasInfo("apiSchemas"):
+            op = spec.GetInfo("apiSchemas")
+            kept = [s for s in op.prependedItems if s != "AssetPreviewsAPI"]
+            if len(kept) != len(op.prependedItems):
+                op.prependedItems = kept
+                spec.SetInfo("apiSchemas", op)
+    return changed
+
+
+def over_ancestors(layer) -> None:
+    """Make every prim of a version's layer an ``over`` but the shaders it defines (defining a
+    child defines its ancestors; the stage defines those)."""
+    from pxr import Sdf
+
+    def visit(path):
+        if path.IsPrimPath():
+            spec = layer.GetPrimAtPath(path)
+            if spec.typeName != "Shader":
+                spec.specifier = Sdf.SpecifierOver
+
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)

@@ -192,3 +192,32 @@ def test_previews_are_reused_from_the_cache_by_key(asset):
     rendered = [w for w in second.written if "/.cache/" in w]
     assert len(rendered) == 2  # gold's PNG and EXR
     assert set(second.written) - set(rendered) == v2_files
+
+
+def test_published_state_of_earlier_publishes_in_the_edits_layer_is_moved_out(asset):
+    # what publishes before versions authored in the edits layer would hide the version's
+    from pxr import Sdf, Usd, UsdMedia, UsdShade
+
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
+    stage = open_stage(asset)
+    layer = A.find_edits_layer(stage)
+    with Usd.EditContext(stage, layer):
+        prim = stage.GetPrimAtPath(GOLD)
+        prim.CreateAttribute("brdf:published:file", Sdf.ValueTypeNames.Asset).Set(
+            Sdf.AssetPath("./published/gold.0000000000000000.binary"))
+        UsdShade.Shader.Define(stage, prim.GetPath().AppendChild("MeasuredBrdf"))
+        UsdMedia.AssetPreviewsAPI.Apply(prim).SetDefaultThumbnails(
+            UsdMedia.AssetPreviewsAPI.Thumbnails(Sdf.AssetPath("./published/old.png")))
+        prim.SetCustomDataByKey("usdbrdf:published", {"recipe": "old"})
+    layer.Save()
+    del stage, layer, prim
+    publish(asset, with_previews=False)
+    assert _published_file(asset).parent == asset.parent / "published" / "v001"
+    text = asset.with_name("shot.edits.usda").read_text()
+    assert "brdf:published" not in text and "MeasuredBrdf" not in text
+    assert "old.png" not in text and "recipe" not in text
+    held = open_stage(asset)
+    gold = held.GetPrimAtPath(GOLD)
+    assert A.read_edit(gold).deltas["roughness"] != 0.0  # the edit stays
+    assert A.provenance(gold, "edit")  # and its provenance
+    assert A.provenance(gold, "published")["table_sha256"] == sha256_file(_published_file(asset))
