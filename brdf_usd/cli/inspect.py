@@ -51,9 +51,7 @@ Examples:
 def command(path, as_json):
     """Describe PATH: a measured file (format, size, hash, value ranges) or a USD stage."""
     if is_stage(path):
-        from .stage import inspect_stage_command
-
-        raise SystemExit(inspect_stage_command(str(path), as_json))
+        raise SystemExit(inspect_stage(path, as_json))
     info = describe(path)
     if as_json:
         echo_json(info)
@@ -65,3 +63,26 @@ def command(path, as_json):
     for key in ("min", "median", "max"):
         vals = ", ".join(f"{v:.4g}" for v in info["rho"][key])
         click.echo(f"  rho {key:<8} {vals} 1/sr")
+
+
+def inspect_stage(path: Path, as_json: bool) -> int:
+    """The stage's materials (:func:`.stage.inspect_stage_command`) and the published version
+    it points at."""
+    from ..usd import ops
+    from ..usd.publish import current_version
+
+    if as_json:
+        echo_json({**ops.describe_stage(str(path)), "published_version": current_version(path)})
+        return 0
+    from .stage import inspect_stage_command
+
+    code = inspect_stage_command(str(path), False)
+    v = current_version(path)
+    if v is None:
+        click.echo("published version: none (run `usdbrdf publish`)")
+    else:
+        state = "" if v["exists"] else " (MISSING)"
+        click.echo(f"published version: {v['version']} of {v['versions']} in "
+                   f"{Path(v['folder']).parent}{state}; list them with `usdbrdf publish "
+                   f"{path} --list`")
+    return code

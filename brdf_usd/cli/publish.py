@@ -103,9 +103,10 @@ def print_report(report) -> None:
         if m.get("preview"):
             click.echo(f"    preview {m['preview']}")
     if report.new_version:
-        click.echo(f"  {len(report.written)} file(s) written ({report.previews_rendered} "
-                   f"preview(s) rendered, {report.reused_files} file(s) linked unchanged from "
-                   f"earlier versions or the preview cache); stage points at {report.version}")
+        click.echo(f"  {len(report.written)} file(s) written in {report.version}, previews "
+                   f"included ({report.previews_rendered} preview(s) rendered, "
+                   f"{report.reused_files} file(s) hard-linked unchanged from an earlier version "
+                   f"or the preview cache); the stage points at {report.version}")
     else:
         click.echo("  0 files written (nothing changed)")
     if report.unresolved:

@@ -143,7 +143,7 @@ class Context:
     new_version: bool = False
     pointed: bool = False  # the pointer was rewritten
     previews_made: bool = False
-    written: list[Path] = field(default_factory=list)  # files of the new version, and renders
+    written: list[Path] = field(default_factory=list)  # the files of the new version
 
     def item(self, prim_path: str) -> Item:
         return next(i for i in self.items if i.path == prim_path)
@@ -573,7 +573,6 @@ def preview_item(item: Item, ctx: Context) -> None:
         if png is None:
             raise OutputError(f"{folder}: the preview was not written")
         item.rendered = True
-        ctx.written += [png, png.with_suffix(".exr")]
     for src in (png, png.with_suffix(".exr")):
         dst = ctx.staging / src.name
         if not dst.exists():
@@ -826,3 +825,17 @@ def prune(stage_path: str | os.PathLike, keep: int, out: str | os.PathLike | Non
                 V.discard_version(version)
                 removed.append(str(version.folder))
     return removed
+
+
+def current_version(stage_path: str | os.PathLike) -> dict | None:
+    """The version the stage's edits layer points at: ``{"version", "folder", "layer",
+    "versions"}`` (how many the folder holds), or None when it points at none."""
+    stage = open_stage(stage_path)
+    layer = A.find_edits_layer(stage)
+    i = V.pointer_index(layer) if layer is not None else None
+    if i is None:
+        return None
+    path = (Path(layer.realPath).parent / layer.subLayerPaths[i]).resolve()
+    return {"version": path.parent.name, "folder": str(path.parent), "layer": str(path),
+            "exists": path.is_file(),
+            "versions": len(V.list_versions(path.parent.parent))}

@@ -187,11 +187,9 @@ def test_previews_are_reused_from_the_cache_by_key(asset):
     assert reused.parent == out / "v002" and reused.name == plastic_png.name
     assert reused.stat().st_ino == plastic_png.stat().st_ino  # linked, not rendered again
     assert Path(second.materials[0]["preview"]).name != Path(first.materials[0]["preview"]).name
-    # the summary counts every file written: the version's files and the rendered previews
-    v2_files = {str(p) for p in (out / "v002").iterdir()}
-    rendered = [w for w in second.written if "/.cache/" in w]
-    assert len(rendered) == 2  # gold's PNG and EXR
-    assert set(second.written) - set(rendered) == v2_files
+    # the summary counts every file of the new version, previews included
+    assert sorted(second.written) == sorted(str(p) for p in (out / "v002").iterdir())
+    assert second.reused_files == 2  # plastic's PNG and EXR (its table is the source)
 
 
 def test_published_state_of_earlier_publishes_in_the_edits_layer_is_moved_out(asset):
