@@ -1,4 +1,5 @@
-"""Benchmarks of the USD pipeline: publish of a 10-material stage, and ``import brdf_usd``.
+"""Benchmarks of the USD pipeline: publish of a 10-material stage, an unchanged republish of a
+50-material stage with previews, and ``import brdf_usd``.
 
 The stage is the demo layout (a shot referencing a looks layer, geometry as a payload) with 10
 full MERL tables (35 MB each) in a temporary folder: one synthetic table
@@ -19,6 +20,12 @@ Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
   waits for, ``usdbrdf publish --json`` in a new interpreter: start-up, imports, the first-use
   set-up (numba's, colour-science's import, the MERL bin directions) and the previews hook,
   on top of the publish above; ``extra`` has the report's seconds.
+- ``usd: republish 50 materials with previews, unchanged`` (target 1 s): ``publish`` of a
+  50-material stage (10 edited, 40 unedited; fits cached) after a first publish with previews:
+  the inputs match the latest version's manifest, so no version is made and no table is read.
+  Baseline: the same publish plus what the publish before versions did on top of it with
+  nothing changed: each edited table hashed to verify it (extract), and each table loaded and
+  hashed for the preview's content address (the previews hook).
 - ``usd: import brdf_usd`` (target 0.5 s): in a fresh interpreter (minus the interpreter's own
   start-up, timed alongside). Baseline: importing the USD layer eagerly
   (``brdf_usd.usd.publish`` with fit, edit, physics and pxr.Usd).
@@ -36,14 +43,18 @@ from pathlib import Path
 from . import Case, Result, median_time
 
 PUBLISH_TARGET_S = 3.0
+REPUBLISH_TARGET_S = 1.0
+N_REPUBLISH = 50
+N_REPUBLISH_EDITED = 10
 IMPORT_TARGET_S = 0.5
 N_MATERIALS = 10
 
 _cache: dict = {}
 
 
-def build_stage(folder: Path, n: int = N_MATERIALS) -> Path:
-    """The benchmark stage in ``folder`` (fits cached, every material edited)."""
+def build_stage(folder: Path, n: int = N_MATERIALS, edited: int | None = None) -> Path:
+    """The benchmark stage in ``folder`` (fits cached, the first ``edited`` materials edited,
+    all of them by default)."""
     from dataclasses import replace
 
     import numpy as np
@@ -76,7 +87,7 @@ def build_stage(folder: Path, n: int = N_MATERIALS) -> Path:
             A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
             A.write_fit(m.prim, replace(f0, params=params, measured_sha256=sha), sha)
     del stage
-    for m in [f"/World/Looks/mat{k:02d}" for k in range(n)]:
+    for m in [f"/World/Looks/mat{k:02d}" for k in range(n if edited is None else edited)]:
         rough = f0.params["roughness"] * 0.8
         ops.edit_stage(stage_path, m, "ggx", sets={"roughness": float(f"{rough:.6g}")},
                        hue={"specular": 30.0})
@@ -176,4 +187,45 @@ def _import(repeats: int) -> list[Result]:
                    repeats=repeats, note="fresh interpreter; baseline imports eagerly")]
 
 
-CASES = [Case("usd: publish", _publish), Case("usd: import", _import)]
+def _republish(repeats: int) -> list[Result]:
+    from ..files import sha256_file
+    from ..measured import load
+    from ..render.context import egl_status
+    from ..usd.publish import publish
+
+    ok, why = egl_status()
+    folder = Path(tempfile.mkdtemp(prefix="usdbrdf-bench-"))
+    try:
+        stage = build_stage(folder, N_REPUBLISH, N_REPUBLISH_EDITED)
+        t0 = time.perf_counter()
+        cold = publish(stage)
+        cold_s = time.perf_counter() - t0
+        reports = []
+        warm_s = median_time(lambda: reports.append(publish(stage)), repeats, warmup=1)
+        last = reports[-1]
+
+        def before_versions():
+            # what the publish before versions did on top, with nothing changed
+            publish(stage)
+            for m in last.materials:
+                if m["edited"]:
+                    sha256_file(m["file"])
+                load(m["file"])
+                sha256_file(m["file"])
+
+        base_s = median_time(before_versions, max(1, min(repeats, 3)), warmup=0)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return [Result(
+        f"usd: republish {N_REPUBLISH} materials with previews, unchanged", warm_s,
+        REPUBLISH_TARGET_S, baseline_s=base_s, repeats=repeats,
+        note=(f"{N_REPUBLISH_EDITED} edited, fits cached, previews cached; baseline adds the "
+              "table reads of the publish before versions" + ("" if ok else
+                                                               f"; NO previews: {why}")),
+        extra={"new_version": last.new_version, "written": len(last.written),
+               "cold_publish_s": round(cold_s, 2), "cold_previews": cold.previews_rendered,
+               **{f"{k}_ms": round(v * 1e3, 1) for k, v in last.seconds.items()}})]
+
+
+CASES = [Case("usd: publish", _publish), Case("usd: republish", _republish),
+         Case("usd: import", _import)]
