@@ -11,8 +11,9 @@ previews -> integrate (the Pyblish stages).
   written. The edited table the verdict judged is kept for extract (up to
   :data:`STASH_BYTES`), so a table is read and edited once per publish.
 - **plan** (under the lock): when the version the stage points at, or the latest one, was made
-  from the same fingerprint, nothing is made (the stage is pointed at it); otherwise a hidden
-  staging folder is made for the next version (:mod:`.versions`).
+  from the same fingerprint (without previews: from the same content, previews or not),
+  nothing is made (the stage is pointed at it); otherwise a hidden staging folder is made for
+  the next version (:mod:`.versions`).
 - **extract**: each edited table in its source format, content-addressed
   ``<material>.<sha256[:16]>.<ext>``, and a MaterialX sidecar ``<material>.<sha256[:16]>.mtlx``
   that passes MaterialX's validate. A table whose recipe is the latest version's is hard-linked
@@ -132,6 +133,7 @@ class Context:
     items: list[Item] = field(default_factory=list)
     with_previews: bool = True
     fingerprint: str = ""
+    content: str = ""  # the fingerprint without the previews (what --no-previews compares)
     unresolved: list[str] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     # filled by plan and integrate
@@ -262,6 +264,7 @@ def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None,
                   stage=stage, with_previews=with_previews)
     ctx.items = [collect_item(m) for m in select_materials(stage, None)]
     ctx.fingerprint = fingerprint(ctx.items, with_previews)
+    ctx.content = fingerprint(ctx.items, False)
     ctx.seconds["collect"] = time.perf_counter() - t0
     return ctx
 
@@ -395,10 +398,13 @@ def plan(ctx: Context) -> bool:
             continue
         if version == found[-1]:
             ctx.latest = (version, manifest)
-        if manifest.get("fingerprint") != ctx.fingerprint:
-            continue
-        if ctx.with_previews and not manifest.get("previews") and _previews_possible():
-            continue  # made where no OpenGL context could be made; now one can
+        if ctx.with_previews:
+            if manifest.get("fingerprint") != ctx.fingerprint:
+                continue
+            if not manifest.get("previews") and _previews_possible():
+                continue  # made where no OpenGL context could be made; now one can
+        elif manifest.get("content") != ctx.content:
+            continue  # (without previews, any version of the same content will do)
         ctx.version, ctx.manifest = version, manifest
         _fill_from(ctx, version, manifest)
         release(ctx)
@@ -649,7 +655,8 @@ def _manifest(ctx: Context, files: dict) -> dict:
     return {
         "format": V.MANIFEST_FORMAT, "version": V.version_name(ctx.number),
         "created": V.now(), "tool": f"brdf_usd {__version__}", "stage": str(ctx.stage_path),
-        "fingerprint": ctx.fingerprint, "previews": ctx.previews_made,
+        "fingerprint": ctx.fingerprint, "content": ctx.content,
+        "previews": ctx.previews_made,
         "inputs": {"materials": {i.path: i.inputs() for i in ctx.items},
                    "previews": preview_settings(ctx.with_previews)},
         "materials": [{"material": i.path, "name": i.name, "edited": i.edited,
@@ -824,7 +831,26 @@ def prune(stage_path: str | os.PathLike, keep: int, out: str | os.PathLike | Non
             if version.number != pointed:
                 V.discard_version(version)
                 removed.append(str(version.folder))
+        if removed:
+            _prune_previews(out)
     return removed
+
+
+def _prune_previews(out: Path) -> None:
+    """Remove cached previews no remaining version uses (kept all when a manifest of the
+    remaining versions cannot be read: its keys are unknown)."""
+    keys = set()
+    for version in V.list_versions(out):
+        try:
+            manifest = V.read_manifest(version)
+        except OutputError:
+            return
+        keys |= {m.get("preview_key") for m in manifest["materials"] if isinstance(m, dict)}
+    cache = out / V.CACHE_DIR / "previews"
+    if cache.is_dir():
+        for folder in cache.iterdir():
+            if folder.is_dir() and folder.name not in keys and not folder.name.startswith("."):
+                V.remove_tree(folder)
 
 
 def current_version(stage_path: str | os.PathLike) -> dict | None:

@@ -95,8 +95,11 @@ def test_wheel_ships_schema_and_plugins(wheel):
                  "brdf_usd/_data/schemas/generatedSchema.usda",
                  "brdf_usd/_data/schemas/schema.usda",
                  "brdf_usd/_data/pipeline/collect_usdbrdf.py",
-                 "brdf_usd/_data/pipeline/validate_usdbrdf.py",
-                 "brdf_usd/_data/pipeline/extract_usdbrdf.py",
+                 "brdf_usd/_data/pipeline/validate_usdbrdf_material.py",
+                 "brdf_usd/_data/pipeline/validate_usdbrdf_output.py",
+                 "brdf_usd/_data/pipeline/extract_usdbrdf_lock.py",
+                 "brdf_usd/_data/pipeline/extract_usdbrdf_table.py",
+                 "brdf_usd/_data/pipeline/extract_usdbrdf_preview.py",
                  "brdf_usd/_data/pipeline/integrate_usdbrdf.py"):
         assert name in names
 

@@ -14,7 +14,7 @@ from brdf_usd.files import sha256_file
 from brdf_usd.usd import author as A
 from brdf_usd.usd import ops
 from brdf_usd.usd import versions as V
-from brdf_usd.usd.publish import list_published, publish
+from brdf_usd.usd.publish import list_published, prune, publish
 from brdf_usd.usd.stage import open_stage
 
 from .assets import GOLD, PLASTIC, ROOT, tree, usdbrdf
@@ -190,6 +190,17 @@ def test_previews_are_reused_from_the_cache_by_key(asset):
     # the summary counts every file of the new version, previews included
     assert sorted(second.written) == sorted(str(p) for p in (out / "v002").iterdir())
     assert second.reused_files == 2  # plastic's PNG and EXR (its table is the source)
+    # without previews, the same content is unchanged: no version
+    third = publish(asset, with_previews=False)
+    assert not third.new_version and third.version == "v002"
+    # pruning v001 drops the cached preview only it used (gold's first), keeps plastic's
+    cache = out / ".cache" / "previews"
+    assert len(list(cache.iterdir())) == 3
+    prune(asset, 1)
+    assert sorted(p.name for p in out.iterdir()) == [".cache", "v002"]
+    keys = {m["preview_key"] for m in json.loads((out / "v002" / "manifest.json").read_text())
+            ["materials"]}
+    assert {p.name for p in cache.iterdir()} == keys
 
 
 def test_published_state_of_earlier_publishes_in_the_edits_layer_is_moved_out(asset):
