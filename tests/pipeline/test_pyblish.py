@@ -168,3 +168,36 @@ def test_cli_publish_through_pyblish(asset):
     gold = report["materials"][0]
     assert gold["material"] == GOLD and gold["edited"]
     assert gold["params"]["roughness"] == pytest.approx(0.22)
+
+
+@pytest.mark.gl
+def test_pyblish_previews_are_representations_and_come_from_the_cache(asset, registered):
+    import pyblish.api
+    import pyblish.util
+
+    from brdf_usd.render.context import egl_status
+
+    ok, why = egl_status()
+    if not ok:
+        pytest.skip(f"no EGL context: {why}")
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
+
+    def run():
+        context = pyblish.api.Context()
+        context.data["currentFile"] = str(asset)
+        pyblish.util.publish(context)
+        assert [r["error"] for r in context.data["results"] if r["error"]] == []
+        return context
+
+    first = run()
+    reps = {r["name"]: r for i in first if i.data["primPath"] == GOLD
+            for r in i.data["representations"]}
+    assert set(reps) == {"table", "mtlx", "preview", "previewExr"}
+    assert reps["preview"]["ext"] == "png" and reps["previewExr"]["ext"] == "exr"
+    for r in reps.values():
+        assert sha256_file(r["path"]) == r["sha256"]
+    assert first.data["usdbrdfReport"].previews_rendered == 2
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.23})
+    second = run()
+    assert second.data["usdbrdfVersion"]["version"] == "v002"
+    assert second.data["usdbrdfReport"].previews_rendered == 1  # plastic's came from the cache
