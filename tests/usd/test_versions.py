@@ -230,3 +230,20 @@ def test_published_state_of_earlier_publishes_in_the_edits_layer_is_moved_out(as
     assert A.read_edit(gold).deltas["roughness"] != 0.0  # the edit stays
     assert A.provenance(gold, "edit")  # and its provenance
     assert A.provenance(gold, "published")["table_sha256"] == sha256_file(_published_file(asset))
+
+
+def test_a_damaged_latest_version_is_not_trusted_and_a_new_one_is_made(asset):
+    out = asset.parent / "published"
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
+    first = publish(asset, with_previews=False)
+    v1 = out / "v001"
+    v1.chmod(0o755)
+    (v1 / "manifest.json").chmod(0o644)
+    (v1 / "manifest.json").write_text('{"format": 1}')  # valid JSON, not a manifest
+    second = publish(asset, with_previews=False)
+    assert second.new_version and second.version == "v002"
+    table = _published_file(asset)
+    assert table.parent == out / "v002" and sha256_file(table) == first.materials[0]["sha256"]
+    rows = list_published(asset)
+    assert [r["ok"] for r in rows] == [False, True] and "not a usdbrdf manifest" in \
+        rows[0]["problems"][0]
