@@ -34,16 +34,18 @@ def plugin_dir() -> Path:
 
 
 def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-            wait: float = DEFAULT_WAIT, previews: bool = True) -> PublishReport:
+            wait: float = DEFAULT_WAIT, previews: bool = True,
+            emit: tuple[str, ...] = ()) -> PublishReport:
     """Publish a stage without Pyblish: collect, validate, extract, integrate, under a lock.
 
     Raises :class:`~brdf_usd.errors.ValidationError` (nothing written) when a material fails
     validation, :class:`~brdf_usd.errors.PublishLockedError` when another publish of the stage
-    holds the lock for longer than ``wait`` seconds.
+    holds the lock for longer than ``wait`` seconds. ``emit``: extra forms of each edited
+    table (``("rgl",)``: an RGL tensor file, see :func:`brdf_usd.usd.publish.publish`).
     """
     from .usd.publish import publish as run
 
-    return run(stage_path, out, wait=wait, with_previews=previews)
+    return run(stage_path, out, wait=wait, with_previews=previews, emit=emit)
 
 
 def register_pyblish() -> Path:
@@ -57,7 +59,8 @@ def register_pyblish() -> Path:
 
 
 def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-                    wait: float = DEFAULT_WAIT, previews: bool = True):
+                    wait: float = DEFAULT_WAIT, previews: bool = True,
+                    emit: tuple[str, ...] = ()):
     """Run ``pyblish.util.publish`` with the plugins on a stage; return the Pyblish context.
 
     A failed plugin raises its error here (the first one, as a BrdfUsdError when it was one),
@@ -78,6 +81,7 @@ def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None
         context.data["usdbrdfOut"] = str(out)
     context.data["usdbrdfWait"] = wait
     context.data["usdbrdfPreviews"] = previews
+    context.data["usdbrdfEmit"] = list(emit)
     try:
         pyblish.util.publish(context)
     finally:  # a run cut short (by a plugin pyblish did not reach) leaves nothing behind

@@ -31,7 +31,8 @@ class CollectUsdBrdfMaterials(pyblish.api.ContextPlugin):
                              "(or 'currentFile') or $USDBRDF_STAGE")
         out = context.data.get("usdbrdfOut") or os.environ.get("USDBRDF_OUT") or None
         session = publish.collect(stage, out,
-                                  with_previews=bool(context.data.get("usdbrdfPreviews", True)))
+                                  with_previews=bool(context.data.get("usdbrdfPreviews", True)),
+                                  emit=tuple(context.data.get("usdbrdfEmit", ())))
         context.data["usdbrdfSession"] = session
         context.data["usdbrdfStage"] = str(session.stage_path)
         for item in session.items:

@@ -29,13 +29,16 @@ Examples:
 @click.option("--wait", type=float, default=120.0, show_default=True,
               help="Seconds to wait for another publish of the same stage.")
 @click.option("--no-previews", is_flag=True, help="Skip the preview images.")
+@click.option("--emit", "emit", multiple=True, metavar="FORM",
+              help="Also write each edited table in another form: 'rgl' (an RGL tensor file "
+                   "that Mitsuba 3 renders, authored as brdf:published:rgl).")
 @click.option("--list", "list_", is_flag=True,
               help="List the published versions (nothing is published).")
 @click.option("--prune", type=int, default=None, metavar="N",
               help="Remove the versions before the last N, never the one the stage points at "
                    "(nothing is published).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def command(stage, out, use_pyblish, wait, no_previews, list_, prune, as_json):
+def command(stage, out, use_pyblish, wait, no_previews, emit, list_, prune, as_json):
     """Publish STAGE as a new version: validate every measured material, regenerate each
     edited table in its source format (content-addressed <material>.<hash>.<ext>, the source
     untouched), write MaterialX sidecars and previews, the version's layer with the published
@@ -65,10 +68,11 @@ def command(stage, out, use_pyblish, wait, no_previews, list_, prune, as_json):
                        + "".join(f"\n  {r}" for r in removed))
         return
     if use_pyblish:
-        context = pipeline.publish_pyblish(stage, out, wait=wait, previews=not no_previews)
+        context = pipeline.publish_pyblish(stage, out, wait=wait, previews=not no_previews,
+                                           emit=emit)
         report = context.data["usdbrdfReport"]
     else:
-        report = pipeline.publish(stage, out, wait=wait, previews=not no_previews)
+        report = pipeline.publish(stage, out, wait=wait, previews=not no_previews, emit=emit)
     if as_json:
         echo_json(report.to_dict())
         return
@@ -100,6 +104,8 @@ def print_report(report) -> None:
         click.echo(f"  {m['material']} ({m['model']}, {state})")
         click.echo(f"    table {m['file']}")
         click.echo(f"    mtlx  {m['mtlx']}")
+        if m.get("rgl"):
+            click.echo(f"    rgl   {m['rgl']}")
         if m.get("preview"):
             click.echo(f"    preview {m['preview']}")
     if report.new_version:

@@ -45,7 +45,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BrdfUsdError, OutputError, ValidationError
+from ..errors import BrdfUsdError, OutputError, ParameterValueError, ValidationError, choices
 from ..files import atomic_write, sha256_bytes, sha256_file
 from . import author as A
 from . import fallbacks as F
@@ -86,6 +86,7 @@ class Item:
     table: Path | None = None
     table_sha256: str = ""
     mtlx: Path | None = None
+    rgl: Path | None = None  # the RGL form (--emit rgl), edited materials only
     preview: Path | None = None
     preview_key: str = ""
     written: list[Path] = field(default_factory=list)
@@ -118,6 +119,7 @@ class Item:
             "transfer": self.transfer,
             "file": str(self.table) if self.table else None, "sha256": self.table_sha256,
             "mtlx": str(self.mtlx) if self.mtlx else None,
+            "rgl": str(self.rgl) if self.rgl else None,
             "preview": str(self.preview) if self.preview else None,
             "written": [str(p) for p in self.written], "reused": self.reused,
         }
@@ -132,6 +134,7 @@ class Context:
     stage: object = None
     items: list[Item] = field(default_factory=list)
     with_previews: bool = True
+    emit: tuple[str, ...] = ()  # extra forms of each edited table (EMIT_FORMATS)
     fingerprint: str = ""
     content: str = ""  # the fingerprint without the previews (what --no-previews compares)
     unresolved: list[str] = field(default_factory=list)
@@ -245,26 +248,42 @@ def preview_settings(with_previews: bool) -> dict | None:
     return {"version": PREVIEW_VERSION}
 
 
-def fingerprint(items: list[Item], with_previews: bool) -> str:
+#: Extra forms ``--emit`` can add beside each edited table in its source format.
+EMIT_FORMATS = ("rgl",)
+
+
+def check_emit(emit) -> tuple[str, ...]:
+    """``emit`` as a sorted tuple of :data:`EMIT_FORMATS` (an unknown one is refused)."""
+    out = tuple(sorted(set(emit or ())))
+    for form in out:
+        if form not in EMIT_FORMATS:
+            raise ParameterValueError(f"--emit {form!r}: valid forms: {choices(EMIT_FORMATS)}")
+    return out
+
+
+def fingerprint(items: list[Item], with_previews: bool, emit: tuple[str, ...] = ()) -> str:
     """sha256 of everything a version is made from: per material its recipe and GGX fit, the
-    preview settings, the manifest format."""
+    preview settings, the extra forms emitted, the manifest format."""
     data = {"materials": {i.path: i.inputs() for i in items},
             "previews": preview_settings(with_previews), "format": V.MANIFEST_FORMAT}
+    if emit:  # absent when none, so versions made before --emit existed still match
+        data["emit"] = list(emit)
     return sha256_bytes(json.dumps(data, sort_keys=True, default=list).encode())
 
 
 def collect(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-            with_previews: bool = True) -> Context:
+            with_previews: bool = True, emit: tuple[str, ...] = ()) -> Context:
     """Open the stage and collect every measured material."""
+    emit = check_emit(emit)
     t0 = time.perf_counter()
     stage_path = Path(stage_path)
     stage = open_stage(stage_path)
     ctx = Context(stage_path=stage_path,
                   out=Path(out).resolve() if out is not None else default_out(stage_path),
-                  stage=stage, with_previews=with_previews)
+                  stage=stage, with_previews=with_previews, emit=emit)
     ctx.items = [collect_item(m) for m in select_materials(stage, None)]
-    ctx.fingerprint = fingerprint(ctx.items, with_previews)
-    ctx.content = fingerprint(ctx.items, False)
+    ctx.fingerprint = fingerprint(ctx.items, with_previews, emit)
+    ctx.content = fingerprint(ctx.items, False, emit)
     ctx.seconds["collect"] = time.perf_counter() - t0
     return ctx
 
@@ -457,16 +476,17 @@ def _write_addressed(out: Path, stem: str, ext: str, data: bytes, item: Item) ->
     return path, sha
 
 
-def _previous(item: Item, latest: tuple | None) -> tuple[Path | None, str]:
-    """The latest version's table of this item when its recipe is the current one."""
+def _previous(item: Item, latest: tuple | None, key: str = "table") -> tuple[Path | None, str]:
+    """The latest version's table of this item (``key="rgl"``: its RGL form) when its recipe is
+    the current one."""
     if latest is None or not item.edited:
         return None, ""
     version, manifest = latest
     for m in manifest["materials"]:
         if (isinstance(m, dict) and m.get("material") == item.path
                 and m.get("recipe") == item.recipe and m.get("edited")):
-            name = m.get("table")
-            sha = str(m.get("table_sha256") or "")
+            name = m.get(key)
+            sha = str(m.get(f"{key}_sha256") or "")
             if isinstance(name, str) and "/" not in name and sha:
                 return version.folder / name, sha
     return None, ""
@@ -503,6 +523,8 @@ def extract_item(item: Item, ctx: Context) -> None:
                 out, item.name, ext, edited.to_bytes(), item)
             if ctx.with_previews:
                 _stash(item, edited, counted=False)  # for the preview, freed right after
+        if "rgl" in ctx.emit:
+            _extract_rgl(item, ctx)
     else:
         item.table, item.table_sha256 = item.material.require_file(), item.sha256
     text = F.mtlx_document(item.name, F.openpbr_inputs(item.fallback()))
@@ -510,6 +532,40 @@ def extract_item(item: Item, ctx: Context) -> None:
     if not ok:  # a bug, not bad input: the document is built from checked parameters
         raise ValidationError(f"{item.path}: MaterialX fallback does not validate: {message}")
     item.mtlx, _ = _write_addressed(out, item.name, ".mtlx", text.encode(), item)
+
+
+def _reuse(item: Item, ctx: Context, key: str) -> Path | None:
+    """Hard-link the latest version's ``key`` file of this item into the staging folder when
+    its recipe is the current one and its content verifies; None otherwise."""
+    path, sha = _previous(item, ctx.latest, key)
+    if path is None or not path.is_file():
+        return None
+    target = ctx.staging / path.name
+    V.link_or_copy(path, target)
+    if sha256_file(target) != sha:
+        target.unlink()
+        return None
+    item.written.append(target)
+    item.linked += 1
+    item.hashes[target.name] = sha
+    return target
+
+
+def _extract_rgl(item: Item, ctx: Context) -> None:
+    """The RGL form of the item's edited table: the table itself for an RGL source, else the
+    edited table written as an RGL tensor file (its own adaptive parameterisation,
+    :func:`brdf_usd.measured.rgl.writer.resample`)."""
+    from ..measured import load
+    from ..measured.rgl.writer import resample
+
+    if item.table is not None and item.table.suffix == ".bsdf":
+        item.rgl = item.table
+        return
+    item.rgl = _reuse(item, ctx, "rgl")
+    if item.rgl is None:
+        edited = item._edited if item._edited is not None else load(item.table)
+        item.rgl, _ = _write_addressed(ctx.staging, item.name, ".bsdf",
+                                       resample(edited).to_bytes(), item)
 
 
 def clean_partial(out: Path) -> list[Path]:
@@ -630,6 +686,9 @@ def author_version_layer(path: Path, ctx: Context) -> None:
         prim.CreateAttribute(S.PUBLISHED_SHA, Sdf.ValueTypeNames.String).Set(item.table_sha256)
         prim.CreateAttribute(S.PUBLISHED_MTLX, Sdf.ValueTypeNames.Asset).Set(
             Sdf.AssetPath(A.anchored(layer, item.mtlx)))
+        if item.rgl is not None:
+            prim.CreateAttribute(S.PUBLISHED_RGL, Sdf.ValueTypeNames.Asset).Set(
+                Sdf.AssetPath(A.anchored(layer, item.rgl)))
         F.author_measured_shader(prim, table_asset, item.material.format, S.RENDER_CONTEXT)
         fb = item.fallback()
         F.author_preview_surface(prim, fb)
@@ -662,7 +721,9 @@ def _manifest(ctx: Context, files: dict) -> dict:
         "materials": [{"material": i.path, "name": i.name, "edited": i.edited,
                        "model": i.model, "recipe": i.recipe, "source_sha256": i.sha256,
                        "table": rel(i.table), "table_sha256": i.table_sha256,
-                       "mtlx": rel(i.mtlx), "preview": rel(i.preview),
+                       "mtlx": rel(i.mtlx), "rgl": rel(i.rgl),
+                       "rgl_sha256": i.hashes.get(i.rgl.name) if i.rgl else None,
+                       "preview": rel(i.preview),
                        "preview_key": i.preview_key or None} for i in ctx.items],
         "files": files,
     }
@@ -685,7 +746,7 @@ def integrate(ctx: Context) -> None:
         ctx.version = V.finish(ctx.staging, ctx.out, ctx.number)
         ctx.staging = None
         for item in ctx.items:  # paths of the finished version
-            for attr in ("table", "mtlx", "preview"):
+            for attr in ("table", "mtlx", "rgl", "preview"):
                 p = getattr(item, attr)
                 if p is not None and p.parent.name.endswith(".staging"):
                     setattr(item, attr, ctx.version.folder / p.name)
@@ -706,8 +767,8 @@ def representations(ctx: Context, item: Item) -> list[dict]:
     files = (ctx.manifest or {}).get("files", {})
     exr = item.preview.with_suffix(".exr") if item.preview is not None else None
     out = []
-    for name, path in (("table", item.table), ("mtlx", item.mtlx), ("preview", item.preview),
-                       ("previewExr", exr)):
+    for name, path in (("table", item.table), ("mtlx", item.mtlx), ("rgl", item.rgl),
+                       ("preview", item.preview), ("previewExr", exr)):
         if path is None:
             continue
         entry = files.get(path.name) if ctx.version and path.parent == ctx.version.folder \
@@ -739,7 +800,8 @@ def report(ctx: Context) -> PublishReport:
 
 
 def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None, *,
-            wait: float = DEFAULT_WAIT, with_previews: bool = True) -> PublishReport:
+            wait: float = DEFAULT_WAIT, with_previews: bool = True,
+            emit: tuple[str, ...] = ()) -> PublishReport:
     """Publish a stage as a new version (collect, validate, plan, extract, previews, integrate)
     under its lock; an unchanged stage makes no version.
 
@@ -750,12 +812,15 @@ def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None,
     wait : seconds to wait for another publish of the same stage before
         :class:`~brdf_usd.errors.PublishLockedError`.
     with_previews : render (or reuse) a preview per material when OpenGL is available.
+    emit : extra forms of each edited table (:data:`EMIT_FORMATS`): ``("rgl",)`` adds an RGL
+        tensor file beside a MERL table (an RGL source's table is one already), authored as
+        ``brdf:published:rgl``.
     """
     t0 = time.perf_counter()
     stage_path = Path(stage_path)
     open_stage(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path, wait):
-        ctx = collect(stage_path, out, with_previews=with_previews)
+        ctx = collect(stage_path, out, with_previews=with_previews, emit=emit)
         validate(ctx)
         try:
             if plan(ctx):

@@ -36,6 +36,7 @@ EDIT_BASE_SHA = "brdf:edit:base:sha256"
 PUBLISHED_FILE = "brdf:published:file"
 PUBLISHED_SHA = "brdf:published:sha256"
 PUBLISHED_MTLX = "brdf:published:mtlx"
+PUBLISHED_RGL = "brdf:published:rgl"
 #: Render context of the measured shader (``outputs:usdbrdf:surface``).
 RENDER_CONTEXT = "usdbrdf"
 

@@ -247,3 +247,43 @@ def test_a_damaged_latest_version_is_not_trusted_and_a_new_one_is_made(asset):
     rows = list_published(asset)
     assert [r["ok"] for r in rows] == [False, True] and "not a usdbrdf manifest" in \
         rows[0]["problems"][0]
+
+
+def test_emit_rgl_writes_the_edited_table_as_an_rgl_file_that_evaluates_to_it(asset):
+    """``--emit rgl``: the RGL form of each edited table beside it, authored as
+    brdf:published:rgl, evaluating to the edited table; part of what a version is made from."""
+    import numpy as np
+
+    from brdf_usd.measured import load
+    from brdf_usd.measured.rgl import RglBrdf
+
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
+    plain = publish(asset, with_previews=False)
+    emitted = publish(asset, with_previews=False, emit=("rgl",))
+    assert emitted.new_version and emitted.version == "v002" != plain.version
+    stage = open_stage(asset)
+    gold = stage.GetPrimAtPath(GOLD)
+    rgl_path = Path(gold.GetAttribute("brdf:published:rgl").Get().resolvedPath)
+    assert rgl_path.parent == asset.parent / "published" / "v002" and rgl_path.suffix == ".bsdf"
+    assert not stage.GetPrimAtPath(PLASTIC).GetAttribute("brdf:published:rgl").HasAuthoredValue()
+    manifest = json.loads((rgl_path.parent / "manifest.json").read_text())
+    assert manifest["files"][rgl_path.name]["sha256"] == sha256_file(rgl_path)
+    rgl, table = load(rgl_path), load(_published_file(asset))
+    assert isinstance(rgl, RglBrdf)
+    rng = np.random.default_rng(3)
+    wi = rng.normal(size=(2000, 3))
+    wi[:, 2] = np.abs(wi[:, 2]) + 0.3
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo = wi * [-1, -1, 1] + rng.normal(0, 0.1, wi.shape)
+    wo[:, 2] = np.abs(wo[:, 2]) + 0.2
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    ref, got = table.evaluate(wi, wo), rgl.evaluate(wi, wo)
+    ok = (ref > 1e-3).all(axis=1)
+    assert np.median(np.abs(got - ref)[ok] / ref[ok]) < 0.02
+    # the same request again makes nothing; the RGL form is reused, not rewritten
+    again = publish(asset, with_previews=False, emit=("rgl",))
+    assert not again.new_version and again.version == "v002"
+    with pytest.raises(Exception, match="--emit 'exr'"):
+        publish(asset, with_previews=False, emit=("exr",))
+    r = usdbrdf("publish", str(asset), "--emit", "exr")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
