@@ -23,8 +23,20 @@ API (JSON in and out; errors are ``{"error": message}``):
     ``"blend"`` (the one used), ``"transfer"``, ``"eps"`` and ``"tau"`` (as the table edit
     uses them), ``"plausibility"`` (``{"edited": report, "model": report, "ok": bool}``: the
     verdict of the edited table itself, :func:`brdf_usd.physics.verdict`, as validate and the
-    publish gate judge it; the model's albedo at the edited parameters, for information),
-    ``"seconds"}``.
+    publish gate judge it; the model's albedo at the edited parameters, for information;
+    ``null`` when the state carries ``"verdict": false``: the page asks for it apart, below),
+    ``"residual"`` among the images (|edited table - edited fit| per pixel, false colour up
+    to ``"residual_max"``), ``"seconds"}``.
+``POST /api/check``
+    A state (and optionally ``"theta_i"`` degrees) -> ``{"plausibility"`` (as above),
+    ``"slice": {"theta_i", "theta_o", "measured", "fit", "edited_fit", "edited"}}`` (rho in
+    1/sr on the incident plane, the edited table being the one the verdict judges); a check
+    asked for before a later preview arrived answers ``{"superseded": true}`` without work.
+``POST /api/publish``
+    Runs :func:`brdf_usd.usd.publish.publish` on the stage (on a thread of its own: previews
+    go on meanwhile) -> ``{"ok", "report"`` (the report's ``to_dict()``), ``"error"`` (the
+    message that stopped it, e.g. a material whose edit fails the gate), ``"seconds"}``; a
+    second publish while one runs answers 409.
 ``POST /api/save``
     A state -> stored through :func:`~brdf_usd.usd.ops.edit_stage`; the reply has the stored
     ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state.
@@ -288,6 +300,8 @@ class _Handler(BaseHTTPRequestHandler):
         except _TooLarge as exc:
             self.close_connection = True
             self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, str(exc))
+        except PublishBusy as exc:
+            self._error(HTTPStatus.CONFLICT, str(exc))
         except BrdfUsdError as exc:
             self.close_connection = want == "POST"  # the body may be left unread
             self._error(HTTPStatus.BAD_REQUEST, str(exc))
@@ -312,7 +326,21 @@ class _Handler(BaseHTTPRequestHandler):
                                 query.get("model") or None)
 
     def api_preview(self, body: Any) -> dict:
+        self.editor.generation += 1  # any check asked for before this one is superseded
         return self.editor.call(self.editor.session.preview, body)
+
+    def api_check(self, body: Any) -> dict:
+        asked = self.editor.generation
+
+        def check():
+            if self.editor.generation != asked:
+                return {"superseded": True}
+            return self.editor.session.check(body)
+
+        return self.editor.call(check)
+
+    def api_publish(self, body: Any) -> dict:
+        return self.editor.publish()
 
     def api_save(self, body: Any) -> dict:
         return self.editor.call(self.editor.session.save, body)
@@ -324,6 +352,10 @@ class _Handler(BaseHTTPRequestHandler):
 
 def _reject_constant(name: str):
     raise ValueError(f"{name} is not a number JSON allows")
+
+
+class PublishBusy(OutputError):
+    """A publish asked for while one runs (HTTP 409)."""
 
 
 class _TooLarge(ParameterValueError):
@@ -349,7 +381,9 @@ ROUTES = {
     "/api/materials": ("GET", _Handler.api_materials),
     "/api/material": ("GET", _Handler.api_material),
     "/api/preview": ("POST", _Handler.api_preview),
+    "/api/check": ("POST", _Handler.api_check),
     "/api/save": ("POST", _Handler.api_save),
+    "/api/publish": ("POST", _Handler.api_publish),
     "/api/quit": ("POST", _Handler.api_quit),
 }
 
@@ -406,6 +440,13 @@ class EditorServer:
         self._port: int | None = None  # kept after stop, for requests still in flight
         self._thread: threading.Thread | None = None
         self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
+        #: Bumped by each preview: a check asked for before it is skipped (superseded).
+        self.generation = 0
+        # publishes run on a thread of their own (one at a time; the same thread each time,
+        # since an OpenGL context for publish's previews belongs to the thread that made it)
+        self._publisher = ThreadPoolExecutor(max_workers=1,
+                                             thread_name_prefix="usdbrdf-editor-publish")
+        self._publishing = threading.Lock()
 
     @property
     def port(self) -> int:
@@ -437,6 +478,16 @@ class EditorServer:
         """Run ``fn(*args)`` on the editor's one work thread (stage and caches are not
         thread-safe); exceptions pass through."""
         return self._work.submit(fn, *args).result()
+
+    def publish(self) -> dict:
+        """Publish the stage on the publish thread (:meth:`.EditorSession.publish`);
+        :class:`PublishBusy` while another publish runs."""
+        if not self._publishing.acquire(blocking=False):
+            raise PublishBusy("a publish of this stage is already running; wait for its report")
+        try:
+            return self._publisher.submit(self.session.publish).result()
+        finally:
+            self._publishing.release()
 
     def start(self) -> EditorServer:
         """Listen and serve on a background thread; returns ``self``."""
@@ -471,6 +522,7 @@ class EditorServer:
             self._thread.join(5.0)
             self._thread = None
         self._work.shutdown(wait=True)
+        self._publisher.shutdown(wait=True)
         self.session.close()
 
     def __enter__(self) -> EditorServer:

@@ -9,9 +9,12 @@ measured table itself, keeps its renderers, and answers one job at a time over i
 stdin/stdout (length-prefixed pickles between this package's own two processes):
 
 - job: ``{"file", "sha256", "size", "exposure", "shadings": [(shade, model, fit, edited,
-  blend, transfer, eps, tau), ...]}`` (parameters as plain dicts, eps as 3 floats);
-- reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER}`` or
-  ``{"ok": False, "error": message}``.
+  blend, transfer, eps, tau), ...], "residual": (a, b) | None}`` (parameters as plain dicts,
+  eps as 3 floats; ``residual``: two indices into the shadings);
+- reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER, "residual_max": float |
+  None}`` or ``{"ok": False, "error": message}``. With ``residual``, the last PNG is the
+  per-pixel |luminance(a) - luminance(b)| of those two renders in false colour, scaled to
+  its 99.5th percentile ``residual_max`` (as the contact sheet's residual column).
 
 A parameter change is a uniform update: the table is uploaded once per file and size.
 """
@@ -46,6 +49,21 @@ def _png_bytes(image, exposure: float, folder: str) -> bytes:
     finally:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+
+
+def residual_image(a, b) -> tuple:
+    """(linear RGBA (H, W, 4) false-colour picture, scale) of |luminance(a) - luminance(b)|
+    per pixel of two renders, scaled to its 99.5th percentile (the contact sheet's residual
+    column: :func:`brdf_usd.render.sheet.false_colour` and ``robust_max``)."""
+    import numpy as np
+
+    from ..render.sheet import false_colour, luminance, robust_max
+
+    res = np.abs(luminance(a[..., :3]) - luminance(b[..., :3]))
+    vmax = robust_max([res])
+    cover = np.asarray(a[..., 3:4], np.float32)  # the sphere's coverage; black around it
+    rgb = false_colour(res, vmax).astype(np.float32) * cover
+    return np.concatenate([rgb, cover], axis=-1), float(vmax)
 
 
 def serve(conn, warm_size: int = 0) -> None:
@@ -86,13 +104,19 @@ def serve(conn, warm_size: int = 0) -> None:
                             old.release()
                         renderers.clear()
                     r = renderers[size] = Renderer(size)
-                pngs = []
+                pngs, images = [], []
                 for shade, model, fit, edited, blend, transfer, eps, tau in job["shadings"]:
                     shading = Shading(shade, model, fit, edited, float(blend),
                                       None if shade == "analytic" else measured,
                                       transfer=transfer, eps=tuple(eps), tau=float(tau))
-                    pngs.append(_png_bytes(r.render(shading), float(job["exposure"]), folder))
-                conn.send({"ok": True, "png": pngs, "device": r.device})
+                    images.append(r.render(shading))
+                    pngs.append(_png_bytes(images[-1], float(job["exposure"]), folder))
+                vmax = None
+                if job.get("residual") is not None:
+                    a, b = job["residual"]
+                    picture, vmax = residual_image(images[a], images[b])
+                    pngs.append(_png_bytes(picture, 0.0, folder))
+                conn.send({"ok": True, "png": pngs, "device": r.device, "residual_max": vmax})
             except BrdfUsdError as exc:
                 conn.send({"ok": False, "error": str(exc)})
             except Exception as exc:  # reported to the page; the child keeps serving
@@ -167,6 +191,11 @@ class RenderProcess:
 
     def render(self, job: dict, timeout: float = JOB_TIMEOUT) -> tuple[list[bytes], str]:
         """PNG bytes of each shading of ``job`` and the GL device; :class:`RenderError` else."""
+        reply = self.render_reply(job, timeout)
+        return reply["png"], reply.get("device", "")
+
+    def render_reply(self, job: dict, timeout: float = JOB_TIMEOUT) -> dict:
+        """The child's whole reply to ``job`` (module docstring); :class:`RenderError` else."""
         with self._lock:
             self._ensure()
             try:
@@ -183,7 +212,7 @@ class RenderProcess:
                     "next preview") from None
         if not reply.get("ok"):
             raise RenderError(f"preview: {reply.get('error')}")
-        return reply["png"], reply.get("device", "")
+        return reply
 
     def _close_locked(self) -> None:
         proc, pipe = self._proc, self._pipe

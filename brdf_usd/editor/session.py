@@ -44,6 +44,23 @@ STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend",
               "size")
 #: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
 MAX_CHROMA = 0.4
+#: The BRDF slice of ``POST /api/check``: the incident plane at this incident angle (degrees),
+#: outgoing angles signed (negative: the side of the mirror direction) in 1 degree steps.
+SLICE_THETA_I = 45.0
+SLICE_THETA_O = tuple(float(t) for t in range(-89, 90))
+
+
+def incident_plane(theta_i: float, theta_o) -> tuple:
+    """(wi (3,), wo (n, 3)) of the incident-plane slice: wi at ``theta_i`` degrees in the x-z
+    plane, wo at each signed ``theta_o`` degrees in the same plane (the mirror direction is
+    ``theta_o = -theta_i``)."""
+    import numpy as np
+
+    ti = math.radians(float(theta_i))
+    to = np.radians(np.asarray(theta_o, np.float64))
+    wi = np.array([math.sin(ti), 0.0, math.cos(ti)])
+    wo = np.stack([np.sin(to), np.zeros_like(to), np.cos(to)], axis=-1)
+    return wi, wo
 
 
 def srgb_hex(rgb) -> str:
@@ -72,6 +89,27 @@ def _mapping(value: Any, key: str) -> Mapping:
         raise ParameterValueError(f"{key!r} must be an object of parameter names to values, "
                                   f"got {value!r}")
     return value
+
+
+def _pop_flag(body: Any, key: str, default: bool) -> tuple[Any, bool]:
+    """``body`` without ``key`` and that key's boolean value (``default`` when absent)."""
+    if not isinstance(body, Mapping) or key not in body:
+        return body, default
+    value = body[key]
+    if not isinstance(value, bool):
+        raise ParameterValueError(f"{key!r} must be true or false, got {value!r}")
+    return {k: v for k, v in body.items() if k != key}, value
+
+
+def _pop_number(body: Any, key: str, default: float, bounds: tuple[float, float]
+                ) -> tuple[Any, float]:
+    """``body`` without ``key`` and that key's number, checked against ``bounds``."""
+    if not isinstance(body, Mapping) or key not in body:
+        return body, default
+    value = _number(body[key], key)
+    if not bounds[0] <= value <= bounds[1]:
+        raise ParameterValueError(f"{key!r} {value!r} must be in [{bounds[0]:g}, {bounds[1]:g}]")
+    return {k: v for k, v in body.items() if k != key}, value
 
 
 class _Request:
@@ -358,22 +396,26 @@ class EditorSession:
         return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
 
     def preview(self, body: Any) -> dict:
-        """``POST /api/preview``."""
+        """``POST /api/preview``: the images (and with ``"verdict": true``, the default, the
+        plausibility verdict; the page asks for it apart, :meth:`check`, so that a slider
+        move is not held up by it)."""
         from ..edit import auto_blend
         from ..physics import plausibility
         from ..render.previews import Shading
 
         t0 = time.perf_counter()
+        body, with_verdict = _pop_flag(body, "verdict", True)
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
         fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         shading = Shading.for_editor(editor, req.edited, blend)
-        edited_report = self._verdict(req, editor, blend)
         model_report = plausibility(name, req.edited, reciprocity=False)  # for information
         file = str(req.material.require_file())
-        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
+        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None,
+                                         "residual": None}
+        residual_max = None
         render_error = None
         original_key = (file, req.sha256, req.size)
         how = (shading.transfer, list(shading.eps_rho), shading.tau)
@@ -382,14 +424,17 @@ class EditorSession:
         if original_key not in self._originals:
             shadings.append(("measured", name, None, None, 0.0, *how))
         try:
-            pngs, _device = self.renderer.render({
+            reply = self.renderer.render_reply({
                 "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
-                "shadings": shadings})
+                "shadings": shadings, "residual": (0, 1)})
         except RenderError as exc:
             render_error = str(exc)
         else:
+            pngs = reply["png"]
             urls = ["data:image/png;base64," + base64.b64encode(p).decode("ascii")
                     for p in pngs]
+            residual_max = reply.get("residual_max")
+            images["residual"] = urls.pop()
             images["edited"], images["analytic"] = urls[0], urls[1]
             if len(urls) > 2:
                 if len(self._originals) > 8:
@@ -399,16 +444,74 @@ class EditorSession:
         swatches = {p.name: {"fit": srgb_hex(req.base.params[p.name]),
                              "edited": srgb_hex(req.edited[p.name])}
                     for p in req.model.parameters if p.kind == "colour"}
+        verdict = None
+        if with_verdict:
+            edited_report = self._verdict(req, editor, blend)
+            verdict = {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
+                       "ok": edited_report.ok}
         return {
             "prim": req.material.path, "model": name, "images": images,
+            "residual_max": residual_max,
             "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
             "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
-            "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
-                             "ok": edited_report.ok},
-            "size": req.size, "seconds": time.perf_counter() - t0,
+            "plausibility": verdict, "size": req.size, "seconds": time.perf_counter() - t0,
         }
+
+    def check(self, body: Any) -> dict:
+        """``POST /api/check``: the plausibility verdict of the edited table (exactly as
+        ``usdbrdf edit`` prints it) and the incident-plane BRDF slice of the measurement, the
+        fit, the edited fit and the edited table (the same table the verdict judges)."""
+        import numpy as np
+
+        from ..edit import auto_blend
+        from ..physics import plausibility, reciprocity_error, verdict
+        from ..render.previews import Shading
+
+        t0 = time.perf_counter()
+        body, _ = _pop_flag(body, "verdict", True)
+        body, theta_i = _pop_number(body, "theta_i", SLICE_THETA_I, (0.0, 89.0))
+        req = self.request(body, fresh=False)
+        editor = self._editor_for(req)
+        fraction = editor.clamped_fraction(req.edited)
+        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
+        name = req.model.name
+        key = (str(req.material.require_file()), req.sha256)
+        if self._source_rec is None or self._source_rec[0] != key:
+            self._source_rec = (key, reciprocity_error(editor.measured))
+        table = editor.apply(req.edited, blend)
+        report = verdict(table, source_reciprocity=self._source_rec[1])
+        model_report = plausibility(name, req.edited, reciprocity=False)
+        wi, wo = incident_plane(theta_i, SLICE_THETA_O)
+        curves = {
+            "measured": editor.measured.evaluate(wi, wo),
+            "fit": Shading("analytic", name, req.base.params).evaluate(wi, wo),
+            "edited_fit": Shading("analytic", name, req.edited).evaluate(wi, wo),
+            "edited": table.evaluate(wi, wo),
+        }
+        return {
+            "prim": req.material.path, "model": name, "blend": blend,
+            "plausibility": {"edited": report.to_dict(), "model": model_report.to_dict(),
+                             "ok": report.ok},
+            "slice": {"theta_i": theta_i, "theta_o": list(SLICE_THETA_O), "unit": "1/sr",
+                      **{k: np.nan_to_num(v, nan=0.0).tolist() for k, v in curves.items()}},
+            "seconds": time.perf_counter() - t0,
+        }
+
+    def publish(self) -> dict:
+        """``POST /api/publish``: :func:`brdf_usd.usd.publish.publish` on the stage; its
+        report, or the message that stopped it (a material whose edit fails the gate)."""
+        from ..usd.publish import publish
+
+        t0 = time.perf_counter()
+        try:
+            report = publish(self.stage_path)
+        except BrdfUsdError as exc:
+            return {"ok": False, "error": str(exc), "error_type": type(exc).__name__,
+                    "report": None, "seconds": time.perf_counter() - t0}
+        return {"ok": bool(report.ok), "error": None, "error_type": None,
+                "report": report.to_dict(), "seconds": time.perf_counter() - t0}
 
     def save(self, body: Any) -> dict:
         """``POST /api/save``: the whole state through :func:`brdf_usd.usd.ops.edit_stage`."""

@@ -329,7 +329,8 @@ def test_without_egl_the_preview_still_reports_the_edit_and_says_why(editor_asse
         status, r = Client(server.url).post("/api/preview", {"prim": GOLD,
                                                              "hue": {"specular": 90}})
     assert status == 200
-    assert r["images"] == {"edited": None, "analytic": None, "measured": None}
+    assert r["images"] == {"edited": None, "analytic": None, "measured": None,
+                           "residual": None}
     assert "EGL" in r["render_error"] and "install" in r["render_error"]
     assert r["deltas"] == {"specular": [90.0, 0.0, 0.0]} and r["plausibility"]["ok"]
 
