@@ -16,6 +16,8 @@ from importlib import import_module
 
 #: Areas, in the order ``usdbrdf bench`` runs them; each is a module here with ``CASES``.
 AREAS = ("measured", "fit", "edit", "render", "usd")
+#: Areas run only when asked for (``--area``): ``editor`` drives a real browser (Chromium).
+OPTIONAL_AREAS = ("editor",)
 
 
 @dataclass

@@ -50,12 +50,15 @@ Examples:
   usdbrdf bench --area edit --repeats 20 --json
   usdbrdf bench --markdown            # rows for README.md
   usdbrdf bench --area method         # the edit against real sibling materials
+  usdbrdf bench --area editor         # slider to screen in headless Chromium
 """,
 )
 @click.option("--area", "areas", multiple=True,
-              type=click.Choice(["measured", "fit", "edit", "render", "usd", "method"]),
-              help="Only these areas (repeatable); default all timed areas. 'method': the edit "
-                   "against real sibling measurements (../shared/data, a few minutes).")
+              type=click.Choice(["measured", "fit", "edit", "render", "usd", "editor", "method"]),
+              help="Only these areas (repeatable); default all timed areas but editor. 'method': "
+                   "the edit against real sibling measurements (../shared/data, a few minutes); "
+                   "'editor': slider move to new preview in headless Chromium (needs chromium, "
+                   "chromedriver and selenium).")
 @click.option("--repeats", type=int, default=7, show_default=True,
               help="Timed runs per figure (the median is reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")

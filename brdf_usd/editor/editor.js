@@ -9,7 +9,9 @@ const LOG_STEPS = 1000;
 // offset sliders (saturation, lightness) run over [-TRACK, TRACK]: 0 at the centre, each half
 // mapped linearly onto its side of the offset's range (the ranges are not symmetric)
 const TRACK = 1000;
-const CHECK_IDLE_MS = 150; // the verdict and slice are asked for once the sliders rest
+const CHECK_IDLE_MS = 150;
+// ?size=N in the page's URL: previews of N pixels (default: the server's)
+const SIZE = Number.parseInt(new URLSearchParams(location.search).get("size"), 10) || null; // the verdict and slice are asked for once the sliders rest
 let material = null; // GET /api/material reply
 let state = null; // the state being edited
 let history = {states: [], pos: -1}; // committed states of this material, for undo/redo
@@ -284,7 +286,7 @@ async function preview() {
   $("verdict").className = "";
   $("verdict").textContent = "checking…";
   try {
-    const r = await api("/api/preview", {...asked, verdict: false});
+    const r = await api("/api/preview", {...asked, verdict: false, ...(SIZE ? {size: SIZE} : {})});
     if (!material || asked.prim !== material.path) return;
     const loads = [];
     for (const k of ["edited", "analytic", "measured", "residual"]) {
@@ -302,9 +304,7 @@ async function preview() {
       if (s) s.style.background = sw.edited;
     }
     $("residual-max").textContent = r.residual_max == null ? "" : `0 … ${sig(r.residual_max)} 1/sr`;
-    $("clamped").textContent = `${(100 * r.clamped_fraction).toFixed(2)} %`;
-    $("blend-used").textContent = r.blend.toFixed(3) + (r.blend_mode === "auto" ? " (auto)" : "");
-    if (state.blend === "auto") { $("blend").value = r.blend; $("blend-out").textContent = r.blend.toFixed(2); }
+    showBlend(r);
     $("preview-state").textContent = r.render_error ? `preview failed: ${r.render_error}`
       : `preview ${r.size}px in ${(1000 * r.seconds).toFixed(0)} ms`;
     seq += 1;
@@ -333,6 +333,7 @@ async function check() {
     const r = await api("/api/check", asked, ctl.signal);
     if (ctl.signal.aborted || r.superseded || !material || asked.prim !== material.path) return;
     showVerdict(r.plausibility);
+    showBlend(r);
     drawSlice(r.slice);
     checkSeq += 1;
     document.body.dataset.checkSeq = String(checkSeq);
@@ -345,6 +346,14 @@ async function check() {
   } finally {
     if (checkAbort === ctl) checkAbort = null;
   }
+}
+
+// the share of the residual the transfer changes (null from a preview while dragging: the
+// check brings it) and the blend used
+function showBlend(r) {
+  $("clamped").textContent = r.clamped_fraction == null ? "…" : `${(100 * r.clamped_fraction).toFixed(2)} %`;
+  $("blend-used").textContent = r.blend.toFixed(3) + (r.blend_mode === "auto" ? " (auto)" : "");
+  if (state.blend === "auto") { $("blend").value = r.blend; $("blend-out").textContent = r.blend.toFixed(2); }
 }
 
 function showVerdict(p) {

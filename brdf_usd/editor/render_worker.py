@@ -27,9 +27,8 @@ import pickle
 import struct
 import subprocess
 import sys
-import tempfile
 import threading
-from pathlib import Path
+import zlib
 
 from ..errors import BrdfUsdError, RenderError
 
@@ -37,18 +36,34 @@ from ..errors import BrdfUsdError, RenderError
 JOB_TIMEOUT = 120.0
 
 
-def _png_bytes(image, exposure: float, folder: str) -> bytes:
-    """Linear (H, W, 4) -> sRGB 8-bit PNG bytes, through the package's OCIO display path."""
-    from ..render.images import to_display, write_display
+#: zlib level of the preview PNGs: the fastest (a 192 px sphere: ~1 ms instead of ~15 ms).
+PNG_LEVEL = 1
 
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
-    os.close(fd)
-    try:
-        write_display(tmp, to_display(image, exposure))
-        return Path(tmp).read_bytes()
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+
+def encode_png(pixels) -> bytes:
+    """8-bit RGB pixels (H, W, 3) as PNG bytes, in memory (no filter, zlib :data:`PNG_LEVEL`);
+    the format's chunks as the PNG specification lays them out."""
+    import numpy as np
+
+    px = np.ascontiguousarray(np.asarray(pixels, np.uint8)[..., :3])
+    h, w = px.shape[:2]
+    rows = np.concatenate([np.zeros((h, 1), np.uint8), px.reshape(h, w * 3)], axis=1)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, no interlace
+    srgb = struct.pack(">B", 0)  # the sRGB chunk: the pixels are display sRGB
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"sRGB", srgb)
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_LEVEL)) + chunk(b"IEND", b""))
+
+
+def _png_bytes(image, exposure: float) -> bytes:
+    """Linear (H, W, 4) -> sRGB 8-bit PNG bytes, through the package's OCIO display path."""
+    from ..render.images import to_display
+
+    return encode_png(to_display(image, exposure))
 
 
 def residual_image(a, b) -> tuple:
@@ -77,7 +92,6 @@ def serve(conn, warm_size: int = 0) -> None:
 
     tables: dict[tuple[str, str], object] = {}
     renderers: dict[int, Renderer] = {}
-    folder = tempfile.mkdtemp(prefix="usdbrdf-editor-")
     if warm_size:  # make the context and compile while the page loads
         with contextlib.suppress(Exception):
             renderers[warm_size] = Renderer(warm_size)
@@ -110,12 +124,12 @@ def serve(conn, warm_size: int = 0) -> None:
                                       None if shade == "analytic" else measured,
                                       transfer=transfer, eps=tuple(eps), tau=float(tau))
                     images.append(r.render(shading))
-                    pngs.append(_png_bytes(images[-1], float(job["exposure"]), folder))
+                    pngs.append(_png_bytes(images[-1], float(job["exposure"])))
                 vmax = None
                 if job.get("residual") is not None:
                     a, b = job["residual"]
                     picture, vmax = residual_image(images[a], images[b])
-                    pngs.append(_png_bytes(picture, 0.0, folder))
+                    pngs.append(_png_bytes(picture, 0.0))
                 conn.send({"ok": True, "png": pngs, "device": r.device, "residual_max": vmax})
             except BrdfUsdError as exc:
                 conn.send({"ok": False, "error": str(exc)})
@@ -125,8 +139,6 @@ def serve(conn, warm_size: int = 0) -> None:
         for r in renderers.values():
             with contextlib.suppress(Exception):
                 r.release()
-        with contextlib.suppress(OSError):
-            os.rmdir(folder)
 
 
 class _Pipe:
@@ -194,12 +206,23 @@ class RenderProcess:
         reply = self.render_reply(job, timeout)
         return reply["png"], reply.get("device", "")
 
-    def render_reply(self, job: dict, timeout: float = JOB_TIMEOUT) -> dict:
-        """The child's whole reply to ``job`` (module docstring); :class:`RenderError` else."""
+    def render_reply(self, job: dict, timeout: float = JOB_TIMEOUT,
+                     while_rendering=None) -> dict:
+        """The child's whole reply to ``job`` (module docstring); :class:`RenderError` else.
+
+        ``while_rendering()``, if given, runs in this process while the child draws (its
+        exceptions pass through once the reply is read, so the two ends stay in step).
+        """
         with self._lock:
             self._ensure()
+            failure = None
             try:
                 self._pipe.send(job)
+                if while_rendering is not None:
+                    try:
+                        while_rendering()
+                    except BaseException as exc:  # re-raised once the reply is read
+                        failure = exc
                 if not self._pipe.poll(timeout):
                     self._close_locked()
                     raise RenderError(f"the preview renderer did not answer in {timeout:g} s")
@@ -210,6 +233,8 @@ class RenderProcess:
                 raise RenderError(
                     f"the preview renderer process exited (code {code}); it restarts on the "
                     "next preview") from None
+            if failure is not None:
+                raise failure
         if not reply.get("ok"):
             raise RenderError(f"preview: {reply.get('error')}")
         return reply

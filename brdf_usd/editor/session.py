@@ -396,9 +396,14 @@ class EditorSession:
         return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
 
     def preview(self, body: Any) -> dict:
-        """``POST /api/preview``: the images (and with ``"verdict": true``, the default, the
-        plausibility verdict; the page asks for it apart, :meth:`check`, so that a slider
-        move is not held up by it)."""
+        """``POST /api/preview``: the images, and with ``"verdict": true`` (the default) the
+        plausibility verdict and the share of the residual the transfer changes.
+
+        The page asks for those apart (``"verdict": false``, then :meth:`check` once the
+        sliders rest), so that a slider move waits for the images only: the share (a pass over
+        the whole table) is then computed only when the blend is ``"auto"`` (it sets the
+        blend), and the model's albedo while the render child draws.
+        """
         from ..edit import auto_blend
         from ..physics import plausibility
         from ..render.previews import Shading
@@ -407,11 +412,12 @@ class EditorSession:
         body, with_verdict = _pop_flag(body, "verdict", True)
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
-        fraction = editor.clamped_fraction(req.edited)
+        fraction = None
+        if with_verdict or req.blend == "auto":
+            fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         shading = Shading.for_editor(editor, req.edited, blend)
-        model_report = plausibility(name, req.edited, reciprocity=False)  # for information
         file = str(req.material.require_file())
         images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None,
                                          "residual": None}
@@ -423,12 +429,21 @@ class EditorSession:
                     ("analytic", name, req.edited, None, 0.0, *how)]
         if original_key not in self._originals:
             shadings.append(("measured", name, None, None, 0.0, *how))
+        meanwhile: dict = {}
+
+        def while_rendering() -> None:  # the parent's own work, beside the child's
+            meanwhile["model"] = plausibility(name, req.edited, reciprocity=False)
+            if with_verdict:
+                meanwhile["edited"] = self._verdict(req, editor, blend)
+
         try:
             reply = self.renderer.render_reply({
                 "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
-                "shadings": shadings, "residual": (0, 1)})
+                "shadings": shadings, "residual": (0, 1)}, while_rendering=while_rendering)
         except RenderError as exc:
             render_error = str(exc)
+            if "model" not in meanwhile:
+                while_rendering()
         else:
             pngs = reply["png"]
             urls = ["data:image/png;base64," + base64.b64encode(p).decode("ascii")
@@ -446,9 +461,8 @@ class EditorSession:
                     for p in req.model.parameters if p.kind == "colour"}
         verdict = None
         if with_verdict:
-            edited_report = self._verdict(req, editor, blend)
-            verdict = {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
-                       "ok": edited_report.ok}
+            verdict = {"edited": meanwhile["edited"].to_dict(),
+                       "model": meanwhile["model"].to_dict(), "ok": meanwhile["edited"].ok}
         return {
             "prim": req.material.path, "model": name, "images": images,
             "residual_max": residual_max,
@@ -492,6 +506,8 @@ class EditorSession:
         }
         return {
             "prim": req.material.path, "model": name, "blend": blend,
+            "blend_mode": "auto" if req.blend == "auto" else "fixed",
+            "clamped_fraction": fraction,
             "plausibility": {"edited": report.to_dict(), "model": model_report.to_dict(),
                              "ok": report.ok},
             "slice": {"theta_i": theta_i, "theta_o": list(SLICE_THETA_O), "unit": "1/sr",
