@@ -33,8 +33,8 @@ API (JSON in and out; errors are ``{"error": message}``):
     1/sr on the incident plane, the edited table being the one the verdict judges); a check
     asked for before a later preview arrived answers ``{"superseded": true}`` without work.
 ``POST /api/publish``
-    Runs :func:`brdf_usd.usd.publish.publish` on the stage (on a thread of its own: previews
-    go on meanwhile) -> ``{"ok", "report"`` (the report's ``to_dict()``), ``"error"`` (the
+    Runs :func:`brdf_usd.usd.publish.publish` on the stage (in a child process: previews go
+    on meanwhile) -> ``{"ok", "report"`` (the report's ``to_dict()``), ``"error"`` (the
     message that stopped it, e.g. a material whose edit fails the gate), ``"seconds"}``; a
     second publish while one runs answers 409.
 ``POST /api/save``
@@ -442,10 +442,8 @@ class EditorServer:
         self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
         #: Bumped by each preview: a check asked for before it is skipped (superseded).
         self.generation = 0
-        # publishes run on a thread of their own (one at a time; the same thread each time,
-        # since an OpenGL context for publish's previews belongs to the thread that made it)
-        self._publisher = ThreadPoolExecutor(max_workers=1,
-                                             thread_name_prefix="usdbrdf-editor-publish")
+        # publishes run in a child process (.publish_worker), one at a time, waited for on
+        # the request's own thread: the work thread goes on answering previews
         self._publishing = threading.Lock()
 
     @property
@@ -480,12 +478,12 @@ class EditorServer:
         return self._work.submit(fn, *args).result()
 
     def publish(self) -> dict:
-        """Publish the stage on the publish thread (:meth:`.EditorSession.publish`);
+        """Publish the stage (:meth:`.EditorSession.publish`, in a child process);
         :class:`PublishBusy` while another publish runs."""
         if not self._publishing.acquire(blocking=False):
             raise PublishBusy("a publish of this stage is already running; wait for its report")
         try:
-            return self._publisher.submit(self.session.publish).result()
+            return self.session.publish()
         finally:
             self._publishing.release()
 
@@ -522,7 +520,6 @@ class EditorServer:
             self._thread.join(5.0)
             self._thread = None
         self._work.shutdown(wait=True)
-        self._publisher.shutdown(wait=True)
         self.session.close()
 
     def __enter__(self) -> EditorServer:

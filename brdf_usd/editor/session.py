@@ -516,18 +516,14 @@ class EditorSession:
         }
 
     def publish(self) -> dict:
-        """``POST /api/publish``: :func:`brdf_usd.usd.publish.publish` on the stage; its
-        report, or the message that stopped it (a material whose edit fails the gate)."""
-        from ..usd.publish import publish
+        """``POST /api/publish``: :func:`brdf_usd.usd.publish.publish` on the stage, in a child
+        process (:mod:`.publish_worker`); its report, or the message that stopped it (a
+        material whose edit fails the gate), and the seconds it took."""
+        from .publish_worker import publish_in_child
 
         t0 = time.perf_counter()
-        try:
-            report = publish(self.stage_path)
-        except BrdfUsdError as exc:
-            return {"ok": False, "error": str(exc), "error_type": type(exc).__name__,
-                    "report": None, "seconds": time.perf_counter() - t0}
-        return {"ok": bool(report.ok), "error": None, "error_type": None,
-                "report": report.to_dict(), "seconds": time.perf_counter() - t0}
+        reply = publish_in_child(self.stage_path)
+        return {**reply, "seconds": time.perf_counter() - t0}
 
     def save(self, body: Any) -> dict:
         """``POST /api/save``: the whole state through :func:`brdf_usd.usd.ops.edit_stage`."""

@@ -146,3 +146,27 @@ class Client:
 @pytest.fixture(scope="module")
 def client(server) -> Client:
     return Client(server.url)
+
+
+@pytest.fixture(scope="session")
+def gold_asset(tmp_path_factory) -> Path:
+    """Folder of a one-material asset (``shot.usda``): the synthetic gold with a GGX fit
+    authored from its generator's parameters (publishable as it is)."""
+    from brdf_usd.measured.synthetic import SYNTHETIC_MATERIALS, synthetic_merl
+    from brdf_usd.usd.build import build_demo_asset
+    from brdf_usd.usd.stage import open_stage
+
+    table, _ = synthetic_merl(seed=0, preset="gold")
+    path = table.save(tmp_path_factory.mktemp("gold_table") / "gold.binary")
+    folder = tmp_path_factory.mktemp("gold_asset")
+    stage_path = build_demo_asset(folder, {"gold": path})
+    truth = SYNTHETIC_MATERIALS["gold"]
+    _author_fit(open_stage(stage_path), GOLD, "ggx",
+                {k: truth[k] for k in ("diffuse", "specular", "roughness")})
+    return folder
+
+
+@pytest.fixture
+def gold_copy(gold_asset, tmp_path) -> Path:
+    """The stage of a fresh copy of :func:`gold_asset`."""
+    return copy_asset(gold_asset, tmp_path / "gold")

@@ -24,8 +24,8 @@ from tests.editor.conftest import (  # noqa: F401  (fixtures)
 #: Every page and route, as (method, path).
 ROUTES = [("GET", "/"), ("GET", "/index.html"), ("GET", "/editor.js"), ("GET", "/editor.css"),
           ("GET", "/api/materials"), ("GET", f"/api/material?prim={GOLD}"),
-          ("POST", "/api/preview"), ("POST", "/api/save"), ("POST", "/api/quit"),
-          ("GET", "/nothing")]
+          ("POST", "/api/preview"), ("POST", "/api/check"), ("POST", "/api/save"),
+          ("POST", "/api/publish"), ("POST", "/api/quit"), ("GET", "/nothing")]
 ABSURD = [("hue", 1e308), ("hue", -1e6), ("saturation", 1e308), ("saturation", -1e6),
           ("lightness", 1e308), ("lightness", -1e6)]
 
@@ -50,6 +50,11 @@ def _edits_layer(server) -> bytes | None:
     return path.read_bytes() if path.exists() else None
 
 
+def _published(server) -> bool:
+    """Whether anything was published (the publish output folder beside the stage)."""
+    return (Path(server.session.stage_path).parent / "published").exists()
+
+
 def _frame_headers_ok(headers) -> bool:
     csp = headers.get("Content-Security-Policy") or ""
     return headers.get("X-Frame-Options") == "DENY" and "frame-ancestors 'none'" in csp
@@ -64,6 +69,7 @@ def test_without_the_token_every_page_and_route_answers_401(server, method, path
     assert status == 401 and ctype == "application/json", (status, data[:200])
     assert "token" in json.loads(data)["error"]
     assert not server.quit_requested.is_set() and _edits_layer(server) == before
+    assert not _published(server)
 
 
 @pytest.mark.parametrize(("method", "path"), ROUTES)
@@ -77,7 +83,7 @@ def test_a_wrong_token_answers_403(server, client, method, path):
     other = f"usdbrdf-editor-{server.port + 1}={server.token}"
     status, _, _ = wrong.call(path, body, headers={"Cookie": other, "Origin": wrong.base})
     assert status == 401
-    assert not server.quit_requested.is_set()
+    assert not server.quit_requested.is_set() and not _published(server)
 
 
 def test_the_printed_url_carries_the_token_once_and_trades_it_for_a_strict_cookie(server):
@@ -131,11 +137,22 @@ def test_tokens_differ_per_server_and_are_compared_in_constant_time(stage_copy, 
 def test_posts_need_the_editors_own_origin(server, client, origin):
     before = _edits_layer(server)
     for path, body in (("/api/save", {"prim": GOLD, "hue": {"specular": 90}}),
-                       ("/api/quit", {})):
+                       ("/api/publish", {}), ("/api/quit", {})):
         status, data = client.post(path, body, headers={"Origin": origin})
         assert status == 403 and "Origin" in data["error"], data
     assert not server.quit_requested.is_set() and _edits_layer(server) == before
+    assert not _published(server)
     assert client.get("/api/materials")[0] == 200  # a GET needs no Origin
+
+
+def test_a_publish_needs_a_json_post_from_the_page(server, client):
+    # a form post (what another site can send without preflight) publishes nothing
+    for ctype in ("text/plain", "application/x-www-form-urlencoded", "multipart/form-data"):
+        status, _, data = client.call("/api/publish", raw=b"{}", headers={"Content-Type": ctype})
+        assert status == 400 and "application/json" in json.loads(data)["error"], data
+    status, _, _ = client.call("/api/publish", method="GET")
+    assert status == 405
+    assert not _published(server)
 
 
 def test_every_response_forbids_framing(server, client):
