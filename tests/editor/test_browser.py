@@ -111,3 +111,153 @@ def test_hue_drag_refreshes_the_preview_and_save_writes_the_delta_to_the_edits_l
     assert {p: p.read_bytes() for p in before} == before
     looks = Sdf.Layer.OpenAsAnonymous(str(asset_layers[0]))
     assert looks.GetAttributeAtPath("/Looks/gold.brdf:edit:specular") is None
+
+
+def _page(browser):
+    """Helpers over the page: its body's data attributes and a wait for the next fresh view."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    wait = WebDriverWait(browser, 90)
+
+    def data(name: str) -> str | None:
+        return browser.find_element(By.TAG_NAME, "body").get_attribute(f"data-{name}")
+
+    def settled_after(n: int) -> int:
+        """Wait until the verdict (the second request) of a state after check ``n`` arrived."""
+        wait.until(lambda _: int(data("check-seq") or 0) > n and data("preview") == "fresh")
+        return int(data("check-seq"))
+
+    return wait, data, settled_after
+
+
+def test_undo_and_redo_step_over_committed_changes_with_buttons_and_keys(browser, stage_copy):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    from brdf_usd.editor import EditorServer
+
+    wait, data, settled_after = _page(browser)
+    find = lambda i: browser.find_element(By.ID, i)  # noqa: E731
+
+    def keys(*combo):
+        browser.execute_script("document.activeElement && document.activeElement.blur()")
+        chain = ActionChains(browser)
+        for k in combo[:-1]:
+            chain.key_down(k)
+        chain.send_keys(combo[-1])
+        for k in reversed(combo[:-1]):
+            chain.key_up(k)
+        chain.perform()
+
+    with EditorServer(str(stage_copy), material=GOLD, size=64) as server:
+        browser.get(server.url)
+        n = settled_after(0)
+        first = find("img-edited").get_attribute("src")
+        assert data("history") == "0/1" and find("undo").get_attribute("disabled")
+        # offset sliders: 0 at the centre of the track, shown rounded
+        for key in ("saturation", "lightness"):
+            s = find(f"{key}-specular")
+            lo, hi = float(s.get_attribute("min")), float(s.get_attribute("max"))
+            assert lo == -hi and float(s.get_attribute("value")) == 0.0
+            assert find(f"{key}-specular-out").text == "0.000"
+        rough = find("num-roughness").get_attribute("value")
+        assert len(rough.lstrip("0.").replace(".", "")) <= 3  # 3 significant digits
+
+        # a drag of several moves is one step
+        hue = find("hue-specular")
+        chain = ActionChains(browser).click_and_hold(hue)
+        for _ in range(3):
+            chain.move_by_offset(hue.size["width"] // 12, 0)
+        chain.release().perform()
+        n = settled_after(n)
+        degrees = float(hue.get_attribute("value"))
+        assert degrees > 20 and data("history") == "1/2"
+        dragged = find("img-edited").get_attribute("src")
+        assert dragged != first
+        # a value typed in is one step
+        num = find("num-roughness")
+        num.clear()
+        num.send_keys("0.15", Keys.TAB)
+        n = settled_after(n)
+        assert data("history") == "2/3"
+
+        find("undo").click()  # the button: the roughness comes back, the hue stays
+        n = settled_after(n)
+        assert data("history") == "1/3" and find("num-roughness").get_attribute("value") == rough
+        assert float(hue.get_attribute("value")) == degrees
+        assert find("img-edited").get_attribute("src") == dragged  # the same picture again
+        keys(Keys.CONTROL, "z")  # back to the stored state: the first picture
+        n = settled_after(n)
+        assert data("history") == "0/3" and float(hue.get_attribute("value")) == 0.0
+        assert find("img-edited").get_attribute("src") == first
+        assert find("undo").get_attribute("disabled")
+        keys(Keys.CONTROL, "y")
+        n = settled_after(n)
+        assert data("history") == "1/3" and float(hue.get_attribute("value")) == degrees
+        keys(Keys.CONTROL, Keys.SHIFT, "z")
+        n = settled_after(n)
+        assert data("history") == "2/3"
+        assert float(find("num-roughness").get_attribute("value")) == 0.15
+        assert find("redo").get_attribute("disabled")
+
+        find("save").click()  # saving keeps the history
+        wait.until(lambda _: data("saved") == "1")
+        assert data("history") == "2/3" and not find("undo").get_attribute("disabled")
+        find("undo").click()
+        n = settled_after(n)
+        assert data("history") == "1/3" and find("save-state").text == "unsaved changes"
+
+        # the views beside the spheres: the residual image and the four slice curves
+        assert find("img-residual").get_attribute("src").startswith("data:image/png;base64,")
+        curves = browser.find_elements(By.CSS_SELECTOR, "#slice polyline")
+        assert [c.get_attribute("data-curve") for c in curves] == [
+            "measured", "fit", "edited_fit", "edited"]
+        assert all(len(c.get_attribute("points").split()) == 179 for c in curves)
+        assert not find("error").is_displayed()
+
+
+def test_publish_shows_it_is_busy_then_the_gate_message_and_then_the_report(browser,
+                                                                              gold_copy):
+    from selenium.webdriver.common.by import By
+
+    from brdf_usd.editor import EditorServer
+
+    from .conftest import Client
+
+    wait, data, settled_after = _page(browser)
+    find = lambda i: browser.find_element(By.ID, i)  # noqa: E731
+    with EditorServer(str(gold_copy), material=GOLD, size=64) as server:
+        api = Client(server.url)
+        assert api.post("/api/save", {"prim": GOLD, "set": {"diffuse": [0.9, 0.9, 0.9]}})[0] == 200
+        browser.get(server.url)
+        n = settled_after(0)
+        find("publish").click()
+        wait.until(lambda _: data("publish") == "busy")
+        assert find("publish").get_attribute("disabled")
+        assert "publishing" in find("publish-report").text
+        # the page stays live meanwhile: a slider move gets its preview
+        browser.execute_script(
+            "const s = document.getElementById('hue-specular'); s.value = 90;"
+            "s.dispatchEvent(new Event('input', {bubbles: true}));")
+        n = settled_after(n)
+        wait.until(lambda _: data("publish") in ("ok", "failed"))
+        assert data("publish") == "failed"
+        report = find("publish-report").text
+        assert "publish FAILED" in report and GOLD in report
+        assert "the edited measurement" in report
+        errors = browser.find_elements(By.CSS_SELECTOR, "#publish-errors li")
+        assert errors and all(e.is_displayed() for e in errors)
+
+        assert api.post("/api/save", {"prim": GOLD, "set": {"diffuse": [0.0, 0.0, 0.0]}})[0] \
+            == 200
+        find("publish").click()
+        alert = browser.switch_to.alert  # the hue move is not saved: publish what is stored
+        assert "unsaved edit is not published" in alert.text
+        alert.accept()
+        wait.until(lambda _: data("published") == "2")
+        assert data("publish") == "ok", find("publish-report").text
+        items = [li.text for li in browser.find_elements(By.CSS_SELECTOR,
+                                                         "#publish-materials li")]
+        assert len(items) == 1 and items[0].startswith(GOLD)
