@@ -330,14 +330,7 @@ class _Handler(BaseHTTPRequestHandler):
         return self.editor.call(self.editor.session.preview, body)
 
     def api_check(self, body: Any) -> dict:
-        asked = self.editor.generation
-
-        def check():
-            if self.editor.generation != asked:
-                return {"superseded": True}
-            return self.editor.session.check(body)
-
-        return self.editor.call(check)
+        return self.editor.check(body)
 
     def api_publish(self, body: Any) -> dict:
         return self.editor.publish()
@@ -442,6 +435,8 @@ class EditorServer:
         self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
         #: Bumped by each preview: a check asked for before it is skipped (superseded).
         self.generation = 0
+        # the numbers of a check (verdict, slice) on a thread of their own
+        self._checks = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-check")
         # publishes run in a child process (.publish_worker), one at a time, waited for on
         # the request's own thread: the work thread goes on answering previews
         self._publishing = threading.Lock()
@@ -476,6 +471,23 @@ class EditorServer:
         """Run ``fn(*args)`` on the editor's one work thread (stage and caches are not
         thread-safe); exceptions pass through."""
         return self._work.submit(fn, *args).result()
+
+    def check(self, body: Any) -> dict:
+        """``POST /api/check``: the state read on the work thread, the numbers on the check
+        thread (previews go on meanwhile); superseded (skipped, or stopped between its steps)
+        once a later preview arrives."""
+        asked = self.generation
+
+        def superseded() -> bool:
+            return self.generation != asked
+
+        def prepare():
+            return None if superseded() else self.session.prepare_check(body)
+
+        prepared = self.call(prepare)
+        if prepared is None:
+            return {"superseded": True}
+        return self._checks.submit(self.session.run_check, prepared, superseded).result()
 
     def publish(self) -> dict:
         """Publish the stage (:meth:`.EditorSession.publish`, in a child process);
@@ -520,6 +532,7 @@ class EditorServer:
             self._thread.join(5.0)
             self._thread = None
         self._work.shutdown(wait=True)
+        self._checks.shutdown(wait=True)
         self.session.close()
 
     def __enter__(self) -> EditorServer:

@@ -473,29 +473,52 @@ class EditorSession:
             "plausibility": verdict, "size": req.size, "seconds": time.perf_counter() - t0,
         }
 
-    def check(self, body: Any) -> dict:
+    def check(self, body: Any, cancelled=None) -> dict:
         """``POST /api/check``: the plausibility verdict of the edited table (exactly as
         ``usdbrdf edit`` prints it) and the incident-plane BRDF slice of the measurement, the
-        fit, the edited fit and the edited table (the same table the verdict judges)."""
-        import numpy as np
+        fit, the edited fit and the edited table (the same table the verdict judges).
 
-        from ..edit import auto_blend
-        from ..physics import plausibility, reciprocity_error, verdict
-        from ..render.previews import Shading
+        :meth:`prepare_check` then :meth:`run_check` (the server runs the second off the work
+        thread, so that previews do not wait for it)."""
+        return self.run_check(self.prepare_check(body), cancelled)
 
-        t0 = time.perf_counter()
+    def prepare_check(self, body: Any) -> tuple:
+        """The checked state of a check and its :class:`~brdf_usd.edit.EditSession` (the part
+        that reads the stage and the session's caches)."""
+        from ..physics import reciprocity_error
+
         body, _ = _pop_flag(body, "verdict", True)
         body, theta_i = _pop_number(body, "theta_i", SLICE_THETA_I, (0.0, 89.0))
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
-        fraction = editor.clamped_fraction(req.edited)
-        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
-        name = req.model.name
         key = (str(req.material.require_file()), req.sha256)
         if self._source_rec is None or self._source_rec[0] != key:
             self._source_rec = (key, reciprocity_error(editor.measured))
+        return req, editor, theta_i, self._source_rec[1]
+
+    def run_check(self, prepared: tuple, cancelled=None) -> dict:
+        """The numbers of a prepared check (no stage access); ``cancelled()``, if given, is
+        asked between its steps: when true, the answer is ``{"superseded": True}``."""
+        import numpy as np
+
+        from ..edit import auto_blend
+        from ..physics import plausibility, verdict
+        from ..render.previews import Shading
+
+        t0 = time.perf_counter()
+        req, editor, theta_i, source_reciprocity = prepared
+        stop = cancelled or (lambda: False)
+        fraction = editor.clamped_fraction(req.edited)
+        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
+        name = req.model.name
+        if stop():
+            return {"superseded": True}
         table = editor.apply(req.edited, blend)
-        report = verdict(table, source_reciprocity=self._source_rec[1])
+        if stop():
+            return {"superseded": True}
+        report = verdict(table, source_reciprocity=source_reciprocity)
+        if stop():
+            return {"superseded": True}
         model_report = plausibility(name, req.edited, reciprocity=False)
         wi, wo = incident_plane(theta_i, SLICE_THETA_O)
         curves = {

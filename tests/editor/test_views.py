@@ -102,3 +102,58 @@ def test_residual_is_the_edited_table_minus_the_edited_fit_per_pixel(client, tmp
     hi = on & (res >= r["residual_max"])
     lo = on & (res <= np.percentile(res[on], 5))
     assert hi.any() and lo.any() and lum[hi].mean() > 0.8 and lum[lo].mean() < 0.1
+
+
+def test_a_check_asked_before_a_later_preview_is_skipped(server, client):
+    import threading
+    import time
+
+    gate, holding = threading.Event(), threading.Event()
+
+    def hold():
+        holding.set()
+        gate.wait(60)
+
+    blocker = threading.Thread(target=server.call, args=(hold,))  # holds the work thread
+    blocker.start()
+    replies: dict = {}
+    try:
+        assert holding.wait(60)
+        g0 = server.generation
+        a = threading.Thread(target=lambda: replies.update(check=client.post("/api/check", EDIT)))
+        a.start()
+        deadline = time.monotonic() + 30
+        while server._work._work_queue.qsize() < 1 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        b = threading.Thread(target=lambda: replies.update(
+            preview=client.post("/api/preview", {**EDIT, "verdict": False})))
+        b.start()
+        while server.generation == g0 and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        gate.set()
+        blocker.join(30)
+    a.join(60)
+    b.join(60)
+    assert replies["check"] == (200, {"superseded": True})
+    assert replies["preview"][0] == 200 and replies["preview"][1]["images"]["edited"]
+    status, c = client.post("/api/check", EDIT)  # asked after it: answered in full
+    assert status == 200 and "plausibility" in c
+
+
+def test_every_end_of_every_offset_slider_is_a_valid_edit(client):
+    from brdf_usd.colour import rgb_to_lch
+
+    status, m = client.get(f"/api/material?prim={GOLD}")
+    assert status == 200
+    for p in (p for p in m["parameters"] if p["control"] == "hsl"):
+        for key, (lo, hi) in p["ranges"].items():
+            assert lo <= 0.0 <= hi  # the page maps each side onto half the track: 0 centred
+            for end in (lo, hi):
+                status, r = client.post("/api/preview", {"prim": GOLD, key: {p["name"]: end},
+                                                         "verdict": False})
+                assert status == 200, (p["name"], key, end, r)
+                assert all(np.isfinite(r["edited"][p["name"]]))
+        # the lightness ends are black and the lightest grey the bounds allow
+        L = rgb_to_lch(p["fit"])[0]
+        assert L + p["ranges"]["lightness"][0] == pytest.approx(0.0, abs=1e-9)
