@@ -66,19 +66,30 @@ def _png_bytes(image, exposure: float) -> bytes:
     return encode_png(to_display(image, exposure))
 
 
+#: Levels of the residual's false-colour map (the PNG has 8 bits a channel).
+RESIDUAL_LEVELS = 256
+
+
 def residual_image(a, b) -> tuple:
-    """(linear RGBA (H, W, 4) false-colour picture, scale) of |luminance(a) - luminance(b)|
-    per pixel of two renders, scaled to its 99.5th percentile (the contact sheet's residual
-    column: :func:`brdf_usd.render.sheet.false_colour` and ``robust_max``)."""
+    """(display sRGB uint8 (H, W, 3) false-colour picture, scale) of |luminance(a) -
+    luminance(b)| per pixel of two linear renders, scaled to its 99.5th percentile (the
+    contact sheet's residual column: :func:`brdf_usd.render.sheet.false_colour` and
+    ``robust_max``), black around the sphere. The map is made once per image as a table of
+    :data:`RESIDUAL_LEVELS` display colours (through the package's OCIO display path) and
+    looked up per pixel."""
     import numpy as np
 
+    from ..render.images import to_display
     from ..render.sheet import false_colour, luminance, robust_max
 
     res = np.abs(luminance(a[..., :3]) - luminance(b[..., :3]))
     vmax = robust_max([res])
-    cover = np.asarray(a[..., 3:4], np.float32)  # the sphere's coverage; black around it
-    rgb = false_colour(res, vmax).astype(np.float32) * cover
-    return np.concatenate([rgb, cover], axis=-1), float(vmax)
+    levels = np.linspace(0.0, vmax, RESIDUAL_LEVELS)
+    lut = to_display(false_colour(levels, vmax)[None].astype(np.float32))[0]
+    index = np.clip(np.rint(res * ((RESIDUAL_LEVELS - 1) / vmax)), 0, RESIDUAL_LEVELS - 1)
+    picture = lut[np.nan_to_num(index).astype(np.intp)]
+    cover = np.clip(np.asarray(a[..., 3:4], np.float32), 0.0, 1.0)  # the sphere's coverage
+    return np.rint(picture * cover).astype(np.uint8), float(vmax)
 
 
 def serve(conn, warm_size: int = 0) -> None:
@@ -129,7 +140,7 @@ def serve(conn, warm_size: int = 0) -> None:
                 if job.get("residual") is not None:
                     a, b = job["residual"]
                     picture, vmax = residual_image(images[a], images[b])
-                    pngs.append(_png_bytes(picture, 0.0))
+                    pngs.append(encode_png(picture))
                 conn.send({"ok": True, "png": pngs, "device": r.device, "residual_max": vmax})
             except BrdfUsdError as exc:
                 conn.send({"ok": False, "error": str(exc)})
