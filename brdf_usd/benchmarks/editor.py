@@ -7,7 +7,9 @@ page itself times each move (``performance.now()``): from the ``input`` event's 
 the new edited image decoded (``img.decode()``) after the preview's reply, and keeps the figures
 in ``window.editorLatency``. Two figures per preview size: isolated moves (each after the page
 has settled, verdict and slice included) and a drag (an input every 16 ms; each new image
-counts from the latest input it shows). The median and p95 are reported with the machine's
+counts from the latest input it shows). The naive baseline, timed in the same page: a preview
+request that carries the verdict (as the page asked before the verdict had a request of its
+own), to its edited image decoded. The median and p95 are reported with the machine's
 load average (the machine may be shared).
 """
 
@@ -146,6 +148,32 @@ def _drag(driver, seconds: float) -> list[float]:
     return [v / 1e3 for v in driver.execute_script("return window.editorLatency")]
 
 
+#: The naive baseline, in the page: one preview request that carries the verdict (the page's
+#: way before the verdict had its request of its own), its edited image decoded.
+_INLINE = """
+const done = arguments[arguments.length - 1];
+const state = JSON.parse(JSON.stringify(window.editorState()));
+state.set.roughness = arguments[0];
+const t0 = performance.now();
+fetch('/api/preview', {method: 'POST', headers: {'Content-Type': 'application/json'},
+                       body: JSON.stringify({...state, verdict: true, size: arguments[1]})})
+  .then((r) => r.json()).then((r) => { const img = new Image(); img.src = r.images.edited;
+    return img.decode(); }).then(() => done(performance.now() - t0), (e) => done(-1));
+"""
+
+
+def _inline(driver, moves: int, size: int) -> list[float]:
+    """Latencies (s) of the baseline: previews with the verdict inline, from the page."""
+    _wait(driver, _settled)
+    out = []
+    for i in range(moves):
+        ms = driver.execute_async_script(_INLINE, 0.2 + 0.01 * (i % 9), size)
+        if ms < 0:
+            raise OutputError("bench --area editor: the baseline preview failed")
+        out.append(ms / 1e3)
+    return out
+
+
 def _p95(values: list[float]) -> float:
     v = sorted(values)
     return v[min(len(v) - 1, round(0.95 * (len(v) - 1)))]
@@ -165,16 +193,20 @@ def _latency(repeats: int) -> list[Result]:
             driver.get(url if size == 192 else f"{url}&size={size}")
             _wait(driver, _settled)
             _isolated(driver, 3)  # the renderer of this size, the caches: outside the timing
+            driver.set_script_timeout(120)
+            base = statistics.median(_inline(driver, max(5, moves // 2), size))
             for label, times in (("slider move", _isolated(driver, moves)),
                                  ("during a drag", _drag(driver, 2.0))):
                 load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-                note = (f"headless Chromium, input event -> new image decoded; p95 "
+                note = (f"headless Chromium, input event -> new image decoded; baseline: a "
+                        f"preview request with the verdict inline; p95 "
                         f"{_p95(times) * 1e3:.0f} ms over {len(times)}; load average "
                         f"{load:.2f} on {os.cpu_count()} CPUs")
                 out.append(Result(
                     f"editor {label} -> new preview on screen ({size} px)",
                     statistics.median(times), TARGET_S if size == 192 and label ==
-                    "slider move" else None, None, len(times), note,
+                    "slider move" else None, base if label == "slider move" else None,
+                    len(times), note,
                     {"p95_ms": round(_p95(times) * 1e3, 3), "size": size,
                      "load_average": round(load, 2)}))
     finally:

@@ -24,6 +24,8 @@ let checkAbort = null;
 let checkSeq = 0;
 // slider move -> new preview decoded on screen, in ms (read by `usdbrdf bench --area editor`)
 window.editorLatency = [];
+// the state being edited, for `usdbrdf bench --area editor`'s baseline (a copy)
+window.editorState = () => clone(state);
 
 function clone(x) { return JSON.parse(JSON.stringify(x)); }
 function fmt(v) { return Math.abs(v) >= 1000 || (v !== 0 && Math.abs(v) < 0.001) ? v.toExponential(3) : (+v.toFixed(4)).toString(); }
