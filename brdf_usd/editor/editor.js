@@ -300,7 +300,10 @@ async function preview() {
       }
     }
     await Promise.all(loads);
-    if (t0 !== null) window.editorLatency.push(performance.now() - t0);
+    if (t0 !== null) {
+      window.editorLatency.push(performance.now() - t0);
+      if (window.editorLatency.length > 10000) window.editorLatency.shift();
+    }
     for (const [name, sw] of Object.entries(r.swatches)) {
       const s = document.getElementById(`sw-${name}`);
       if (s) s.style.background = sw.edited;
