@@ -7,10 +7,10 @@ page itself times each move (``performance.now()``): from the ``input`` event's 
 the new edited image decoded (``img.decode()``) after the preview's reply, and keeps the figures
 in ``window.editorLatency``. Two figures per preview size: isolated moves (each after the page
 has settled, verdict and slice included) and a drag (an input every 16 ms; each new image
-counts from the latest input it shows). The naive baseline, timed in the same page: a preview
-request that carries the verdict (as the page asked before the verdict had a request of its
-own), to its edited image decoded. The median and p95 are reported with the machine's
-load average (the machine may be shared).
+counts from the earliest input it is the first to show, the longest any of them waited). The
+naive baseline, timed in the same page: a preview request that carries the verdict (as the
+page asked before the verdict had a request of its own), to its edited image decoded. The
+median and p95 are reported with the machine's load average (the machine may be shared).
 """
 
 from __future__ import annotations

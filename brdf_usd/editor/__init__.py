@@ -1,7 +1,8 @@
 """The interactive editor of ``usdbrdf edit STAGE``: a local web page over a stage's materials.
 
-The domain (materials, states, previews, saves) is :mod:`.session`; the transport (server,
-access checks, routes) is :mod:`.http`.
+The domain (materials, states, previews, checks, saves, publishes) is :mod:`.session`; the
+transport (server, access checks, routes) is :mod:`.http`; previews and publishes run in child
+processes (:mod:`.render_worker`, :mod:`.publish_worker`).
 
 >>> from brdf_usd.editor import run_editor                      # doctest: +SKIP
 >>> run_editor("shot.usda", material="/World/Looks/gold")       # doctest: +SKIP

@@ -4,9 +4,11 @@ Everything goes through the pieces the CLI uses: discovery and fits from :mod:`b
 edits as deltas (:func:`brdf_usd.edit.edit_request` / :func:`~brdf_usd.edit.apply_deltas`), the
 share of the residual the transfer changes from :class:`brdf_usd.edit.EditSession`, GLSL previews
 (:mod:`brdf_usd.render`, in a child process, see :mod:`.render_worker`), the verdict of
-:func:`brdf_usd.physics.verdict`, and Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a
-save equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands in the stage's
-edits layer (never the asset's own layers). The transport is :mod:`.http`.
+:func:`brdf_usd.physics.verdict` (with the incident-plane BRDF slice, in a request of its own:
+:meth:`EditorSession.check`), Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a save
+equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands in the stage's edits
+layer (never the asset's own layers), and Publish is :func:`brdf_usd.usd.publish.publish` (in a
+child process, see :mod:`.publish_worker`). The transport is :mod:`.http`.
 
 A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
 colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
