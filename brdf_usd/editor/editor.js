@@ -288,7 +288,8 @@ async function preview() {
   $("verdict").className = "";
   $("verdict").textContent = "checking…";
   try {
-    const r = await api("/api/preview", {...asked, verdict: false, ...(SIZE ? {size: SIZE} : {})});
+    const r = await api("/api/preview", {...asked, verdict: false, residual: $("residual").value,
+                                         ...(SIZE ? {size: SIZE} : {})});
     if (!material || asked.prim !== material.path) return;
     const loads = [];
     for (const k of ["edited", "analytic", "measured", "residual"]) {
@@ -532,6 +533,7 @@ function init() {
   $("undo").addEventListener("click", undo);
   $("redo").addEventListener("click", redo);
   $("publish").addEventListener("click", publish);
+  $("residual").addEventListener("change", () => { if (state) schedule(); }); // a view, no step
   document.addEventListener("keydown", onKey);
   $("revert").addEventListener("click", () => setState(clone(material.stored)));
   $("reset").addEventListener("click", resetToFit);

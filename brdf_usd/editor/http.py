@@ -25,8 +25,9 @@ API (JSON in and out; errors are ``{"error": message}``):
     verdict of the edited table itself, :func:`brdf_usd.physics.verdict`, as validate and the
     publish gate judge it; the model's albedo at the edited parameters, for information;
     ``null`` when the state carries ``"verdict": false``: the page asks for it apart, below),
-    ``"residual"`` among the images (|edited table - edited fit| per pixel, false colour up
-    to ``"residual_max"``), ``"seconds"}``.
+    ``"residual"`` among the images (false colour up to ``"residual_max"``: with the state's
+    ``"residual": "table"``, the default, |edited table - edited fit| per pixel; ``"edit"``,
+    |edited fit - fit| as ``usdbrdf preview --residual edit``), ``"seconds"}``.
 ``POST /api/check``
     A state (and optionally ``"theta_i"`` degrees) -> ``{"plausibility"`` (as above),
     ``"slice": {"theta_i", "theta_o", "measured", "fit", "edited_fit", "edited"}}`` (rho in

@@ -9,8 +9,9 @@ measured table itself, keeps its renderers, and answers one job at a time over i
 stdin/stdout (length-prefixed pickles between this package's own two processes):
 
 - job: ``{"file", "sha256", "size", "exposure", "shadings": [(shade, model, fit, edited,
-  blend, transfer, eps, tau), ...], "residual": (a, b) | None}`` (parameters as plain dicts,
-  eps as 3 floats; ``residual``: two indices into the shadings);
+  blend, transfer, eps, tau), ...], "residual": (a, b) | None, "no_png": [index, ...]}``
+  (parameters as plain dicts, eps as 3 floats; ``residual``: two indices into the shadings;
+  ``no_png``: shadings drawn for the residual only);
 - reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER, "residual_max": float |
   None}`` or ``{"ok": False, "error": message}``. With ``residual``, the last PNG is the
   per-pixel |luminance(a) - luminance(b)| of those two renders in false colour, scaled to
@@ -130,12 +131,15 @@ def serve(conn, warm_size: int = 0) -> None:
                         renderers.clear()
                     r = renderers[size] = Renderer(size)
                 pngs, images = [], []
-                for shade, model, fit, edited, blend, transfer, eps, tau in job["shadings"]:
+                no_png = set(job.get("no_png") or ())
+                for i, (shade, model, fit, edited, blend, transfer, eps, tau) in enumerate(
+                        job["shadings"]):
                     shading = Shading(shade, model, fit, edited, float(blend),
                                       None if shade == "analytic" else measured,
                                       transfer=transfer, eps=tuple(eps), tau=float(tau))
                     images.append(r.render(shading))
-                    pngs.append(_png_bytes(images[-1], float(job["exposure"])))
+                    if i not in no_png:
+                        pngs.append(_png_bytes(images[-1], float(job["exposure"])))
                 vmax = None
                 if job.get("residual") is not None:
                     a, b = job["residual"]

@@ -46,6 +46,10 @@ STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend",
               "size")
 #: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
 MAX_CHROMA = 0.4
+#: The residual views of a preview: the edited table against the edited fit (what the edit
+#: keeps of the measurement's own detail), or the edit's own, the edited fit against the fit
+#: (``usdbrdf preview --residual edit``).
+RESIDUALS = ("table", "edit")
 #: The BRDF slice of ``POST /api/check``: the incident plane at this incident angle (degrees),
 #: outgoing angles signed (negative: the side of the mirror direction) in 1 degree steps.
 SLICE_THETA_I = 45.0
@@ -399,7 +403,8 @@ class EditorSession:
 
     def preview(self, body: Any) -> dict:
         """``POST /api/preview``: the images, and with ``"verdict": true`` (the default) the
-        plausibility verdict and the share of the residual the transfer changes.
+        plausibility verdict and the share of the residual the transfer changes. ``"residual"``
+        picks the residual image, one of :data:`RESIDUALS` (default ``"table"``).
 
         The page asks for those apart (``"verdict": false``, then :meth:`check` once the
         sliders rest), so that a slider move waits for the images only: the share (a pass over
@@ -412,6 +417,13 @@ class EditorSession:
 
         t0 = time.perf_counter()
         body, with_verdict = _pop_flag(body, "verdict", True)
+        residual = "table"
+        if isinstance(body, Mapping) and "residual" in body:
+            residual = body["residual"]
+            if residual not in RESIDUALS:
+                raise ParameterValueError(f"'residual' {residual!r}: unknown; valid residuals: "
+                                          f"{choices(RESIDUALS)}")
+            body = {k: v for k, v in body.items() if k != "residual"}
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
         fraction = None
@@ -431,6 +443,10 @@ class EditorSession:
                     ("analytic", name, req.edited, None, 0.0, *how)]
         if original_key not in self._originals:
             shadings.append(("measured", name, None, None, 0.0, *how))
+        pair, no_png = (0, 1), []
+        if residual == "edit":  # the fit drawn for the residual only
+            pair, no_png = (1, len(shadings)), [len(shadings)]
+            shadings.append(("analytic", name, req.base.params, None, 0.0, *how))
         meanwhile: dict = {}
 
         def while_rendering() -> None:  # the parent's own work, beside the child's
@@ -441,7 +457,8 @@ class EditorSession:
         try:
             reply = self.renderer.render_reply({
                 "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
-                "shadings": shadings, "residual": (0, 1)}, while_rendering=while_rendering)
+                "shadings": shadings, "residual": pair, "no_png": no_png},
+                while_rendering=while_rendering)
         except RenderError as exc:
             render_error = str(exc)
             if "model" not in meanwhile:
@@ -467,7 +484,7 @@ class EditorSession:
                        "model": meanwhile["model"].to_dict(), "ok": meanwhile["edited"].ok}
         return {
             "prim": req.material.path, "model": name, "images": images,
-            "residual_max": residual_max,
+            "residual": residual, "residual_max": residual_max,
             "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",

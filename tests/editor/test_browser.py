@@ -215,6 +215,14 @@ def test_undo_and_redo_step_over_committed_changes_with_buttons_and_keys(browser
         assert [c.get_attribute("data-curve") for c in curves] == [
             "measured", "fit", "edited_fit", "edited"]
         assert all(len(c.get_attribute("points").split()) == 179 for c in curves)
+        # the other residual is a view: a new image, no step in the history
+        residual = find("img-residual").get_attribute("src")
+        from selenium.webdriver.support.ui import Select
+
+        Select(find("residual")).select_by_value("edit")
+        n = settled_after(n)
+        assert find("img-residual").get_attribute("src") != residual
+        assert data("history") == "1/3"
         assert not find("error").is_displayed()
 
 

@@ -157,3 +157,27 @@ def test_every_end_of_every_offset_slider_is_a_valid_edit(client):
         # the lightness ends are black and the lightest grey the bounds allow
         L = rgb_to_lch(p["fit"])[0]
         assert L + p["ranges"]["lightness"][0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_edits_own_residual_is_the_edited_fit_minus_the_fit(client, tmp_path):
+    from brdf_usd.render.previews import Renderer, Shading
+
+    status, r = client.post("/api/preview", {**EDIT, "verdict": False, "residual": "edit"})
+    assert status == 200 and r["residual"] == "edit"
+    with Renderer(r["size"]) as gl:
+        a = gl.render(Shading("analytic", "ggx", r["edited"]))
+        b = gl.render(Shading("analytic", "ggx", r["fit"]))
+    w = np.array([0.2126, 0.7152, 0.0722])
+    res = np.abs(a[..., :3] @ w - b[..., :3] @ w)
+    assert r["residual_max"] == pytest.approx(np.percentile(res[res > 0], 99.5), rel=1e-3)
+    # the other images are the same as with the default residual (the fit is drawn for it only)
+    status, t = client.post("/api/preview", {**EDIT, "verdict": False})
+    assert t["residual"] == "table" and t["residual_max"] != r["residual_max"]
+    assert t["images"]["edited"] == r["images"]["edited"]
+    assert t["images"]["analytic"] == r["images"]["analytic"]
+    # no edit: the edit's residual is nothing at all, the map's bottom colour (0, 0, 4)/255
+    status, same = client.post("/api/preview", {"prim": GOLD, "verdict": False,
+                                                "residual": "edit"})
+    assert png(same["images"]["residual"], tmp_path, "none").max() <= 4.5 / 255
+    status, bad = client.post("/api/preview", {**EDIT, "residual": "fit"})
+    assert status == 400 and "'table' or 'edit'" in bad["error"], bad
