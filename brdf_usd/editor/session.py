@@ -450,8 +450,9 @@ class EditorSession:
         meanwhile: dict = {}
 
         def while_rendering() -> None:  # the parent's own work, beside the child's
-            meanwhile["model"] = plausibility(name, req.edited, reciprocity=False)
+            meanwhile["ran"] = True
             if with_verdict:
+                meanwhile["model"] = plausibility(name, req.edited, reciprocity=False)
                 meanwhile["edited"] = self._verdict(req, editor, blend)
 
         try:
@@ -461,7 +462,7 @@ class EditorSession:
                 while_rendering=while_rendering)
         except RenderError as exc:
             render_error = str(exc)
-            if "model" not in meanwhile:
+            if "ran" not in meanwhile:
                 while_rendering()
         else:
             pngs = reply["png"]
