@@ -9,9 +9,13 @@ measured table itself, keeps its renderers, and answers one job at a time over i
 stdin/stdout (length-prefixed pickles between this package's own two processes):
 
 - job: ``{"file", "sha256", "size", "exposure", "shadings": [(shade, model, fit, edited,
-  blend, transfer, eps, tau), ...]}`` (parameters as plain dicts, eps as 3 floats);
-- reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER}`` or
-  ``{"ok": False, "error": message}``.
+  blend, transfer, eps, tau), ...], "residual": (a, b) | None, "no_png": [index, ...]}``
+  (parameters as plain dicts, eps as 3 floats; ``residual``: two indices into the shadings;
+  ``no_png``: shadings drawn for the residual only);
+- reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER, "residual_max": float |
+  None}`` or ``{"ok": False, "error": message}``. With ``residual``, the last PNG is the
+  per-pixel |luminance(a) - luminance(b)| of those two renders in false colour, scaled to
+  its 99.5th percentile ``residual_max`` (as the contact sheet's residual column).
 
 A parameter change is a uniform update: the table is uploaded once per file and size.
 """
@@ -24,9 +28,8 @@ import pickle
 import struct
 import subprocess
 import sys
-import tempfile
 import threading
-from pathlib import Path
+import zlib
 
 from ..errors import BrdfUsdError, RenderError
 
@@ -34,18 +37,60 @@ from ..errors import BrdfUsdError, RenderError
 JOB_TIMEOUT = 120.0
 
 
-def _png_bytes(image, exposure: float, folder: str) -> bytes:
-    """Linear (H, W, 4) -> sRGB 8-bit PNG bytes, through the package's OCIO display path."""
-    from ..render.images import to_display, write_display
+#: zlib level of the preview PNGs: the fastest (a 192 px sphere: ~1 ms instead of ~15 ms).
+PNG_LEVEL = 1
 
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
-    os.close(fd)
-    try:
-        write_display(tmp, to_display(image, exposure))
-        return Path(tmp).read_bytes()
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+
+def encode_png(pixels) -> bytes:
+    """8-bit RGB pixels (H, W, 3) as PNG bytes, in memory (no filter, zlib :data:`PNG_LEVEL`);
+    the format's chunks as the PNG specification lays them out."""
+    import numpy as np
+
+    px = np.ascontiguousarray(np.asarray(pixels, np.uint8)[..., :3])
+    h, w = px.shape[:2]
+    rows = np.concatenate([np.zeros((h, 1), np.uint8), px.reshape(h, w * 3)], axis=1)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, no interlace
+    srgb = struct.pack(">B", 0)  # the sRGB chunk: the pixels are display sRGB
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"sRGB", srgb)
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_LEVEL)) + chunk(b"IEND", b""))
+
+
+def _png_bytes(image, exposure: float) -> bytes:
+    """Linear (H, W, 4) -> sRGB 8-bit PNG bytes, through the package's OCIO display path."""
+    from ..render.images import to_display
+
+    return encode_png(to_display(image, exposure))
+
+
+#: Levels of the residual's false-colour map (the PNG has 8 bits a channel).
+RESIDUAL_LEVELS = 256
+
+
+def residual_image(a, b) -> tuple:
+    """(display sRGB uint8 (H, W, 3) false-colour picture, scale) of |luminance(a) -
+    luminance(b)| per pixel of two linear renders, scaled to its 99.5th percentile (the
+    contact sheet's residual column: :func:`brdf_usd.render.sheet.false_colour` and
+    ``robust_max``), black around the sphere. The map is made once per image as a table of
+    :data:`RESIDUAL_LEVELS` display colours (through the package's OCIO display path) and
+    looked up per pixel."""
+    import numpy as np
+
+    from ..render.images import to_display
+    from ..render.sheet import false_colour, luminance, robust_max
+
+    res = np.abs(luminance(a[..., :3]) - luminance(b[..., :3]))
+    vmax = robust_max([res])
+    levels = np.linspace(0.0, vmax, RESIDUAL_LEVELS)
+    lut = to_display(false_colour(levels, vmax)[None].astype(np.float32))[0]
+    index = np.clip(np.rint(res * ((RESIDUAL_LEVELS - 1) / vmax)), 0, RESIDUAL_LEVELS - 1)
+    picture = lut[np.nan_to_num(index).astype(np.intp)]
+    cover = np.clip(np.asarray(a[..., 3:4], np.float32), 0.0, 1.0)  # the sphere's coverage
+    return np.rint(picture * cover).astype(np.uint8), float(vmax)
 
 
 def serve(conn, warm_size: int = 0) -> None:
@@ -59,7 +104,6 @@ def serve(conn, warm_size: int = 0) -> None:
 
     tables: dict[tuple[str, str], object] = {}
     renderers: dict[int, Renderer] = {}
-    folder = tempfile.mkdtemp(prefix="usdbrdf-editor-")
     if warm_size:  # make the context and compile while the page loads
         with contextlib.suppress(Exception):
             renderers[warm_size] = Renderer(warm_size)
@@ -86,13 +130,22 @@ def serve(conn, warm_size: int = 0) -> None:
                             old.release()
                         renderers.clear()
                     r = renderers[size] = Renderer(size)
-                pngs = []
-                for shade, model, fit, edited, blend, transfer, eps, tau in job["shadings"]:
+                pngs, images = [], []
+                no_png = set(job.get("no_png") or ())
+                for i, (shade, model, fit, edited, blend, transfer, eps, tau) in enumerate(
+                        job["shadings"]):
                     shading = Shading(shade, model, fit, edited, float(blend),
                                       None if shade == "analytic" else measured,
                                       transfer=transfer, eps=tuple(eps), tau=float(tau))
-                    pngs.append(_png_bytes(r.render(shading), float(job["exposure"]), folder))
-                conn.send({"ok": True, "png": pngs, "device": r.device})
+                    images.append(r.render(shading))
+                    if i not in no_png:
+                        pngs.append(_png_bytes(images[-1], float(job["exposure"])))
+                vmax = None
+                if job.get("residual") is not None:
+                    a, b = job["residual"]
+                    picture, vmax = residual_image(images[a], images[b])
+                    pngs.append(encode_png(picture))
+                conn.send({"ok": True, "png": pngs, "device": r.device, "residual_max": vmax})
             except BrdfUsdError as exc:
                 conn.send({"ok": False, "error": str(exc)})
             except Exception as exc:  # reported to the page; the child keeps serving
@@ -101,8 +154,6 @@ def serve(conn, warm_size: int = 0) -> None:
         for r in renderers.values():
             with contextlib.suppress(Exception):
                 r.release()
-        with contextlib.suppress(OSError):
-            os.rmdir(folder)
 
 
 class _Pipe:
@@ -167,10 +218,26 @@ class RenderProcess:
 
     def render(self, job: dict, timeout: float = JOB_TIMEOUT) -> tuple[list[bytes], str]:
         """PNG bytes of each shading of ``job`` and the GL device; :class:`RenderError` else."""
+        reply = self.render_reply(job, timeout)
+        return reply["png"], reply.get("device", "")
+
+    def render_reply(self, job: dict, timeout: float = JOB_TIMEOUT,
+                     while_rendering=None) -> dict:
+        """The child's whole reply to ``job`` (module docstring); :class:`RenderError` else.
+
+        ``while_rendering()``, if given, runs in this process while the child draws (its
+        exceptions pass through once the reply is read, so the two ends stay in step).
+        """
         with self._lock:
             self._ensure()
+            failure = None
             try:
                 self._pipe.send(job)
+                if while_rendering is not None:
+                    try:
+                        while_rendering()
+                    except BaseException as exc:  # re-raised once the reply is read
+                        failure = exc
                 if not self._pipe.poll(timeout):
                     self._close_locked()
                     raise RenderError(f"the preview renderer did not answer in {timeout:g} s")
@@ -181,9 +248,11 @@ class RenderProcess:
                 raise RenderError(
                     f"the preview renderer process exited (code {code}); it restarts on the "
                     "next preview") from None
+            if failure is not None:
+                raise failure
         if not reply.get("ok"):
             raise RenderError(f"preview: {reply.get('error')}")
-        return reply["png"], reply.get("device", "")
+        return reply
 
     def _close_locked(self) -> None:
         proc, pipe = self._proc, self._pipe

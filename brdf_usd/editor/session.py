@@ -4,9 +4,11 @@ Everything goes through the pieces the CLI uses: discovery and fits from :mod:`b
 edits as deltas (:func:`brdf_usd.edit.edit_request` / :func:`~brdf_usd.edit.apply_deltas`), the
 share of the residual the transfer changes from :class:`brdf_usd.edit.EditSession`, GLSL previews
 (:mod:`brdf_usd.render`, in a child process, see :mod:`.render_worker`), the verdict of
-:func:`brdf_usd.physics.verdict`, and Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a
-save equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands in the stage's
-edits layer (never the asset's own layers). The transport is :mod:`.http`.
+:func:`brdf_usd.physics.verdict` (with the incident-plane BRDF slice, in a request of its own:
+:meth:`EditorSession.check`), Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a save
+equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands in the stage's edits
+layer (never the asset's own layers), and Publish is :func:`brdf_usd.usd.publish.publish` (in a
+child process, see :mod:`.publish_worker`). The transport is :mod:`.http`.
 
 A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
 colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
@@ -44,6 +46,27 @@ STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend",
               "size")
 #: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
 MAX_CHROMA = 0.4
+#: The residual views of a preview: the edited table against the edited fit (what the edit
+#: keeps of the measurement's own detail), or the edit's own, the edited fit against the fit
+#: (``usdbrdf preview --residual edit``).
+RESIDUALS = ("table", "edit")
+#: The BRDF slice of ``POST /api/check``: the incident plane at this incident angle (degrees),
+#: outgoing angles signed (negative: the side of the mirror direction) in 1 degree steps.
+SLICE_THETA_I = 45.0
+SLICE_THETA_O = tuple(float(t) for t in range(-89, 90))
+
+
+def incident_plane(theta_i: float, theta_o) -> tuple:
+    """(wi (3,), wo (n, 3)) of the incident-plane slice: wi at ``theta_i`` degrees in the x-z
+    plane, wo at each signed ``theta_o`` degrees in the same plane (the mirror direction is
+    ``theta_o = -theta_i``)."""
+    import numpy as np
+
+    ti = math.radians(float(theta_i))
+    to = np.radians(np.asarray(theta_o, np.float64))
+    wi = np.array([math.sin(ti), 0.0, math.cos(ti)])
+    wo = np.stack([np.sin(to), np.zeros_like(to), np.cos(to)], axis=-1)
+    return wi, wo
 
 
 def srgb_hex(rgb) -> str:
@@ -72,6 +95,27 @@ def _mapping(value: Any, key: str) -> Mapping:
         raise ParameterValueError(f"{key!r} must be an object of parameter names to values, "
                                   f"got {value!r}")
     return value
+
+
+def _pop_flag(body: Any, key: str, default: bool) -> tuple[Any, bool]:
+    """``body`` without ``key`` and that key's boolean value (``default`` when absent)."""
+    if not isinstance(body, Mapping) or key not in body:
+        return body, default
+    value = body[key]
+    if not isinstance(value, bool):
+        raise ParameterValueError(f"{key!r} must be true or false, got {value!r}")
+    return {k: v for k, v in body.items() if k != key}, value
+
+
+def _pop_number(body: Any, key: str, default: float, bounds: tuple[float, float]
+                ) -> tuple[Any, float]:
+    """``body`` without ``key`` and that key's number, checked against ``bounds``."""
+    if not isinstance(body, Mapping) or key not in body:
+        return body, default
+    value = _number(body[key], key)
+    if not bounds[0] <= value <= bounds[1]:
+        raise ParameterValueError(f"{key!r} {value!r} must be in [{bounds[0]:g}, {bounds[1]:g}]")
+    return {k: v for k, v in body.items() if k != key}, value
 
 
 class _Request:
@@ -358,22 +402,40 @@ class EditorSession:
         return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
 
     def preview(self, body: Any) -> dict:
-        """``POST /api/preview``."""
+        """``POST /api/preview``: the images, and with ``"verdict": true`` (the default) the
+        plausibility verdict and the share of the residual the transfer changes. ``"residual"``
+        picks the residual image, one of :data:`RESIDUALS` (default ``"table"``).
+
+        The page asks for those apart (``"verdict": false``, then :meth:`check` once the
+        sliders rest), so that a slider move waits for the images only: the share (a pass over
+        the whole table) is then computed only when the blend is ``"auto"`` (it sets the
+        blend), and the model's albedo while the render child draws.
+        """
         from ..edit import auto_blend
         from ..physics import plausibility
         from ..render.previews import Shading
 
         t0 = time.perf_counter()
+        body, with_verdict = _pop_flag(body, "verdict", True)
+        residual = "table"
+        if isinstance(body, Mapping) and "residual" in body:
+            residual = body["residual"]
+            if residual not in RESIDUALS:
+                raise ParameterValueError(f"'residual' {residual!r}: unknown; valid residuals: "
+                                          f"{choices(RESIDUALS)}")
+            body = {k: v for k, v in body.items() if k != "residual"}
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
-        fraction = editor.clamped_fraction(req.edited)
+        fraction = None
+        if with_verdict or req.blend == "auto":
+            fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         shading = Shading.for_editor(editor, req.edited, blend)
-        edited_report = self._verdict(req, editor, blend)
-        model_report = plausibility(name, req.edited, reciprocity=False)  # for information
         file = str(req.material.require_file())
-        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None}
+        images: dict[str, str | None] = {"edited": None, "analytic": None, "measured": None,
+                                         "residual": None}
+        residual_max = None
         render_error = None
         original_key = (file, req.sha256, req.size)
         how = (shading.transfer, list(shading.eps_rho), shading.tau)
@@ -381,15 +443,33 @@ class EditorSession:
                     ("analytic", name, req.edited, None, 0.0, *how)]
         if original_key not in self._originals:
             shadings.append(("measured", name, None, None, 0.0, *how))
+        pair, no_png = (0, 1), []
+        if residual == "edit":  # the fit drawn for the residual only
+            pair, no_png = (1, len(shadings)), [len(shadings)]
+            shadings.append(("analytic", name, req.base.params, None, 0.0, *how))
+        meanwhile: dict = {}
+
+        def while_rendering() -> None:  # the parent's own work, beside the child's
+            meanwhile["ran"] = True
+            if with_verdict:
+                meanwhile["model"] = plausibility(name, req.edited, reciprocity=False)
+                meanwhile["edited"] = self._verdict(req, editor, blend)
+
         try:
-            pngs, _device = self.renderer.render({
+            reply = self.renderer.render_reply({
                 "file": file, "sha256": req.sha256, "size": req.size, "exposure": 0.0,
-                "shadings": shadings})
+                "shadings": shadings, "residual": pair, "no_png": no_png},
+                while_rendering=while_rendering)
         except RenderError as exc:
             render_error = str(exc)
+            if "ran" not in meanwhile:
+                while_rendering()
         else:
+            pngs = reply["png"]
             urls = ["data:image/png;base64," + base64.b64encode(p).decode("ascii")
                     for p in pngs]
+            residual_max = reply.get("residual_max")
+            images["residual"] = urls.pop()
             images["edited"], images["analytic"] = urls[0], urls[1]
             if len(urls) > 2:
                 if len(self._originals) > 8:
@@ -399,16 +479,94 @@ class EditorSession:
         swatches = {p.name: {"fit": srgb_hex(req.base.params[p.name]),
                              "edited": srgb_hex(req.edited[p.name])}
                     for p in req.model.parameters if p.kind == "colour"}
+        verdict = None
+        if with_verdict:
+            verdict = {"edited": meanwhile["edited"].to_dict(),
+                       "model": meanwhile["model"].to_dict(), "ok": meanwhile["edited"].ok}
         return {
             "prim": req.material.path, "model": name, "images": images,
+            "residual": residual, "residual_max": residual_max,
             "render_error": render_error, "edited": req.edited, "deltas": req.deltas,
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
             "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
-            "plausibility": {"edited": edited_report.to_dict(), "model": model_report.to_dict(),
-                             "ok": edited_report.ok},
-            "size": req.size, "seconds": time.perf_counter() - t0,
+            "plausibility": verdict, "size": req.size, "seconds": time.perf_counter() - t0,
         }
+
+    def check(self, body: Any, cancelled=None) -> dict:
+        """``POST /api/check``: the plausibility verdict of the edited table (exactly as
+        ``usdbrdf edit`` prints it) and the incident-plane BRDF slice of the measurement, the
+        fit, the edited fit and the edited table (the same table the verdict judges).
+
+        :meth:`prepare_check` then :meth:`run_check` (the server runs the second off the work
+        thread, so that previews do not wait for it)."""
+        return self.run_check(self.prepare_check(body), cancelled)
+
+    def prepare_check(self, body: Any) -> tuple:
+        """The checked state of a check and its :class:`~brdf_usd.edit.EditSession` (the part
+        that reads the stage and the session's caches)."""
+        from ..physics import reciprocity_error
+
+        body, _ = _pop_flag(body, "verdict", True)
+        body, theta_i = _pop_number(body, "theta_i", SLICE_THETA_I, (0.0, 89.0))
+        req = self.request(body, fresh=False)
+        editor = self._editor_for(req)
+        key = (str(req.material.require_file()), req.sha256)
+        if self._source_rec is None or self._source_rec[0] != key:
+            self._source_rec = (key, reciprocity_error(editor.measured))
+        return req, editor, theta_i, self._source_rec[1]
+
+    def run_check(self, prepared: tuple, cancelled=None) -> dict:
+        """The numbers of a prepared check (no stage access); ``cancelled()``, if given, is
+        asked between its steps: when true, the answer is ``{"superseded": True}``."""
+        import numpy as np
+
+        from ..edit import auto_blend
+        from ..physics import plausibility, verdict
+        from ..render.previews import Shading
+
+        t0 = time.perf_counter()
+        req, editor, theta_i, source_reciprocity = prepared
+        stop = cancelled or (lambda: False)
+        fraction = editor.clamped_fraction(req.edited)
+        blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
+        name = req.model.name
+        if stop():
+            return {"superseded": True}
+        table = editor.apply(req.edited, blend)
+        if stop():
+            return {"superseded": True}
+        report = verdict(table, source_reciprocity=source_reciprocity)
+        if stop():
+            return {"superseded": True}
+        model_report = plausibility(name, req.edited, reciprocity=False)
+        wi, wo = incident_plane(theta_i, SLICE_THETA_O)
+        curves = {
+            "measured": editor.measured.evaluate(wi, wo),
+            "fit": Shading("analytic", name, req.base.params).evaluate(wi, wo),
+            "edited_fit": Shading("analytic", name, req.edited).evaluate(wi, wo),
+            "edited": table.evaluate(wi, wo),
+        }
+        return {
+            "prim": req.material.path, "model": name, "blend": blend,
+            "blend_mode": "auto" if req.blend == "auto" else "fixed",
+            "clamped_fraction": fraction,
+            "plausibility": {"edited": report.to_dict(), "model": model_report.to_dict(),
+                             "ok": report.ok},
+            "slice": {"theta_i": theta_i, "theta_o": list(SLICE_THETA_O), "unit": "1/sr",
+                      **{k: np.nan_to_num(v, nan=0.0).tolist() for k, v in curves.items()}},
+            "seconds": time.perf_counter() - t0,
+        }
+
+    def publish(self) -> dict:
+        """``POST /api/publish``: :func:`brdf_usd.usd.publish.publish` on the stage, in a child
+        process (:mod:`.publish_worker`); its report, or the message that stopped it (a
+        material whose edit fails the gate), and the seconds it took."""
+        from .publish_worker import publish_in_child
+
+        t0 = time.perf_counter()
+        reply = publish_in_child(self.stage_path)
+        return {**reply, "seconds": time.perf_counter() - t0}
 
     def save(self, body: Any) -> dict:
         """``POST /api/save``: the whole state through :func:`brdf_usd.usd.ops.edit_stage`."""
