@@ -156,11 +156,22 @@ def test_nearest_picks_the_material_with_the_nearest_fit(db, tables):
     assert near[1][1] > 0
     # by roughness alone: blue satin (true roughness 0.55) is the roughest of the three
     assert tables["blue_satin"][2].params["roughness"] > 0.45
-    near = db.nearest("ggx", {"roughness": 0.9}, k=3)
+    # an edit of blue satin: the parameters not given are its fit's, so only roughness differs
+    satin = tables["blue_satin"][2].params
+    near = db.nearest("ggx", {"roughness": 0.9}, k=3, base=satin)
     assert near[0][0] == "blue_satin"
-    fitted = tables["blue_satin"][2].params["roughness"]
+    fitted = satin["roughness"]
     assert near[0][1] == pytest.approx(math.log(0.9 / fitted) / math.log(100), rel=1e-9)
     assert near[0][1] < near[1][1] <= near[2][1]
+    # otherwise every parameter is compared, those not given at the library's median
+    from brdf_usd.models.space import distance, median_params
+
+    fits = {n: tables[n][2].params for n in ("gold", "red_plastic", "blue_satin")}
+    query = {**median_params("ggx", fits.values()), "roughness": 0.9}
+    want = sorted((distance("ggx", query, p), n) for n, p in fits.items())
+    got = db.nearest("ggx", {"roughness": 0.9}, k=3)
+    assert [n for n, _ in got] == [n for _, n in want]
+    assert [d for _, d in got] == pytest.approx([d for d, _ in want], rel=1e-9)
     with pytest.raises(UnknownParameterError, match="valid parameters"):
         db.nearest("ggx", {"shine": 1.0})
 

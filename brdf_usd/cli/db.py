@@ -1,4 +1,5 @@
-"""``usdbrdf db``: a library of measured materials and their fits (add, list, nearest, edit)."""
+"""``usdbrdf db``: a library of measured materials and their fits (build, add, list, nearest,
+edit)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ DB_PATH = click.Path(file_okay=False, path_type=Path)
     "db",
     epilog="""\b
 Examples:
+  usdbrdf db build measurements/ -o library.usda --model ggx --workers 2
+  usdbrdf db nearest --library library.usda --set roughness=0.2 --k 2
   usdbrdf db add lib gold.binary red_plastic.binary --model ggx
   usdbrdf db list lib --json
   usdbrdf db nearest lib --model ggx --set roughness=0.2 --k 2
@@ -113,27 +116,90 @@ def list_(db, as_json):
             click.echo(format_params(f["params"], indent="    "))
 
 
-@command.command("nearest", epilog="""\b
-Example:
-  usdbrdf db nearest lib --model ggx --set roughness=0.2 --set specular=0.9,0.6,0.2 --k 2
+@command.command("build", epilog="""\b
+Examples:
+  usdbrdf db build measurements/ rgl/ -o library.usda --model ggx --model abc
+  usdbrdf db build measurements/ -o library.usda --dask tcp://scheduler:8786
 """)
-@click.argument("db", type=DB_PATH)
+@click.argument("folders", nargs=-1, required=True,
+                type=click.Path(file_okay=False, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="The library stage to create or update (.usda).")
+@click.option("--model", "models", multiple=True, default=("ggx",), show_default=True,
+              help="Models to fit (repeatable).")
+@click.option("--metric", type=click.Choice(["log", "l2"]), default="log", show_default=True,
+              help="Metric of the fits.")
+@click.option("--workers", type=click.IntRange(min=1),
+              help="Worker processes of the local pool (default: the CPU count).")
+@click.option("--dask", metavar="ADDRESS",
+              help="Fit on a Dask distributed cluster (scheduler address) instead.")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def build(folders, output, models, metric, workers, dask, as_json):
+    """Build or update the USD library OUTPUT from the measured files under FOLDERS.
+
+    Files are found by content (MERL .binary, RGL .bsdf); only new or changed files (by
+    SHA-256) are fitted; entries whose file is gone are dropped. Safe to run concurrently.
+    """
+    from ..usd.library import build_library
+
+    if workers is not None and dask is not None:
+        from ..errors import ParameterValueError
+
+        raise ParameterValueError("give --workers or --dask, not both")
+    report = build_library(folders, output, models, metric, workers=workers, dask=dask)
+    if as_json:
+        echo_json(report.to_dict())
+        return
+    for name in report.fitted:
+        click.echo(f"{name}: fitted in {report.seconds[name]:.2f} s")
+    for name in report.removed:
+        click.echo(f"{name}: dropped (its file is gone)")
+    click.echo(f"{output}: {len(report.fitted)} fitted, {len(report.reused)} unchanged, "
+               f"{len(report.removed)} dropped in {report.wall:.1f} s")
+
+
+@command.command("nearest", epilog="""\b
+Examples:
+  usdbrdf db nearest lib --model ggx --set roughness=0.2 --set specular=0.9,0.6,0.2 --k 2
+  usdbrdf db nearest --library library.usda --set roughness=0.2 --of gold
+""")
+@click.argument("db", type=DB_PATH, required=False)
+@click.option("--library", type=click.Path(dir_okay=False, path_type=Path),
+              help="A USD library built by `usdbrdf db build` (instead of DB).")
 @click.option("--model", default="ggx", show_default=True, help="Model whose fits are compared.")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
-              help="Target parameter (repeatable); only these are compared.")
+              help="Target parameter (repeatable); the others: --of's fit, else the median.")
+@click.option("--of", "of", metavar="MATERIAL",
+              help="The query is an edit of this material: parameters not set are its fit's.")
 @click.option("--k", type=click.IntRange(min=1), default=2, show_default=True,
               help="Number of neighbours.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def nearest(db, model, sets, k, as_json):
-    """The materials of DB whose fits are nearest to the given parameters."""
-    from ..database import Database
+def nearest(db, library, model, sets, of, k, as_json):
+    """The materials of DB (or --library) whose fits are nearest to the given parameters.
 
-    database = Database.open(db)
+    Every parameter of the model is compared, in its own normalised space (log roughness,
+    Oklab colours); those not given with --set are the --of material's, else the median.
+    """
+    from ..errors import ParameterValueError
+
+    if (db is None) == (library is None):
+        raise ParameterValueError("give a database folder DB or --library FILE (one of them)")
     target = _target(model, sets)
-    near = database.nearest(model, target, k=k)
+    if library is not None:
+        from ..usd.library import Library
+
+        lib = Library.open(library)
+        base = lib.entry(of).fit(model).params if of else None
+        near = lib.nearest(model, target, k=k, base=base)
+    else:
+        from ..database import Database
+
+        database = Database.open(db)
+        base = database.fit(of, model).params if of else None
+        near = database.nearest(model, target, k=k, base=base)
     if as_json:
-        echo_json({"database": str(db), "model": model, "target": target,
-                   "nearest": [{"name": n, "distance": d} for n, d in near]})
+        echo_json({"database": str(db or library), "model": model, "target": target,
+                   "of": of, "nearest": [{"name": n, "distance": d} for n, d in near]})
         return
     for n, d in near:
         click.echo(f"{n}  {d:.4g}")

@@ -43,7 +43,7 @@ from ..fit import Fit
 from ..measured.base import MeasuredBrdf
 from ..models import resolve
 from ..models.base import Value
-from ..models.space import distance
+from ..models.space import ParameterIndex
 from .interpolate import blend_tables, check_same_sampling
 
 #: Version of the ``index.json`` layout.
@@ -107,6 +107,7 @@ class Database:
             os.close(fd)  # releases the flock
 
     def _save(self) -> None:
+        self.__dict__.pop("_indexes", None)
         data = {"version": INDEX_VERSION, "materials": self._materials}
         with atomic_write(self.folder / INDEX_NAME) as f:
             f.write((json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
@@ -244,28 +245,39 @@ class Database:
     # -- neighbours
 
     def nearest(
-        self, model: str, params: Mapping[str, Value], k: int = 2, metric: str = "log"
+        self, model: str, params: Mapping[str, Value], k: int = 2, metric: str = "log",
+        base: Mapping[str, Value] | None = None,
     ) -> list[tuple[str, float]]:
         """The ``k`` materials whose ``model`` fits are nearest to ``params``.
 
-        Only the parameters given in ``params`` are compared (all, if it names them all).
-        Returns ``[(name, distance), ...]`` nearest first (ties by name).
+        Every parameter of the model is compared (:class:`~brdf_usd.models.space.
+        ParameterIndex`): those ``params`` does not give are taken from ``base`` (the fit of
+        the material an edit starts from) or else from the median of the database's fits.
+        Returns ``[(name, distance), ...]`` nearest first (ties by name). The index is built
+        once per model and metric while the database is open.
         """
         m = resolve(model)
         if not self._materials:
             raise DatabaseError(f"{self.folder}: the database is empty; add materials first")
         if int(k) < 1:
             raise ParameterValueError(f"k {k!r}: must be at least 1")
-        names = [m.parameter(n).name for n in params]
-        if not names:
+        if not params:
             raise ParameterValueError(
                 f"nearest: give at least one {m.name} parameter; valid: {choices(m.names)}"
             )
-        target = m.check(params)
-        out = [(n, distance(m, target, self.fit(n, m.name, metric).params, names))
-               for n in self.names]
-        out.sort(key=lambda item: (item[1], item[0]))
-        return out[: int(k)]
+        for n in params:
+            m.parameter(n)
+        return self.index(m.name, metric).query(params, k=k, base=base)
+
+    def index(self, model: str = "ggx", metric: str = "log") -> ParameterIndex:
+        """The nearest-neighbour index of the ``model`` fits (built on first use)."""
+        m = resolve(model)
+        key = (m.name, metric)
+        cache = self.__dict__.setdefault("_indexes", {})
+        if key not in cache:
+            cache[key] = ParameterIndex(m, [(n, self.fit(n, m.name, metric).params)
+                                            for n in self.names])
+        return cache[key]
 
 
 def _read_index(index: Path) -> dict:
@@ -311,7 +323,7 @@ def edit_nearest(
     db : the database.
     model : model whose fits are compared and edited.
     target_params : the edited parameters ``p_e`` (those not given keep each chosen material's
-        fitted values; only the given ones are compared).
+        fitted values; they are compared at the library median, :meth:`Database.nearest`).
     k : 1 (the nearest material) or 2 (the two nearest, inverse-distance weighted; a material
         at distance 0 is used alone).
     blend : large-edit blend of each edit.

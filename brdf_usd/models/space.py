@@ -158,3 +158,76 @@ def lerp_params(
             v = np.clip(x + ti * (y - x), lo, hi)
         out[spec.name] = tuple(float(c) for c in v) if spec.kind == "colour" else float(v[0])
     return m.check(out)
+
+
+# -- the embedding and its nearest-neighbour index --------------------------------------------
+
+
+def embed(model: str | Model, params: Mapping[str, Value]) -> np.ndarray:
+    """Coordinates of a complete parameter set in the normalised space of :func:`distance`:
+    each parameter's normalised coordinates (log for log scalars, Oklab for perceptual colours)
+    concatenated, so that ``|embed(p) - embed(q)| == distance(p, q)``."""
+    m = resolve(model)
+    pc = m.check(params)
+    return np.concatenate([_to_space(spec, pc[spec.name]) for spec in m.parameters])
+
+
+def median_params(model: str | Model, sets: Iterable[Mapping[str, Value]]) -> Params:
+    """The per-parameter (per-channel for colours) median of parameter sets: what a partial
+    nearest query fills the parameters it does not give with, when it edits no material."""
+    m = resolve(model)
+    checked = [m.check(p) for p in sets]
+    if not checked:
+        raise ParameterValueError(f"median of no {m.name} parameter sets")
+    out: dict[str, Value] = {}
+    for spec in m.parameters:
+        v = np.median(np.array([np.atleast_1d(p[spec.name]) for p in checked], np.float64),
+                      axis=0)
+        out[spec.name] = tuple(float(c) for c in v) if spec.kind == "colour" else float(v[0])
+    return m.check(out)
+
+
+class ParameterIndex:
+    """Nearest parameter sets of one model: a :class:`scipy.spatial.cKDTree` over
+    :func:`embed`, built once; every parameter of the model is compared.
+
+    A query gives some parameters; the others are taken from ``base`` (the fit of the material
+    being edited, for "an edit of material X") or else from the median of the indexed sets
+    (:func:`median_params`). Distances are those of :func:`distance`.
+    """
+
+    def __init__(self, model: str | Model, items: Iterable[tuple[str, Mapping[str, Value]]]):
+        from scipy.spatial import cKDTree
+
+        self.model = resolve(model)
+        pairs = [(str(n), self.model.check(p)) for n, p in items]
+        self.names = [n for n, _ in pairs]
+        self.params = [p for _, p in pairs]
+        if not pairs:
+            raise ParameterValueError(f"no {self.model.name} fits to index")
+        self.points = np.stack([embed(self.model, p) for p in self.params])
+        self.median = median_params(self.model, self.params)
+        self._tree = cKDTree(self.points)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def complete(self, params: Mapping[str, Value],
+                 base: Mapping[str, Value] | None = None) -> Params:
+        """``params`` with the missing parameters from ``base``, else the median."""
+        given = {self.model.parameter(n).name: v for n, v in params.items()}
+        return self.model.check({**(base if base is not None else self.median), **given})
+
+    def query(self, params: Mapping[str, Value], k: int = 1,
+              base: Mapping[str, Value] | None = None) -> list[tuple[str, float]]:
+        """``[(name, distance), ...]``, the ``k`` nearest first (ties by name)."""
+        if int(k) < 1:
+            raise ParameterValueError(f"k {k!r}: must be at least 1")
+        k = min(int(k), len(self.names))
+        point = embed(self.model, self.complete(params, base))
+        # one more than asked, so that ties at the k-th distance are broken by name
+        dist, idx = self._tree.query(point, k=min(k + 1, len(self.names)))
+        found = sorted(((self.names[i], float(d)) for d, i in
+                        zip(np.atleast_1d(dist), np.atleast_1d(idx), strict=True)),
+                       key=lambda item: (round(item[1], 12), item[0]))
+        return found[:k]

@@ -1,0 +1,40 @@
+"""Small measured folders for the library tests: tiny synthetic MERL tables with known fits."""
+
+from __future__ import annotations
+
+import pytest
+
+#: (name, roughness, specular) of the synthetic materials (exactly GGX + Lambert).
+MATERIALS = [
+    ("glossy", 0.1, (0.9, 0.6, 0.2)),
+    ("satin", 0.3, (0.5, 0.5, 0.5)),
+    ("matte", 0.6, (0.04, 0.04, 0.04)),
+]
+
+
+def write_material(path, seed: int, roughness: float, specular) -> None:
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    table, _ = synthetic_merl(seed, diffuse=(0.2, 0.1, 0.05), specular=specular,
+                              roughness=roughness, noise=0.0, holes=0.0, retro=False)
+    table.save(path)
+
+
+@pytest.fixture(scope="session")
+def measured_dir(tmp_path_factory):
+    """A folder of three MERL files (plus a text file that is not one)."""
+    folder = tmp_path_factory.mktemp("measured")
+    for i, (name, r, s) in enumerate(MATERIALS):
+        write_material(folder / f"{name}.binary", i, r, s)
+    (folder / "notes.txt").write_text("not a measurement")
+    return folder
+
+
+@pytest.fixture(scope="session")
+def reference_fits(measured_dir):
+    """GGX fits made in this process, by material name."""
+    from brdf_usd.fit import fit
+    from brdf_usd.measured import load
+
+    return {name: fit(load(measured_dir / f"{name}.binary"), model="ggx")
+            for name, _, _ in MATERIALS}

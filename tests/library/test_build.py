@@ -1,0 +1,129 @@
+"""``usdbrdf db build``: a USD library fitted on a process pool and on a real Dask cluster,
+incremental by hash, safe under two concurrent builders, with one-line errors."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from brdf_usd.errors import DatabaseError, HashMismatchError
+from brdf_usd.usd.library import Library, build_library
+from tests.library.conftest import MATERIALS, write_material
+
+#: ``usdbrdf`` as a separate process.
+USDBRDF = [sys.executable, "-c", "from brdf_usd.cli import run; run()"]
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([*USDBRDF, *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def assert_equal_fits(lib: Library, reference) -> None:
+    assert sorted(lib.names) == sorted(reference)
+    for name, ref in reference.items():
+        got = lib.entry(name).fit("ggx")
+        assert got.sha256 == ref.measured_sha256 or not ref.measured_sha256
+        for p, value in ref.params.items():  # USD stores float32
+            np.testing.assert_allclose(np.float32(got.params[p]), np.float32(value),
+                                       rtol=1e-5, atol=1e-7, err_msg=f"{name} {p}")
+
+
+def test_process_pool_build_equals_in_process_fits(measured_dir, reference_fits, tmp_path):
+    out = tmp_path / "library.usda"
+    report = build_library([measured_dir], out, ["ggx"], workers=2, bar=False)
+    assert sorted(report.fitted) == sorted(reference_fits) and not report.reused
+    lib = Library.open(out)
+    assert_equal_fits(lib, reference_fits)
+    from brdf_usd.files import sha256_file
+
+    for name in lib.names:  # the file, relative to the library, and its hash
+        e = lib.entry(name)
+        assert e.file == (measured_dir / f"{name}.binary").resolve()
+        assert e.sha256 == sha256_file(e.file) == e.fit("ggx").sha256
+    # the library is an ordinary stage of measured materials
+    from brdf_usd.usd.stage import find_materials, open_stage
+
+    assert len(find_materials(open_stage(out))) == 3
+
+
+def test_dask_local_cluster_build_equals_in_process_fits(measured_dir, reference_fits,
+                                                          tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        out = tmp_path / "library.usda"
+        report = build_library([measured_dir], out, ["ggx"], dask=cluster.scheduler_address,
+                               bar=False)
+    assert sorted(report.fitted) == sorted(reference_fits)
+    assert_equal_fits(Library.open(out), reference_fits)
+
+
+def test_rebuild_fits_only_new_or_changed_files_and_drops_removed(measured_dir, tmp_path):
+    folder = tmp_path / "m"
+    shutil.copytree(measured_dir, folder)
+    out = tmp_path / "library.usda"
+    build_library([folder], out, workers=1, bar=False)
+    text = out.read_bytes()
+    again = build_library([folder], out, workers=1, bar=False)
+    assert again.fitted == [] and sorted(again.reused) == sorted(n for n, _, _ in MATERIALS)
+    assert out.read_bytes() == text  # nothing changed: not rewritten
+    write_material(folder / "satin.binary", 7, 0.45, (0.5, 0.5, 0.5))  # re-measured
+    (folder / "matte.binary").unlink()
+    report = build_library([folder], out, workers=1, bar=False)
+    assert report.fitted == ["satin"] and report.removed == ["matte"]
+    lib = Library.open(out)
+    assert lib.names == ["glossy", "satin"]
+    assert lib.entry("satin").fit("ggx").params["roughness"] == pytest.approx(0.45, rel=1e-3)
+    # a library material whose file changed since its fit says so when its table is needed
+    write_material(folder / "glossy.binary", 9, 0.2, (0.9, 0.6, 0.2))
+    with pytest.raises(HashMismatchError, match=r"'glossy'.*changed since its fit"):
+        Library.open(out).entry("glossy").load()
+
+
+def test_two_concurrent_builders_end_with_one_consistent_library(measured_dir, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    for name in ("glossy", "satin"):
+        shutil.copy(measured_dir / f"{name}.binary", a)
+    shutil.copy(measured_dir / "matte.binary", b)
+    out = tmp_path / "library.usda"
+    procs = [subprocess.Popen([*USDBRDF, "db", "build", str(d),
+                               "-o", str(out), "--workers", "1", "--json"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for d in (a, b, a)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
+    import json
+
+    fitted = [json.loads(o)["fitted"] for o, _ in outs]
+    # each material fitted once: the third builder waited and found them all
+    assert sorted(n for names in fitted for n in names) == ["glossy", "matte", "satin"]
+    lib = Library.open(out)
+    assert lib.names == ["glossy", "matte", "satin"]
+    assert all("ggx" in lib.entry(n).fits for n in lib.names)
+
+
+def test_bad_input_is_one_line_exit_2(measured_dir, tmp_path):
+    out = tmp_path / "library.usda"
+    t0 = time.perf_counter()
+    r = _cli("db", "build", measured_dir, "-o", out, "--dask", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "Dask scheduler tcp://127.0.0.1:9" in r.stderr and "Traceback" not in r.stderr
+    assert time.perf_counter() - t0 < 40 and not out.exists()
+    for text in ("not a stage at all", '#usda 1.0\ndef Scope "World" {}\n'):
+        bad = tmp_path / "bad.usda"
+        bad.write_text(text)
+        r = _cli("db", "build", measured_dir, "-o", bad)
+        assert r.returncode == 2 and "not a material library" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and bad.read_text() == text
+        r = _cli("db", "nearest", "--library", bad, "--set", "roughness=0.2")
+        assert r.returncode == 2 and "not a material library" in r.stderr, r.stderr
+    with pytest.raises(DatabaseError, match="no such library"):
+        Library.open(tmp_path / "absent.usda")
