@@ -185,13 +185,21 @@ def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
         # Everything that can fail on bad input (an unwritable edits layer, a malformed
         # measured file) fails before the root layer gains its edits sublayer.
         A.check_writable(stage)
-        loaded: dict[str, object] = {}
+        # One table at a time: each is loaded, fitted with every model it needs and let go
+        # before the next, so memory stays at one table whatever the stage holds.
         results = []
+        by_material: dict[str, list] = {}
         for m, sha, model in todo:
-            measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
-            results.append((m, sha, model, replace(fit(measured, model=model, metric=metric),
-                                                   measured_sha256=sha)))
-        del loaded
+            by_material.setdefault(m.path, []).append((m, sha, model))
+        from .._progress import progress
+
+        for jobs in progress(list(by_material.values()), desc="fitting"):
+            measured = _load(jobs[0][0])
+            for m, sha, model in jobs:
+                results.append((m, sha, model, replace(fit(measured, model=model,
+                                                           metric=metric),
+                                                       measured_sha256=sha)))
+            del measured
         with A.editing(stage):
             for m, sha, model, result in results:
                 A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
