@@ -86,6 +86,8 @@ Examples:
                    "c (rho_edit + eps) / (rho_fit + eps), auto the residual scaled by the "
                    "model's change, trusted less where the model changes a lot.")
 @click.option("--material", help="Stage only: the Material prim to edit.")
+@click.option("--library", type=click.Path(dir_okay=False),
+              help="Stage only: a library (`usdbrdf db build`) to make a large edit through.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Edited measured file to write (same format as the input).")
 @click.option("--port", type=int, default=0, show_default=True,
@@ -94,7 +96,7 @@ Examples:
               help="Stage without edit flags: print the editor's URL, do not open a browser.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, transfer,
-            material, output, port, no_browser, as_json):
+            material, library, output, port, no_browser, as_json):
     """Edit the fitted parameters of PATH and write the edited measurement.
 
     The edit is differential: the change from the fit to the edited fit is transferred onto
@@ -120,7 +122,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
         from .stage import edit_stage_command
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,
-                                            light_d, blend, as_json, transfer))
+                                            light_d, blend, as_json, transfer, library))
     from ..edit import EditSession
     from ..files import sha256_file
     from ..fit import Fit, fit

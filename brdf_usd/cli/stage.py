@@ -38,7 +38,7 @@ def fit_stage_command(stage_path: str, models: list[str], metric: str, force: bo
 def edit_stage_command(stage_path: str, material: str | None, model: str | None,
                        sets: dict[str, str], hue: dict[str, str], saturation: dict[str, str],
                        lightness: dict[str, str], blend: str | None, as_json: bool,
-                       transfer: str | None = None) -> int:
+                       transfer: str | None = None, library: str | None = None) -> int:
     """Store an edit of one material as deltas against its fit, in the stage's edits layer.
 
     The flags' text is parsed to numbers here; :func:`brdf_usd.usd.ops.edit_stage` takes
@@ -48,7 +48,8 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
                                    ("--lightness", lightness))]
     r = ops.edit_stage(stage_path, material, model,
                        {name: parse_value(str(text), name) for name, text in sets.items()},
-                       *offsets, None if blend is None else parse_blend(blend), transfer)
+                       *offsets, None if blend is None else parse_blend(blend), transfer,
+                       library)
     check = ops.material_verdict(stage_path, r.material)
     if as_json:
         echo_json({**r.to_dict(), "plausibility": check.to_dict()})
@@ -61,6 +62,14 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
         else:
             text = f"{delta:+.4g}"
         click.echo(f"  delta {name:<10} {text}")
+    if library is not None:
+        choice = r.extra.get("library")
+        if choice is None:
+            click.echo(f"  library {library}: the original is the nearest; edit applied to it")
+        else:
+            parts = [f"{c['name']} ({c['weight']:.3g})" for c in choice["materials"]]
+            click.echo(f"  library {library}: transfer applied to " + ", ".join(parts)
+                       + f" and the original ({choice['original_weight']:.3g})")
     click.echo("  edited parameters:")
     click.echo(format_params(r.edited_params, indent="    "))
     echo_verdict(check, "the edited measurement (as publish will write it)")

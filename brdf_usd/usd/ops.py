@@ -244,26 +244,65 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
             f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
             f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
             f"{choices(TRANSFERS)}")
+    from .large_edit import check_choice, read_choice
+
+    choice = read_choice(material.prim)
+    if choice is not None:  # a large edit through a library: checked, then remembered
+        check_choice(material.path, choice, edit.model)
+        if material.file is not None:
+            _CHOICES[_choice_key(material.file, params, edit.blend_value, edit.transfer)] = \
+                choice
     return base, edit, params
 
 
+#: Library choices of the edits resolved in this process (:func:`resolve_edit`), by measured
+#: file and edit, so that :func:`edited_table` reproduces them for callers that pass the
+#: measurement and the edit only (publish).
+_CHOICES: dict[tuple, object] = {}
+
+
+def _choice_key(file, params: Mapping, blend, transfer: str) -> tuple:
+    import json
+    from pathlib import Path
+
+    return (str(Path(file).resolve()), json.dumps(dict(params), sort_keys=True, default=list),
+            str(blend), str(transfer))
+
+
 def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str):
+                 params: Mapping, blend: float | str, transfer: str, library=None):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
     gate judge (:func:`edit_verdict`), and the editor previews (the same
-    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error)."""
+    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error).
+
+    ``library``: the :class:`~brdf_usd.usd.large_edit.LibraryChoice` of a large edit through a
+    library; by default the one :func:`resolve_edit` found for this measured file and edit.
+    Its materials are checked again (:func:`brdf_usd.usd.large_edit.check_choice`)."""
     from ..edit import EditSession
 
-    return EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
-                       fit_error=fit_error).apply(params, blend)
+    choice = library
+    if choice is None and getattr(measured, "path", None) is not None:
+        choice = _CHOICES.get(_choice_key(measured.path, params, blend, transfer))
+    own = None
+    if choice is None or choice.original_weight > 0:
+        own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
+                          fit_error=fit_error).apply(params, blend)
+    if choice is None:
+        return own
+    from .large_edit import check_choice, library_edited_table
+
+    entries = check_choice(str(getattr(measured, "path", "") or "the edited material"),
+                           choice, model)
+    return library_edited_table(measured, model, own, params, blend, transfer, entries, choice)
 
 
 def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str):
+                 params: Mapping, blend: float | str, transfer: str, library=None):
     """(edited table, :func:`brdf_usd.physics.verdict` of it against ``measured``)."""
     from ..physics import verdict
 
-    edited = edited_table(measured, model, fit_params, fit_error, params, blend, transfer)
+    edited = edited_table(measured, model, fit_params, fit_error, params, blend, transfer,
+                          library)
     return edited, verdict(edited, measured)
 
 
@@ -302,7 +341,7 @@ class EditRecord:
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "deltas": self.deltas,
                 "fit": self.fit_params, "edited": self.edited_params, "blend": self.blend,
-                "transfer": self.transfer}
+                "transfer": self.transfer, **self.extra}
 
 
 def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
@@ -311,7 +350,8 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
                saturation: Mapping[str, float] | None = None,
                lightness: Mapping[str, float] | None = None,
                blend: str | float | None = None,
-               transfer: str | None = None) -> EditRecord:
+               transfer: str | None = None,
+               library: str | os.PathLike | None = None) -> EditRecord:
     """Store an edit of one material as deltas against its current fit (in the edits layer).
 
     ``sets`` are absolute edited values (``0.2``, ``(0.9, 0.6, 0.2)``); ``hue``, ``saturation``
@@ -321,15 +361,34 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
     (repeating a command changes nothing). ``blend``: a number in [0, 1] or ``"auto"``
     (:func:`brdf_usd.edit.check_blend`); None keeps the stored one. ``transfer``
     (:data:`brdf_usd.edit.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
-    (``"auto"`` for a new edit). Runs under the stage's publish lock.
+    (``"auto"`` for a new edit). ``library``: a library stage (``usdbrdf db build``) to make
+    the edit through (:mod:`brdf_usd.usd.large_edit`: when the edited parameters are nearer
+    a library material's fit than the original's, the transfer is applied to the two nearest,
+    and that choice stored); without it, an edit is applied to its material alone (a stored
+    choice is cleared). Runs under the stage's publish lock.
     """
     open_stage(stage_path)
+    lib = None
+    if library is not None:
+        from .library import Library
+
+        lib = Library.open(library)  # not a library: refused before the stage is touched
     with stage_lock(stage_path):  # no publish or fit of this stage meanwhile
         return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
-                           transfer)
+                           transfer, lib)
 
 
-def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer):
+def _stored_choice(prim):
+    from .large_edit import read_choice
+
+    try:
+        return read_choice(prim)
+    except BrdfUsdError:  # a broken stored choice is replaced
+        return False
+
+
+def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer,
+                lib=None):
     from ..edit import apply_deltas, check_blend, edit_request
     from ..models import MODELS
 
@@ -360,10 +419,18 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
         old.transfer if old is not None and old.transfer in TRANSFERS else DEFAULT_TRANSFER)
     new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
                       base_metric=base.metric, base_sha256=base.sha256, transfer=transfer)
-    if new != old:
-        with A.editing(stage):
+    from .large_edit import choose, write_choice
+
+    choice = None
+    if lib is not None:
+        choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
+    if new != old or choice != _stored_choice(mat.prim):
+        with A.editing(stage) as layer:
             A.write_edit(mat.prim, new, base.params)
-    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer)
+            write_choice(mat.prim, choice, layer)
+    extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
+    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
+                      extra)
 
 
 # -- inspect and validate ------------------------------------------------------------------

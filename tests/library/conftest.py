@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-#: (name, roughness, specular) of the synthetic materials (exactly GGX + Lambert).
+#: (name, roughness, specular) of the synthetic materials (GGX over a Burley diffuse, with 2%
+#: noise: each measurement holds detail a GGX fit misses, its own residual).
 MATERIALS = [
     ("glossy", 0.1, (0.9, 0.6, 0.2)),
     ("satin", 0.3, (0.5, 0.5, 0.5)),
@@ -16,7 +17,7 @@ def write_material(path, seed: int, roughness: float, specular) -> None:
     from brdf_usd.measured.synthetic import synthetic_merl
 
     table, _ = synthetic_merl(seed, diffuse=(0.2, 0.1, 0.05), specular=specular,
-                              roughness=roughness, noise=0.0, holes=0.0, retro=False)
+                              roughness=roughness, noise=0.02, holes=0.0, retro=True)
     table.save(path)
 
 
