@@ -50,12 +50,16 @@ Examples:
   usdbrdf bench --area edit --repeats 20 --json
   usdbrdf bench --markdown            # rows for README.md
   usdbrdf bench --area method         # the edit against real sibling materials
+  usdbrdf bench --area library        # library builds (pool, Dask), nearest queries
 """,
 )
 @click.option("--area", "areas", multiple=True,
-              type=click.Choice(["measured", "fit", "edit", "render", "usd", "method"]),
+              type=click.Choice(["measured", "fit", "edit", "render", "usd", "method",
+                                 "library"]),
               help="Only these areas (repeatable); default all timed areas. 'method': the edit "
-                   "against real sibling measurements (../shared/data, a few minutes).")
+                   "against real sibling measurements (../shared/data, a few minutes); "
+                   "'library': library builds on 2 cores and a Dask LocalCluster, nearest "
+                   "queries (not in the default set: a minute or two).")
 @click.option("--repeats", type=int, default=7, show_default=True,
               help="Timed runs per figure (the median is reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")

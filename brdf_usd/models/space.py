@@ -19,6 +19,7 @@ give ``p1`` and ``p2`` exactly.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping
 
@@ -38,9 +39,14 @@ def _lab(rgb) -> np.ndarray:
 
 
 def _colour_scale(spec: Parameter) -> float:
+    return _grey_lightness_span(max(0.0, float(spec.bounds[0])), float(spec.bounds[1]))
+
+
+@functools.lru_cache(maxsize=64)
+def _grey_lightness_span(lo: float, hi: float) -> float:
     from ..colour import lightness_range
 
-    lo, hi = lightness_range((max(0.0, float(spec.bounds[0])), float(spec.bounds[1])))
+    lo, hi = lightness_range((lo, hi))
     return hi - lo
 
 
@@ -169,7 +175,34 @@ def embed(model: str | Model, params: Mapping[str, Value]) -> np.ndarray:
     concatenated, so that ``|embed(p) - embed(q)| == distance(p, q)``."""
     m = resolve(model)
     pc = m.check(params)
-    return np.concatenate([_to_space(spec, pc[spec.name]) for spec in m.parameters])
+    # every perceptual colour in one Oklab conversion (the conversion's set-up dominates)
+    perceptual = [s for s in m.parameters if s.kind == "colour" and s.space == "perceptual"]
+    labs = {}
+    if perceptual:
+        lab = _lab(np.array([np.asarray(pc[s.name], np.float64) for s in perceptual]))
+        labs = {s.name: lab[i] / _colour_scale(s) for i, s in enumerate(perceptual)}
+    return np.concatenate([labs[s.name] if s.name in labs else _to_space(s, pc[s.name])
+                           for s in m.parameters])
+
+
+def embed_many(model: str | Model, sets: Iterable[Mapping[str, Value]]) -> np.ndarray:
+    """:func:`embed` of many parameter sets, (n, d): one Oklab conversion per colour
+    parameter for all of them."""
+    m = resolve(model)
+    checked = [m.check(p) for p in sets]
+    cols = []
+    for spec in m.parameters:
+        v = np.array([np.atleast_1d(np.asarray(p[spec.name], np.float64)) for p in checked])
+        if spec.kind == "colour" and spec.space == "perceptual":
+            cols.append(_lab(v) / _colour_scale(spec))
+            continue
+        lo, hi = (float(b) for b in spec.bounds)
+        if spec.space == "log":
+            out = _log(v, spec) / (math.log(hi) - math.log(max(lo, 1e-12)))
+        else:
+            out = v / (hi - lo)
+        cols.append(out / math.sqrt(v.shape[1]))
+    return np.concatenate(cols, axis=1)
 
 
 def median_params(model: str | Model, sets: Iterable[Mapping[str, Value]]) -> Params:
@@ -205,7 +238,7 @@ class ParameterIndex:
         self.params = [p for _, p in pairs]
         if not pairs:
             raise ParameterValueError(f"no {self.model.name} fits to index")
-        self.points = np.stack([embed(self.model, p) for p in self.params])
+        self.points = embed_many(self.model, self.params)
         self.median = median_params(self.model, self.params)
         self._tree = cKDTree(self.points)
 

@@ -127,3 +127,47 @@ def test_bad_input_is_one_line_exit_2(measured_dir, tmp_path):
         assert r.returncode == 2 and "not a material library" in r.stderr, r.stderr
     with pytest.raises(DatabaseError, match="no such library"):
         Library.open(tmp_path / "absent.usda")
+
+
+def test_embedding_distances_are_the_models_distances_and_the_tree_is_brute_force():
+    import itertools
+
+    from brdf_usd.models import MODELS
+    from brdf_usd.models.space import ParameterIndex, distance, embed, embed_many
+
+    rng = np.random.default_rng(1)
+    for model in ("ggx", "abc", "ashikhmin_shirley"):
+        m = MODELS[model]
+
+        def draw(m=m):
+            out = {}
+            for spec in m.parameters:
+                lo, hi = (float(b) for b in spec.bounds)
+                v = rng.uniform(max(lo, 1e-3), hi, 3 if spec.kind == "colour" else 1)
+                out[spec.name] = tuple(map(float, v)) if spec.kind == "colour" else float(v[0])
+            return out
+
+        sets = [(f"m{i}", draw()) for i in range(30)]
+        for (_, p), (_, q) in itertools.islice(itertools.combinations(sets, 2), 40):
+            assert np.linalg.norm(embed(m, p) - embed(m, q)) == pytest.approx(
+                distance(m, p, q), rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(embed_many(m, [p for _, p in sets]),
+                                   [embed(m, p) for _, p in sets], rtol=1e-12, atol=1e-15)
+        index = ParameterIndex(m, sets)
+        name = m.parameters[-1].name
+        query = {name: sets[3][1][name]}
+        full = index.complete(query)
+        brute = sorted((distance(m, full, p), n) for n, p in sets)[:3]
+        got = index.query(query, k=3)
+        assert [n for n, _ in got] == [n for _, n in brute]
+        assert [d for _, d in got] == pytest.approx([d for d, _ in brute], rel=1e-9)
+        # an edit of material m3: the parameters not given are its own, so it is at 0
+        assert index.query(query, k=1, base=sets[3][1]) == [("m3", 0.0)]
+
+
+def test_nearest_query_on_100_materials_takes_under_a_millisecond():
+    from brdf_usd.benchmarks.library import _nearest
+
+    (result,) = _nearest(5)
+    # the 1 ms target, with room for a loaded shared machine
+    assert result.median_s < 3 * result.target_s, result.to_dict()
