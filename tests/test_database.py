@@ -19,7 +19,7 @@ from brdf_usd.database import (
     lerp_params,
 )
 from brdf_usd.edit import edit
-from brdf_usd.errors import BrdfUsdError, FormatError, ParameterValueError, UnknownParameterError
+from brdf_usd.errors import BrdfUsdError, ParameterValueError, UnknownParameterError
 from brdf_usd.files import sha256_file
 from brdf_usd.fit import fit
 from brdf_usd.measured import load
@@ -237,14 +237,25 @@ def test_per_parameter_t_changes_only_that_parameter(tables):
     assert _peak(rough)[0] < _peak(m1)[0]
 
 
-def test_interpolation_refuses_mismatched_formats_and_models(tables):
+def test_interpolation_of_merl_and_rgl_goes_through_the_merl_grid(tables):
+    from brdf_usd.measured.convert import to_merl
     from brdf_usd.measured.rgl import RglBrdf
     from tests.measured.test_rgl import synthetic_fields, tensor_bytes
 
     _, m1, f1 = tables["gold"]
     rgl = RglBrdf(tensor_bytes(synthetic_fields()))
-    with pytest.raises(FormatError, match=r"'merl'.*'rgl'"):
-        interpolate(m1, f1, rgl, f1, 0.5)
+    f2 = fit(rgl, "ggx")
+    as_merl = to_merl(rgl)
+    assert interpolate(m1, f1, rgl, f2, 0.0) is m1
+    end = interpolate(m1, f1, rgl, f2, 1.0)
+    assert end.format == "merl"
+    np.testing.assert_array_equal(end.coefficients, as_merl.coefficients)
+    mid = interpolate(m1, f1, rgl, f2, 0.5)
+    assert mid.format == "merl" and mid.coefficients.shape == m1.coefficients.shape
+
+
+def test_interpolation_refuses_mismatched_models(tables):
+    _, m1, f1 = tables["gold"]
     other = fit(m1, "ashikhmin_shirley")
     with pytest.raises(ParameterValueError, match="same model"):
         interpolate(m1, f1, m1, other, 0.5)

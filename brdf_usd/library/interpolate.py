@@ -44,6 +44,26 @@ def check_same_sampling(a: MeasuredBrdf, b: MeasuredBrdf, what: tuple[str, str])
         )
 
 
+def same_sampling(a: MeasuredBrdf, b: MeasuredBrdf) -> bool:
+    """True when ``a`` and ``b`` share format and sampling (:func:`check_same_sampling`)."""
+    try:
+        check_same_sampling(a, b, ("a", "b"))
+    except FormatError:
+        return False
+    return True
+
+
+def common_grid(a: MeasuredBrdf, b: MeasuredBrdf) -> tuple[MeasuredBrdf, MeasuredBrdf]:
+    """``a`` and ``b`` as they are when they share format and sampling, else both resampled
+    on the MERL grid (:func:`brdf_usd.measured.convert.to_merl`: RGL with MERL, or two RGL
+    files sampled differently)."""
+    if same_sampling(a, b):
+        return a, b
+    from ..measured.convert import to_merl
+
+    return to_merl(a), to_merl(b)
+
+
 def blend_tables(tables: list[MeasuredBrdf], weights: list[float]) -> MeasuredBrdf:
     """Weighted average of coefficients where all are measured; where only some are, their
     weighted average; where none, unmeasured (MERL: the union of the masks; other formats keep
@@ -105,7 +125,8 @@ def interpolate(
 
     Parameters
     ----------
-    m1, m2 : the measured materials (same format and sampling, else :class:`FormatError`).
+    m1, m2 : the measured materials; of another format or sampling, both are resampled on
+        the MERL grid first (:func:`common_grid`) and the result is a MERL table.
     f1, f2 : their fits, of the same model.
     t : in [0, 1], a float or a dict by parameter name (``"*"`` for the rest).
     blend : large-edit blend of each edit (:func:`brdf_usd.edit.edit`).
@@ -121,7 +142,7 @@ def interpolate(
         raise ParameterValueError(
             f"interpolation needs two fits of the same model, got {f1.model!r} and {f2.model!r}"
         )
-    check_same_sampling(m1, m2, (_label(m1, "material 1"), _label(m2, "material 2")))
+    m1, m2 = common_grid(m1, m2)
     m = resolve(f1.model)
     p1, p2 = m.check(f1.params), m.check(f2.params)
     pi, w1, w2 = interpolation_weights(m, p1, p2, t)
@@ -131,7 +152,3 @@ def interpolate(
         return edit(m2, f2, pi, blend) if pi != p2 else m2
     return blend_tables([edit(m1, f1, pi, blend), edit(m2, f2, pi, blend)], [w1, w2])
 
-
-def _label(m: MeasuredBrdf, default: str) -> str:
-    path = getattr(m, "path", None)
-    return str(path) if path else default

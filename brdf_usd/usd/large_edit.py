@@ -49,6 +49,13 @@ class LibraryChoice:
     def original_weight(self) -> float:
         return max(0.0, 1.0 - sum(self.weights))
 
+    def source_weights(self) -> tuple[float, ...]:
+        return self.weights
+
+    def entries(self, model: str, where: str) -> list:
+        """The chosen library entries, checked (:func:`check_choice`)."""
+        return check_choice(where, self, model)
+
     def to_dict(self) -> dict:
         return {"library": str(self.library), "original_weight": self.original_weight,
                 "materials": [{"name": n, "sha256": s, "weight": w} for n, s, w in
@@ -155,9 +162,11 @@ def check_choice(where: str, choice: LibraryChoice, model: str):
 
 
 def library_edited_table(measured, model: str, own_edit, params: Mapping,
-                         blend: float | str, transfer: str, entries, choice: LibraryChoice):
-    """``w_0 own_edit + sum_i w_i edit(m_i, p_i, params)`` over the chosen library entries
-    (tables loaded one at a time; an RGL entry of a MERL original resampled on the MERL grid)."""
+                         blend: float | str, transfer: str, entries, choice):
+    """``w_0 own_edit + sum_i w_i edit(m_i, p_i, params)`` over the entries of a choice (a
+    :class:`LibraryChoice`, or an interpolation's :class:`~brdf_usd.usd.interpolate.
+    SourceChoice`): tables loaded one at a time; an RGL entry of a MERL original resampled on
+    the MERL grid."""
     from ..edit import EditSession
     from ..library.interpolate import blend_tables, check_same_sampling
     from ..measured.convert import to_merl
@@ -166,7 +175,9 @@ def library_edited_table(measured, model: str, own_edit, params: Mapping,
     if choice.original_weight > 0:
         tables.append(own_edit)
         weights.append(choice.original_weight)
-    for e, w in zip(entries, choice.weights, strict=True):
+    for e, w in zip(entries, choice.source_weights(), strict=True):
+        if w <= 0.0:
+            continue
         other = e.load()
         if measured.format == "merl" and other.format != "merl":
             other = to_merl(other)

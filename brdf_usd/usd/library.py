@@ -314,12 +314,18 @@ def _fit_all(todo, metric, workers, dask, progress, bar) -> list[dict]:
 
     if not todo:
         return []
+    from concurrent.futures.process import BrokenProcessPool
+
     out = []
     with executor(workers=workers, dask=dask) as pool:
-        futures = [pool.submit(fit_file, str(p), list(ms), metric) for p, ms in todo]
+        futures = {pool.submit(fit_file, str(p), list(ms), metric): p for p, ms in todo}
         for fut in progress(as_completed(futures), total=len(futures), desc="fitting",
                             enabled=bar):
-            out.append(fut.result())
+            try:
+                out.append(fut.result())
+            except BrokenProcessPool:
+                raise DatabaseError(f"{futures[fut]}: the worker fitting it died (out of "
+                                    "memory?); nothing was written") from None
     return sorted(out, key=lambda r: r["path"])
 
 

@@ -244,11 +244,16 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
             f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
             f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
             f"{choices(TRANSFERS)}")
+    from .interpolate import read_sources
     from .large_edit import check_choice, read_choice
 
-    choice = read_choice(material.prim)
-    if choice is not None:  # a large edit through a library: checked, then remembered
-        check_choice(material.path, choice, edit.model)
+    # a large edit through a library, or an interpolation: checked, then remembered
+    choice = read_sources(material, edit.model)
+    if choice is None:
+        choice = read_choice(material.prim)
+        if choice is not None:
+            check_choice(material.path, choice, edit.model)
+    if choice is not None:
         if material.file is not None:
             _CHOICES[_choice_key(material.file, params, edit.blend_value, edit.transfer)] = \
                 choice
@@ -289,10 +294,9 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
                           fit_error=fit_error).apply(params, blend)
     if choice is None:
         return own
-    from .large_edit import check_choice, library_edited_table
+    from .large_edit import library_edited_table
 
-    entries = check_choice(str(getattr(measured, "path", "") or "the edited material"),
-                           choice, model)
+    entries = choice.entries(model, str(getattr(measured, "path", "") or "the edited material"))
     return library_edited_table(measured, model, own, params, blend, transfer, entries, choice)
 
 
@@ -423,6 +427,11 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
 
     choice = None
     if lib is not None:
+        from .interpolate import SOURCES
+
+        if mat.prim.GetRelationship(SOURCES):
+            raise StageError(f"{mat.path}: an interpolated material cannot be edited through "
+                             "a library; edit it without --library")
         choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
     if new != old or choice != _stored_choice(mat.prim):
         with A.editing(stage) as layer:
