@@ -10,7 +10,7 @@ used, weighted by inverse distance ``w_i = (1/d_i) / sum_j (1/d_j)`` (one at dis
 so that the change is smooth as ``p^e`` moves away from ``p``. The result is
 ``sum_i w_i edit(m_i, p_i, p^e)``.
 
-The choice is stored on the Material, in the edits layer, beside ``BrdfEditAPI``:
+The choice is stored on the Material, in the edits layer, in ``BrdfEditAPI`` (schema.usda):
 
 - ``brdf:edit:library:file`` (asset): the library stage;
 - ``brdf:edit:library:materials`` (string[]): the chosen library materials;
