@@ -92,17 +92,23 @@ def add(db, files, models, metric, names, as_json):
 
 
 @command.command("list", epilog="""\b
-Example:
+Examples:
   usdbrdf db list lib --json
+  usdbrdf db list library.usda
 """)
-@click.argument("db", type=DB_PATH)
+@click.argument("db", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def list_(db, as_json):
-    """List the materials of DB with their fits."""
-    from ..database import Database
+    """List the materials of DB (a database folder or a USD library) with their fits."""
+    from .common import is_stage
 
-    database = Database.open(db)
-    records = {name: database.entry(name) for name in database.names}
+    if is_stage(db):
+        records = _library_records(db)
+    else:
+        from ..database import Database
+
+        database = Database.open(db)
+        records = {name: database.entry(name) for name in database.names}
     if as_json:
         echo_json({"database": str(db), "materials": records})
         return
@@ -114,6 +120,18 @@ def list_(db, as_json):
             err = f.get("errors", {}).get(f.get("metric"), float("nan"))
             click.echo(f"  {model} ({f['metric']} error {err:.4g})")
             click.echo(format_params(f["params"], indent="    "))
+
+
+def _library_records(path: Path) -> dict:
+    """The entries of a USD library in the shape of a database's index records."""
+    from ..usd.library import Library
+
+    lib = Library.open(path)
+    return {n: {"file": e.asset, "sha256": e.sha256, "format": e.format,
+                "fits": {m: {"metric": f.metric, "params": f.params,
+                             "errors": f.errors or {f.metric: f.error}}
+                         for m, f in e.fits.items()}}
+            for n, e in sorted(lib.entries.items())}
 
 
 @command.command("build", epilog="""\b

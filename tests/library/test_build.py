@@ -171,3 +171,40 @@ def test_nearest_query_on_100_materials_takes_under_a_millisecond():
     (result,) = _nearest(5)
     # the 1 ms target, with room for a loaded shared machine
     assert result.median_s < 3 * result.target_s, result.to_dict()
+
+
+def test_nearest_on_a_library_of_merl_and_rgl_entries(measured_dir, tmp_path):
+    import json
+
+    from brdf_usd.models.space import distance, median_params
+    from tests.measured.test_rgl import synthetic_fields, tensor_bytes
+
+    rgl_dir = tmp_path / "rgl"
+    rgl_dir.mkdir()
+    (rgl_dir / "flat.bsdf").write_bytes(tensor_bytes(synthetic_fields()))
+    out = tmp_path / "library.usda"
+    build_library([measured_dir, rgl_dir], out, workers=2, bar=False)
+    lib = Library.open(out)
+    assert {lib.entry(n).format for n in lib.names} == {"merl", "rgl"}
+    fits = {n: lib.entry(n).fit("ggx").params for n in lib.names}
+    # an edit of the satin: the parameters not given are its own
+    r = _cli("db", "nearest", "--library", out, "--set", "roughness=0.11", "--of", "satin",
+             "--k", "4", "--json")
+    assert r.returncode == 0, r.stderr
+    near = json.loads(r.stdout)["nearest"]
+    query = {**fits["satin"], "roughness": 0.11}
+    want = sorted((distance("ggx", query, p), n) for n, p in fits.items())
+    assert [x["name"] for x in near] == [n for _, n in want]
+    assert [x["distance"] for x in near] == pytest.approx([d for d, _ in want], rel=1e-6)
+    # otherwise at the library median
+    query = {**median_params("ggx", fits.values()), "roughness": 0.11}
+    got = lib.nearest("ggx", {"roughness": 0.11}, k=4)
+    assert [n for n, _ in got] == [n for _, n in sorted(
+        (distance("ggx", query, p), n) for n, p in fits.items())]
+    r = _cli("db", "list", out, "--json")
+    listed = json.loads(r.stdout)["materials"]
+    assert sorted(listed) == sorted(fits) and listed["flat"]["format"] == "rgl"
+    assert listed["satin"]["fits"]["ggx"]["params"]["roughness"] == pytest.approx(
+        fits["satin"]["roughness"])
+    r = _cli("db", "nearest", "--library", out, "--set", "roughness=0.11", "--of", "copper")
+    assert r.returncode == 2 and "no material 'copper'" in r.stderr
