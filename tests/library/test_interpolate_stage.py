@@ -103,3 +103,21 @@ def test_merl_with_rgl_goes_through_the_merl_grid(measured_dir, rgl_dir, tmp_pat
     both = ea.valid & eb.valid
     want = w1 * ea.coefficients + w2 * eb.coefficients
     np.testing.assert_allclose(got.coefficients[both], want[both], rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_two_rgl_files_sampled_differently_interpolate_on_the_merl_grid(rgl_dir, tmp_path):
+    from brdf_usd.measured import load
+    from brdf_usd.measured.convert import to_merl
+
+    a, b = rgl_dir / "irid_flake_paint1_rgb.bsdf", rgl_dir / "irid_flake_paint1_fine_rgb.bsdf"
+    if not (a.is_file() and b.is_file()):
+        pytest.skip(f"real data not available: {a} or {b} is absent")
+    out = tmp_path / "mix.binary"
+    code, text, err = cli("interpolate", a, b, "-t", "0", "-o", out, "--json")
+    assert code == 0, err
+    assert json.loads(text)["resampled_to_merl"] is True
+    got = load(out)  # t = 0: A itself, on the MERL grid
+    assert got.format == "merl"
+    np.testing.assert_array_equal(got.coefficients, to_merl(load(a)).coefficients)
