@@ -3,9 +3,11 @@ a nearest query.
 
 - ``library: build N MERL, ggx, 2 workers`` (no target): :func:`brdf_usd.usd.library.
   build_library` from scratch, GGX fits, a 2-process pool; baseline the same build on one
-  worker (the ratio is the speed-up). ``extra``: seconds per material, the largest worker's peak
-  RSS and this process's. Tables are MERL materials rebuilt from their neural fits with the
-  shared data's ``nbrdf_to_merl.py`` into a cache folder kept between runs
+  worker (the ratio is the speed-up). ``extra``: seconds per material, the median fit seconds
+  inside the workers (2 and 1), the largest worker's peak RSS and this process's. Each
+  worker's first material also pays its start-up (imports, numba's cache, the bin
+  directions). Tables are MERL materials rebuilt from their neural fits with the shared
+  data's ``nbrdf_to_merl.py`` into a cache folder kept between runs
   (``$TMPDIR/usdbrdf-bench-library``); without the shared data, synthetic tables (noted).
   ``N``: ``USDBRDF_BENCH_LIBRARY_N`` (default 8; the full 100 take too long to rebuild each run).
 - ``library: build N MERL, ggx, LocalCluster 2 workers`` (no target): the same build through a
@@ -77,16 +79,28 @@ def tables() -> tuple[Path, str]:
     return folder, what
 
 
+#: Per-material seconds inside the workers of the last build (worker start-up shows on the
+#: first material of each worker).
+_last: dict = {}
+
+
 def _build(folder: Path, **how) -> float:
     from ..usd.library import build_library
 
     out_dir = Path(tempfile.mkdtemp(prefix="usdbrdf-bench-lib-"))
     try:
         t0 = time.perf_counter()
-        build_library([folder], out_dir / "library.usda", ["ggx"], bar=False, **how)
+        report = build_library([folder], out_dir / "library.usda", ["ggx"], bar=False, **how)
+        _last["seconds"] = sorted(report.seconds.values())
         return time.perf_counter() - t0
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
+
+
+def _in_worker() -> float:
+    import statistics
+
+    return round(statistics.median(_last.get("seconds") or [0.0]), 3)
 
 
 def _median(fn, repeats: int) -> float:
@@ -99,6 +113,7 @@ def _pool(repeats: int) -> list[Result]:
     folder, what = tables()
     n = len(list(folder.glob("*.binary")))
     one = _median(lambda: _build(folder, workers=1), repeats)
+    one_fit = _in_worker()
     two = _median(lambda: _build(folder, workers=2), repeats)
     worker_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -106,6 +121,8 @@ def _pool(repeats: int) -> list[Result]:
                    repeats=min(repeats, 2),
                    note=f"{what}; baseline 1 worker; {_load()}",
                    extra={"seconds_per_material": two / n, "materials": n,
+                          "median_fit_s_in_worker": _in_worker(),
+                          "median_fit_s_in_worker_1": one_fit,
                           "peak_worker_rss_mb": round(worker_mb, 1),
                           "peak_self_rss_mb": round(self_mb, 1)})]
 
@@ -126,6 +143,7 @@ def _dask(repeats: int) -> list[Result]:
     return [Result(f"library: build {n} MERL, ggx, LocalCluster 2 workers", t,
                    repeats=min(repeats, 2), note=f"{what}; {_load()}",
                    extra={"seconds_per_material": t / n, "materials": n,
+                          "median_fit_s_in_worker": _in_worker(),
                           "cluster_start_s": round(start, 2)})]
 
 
