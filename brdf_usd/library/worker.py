@@ -39,22 +39,22 @@ def fit_file(path: str, models: Sequence[str], metric: str = "log") -> dict:
 
     Returns
     -------
-    ``{"path", "sha256", "format", "seconds", "fits": {model: Fit.to_dict()}}``: the hash is
-    taken of the bytes that were read, so a file that changes meanwhile cannot pass.
+    ``{"path", "sha256", "format", "seconds", "fits": {model: Fit.to_dict()}}``; a file whose
+    content changes while it is read and fitted is a :class:`DatabaseError` (its hash is taken
+    before and after), so a fit never carries the hash of other content.
     """
     from dataclasses import replace
 
-    from ..files import sha256_bytes
+    from ..files import sha256_file
     from ..fit import fit
     from ..measured import detect_format
 
     one_thread()
     t0 = time.perf_counter()
-    with open(path, "rb") as f:
-        data = f.read()
-    sha = sha256_bytes(data)
-    cls = detect_format(path)
-    measured = cls.read(path)
+    sha = sha256_file(path)
+    measured = detect_format(path).read(path)
+    if sha256_file(path) != sha:
+        raise DatabaseError(f"{path}: changed while it was read; build again")
     fits = {}
     for model in models:
         fits[model] = replace(fit(measured, model=model, metric=metric),
