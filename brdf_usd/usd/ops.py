@@ -253,10 +253,12 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
         choice = read_choice(material.prim)
         if choice is not None:
             check_choice(material.path, choice, edit.model)
-    if choice is not None:
-        if material.file is not None:
-            _CHOICES[_choice_key(material.file, params, edit.blend_value, edit.transfer)] = \
-                choice
+    if material.file is not None:  # remembered, or forgotten when the edit has none now
+        key = _choice_key(material.file, params, edit.blend_value, edit.transfer)
+        if choice is not None:
+            _CHOICES[key] = choice
+        else:
+            _CHOICES.pop(key, None)
     return base, edit, params
 
 
@@ -433,10 +435,15 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
             raise StageError(f"{mat.path}: an interpolated material cannot be edited through "
                              "a library; edit it without --library")
         choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
-    if new != old or choice != _stored_choice(mat.prim):
+    stored = _stored_choice(mat.prim)
+    if new != old or choice != stored:
         with A.editing(stage) as layer:
             A.write_edit(mat.prim, new, base.params)
             write_choice(mat.prim, choice, layer)
+            if choice != stored and A.provenance(mat.prim, "published").get("recipe"):
+                # the publish recipe does not name the library choice: forget it, so that the
+                # next publish regenerates the table instead of reusing the other choice's
+                mat.prim.ClearCustomDataByKey("usdbrdf:published:recipe")
     extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
                       extra)

@@ -160,3 +160,26 @@ def test_missing_or_changed_library_material_stops_publish_naming_it(built, stag
                        "--library", bad)
     assert code == 2 and "not a material library" in err, err
     assert (stage.parent / "shot.edits.usda").read_text() == before
+
+
+def test_the_same_edit_without_the_library_publishes_the_original_alone(built, stage):
+    from brdf_usd.usd import author as A
+    from brdf_usd.usd.stage import get_material, open_stage
+
+    library, _ = built
+    args = ("edit", stage, "--material", SATIN, "--set", "roughness=0.12")
+    assert cli(*args, "--library", library)[0] == 0
+    assert cli("publish", stage)[0] == 0  # this process now remembers the library choice
+    assert cli(*args)[0] == 0  # the same parameters, no library: the choice is cleared
+    code, _, err = cli("publish", stage)
+    assert code == 0, err
+    held = open_stage(stage)
+    mat = get_material(held, SATIN)
+    base = A.read_fit(mat.prim, "ggx")
+    from brdf_usd.measured import load
+
+    got = load(mat.prim.GetAttribute("brdf:published:file").Get().resolvedPath)
+    alone = _by_hand([mat.file], [base.params], [base.error],
+                     {**base.params, "roughness": 0.12}, [1.0])
+    np.testing.assert_allclose(got.coefficients[got.valid], alone[got.valid], rtol=1e-6,
+                               atol=1e-9)
