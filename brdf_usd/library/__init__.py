@@ -1,6 +1,8 @@
-"""The library of measured materials: the store and its nearest materials (:mod:`.store`),
-interpolation through the fits (:mod:`.interpolate`); parameter-space distances are the
-models' (:mod:`brdf_usd.models.space`)."""
+"""The library of measured materials: the JSON store and its nearest materials
+(:mod:`.store`), interpolation through the fits (:mod:`.interpolate`), the fitting worker and
+executors of library builds (:mod:`.worker`); parameter-space distances and the
+nearest-neighbour index are the models' (:mod:`brdf_usd.models.space`), the USD library stage
+is :mod:`brdf_usd.usd.library`."""
 
 from __future__ import annotations
 

@@ -25,7 +25,14 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import DatabaseError, HashMismatchError, OutputError, StageError, choices
+from ..errors import (
+    BrdfUsdError,
+    DatabaseError,
+    HashMismatchError,
+    OutputError,
+    StageError,
+    choices,
+)
 from . import author as A
 from .stage import MeasuredMaterial, file_stat, find_materials, measured_sha256
 
@@ -326,6 +333,12 @@ def _fit_all(todo, metric, workers, dask, progress, bar) -> list[dict]:
             except BrokenProcessPool:
                 raise DatabaseError(f"{futures[fut]}: the worker fitting it died (out of "
                                     "memory?); nothing was written") from None
+            except BrdfUsdError:
+                raise
+            except Exception as exc:  # e.g. a Dask worker without brdf_usd or the file
+                raise DatabaseError(f"{futures[fut]}: fitting failed on the worker "
+                                    f"({type(exc).__name__}: {exc}); nothing was written") \
+                    from None
     return sorted(out, key=lambda r: r["path"])
 
 

@@ -127,6 +127,15 @@ def test_bad_input_is_one_line_exit_2(measured_dir, tmp_path):
         assert r.returncode == 2 and "not a material library" in r.stderr, r.stderr
     with pytest.raises(DatabaseError, match="no such library"):
         Library.open(tmp_path / "absent.usda")
+    # a file that sniffs as MERL but is truncated: one line naming it, nothing written
+    import struct
+
+    bad_dir = tmp_path / "bad"
+    bad_dir.mkdir()
+    (bad_dir / "trunc.binary").write_bytes(struct.pack("<3i", 90, 90, 180) + bytes(100))
+    r = _cli("db", "build", bad_dir, "-o", out, "--workers", "1")
+    assert r.returncode == 2 and "trunc.binary" in r.stderr and "truncated" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
 def test_embedding_distances_are_the_models_distances_and_the_tree_is_brute_force():
