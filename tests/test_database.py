@@ -19,7 +19,7 @@ from brdf_usd.database import (
     lerp_params,
 )
 from brdf_usd.edit import edit
-from brdf_usd.errors import BrdfUsdError, FormatError, ParameterValueError, UnknownParameterError
+from brdf_usd.errors import BrdfUsdError, ParameterValueError, UnknownParameterError
 from brdf_usd.files import sha256_file
 from brdf_usd.fit import fit
 from brdf_usd.measured import load
@@ -156,11 +156,22 @@ def test_nearest_picks_the_material_with_the_nearest_fit(db, tables):
     assert near[1][1] > 0
     # by roughness alone: blue satin (true roughness 0.55) is the roughest of the three
     assert tables["blue_satin"][2].params["roughness"] > 0.45
-    near = db.nearest("ggx", {"roughness": 0.9}, k=3)
+    # an edit of blue satin: the parameters not given are its fit's, so only roughness differs
+    satin = tables["blue_satin"][2].params
+    near = db.nearest("ggx", {"roughness": 0.9}, k=3, base=satin)
     assert near[0][0] == "blue_satin"
-    fitted = tables["blue_satin"][2].params["roughness"]
+    fitted = satin["roughness"]
     assert near[0][1] == pytest.approx(math.log(0.9 / fitted) / math.log(100), rel=1e-9)
     assert near[0][1] < near[1][1] <= near[2][1]
+    # otherwise every parameter is compared, those not given at the library's median
+    from brdf_usd.models.space import distance, median_params
+
+    fits = {n: tables[n][2].params for n in ("gold", "red_plastic", "blue_satin")}
+    query = {**median_params("ggx", fits.values()), "roughness": 0.9}
+    want = sorted((distance("ggx", query, p), n) for n, p in fits.items())
+    got = db.nearest("ggx", {"roughness": 0.9}, k=3)
+    assert [n for n, _ in got] == [n for _, n in want]
+    assert [d for _, d in got] == pytest.approx([d for d, _ in want], rel=1e-9)
     with pytest.raises(UnknownParameterError, match="valid parameters"):
         db.nearest("ggx", {"shine": 1.0})
 
@@ -226,14 +237,25 @@ def test_per_parameter_t_changes_only_that_parameter(tables):
     assert _peak(rough)[0] < _peak(m1)[0]
 
 
-def test_interpolation_refuses_mismatched_formats_and_models(tables):
+def test_interpolation_of_merl_and_rgl_goes_through_the_merl_grid(tables):
+    from brdf_usd.measured.convert import to_merl
     from brdf_usd.measured.rgl import RglBrdf
     from tests.measured.test_rgl import synthetic_fields, tensor_bytes
 
     _, m1, f1 = tables["gold"]
     rgl = RglBrdf(tensor_bytes(synthetic_fields()))
-    with pytest.raises(FormatError, match=r"'merl'.*'rgl'"):
-        interpolate(m1, f1, rgl, f1, 0.5)
+    f2 = fit(rgl, "ggx")
+    as_merl = to_merl(rgl)
+    assert interpolate(m1, f1, rgl, f2, 0.0) is m1
+    end = interpolate(m1, f1, rgl, f2, 1.0)
+    assert end.format == "merl"
+    np.testing.assert_array_equal(end.coefficients, as_merl.coefficients)
+    mid = interpolate(m1, f1, rgl, f2, 0.5)
+    assert mid.format == "merl" and mid.coefficients.shape == m1.coefficients.shape
+
+
+def test_interpolation_refuses_mismatched_models(tables):
+    _, m1, f1 = tables["gold"]
     other = fit(m1, "ashikhmin_shirley")
     with pytest.raises(ParameterValueError, match="same model"):
         interpolate(m1, f1, m1, other, 0.5)

@@ -186,13 +186,19 @@ def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
         # Everything that can fail on bad input (an unwritable edits layer, a malformed
         # measured file) fails before the root layer gains its edits sublayer.
         A.check_writable(stage)
-        loaded: dict[str, object] = {}
+        # One table at a time: each is loaded, fitted with every model it needs and let go
+        # before the next, so memory stays at one table whatever the stage holds.
         results = []
-        for m, sha, model in progress(todo, total=len(todo), desc="fitting materials"):
-            measured = loaded.get(m.path) or loaded.setdefault(m.path, _load(m))
-            results.append((m, sha, model, replace(fit(measured, model=model, metric=metric),
-                                                   measured_sha256=sha)))
-        del loaded
+        by_material: dict[str, list] = {}
+        for m, sha, model in todo:
+            by_material.setdefault(m.path, []).append((m, sha, model))
+        for jobs in progress(list(by_material.values()), desc="fitting materials"):
+            measured = _load(jobs[0][0])
+            for m, sha, model in jobs:
+                results.append((m, sha, model, replace(fit(measured, model=model,
+                                                           metric=metric),
+                                                       measured_sha256=sha)))
+            del measured
         with A.editing(stage):
             for m, sha, model, result in results:
                 A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
@@ -237,26 +243,71 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
             f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
             f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
             f"{choices(TRANSFERS)}")
+    from .interpolate import read_sources
+    from .large_edit import check_choice, read_choice
+
+    # a large edit through a library, or an interpolation: checked, then remembered
+    choice = read_sources(material, edit.model)
+    if choice is None:
+        choice = read_choice(material.prim)
+        if choice is not None:
+            check_choice(material.path, choice, edit.model)
+    if material.file is not None:  # remembered, or forgotten when the edit has none now
+        key = _choice_key(material.file, params, edit.blend_value, edit.transfer)
+        if choice is not None:
+            _CHOICES[key] = choice
+        else:
+            _CHOICES.pop(key, None)
     return base, edit, params
 
 
+#: Library choices of the edits resolved in this process (:func:`resolve_edit`), by measured
+#: file and edit, so that :func:`edited_table` reproduces them for callers that pass the
+#: measurement and the edit only (publish).
+_CHOICES: dict[tuple, object] = {}
+
+
+def _choice_key(file, params: Mapping, blend, transfer: str) -> tuple:
+    import json
+    from pathlib import Path
+
+    return (str(Path(file).resolve()), json.dumps(dict(params), sort_keys=True, default=list),
+            str(blend), str(transfer))
+
+
 def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str):
+                 params: Mapping, blend: float | str, transfer: str, library=None):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
     gate judge (:func:`edit_verdict`), and the editor previews (the same
-    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error)."""
+    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error).
+
+    ``library``: the :class:`~brdf_usd.usd.large_edit.LibraryChoice` of a large edit through a
+    library; by default the one :func:`resolve_edit` found for this measured file and edit.
+    Its materials are checked again (:func:`brdf_usd.usd.large_edit.check_choice`)."""
     from ..edit import EditSession
 
-    return EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
-                       fit_error=fit_error).apply(params, blend)
+    choice = library
+    if choice is None and getattr(measured, "path", None) is not None:
+        choice = _CHOICES.get(_choice_key(measured.path, params, blend, transfer))
+    own = None
+    if choice is None or choice.original_weight > 0:
+        own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
+                          fit_error=fit_error).apply(params, blend)
+    if choice is None:
+        return own
+    from .large_edit import library_edited_table
+
+    entries = choice.entries(model, str(getattr(measured, "path", "") or "the edited material"))
+    return library_edited_table(measured, model, own, params, blend, transfer, entries, choice)
 
 
 def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str):
+                 params: Mapping, blend: float | str, transfer: str, library=None):
     """(edited table, :func:`brdf_usd.physics.verdict` of it against ``measured``)."""
     from ..physics import verdict
 
-    edited = edited_table(measured, model, fit_params, fit_error, params, blend, transfer)
+    edited = edited_table(measured, model, fit_params, fit_error, params, blend, transfer,
+                          library)
     return edited, verdict(edited, measured)
 
 
@@ -295,7 +346,7 @@ class EditRecord:
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "deltas": self.deltas,
                 "fit": self.fit_params, "edited": self.edited_params, "blend": self.blend,
-                "transfer": self.transfer}
+                "transfer": self.transfer, **self.extra}
 
 
 def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
@@ -304,7 +355,8 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
                saturation: Mapping[str, float] | None = None,
                lightness: Mapping[str, float] | None = None,
                blend: str | float | None = None,
-               transfer: str | None = None) -> EditRecord:
+               transfer: str | None = None,
+               library: str | os.PathLike | None = None) -> EditRecord:
     """Store an edit of one material as deltas against its current fit (in the edits layer).
 
     ``sets`` are absolute edited values (``0.2``, ``(0.9, 0.6, 0.2)``); ``hue``, ``saturation``
@@ -314,15 +366,34 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
     (repeating a command changes nothing). ``blend``: a number in [0, 1] or ``"auto"``
     (:func:`brdf_usd.edit.check_blend`); None keeps the stored one. ``transfer``
     (:data:`brdf_usd.edit.transfer.TRANSFERS`) is stored with the deltas; None keeps the stored one
-    (``"auto"`` for a new edit). Runs under the stage's publish lock.
+    (``"auto"`` for a new edit). ``library``: a library stage (``usdbrdf db build``) to make
+    the edit through (:mod:`brdf_usd.usd.large_edit`: when the edited parameters are nearer
+    a library material's fit than the original's, the transfer is applied to the two nearest,
+    and that choice stored); without it, an edit is applied to its material alone (a stored
+    choice is cleared). Runs under the stage's publish lock.
     """
     open_stage(stage_path)
+    lib = None
+    if library is not None:
+        from .library import Library
+
+        lib = Library.open(library)  # not a library: refused before the stage is touched
     with stage_lock(stage_path):  # no publish or fit of this stage meanwhile
         return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
-                           transfer)
+                           transfer, lib)
 
 
-def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer):
+def _stored_choice(prim):
+    from .large_edit import read_choice
+
+    try:
+        return read_choice(prim)
+    except BrdfUsdError:  # a broken stored choice is replaced
+        return False
+
+
+def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer,
+                lib=None):
     from ..edit import apply_deltas, check_blend, edit_request
     from ..models import MODELS
 
@@ -353,10 +424,28 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
         old.transfer if old is not None and old.transfer in TRANSFERS else DEFAULT_TRANSFER)
     new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
                       base_metric=base.metric, base_sha256=base.sha256, transfer=transfer)
-    if new != old:
-        with A.editing(stage):
+    from .large_edit import choose, write_choice
+
+    choice = None
+    if lib is not None:
+        from .interpolate import SOURCES
+
+        if mat.prim.GetRelationship(SOURCES):
+            raise StageError(f"{mat.path}: an interpolated material cannot be edited through "
+                             "a library; edit it without --library")
+        choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
+    stored = _stored_choice(mat.prim)
+    if new != old or choice != stored:
+        with A.editing(stage) as layer:
             A.write_edit(mat.prim, new, base.params)
-    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer)
+            write_choice(mat.prim, choice, layer)
+            if choice != stored and A.provenance(mat.prim, "published").get("recipe"):
+                # the publish recipe does not name the library choice: forget it, so that the
+                # next publish regenerates the table instead of reusing the other choice's
+                mat.prim.ClearCustomDataByKey("usdbrdf:published:recipe")
+    extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
+    return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
+                      extra)
 
 
 # -- inspect and validate ------------------------------------------------------------------
