@@ -79,6 +79,11 @@ class SourceChoice:
     def source_weights(self) -> tuple[float, ...]:
         return (self.weights[1],)
 
+    def to_dict(self) -> dict:
+        s = self.source
+        return {"source": s.name, "file": str(s.file), "sha256": s.sha256,
+                "fit": s.fit_params, "weights": list(self.weights)}
+
 
 def read_sources(material, model: str) -> SourceChoice | None:
     """The interpolation stored on a material, checked against B's current fit (None when the

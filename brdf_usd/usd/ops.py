@@ -243,36 +243,24 @@ def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
             f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
             f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
             f"{choices(TRANSFERS)}")
-    from .interpolate import read_sources
-    from .large_edit import check_choice, read_choice
-
-    # a large edit through a library, or an interpolation: checked, then remembered
-    choice = read_sources(material, edit.model)
-    if choice is None:
-        choice = read_choice(material.prim)
-        if choice is not None:
-            check_choice(material.path, choice, edit.model)
-    if material.file is not None:  # remembered, or forgotten when the edit has none now
-        key = _choice_key(material.file, params, edit.blend_value, edit.transfer)
-        if choice is not None:
-            _CHOICES[key] = choice
-        else:
-            _CHOICES.pop(key, None)
     return base, edit, params
 
 
-#: Library choices of the edits resolved in this process (:func:`resolve_edit`), by measured
-#: file and edit, so that :func:`edited_table` reproduces them for callers that pass the
-#: measurement and the edit only (publish).
-_CHOICES: dict[tuple, object] = {}
+def edit_choice(material: MeasuredMaterial, model: str):
+    """What else an edit is applied to, checked: the interpolation stored on the material
+    (:class:`~brdf_usd.usd.interpolate.SourceChoice`), or the library materials of a large
+    edit (:class:`~brdf_usd.usd.large_edit.LibraryChoice`); None for a plain edit. A missing
+    library entry or one whose file changed is a :class:`~brdf_usd.errors.BrdfUsdError`
+    naming it."""
+    from .interpolate import read_sources
+    from .large_edit import check_choice, read_choice
 
-
-def _choice_key(file, params: Mapping, blend, transfer: str) -> tuple:
-    import json
-    from pathlib import Path
-
-    return (str(Path(file).resolve()), json.dumps(dict(params), sort_keys=True, default=list),
-            str(blend), str(transfer))
+    choice = read_sources(material, model)
+    if choice is None:
+        choice = read_choice(material.prim)
+        if choice is not None:
+            check_choice(material.path, choice, model)
+    return choice
 
 
 def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
@@ -281,14 +269,11 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
     gate judge (:func:`edit_verdict`), and the editor previews (the same
     :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error).
 
-    ``library``: the :class:`~brdf_usd.usd.large_edit.LibraryChoice` of a large edit through a
-    library; by default the one :func:`resolve_edit` found for this measured file and edit.
-    Its materials are checked again (:func:`brdf_usd.usd.large_edit.check_choice`)."""
+    ``library``: what else the edit is applied to (:func:`edit_choice`: a large edit's library
+    materials or an interpolation's other source); None for a plain edit."""
     from ..edit import EditSession
 
     choice = library
-    if choice is None and getattr(measured, "path", None) is not None:
-        choice = _CHOICES.get(_choice_key(measured.path, params, blend, transfer))
     own = None
     if choice is None or choice.original_weight > 0:
         own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
@@ -324,7 +309,7 @@ def material_verdict(stage_path: str | os.PathLike, material: str):
     if edit is None:
         return verdict(measured)
     return edit_verdict(measured, edit.model, base.params, log_error(base), params,
-                        edit.blend_value, edit.transfer)[1]
+                        edit.blend_value, edit.transfer, edit_choice(mat, edit.model))[1]
 
 
 def log_error(fit) -> float | None:
@@ -439,10 +424,6 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
         with A.editing(stage) as layer:
             A.write_edit(mat.prim, new, base.params)
             write_choice(mat.prim, choice, layer)
-            if choice != stored and A.provenance(mat.prim, "published").get("recipe"):
-                # the publish recipe does not name the library choice: forget it, so that the
-                # next publish regenerates the table instead of reusing the other choice's
-                mat.prim.ClearCustomDataByKey("usdbrdf:published:recipe")
     extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
                       extra)
@@ -517,6 +498,7 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
             f"({sha[:12]} != {m.recorded_sha256[:12]}); refit with `usdbrdf fit`")
     try:
         base, edit, params = resolve_edit(m, sha)
+        choice = edit_choice(m, edit.model) if edit is not None else None
     except AttributeTypeError:
         raise  # a malformed stage, not a failed check: one error line, exit 2
     except BrdfUsdError as exc:
@@ -526,7 +508,8 @@ def material_problems(m: MeasuredMaterial, *, plausibility: bool = True) -> list
         from ..measured import load
 
         _, report = edit_verdict(load(m.require_file()), edit.model, base.params,
-                                 log_error(base), params, edit.blend_value, edit.transfer)
+                                 log_error(base), params, edit.blend_value, edit.transfer,
+                                 choice)
         problems.extend(f"{m.path}: the edited measurement: {msg}" for msg in report.messages)
     del base
     return problems

@@ -79,6 +79,7 @@ class Item:
     transfer: str = "auto"
     fit_error: float | None = None  # the base fit's log-metric error (the auto transfer's tau)
     deltas: dict = field(default_factory=dict)
+    choice: object = None  # ops.edit_choice: a large edit's library materials, an interpolation
     ggx_params: dict | None = None
     recipe: str = ""
     problems: list[str] = field(default_factory=list)
@@ -204,12 +205,14 @@ def _recipe(item: Item) -> str:
             "params": item.params, "blend": item.blend, "transfer": item.transfer,
             "fit_error": item.fit_error, "version": __version__,
             "format": item.material.format}
+    if item.choice is not None:  # absent for plain edits: their recipes stay as they were
+        data["choice"] = item.choice.to_dict()
     return sha256_bytes(json.dumps(data, sort_keys=True, default=list).encode())
 
 
 def collect_item(material: MeasuredMaterial) -> Item:
     """An :class:`Item` for one material; problems are recorded, not raised."""
-    from .ops import format_problem, log_error, resolve_edit
+    from .ops import edit_choice, format_problem, log_error, resolve_edit
 
     item = Item(material)
     try:
@@ -219,6 +222,7 @@ def collect_item(material: MeasuredMaterial) -> Item:
             item.problems.append(problem)
             return item
         base, edit, params = resolve_edit(material, item.sha256)
+        item.choice = edit_choice(material, edit.model) if edit is not None else None
     except BrdfUsdError as exc:
         item.problems.append(str(exc))
         return item
@@ -326,7 +330,7 @@ def validate_item(item: Item) -> list[str]:
 
         measured = load(item.material.require_file())
         edited, report = edit_verdict(measured, item.model, item.fit_params, item.fit_error,
-                                      item.params, item.blend, item.transfer)
+                                      item.params, item.blend, item.transfer, item.choice)
         problems.extend(f"{item.path}: the edited measurement: {m}" for m in report.messages)
         if not report.messages:
             _stash(item, edited)
@@ -517,7 +521,7 @@ def extract_item(item: Item, ctx: Context) -> None:
             if edited is None:
                 measured = load(item.material.require_file())
                 edited = edited_table(measured, item.model, item.fit_params, item.fit_error,
-                                      item.params, item.blend, item.transfer)
+                                      item.params, item.blend, item.transfer, item.choice)
             ext = type(edited).extensions[0]
             item.table, item.table_sha256 = _write_addressed(
                 out, item.name, ext, edited.to_bytes(), item)
