@@ -267,7 +267,8 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
                  params: Mapping, blend: float | str, transfer: str, library=None):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
     gate judge (:func:`edit_verdict`), and the editor previews (the same
-    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error).
+    :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error). An
+    RGL lobe edit has its samples re-placed for the edited lobe (:func:`brdf_usd.edit`).
 
     ``library``: what else the edit is applied to (:func:`edit_choice`: a large edit's library
     materials or an interpolation's other source); None for a plain edit."""
@@ -275,7 +276,13 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
 
     choice = library
     own = None
-    if choice is None or choice.original_weight > 0:
+    if choice is None and getattr(measured, "format", None) == "rgl":
+        # brdf_usd.edit re-places the samples of an RGL lobe edit (a colour edit keeps them)
+        from ..edit import edit
+
+        fit = {"model": model, "params": dict(fit_params), "errors": {"log": fit_error}}
+        own = edit(measured, fit, params, blend=blend, transfer=transfer)
+    elif choice is None or choice.original_weight > 0:
         own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
                           fit_error=fit_error).apply(params, blend)
     if choice is None:

@@ -111,6 +111,27 @@ def test_demo_with_real_rgl_data_publishes_in_the_source_format(rgl_dir, tmp_pat
     assert sha256_file(src) == before and sha256_file(
         tmp_path / "demo" / "asset" / "tables" / "chm_orange_rgb.bsdf") == before
     assert result["publish"]["unresolved"] == []
+    # a lobe edit of the RGL material publishes with its samples re-placed for the new lobe:
+    # the file brdf_usd.edit makes from the source and the stage's fit, byte for byte
+    import numpy as np
+
+    from brdf_usd import edit
+    from brdf_usd.usd.publish import publish
+    from brdf_usd.usd.stage import open_stage, select_materials
+
+    stage_path = result["stage"]
+    record = ops.edit_stage(stage_path, m["material"], sets={"roughness": 0.15})
+    report = publish(stage_path, with_previews=False)
+    (m2,) = report.materials
+    stage = open_stage(stage_path)
+    mat = select_materials(stage, m["material"])[0]
+    base = ops.current_fit(mat, record.model, mat.sha256())
+    fit = {"model": base.model, "params": base.params, "errors": {"log": ops.log_error(base)}}
+    expected = edit(load(mat.require_file()), fit, record.edited_params, blend=record.blend,
+                    transfer=record.transfer)
+    published = load(m2["file"])
+    assert published.to_bytes() == expected.to_bytes()
+    assert not np.array_equal(published.ndf, load(src).ndf)  # placed for the edited lobe
 
 
 def test_stage_paths_dispatched_by_the_cli(asset, capsys):
