@@ -15,7 +15,7 @@ class ExtractUsdBrdfLock(pyblish.api.ContextPlugin):
     label = "Lock stage, plan version (usdbrdf)"
 
     def process(self, context):
-        from brdf_usd.usd import publish
+        from brdf_usd.usd import publish, versions
         from brdf_usd.usd.lock import stage_lock
 
         session = context.data.get("usdbrdfSession")
@@ -31,6 +31,6 @@ class ExtractUsdBrdfLock(pyblish.api.ContextPlugin):
             context.data.pop("usdbrdfLock").close()
             raise
         if new:
-            self.log.info("new version %s", publish.V.version_name(session.number))
+            self.log.info("new version %s", versions.version_name(session.number))
         else:
             self.log.info("unchanged: %s stays current", session.version.name)
