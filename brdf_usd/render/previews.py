@@ -30,6 +30,8 @@ from .tables import adapter, table_texels  # noqa: F401 (re-exported: bench, tes
 SHADES = ("measured", "analytic", "edited")
 #: Lights per render pass (uniform array size); more lights take more passes.
 MAX_LIGHTS = 16
+#: Environment samples per render pass (each: two BRDF evaluations).
+ENV_BATCH = 16
 #: Parameter slots of the shaders (vec3 each; scalars are repeated).
 N_PARAMS = 5
 #: The uniform slot order of each model's GLSL (brdf_usd/render/glsl/<model>.glsl).
@@ -210,6 +212,9 @@ class Renderer:
         self._rgl_key = None
         self._rgl_uniforms: dict = {}
         self._vaos: dict = {}
+        #: The environment's textures (map, row CDF, column CDFs) and the key they hold.
+        self._env: tuple = ()
+        self._env_key = None
         #: Whether the texture unit's trilinear weights are exact (then one fetch per lookup).
         self.hardware_filter = hardware_filter_exact(self.ctx) if hardware_filter is None else (
             bool(hardware_filter))
@@ -257,11 +262,11 @@ class Renderer:
             self._table.repeat_z = False
         self._table.write(texels)
 
-    def _program(self, shading: Shading, fragment: str = "sphere.frag"):
+    def _program(self, shading: Shading, fragment: str = "sphere.frag", model: str | None = None):
         defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS,
                    **shading.defines(self.hardware_filter)}
-        aliases = {"MODEL_SOURCE": f"{shading.model}.glsl"}
-        vertex = "sphere.vert" if fragment == "sphere.frag" else "fullscreen.vert"
+        aliases = {"MODEL_SOURCE": f"{model or shading.model}.glsl"}
+        vertex = "fullscreen.vert" if fragment == "probe.frag" else "sphere.vert"
         prog = program(self.ctx, vertex, fragment, defines, aliases)
         vao = self._vaos.get(id(prog))
         if vao is None:
@@ -294,11 +299,26 @@ class Renderer:
 
     # -- rendering ---------------------------------------------------------------------
 
-    def draw(self, shading: Shading, lights: Lights | None = None, progress: bool | None = None):
-        """Render into the framebuffer (no read back); lights default to the scene's."""
-        lights = self.scene.lights if lights is None else lights
-        prog, vao = self._program(shading)
-        self._bind(prog, shading)
+    def _upload_environment(self, env) -> None:
+        if self._env_key == env.key:
+            return
+        for tex in self._env:
+            tex.release()
+        dist = env.distribution
+        h, w = dist.p.shape
+        rgba = np.concatenate([env.image, dist.density[..., None]], axis=2).astype(np.float32)
+        textures = (
+            self.ctx.texture((w, h), 4, np.ascontiguousarray(rgba), dtype="f4"),
+            self.ctx.texture((h + 1, 1), 1, dist.row_cdf.astype(np.float32), dtype="f4"),
+            self.ctx.texture((w + 1, h), 1, np.ascontiguousarray(dist.col_cdf, np.float32),
+                             dtype="f4"),
+        )
+        for tex in textures:
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        self._env = textures
+        self._env_key = env.key
+
+    def _view(self, prog) -> None:
         cam = self.scene.camera
         right, up, forward = cam.basis(self.width, self.height)
         _set(prog, "u_resolution", (float(self.width), float(self.height)))
@@ -312,6 +332,20 @@ class Renderer:
         self.ctx.viewport = (0, 0, self.width, self.height)
         bg = tuple(float(v) for v in self.scene.background)
         self.fbo.clear(*bg, 0.0)
+
+    def draw(self, shading: Shading, lights: Lights | None = None, progress: bool | None = None):
+        """Render into the framebuffer (no read back).
+
+        Lit by ``lights``, else by the scene's environment (multiple importance sampling,
+        sphere_env.frag), else by the scene's lights.
+        """
+        if lights is None and self.scene.environment is not None:
+            self._draw_environment(shading, self.scene.environment, progress)
+            return
+        lights = self.scene.lights if lights is None else lights
+        prog, vao = self._program(shading)
+        self._bind(prog, shading)
+        self._view(prog)
         batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
         for i, batch in enumerate(_progress(batches, progress)):
             k = len(batch)
@@ -321,6 +355,35 @@ class Renderer:
             _write(prog, "u_light_dir", dirs)
             _write(prog, "u_light_rad", rad)
             _set(prog, "u_count", k)
+            _set(prog, "u_first", 1 if i == 0 else 0)
+            if i == 0:
+                self.ctx.disable(self.ctx.BLEND)
+            else:
+                self.ctx.enable(self.ctx.BLEND)
+                self.ctx.blend_func = self.ctx.ONE, self.ctx.ONE
+            vao.render(self.ctx.TRIANGLES, vertices=6)
+        self.ctx.disable(self.ctx.BLEND)
+
+    def _draw_environment(self, shading: Shading, env, progress: bool | None) -> None:
+        from .lobes import sampling_lobe
+
+        lobe_model, lobe, spec_prob = sampling_lobe(shading)
+        model = lobe_model if shading.shade == "measured" else shading.model
+        prog, vao = self._program(shading, "sphere_env.frag", model)
+        self._bind(prog, shading)
+        self._upload_environment(env)
+        for unit, (name, tex) in enumerate(zip(("u_env", "u_env_rows", "u_env_cols"),
+                                               self._env, strict=True), start=8):
+            tex.use(unit)
+            _set(prog, name, unit)
+        _write(prog, "u_lobe", pack_params(model, lobe))
+        _set(prog, "u_spec_prob", float(spec_prob))
+        _set(prog, "u_samples", env.samples)
+        self._view(prog)
+        starts = list(range(0, env.samples, ENV_BATCH))
+        for i, first in enumerate(_progress(starts, progress)):
+            _set(prog, "u_sample_first", first)
+            _set(prog, "u_sample_count", min(ENV_BATCH, env.samples - first))
             _set(prog, "u_first", 1 if i == 0 else 0)
             if i == 0:
                 self.ctx.disable(self.ctx.BLEND)
@@ -402,9 +465,11 @@ class Renderer:
             vao.release()
         self._vaos.clear()
         park(self.ctx)
-        for obj in (self.fbo, self._colour, self._table, *self._rgl.values()):
+        for obj in (self.fbo, self._colour, self._table, *self._rgl.values(), *self._env):
             if obj is not None:
                 obj.release()
+        self._env = ()
+        self._env_key = None
         self._table = None
         self._table_key = None
         self._rgl = {}

@@ -4,7 +4,8 @@ World space: y up, the camera on +z looking at a unit sphere at the origin. Pixe
 top, column c) looks through NDC ((2 (c + 0.5) / W - 1), (1 - 2 (r + 0.5) / H)). Lights are
 directional: a unit direction towards the light and an RGB irradiance at normal incidence, so
 a pixel shows sum_l rho(wi_l, wo) E_l max(cos_i, 0) (1/sr x W/m^2 = W/(m^2 sr), radiance).
-An environment map becomes such a set of lights by deterministic stratified importance sampling.
+An environment map becomes such a set of lights by deterministic stratified importance sampling
+(:func:`environment_lights`), or lights the sphere itself (``Scene.environment``, sampled with MIS).
 """
 
 from __future__ import annotations
@@ -13,10 +14,14 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import FormatError, ParameterValueError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .environment import Environment
 
 
 @dataclass(frozen=True)
@@ -98,11 +103,18 @@ BACKGROUND = (0.18, 0.18, 0.18)
 
 @dataclass(frozen=True)
 class Scene:
-    """Camera, lights and background of a preview."""
+    """Camera, lights and background of a preview.
+
+    With an ``environment`` (:class:`~brdf_usd.render.environment.Environment`) the sphere is
+    lit by it instead of ``lights``, integrated by multiple importance sampling (the renderer's
+    ``sphere_env.frag``); ``Scene()`` alone is the three-light rig, which the numpy reference
+    renders too.
+    """
 
     camera: Camera = field(default_factory=Camera)
     lights: Lights = LOOKDEV_RIG
     background: tuple[float, float, float] = BACKGROUND
+    environment: Environment | None = None
 
 
 def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,21 +189,15 @@ def environment_lights(image: np.ndarray, count: int = 256, seed: int = 0) -> Li
     (luminance + 5% of its mean) x sin(theta); each light carries L / (pdf count), so the
     lights' sum estimates the integral of rho L cos over the sphere of directions.
     """
-    img = np.asarray(image, np.float64)
-    if img.ndim != 3 or img.shape[2] < 3:
-        raise ParameterValueError(f"environment image must be (H, W, 3), got {img.shape}")
+    from .environment import clean, distribution
+
+    rgb = clean(image)
     if count < 1:
         raise ParameterValueError(f"environment samples {count} must be at least 1")
-    rgb = np.clip(np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0), 0.0, None)
     h, w = rgb.shape[:2]
-    lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
-    sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
-    weight = (lum + 0.05 * max(lum.mean(), 1e-12)) * sin_t[:, None]
-    p = weight / weight.sum()  # probability of each pixel
+    dist = distribution(rgb)
+    p, row_cdf, col_cdf = dist.p, dist.row_cdf, dist.col_cdf
     rows = p.sum(axis=1)
-    row_cdf = np.concatenate([[0.0], np.cumsum(rows)])
-    col_cdf = np.concatenate([np.zeros((h, 1)), np.cumsum(p, axis=1)], axis=1)
-    col_cdf = col_cdf / np.maximum(col_cdf[:, -1:], 1e-300)
     side = math.isqrt(count - 1) + 1
     rng = np.random.default_rng(seed)
     cells = np.arange(count)
@@ -219,7 +225,14 @@ def _row_search(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def read_environment(path: str | os.PathLike) -> np.ndarray:
-    """A lat-long environment map (EXR or HDR) as linear float32 (H, W, 3), read by OIIO."""
+    """A lat-long environment map (EXR or HDR) as linear float32 (H, W, 3), read by OIIO.
+
+    Raises
+    ------
+    FormatError
+        With one line saying why when the path is missing, a folder, not an EXR/HDR image or
+        truncated (OIIO's own messages repeat and span lines; only their first line is kept).
+    """
     path = Path(path)
     if path.suffix.lower() not in ENV_EXTENSIONS:
         from ..errors import choices
@@ -227,17 +240,31 @@ def read_environment(path: str | os.PathLike) -> np.ndarray:
         raise FormatError(
             f"{path}: not an environment map; valid extensions: {choices(ENV_EXTENSIONS)}"
         )
-    import OpenImageIO as oiio
-
+    if path.is_dir():
+        raise FormatError(f"{path}: is a folder, not an environment map")
     if not path.is_file():
         raise FormatError(f"{path}: no such environment map")
-    buf = oiio.ImageBuf(str(path))
-    pixels = buf.get_pixels(oiio.FLOAT)
-    if buf.has_error or pixels is None or pixels.size == 0:
-        raise FormatError(f"{path}: cannot read environment map ({buf.geterror() or 'no pixels'})")
-    pixels = np.asarray(pixels, np.float32)
-    if pixels.ndim == 2:
-        pixels = pixels[..., None]
-    if pixels.shape[2] == 1:
-        pixels = np.repeat(pixels, 3, axis=2)
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise FormatError(f"{path}: cannot read environment map ({_first_line(oiio.geterror())})")
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT) if (
+            spec.width > 0 and spec.height > 0 and spec.nchannels > 0) else None
+        why = _first_line(inp.geterror()) or "no pixels"
+    finally:
+        inp.close()
+    if pixels is None or np.asarray(pixels).size == 0:
+        raise FormatError(f"{path}: cannot read environment map ({why})")
+    pixels = np.asarray(pixels, np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    if pixels.shape[2] < 3:
+        pixels = np.repeat(pixels[..., :1], 3, axis=2)
     return np.ascontiguousarray(pixels[..., :3])
+
+
+def _first_line(message: str) -> str:
+    """The first non-empty line of an OIIO error (its messages repeat, one per retry)."""
+    lines = [ln.strip() for ln in str(message or "").splitlines() if ln.strip()]
+    return lines[0] if lines else ""
