@@ -8,6 +8,9 @@ import click
 
 from .common import echo_json, is_stage, parse_assignments, parse_value
 
+#: brdf_usd.render.environment.DEFAULT_SAMPLES (not imported: the CLI starts without numpy).
+DEFAULT_SAMPLES = 256
+
 
 @click.command(
     "preview",
@@ -17,7 +20,8 @@ Examples:
   usdbrdf preview gold.binary -o gold.png --set roughness=0.15   # the edit, shader-side
   usdbrdf preview gold.binary -o sheet.png --sheet --model abc    # measured|fit|edited|...
   usdbrdf preview asset.usda -o looks.png --sheet                 # one row per material
-  usdbrdf preview asset.usda -o gold.png --material /Asset/Looks/gold --env studio.exr
+  usdbrdf preview asset.usda -o gold.png --material /Asset/Looks/gold --env stage.exr
+  usdbrdf preview gold.binary -o gold.png --lights rig            # key/fill/rim lights
 """,
 )
 @click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
@@ -25,10 +29,16 @@ Examples:
               help="PNG to write; the linear EXR master goes beside it (same name, .exr).")
 @click.option("--size", type=click.IntRange(8, 4096), default=512, show_default=True,
               help="Image size in pixels (per tile for --sheet).")
-@click.option("--env", "env", type=click.Path(dir_okay=False, path_type=Path),
-              help="Light with a lat-long environment map (EXR/HDR) instead of the 3-light rig.")
-@click.option("--env-samples", type=click.IntRange(1, 65536), default=1024, show_default=True,
-              help="Directions sampled from --env (16 per pass; glossy materials need more).")
+@click.option("--lights", "light_set", type=click.Choice(["studio", "rig"]), default="studio",
+              show_default=True,
+              help="studio: the built-in procedural studio environment; rig: three directional "
+                   "lights (key, fill, rim).")
+@click.option("--env", "env", type=click.Path(path_type=Path),
+              help="Light with this lat-long environment map (EXR/HDR) instead.")
+@click.option("--env-samples", type=click.IntRange(1, 65536), default=DEFAULT_SAMPLES,
+              show_default=True,
+              help="Samples per pixel of an environment (each one from the map and one from the "
+                   "BRDF, weighted by multiple importance sampling).")
 @click.option("--sheet", is_flag=True,
               help="Contact sheet: measured | analytic fit | edited measured | edited analytic "
                    "| |residual|, one row per material; also writes <out>_slices.png.")
@@ -48,20 +58,17 @@ Examples:
 @click.option("--exposure", type=float, default=0.0, show_default=True,
               help="Exposure of the PNG in stops (the EXR stays linear as rendered).")
 @click.option("--json", "as_json", is_flag=True, help="Print the written files as JSON.")
-def command(path, output, size, env, env_samples, sheet, material, model, sets, transfer,
+def command(path, output, size, light_set, env, env_samples, sheet, material, model, sets, transfer,
             residual, blend, exposure, as_json):
     """Render previews of PATH (a MERL .binary, an RGL .bsdf, or a USD stage) to OUTPUT.
 
-    A lookdev sphere under the default key/fill/rim rig (or --env) on a neutral background,
+    A lookdev sphere in the built-in studio environment (or --env, or the key/fill/rim rig
+    with --lights rig) on a neutral background,
     rendered by GLSL on a headless EGL context. A file shows its measurement (or, with --set,
     its differential edit against a fit made here); a stage shows each measured Material as
     edited (fit + stored deltas), its fit taken from the stage (or made here if it has none).
     """
-    from ..render.scene import Scene, environment_lights, read_environment
-
-    scene = Scene()
-    if env is not None:
-        scene = Scene(lights=environment_lights(read_environment(env), env_samples))
+    scene = _scene(light_set, env, env_samples)
     from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 
     transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
@@ -73,6 +80,18 @@ def command(path, output, size, env, env_samples, sheet, material, model, sets, 
     else:
         for p in written:
             click.echo(str(p))
+
+
+def _scene(light_set: str, env: Path | None, samples: int):
+    """The scene of the options: a user map, the studio or the rig."""
+    from ..render.environment import Environment, studio
+    from ..render.scene import Scene, read_environment
+
+    if env is not None:
+        return Scene(environment=Environment(read_environment(env), env.name, samples))
+    if light_set == "studio":
+        return Scene(environment=studio(samples))
+    return Scene()
 
 
 def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool, transfer: str):

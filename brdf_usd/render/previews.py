@@ -563,7 +563,14 @@ def _progress(items: list, progress: bool | None):
 # -- preview files -------------------------------------------------------------------------
 
 #: Bumped when the picture a preview shows changes (part of content-addressed names).
-PREVIEW_VERSION = 1
+PREVIEW_VERSION = 2
+
+
+def default_scene() -> Scene:
+    """The scene of published previews: the built-in studio environment (MIS-sampled)."""
+    from .environment import studio
+
+    return Scene(environment=studio())
 
 
 def write_material_preview(
@@ -593,7 +600,8 @@ def write_material_preview(
     model, fit_params, edited_params, blend : with ``model`` and ``edited_params``, show the
         shader-side differential edit of ``measured`` against ``fit_params``; otherwise show
         ``measured`` itself.
-    size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene.
+    size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene (default
+        :func:`default_scene`, the built-in studio; ``Scene()`` for the three-light rig).
 
     Returns
     -------
@@ -618,7 +626,7 @@ def write_material_preview(
     else:
         shading = Shading("measured", model or "ggx", None, None, 0.0, measured)
         params = {}
-    scene = scene or Scene()
+    scene = scene or default_scene()
     meta = {"material": name, "shade": shading.shade, "model": model or "",
             "params": params, "measured_sha256": table_sha, "size": int(size)}
     key_src = json.dumps({**meta, "exposure": float(exposure), "scene": repr(scene),

@@ -56,6 +56,49 @@ def test_preview_env(gl, table_file, tmp_path):
     assert np.all(px[px[..., 3] > 0, :3] > 0)
 
 
+def test_default_is_the_studio_and_rig_is_an_option(gl, table_file, tmp_path):
+    from brdf_usd.cli import preview
+    from brdf_usd.render import environment
+    from brdf_usd.render.previews import Renderer, Shading, default_scene
+    from brdf_usd.render.scene import Scene
+
+    assert preview.DEFAULT_SAMPLES == environment.DEFAULT_SAMPLES
+    table = Shading("measured", measured=__import__("brdf_usd").load(table_file))
+    for args, scene in (([], default_scene()), (["--lights", "rig"], Scene())):
+        out = tmp_path / f"d{len(args)}.png"
+        assert main(["preview", str(table_file), "-o", str(out), "--size", "16", *args]) == 0
+        px, _ = images.read_image(out.with_suffix(".exr"))
+        with Renderer(16, scene=scene) as r:
+            np.testing.assert_allclose(px, r.render(table), rtol=1e-6, atol=1e-7)
+
+
+def _cli(args, tmp_path):
+    return subprocess.run([sys.executable, "-c", "import sys; from brdf_usd.cli import main; "
+                           "sys.exit(main(sys.argv[1:]))", "preview", *args, "-o",
+                           str(tmp_path / "o.png"), "--size", "8"],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_an_env_that_is_not_an_image_is_one_line(gl, table_file, tmp_path):
+    """A text file named .exr, a truncated EXR and a folder: one stderr line, exit 2, no file."""
+    text = tmp_path / "env.exr"
+    text.write_text("not an image\n")
+    good = tmp_path / "good.exr"
+    images.write_exr(good, np.random.default_rng(0).uniform(0, 1, (64, 128, 3)).astype(
+        np.float32))
+    truncated = tmp_path / "truncated.exr"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    folder = tmp_path / "folder.hdr"
+    folder.mkdir()
+    for env, needle in ((text, "env.exr: cannot read"), (truncated, "truncated.exr: cannot"),
+                        (folder, "folder.hdr: is a folder")):
+        r = _cli([str(table_file), "--env", str(env)], tmp_path)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], r.stderr
+        assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.exr").exists()
+
+
 def test_bad_input_is_one_line(gl, table_file, tmp_path):
     for args, needle in (
         ([str(tmp_path / "none.binary")], "none.binary"),

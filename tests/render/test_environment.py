@@ -1,0 +1,134 @@
+"""Environment lighting by multiple importance sampling, and the built-in studio map.
+
+The MIS renders are checked against independent references: the exact answer for a Lambertian
+sphere under a uniform sky, the converged light-sampling estimate of the same integral (the
+existing ``environment_lights``) for every model's lobe sampling and the measured table's, and
+their noise against a 4096-sample render, next to the old light sampling's (thresholds measured
+on llvmpipe: see each test).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from brdf_usd.errors import ParameterValueError
+from brdf_usd.render import environment as envmod
+from brdf_usd.render.environment import Environment, distribution, studio, studio_environment
+from brdf_usd.render.previews import Renderer, Shading
+from brdf_usd.render.scene import Scene, environment_lights, latlong_directions
+
+SIZE = 64
+CHROME = Shading("analytic", "ggx", {"diffuse": (0.0,) * 3, "specular": (0.95,) * 3,
+                                     "roughness": 0.03})
+GOLD = Shading("analytic", "ggx", {"diffuse": (0.0,) * 3, "specular": (1.0, 0.71, 0.29),
+                                   "roughness": 0.4})
+
+
+def _render(shading, scene, size=SIZE):
+    with Renderer(size, scene=scene) as r:
+        return r.render(shading)
+
+
+def _rel_error(img, ref):
+    """(RMSE, max |error|) over the sphere's pixels, relative to the reference's mean."""
+    m = ref[..., 3] > 0
+    e = img[m, :3] - ref[m, :3]
+    mean = ref[m, :3].mean()
+    return float(np.sqrt((e**2).mean()) / mean), float(np.abs(e).max() / mean)
+
+
+def test_studio_is_deterministic_and_lit_where_it_says():
+    a, b = studio_environment(128), studio_environment(128)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (64, 128, 3) and a.dtype == np.float32 and np.all(a > 0)
+    h, w = a.shape[:2]
+    u, v = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h)
+    d = latlong_directions(u, v)
+    key = d @ (np.array([-1.0, 0.9, 1.1]) / np.linalg.norm([-1.0, 0.9, 1.1]))
+    lum = a @ np.array([0.2126, 0.7152, 0.0722])
+    assert lum[key > 0.999].min() > 5.0  # the key softbox, upper left in front
+    assert lum[d[..., 1] < -0.5].max() < 0.1  # the dark floor
+    assert repr(studio(64)) == repr(studio(64)) and "samples=64" in repr(studio(64))
+    with pytest.raises(ParameterValueError, match="width"):
+        studio_environment(4)
+
+
+def test_distribution_is_a_distribution():
+    img = np.random.default_rng(1).uniform(0, 3, (16, 32, 3))
+    d = distribution(img)
+    assert np.isclose(d.p.sum(), 1.0) and np.isclose(d.density.mean(), 1.0)
+    assert d.row_cdf[0] == 0 and d.row_cdf[-1] == 1 and np.all(np.diff(d.row_cdf) > 0)
+    assert np.all(d.col_cdf[:, 0] == 0) and np.all(d.col_cdf[:, -1] == 1)
+    assert np.all(np.diff(d.col_cdf, axis=1) > 0)
+
+
+def test_environment_shrinks_wide_maps_by_a_box_filter():
+    img = np.random.default_rng(2).uniform(0, 1, (8, 2 * envmod.MAX_WIDTH, 3))
+    env = Environment(img)
+    assert env.image.shape == (4, envmod.MAX_WIDTH, 3)
+    np.testing.assert_allclose(env.image[0, 0], img[:2, :2].mean(axis=(0, 1)), rtol=1e-6)
+    with pytest.raises(ParameterValueError, match="samples"):
+        Environment(img, samples=0)
+
+
+def test_lambert_under_a_uniform_sky_is_its_albedo(gl):
+    """The integral over the hemisphere of (albedo / pi) L cos is albedo L at every pixel
+    (llvmpipe, 256 samples: mean off by 5e-5, the worst pixel by 0.6%)."""
+    sky = np.array([1.0, 0.5, 0.25])
+    env = Environment(np.ones((32, 64, 3)) * sky, samples=256)
+    albedo = np.array([0.6, 0.5, 0.4])
+    img = _render(Shading("analytic", "lambert", {"diffuse": tuple(albedo)}), Scene(
+        environment=env), 32)
+    m = img[..., 3] > 0
+    q = img[m, :3] / (albedo * sky)
+    np.testing.assert_allclose(q.mean(axis=0), 1.0, atol=5e-4)
+    np.testing.assert_allclose(q, 1.0, atol=0.015)
+    assert np.all(img[~m, 3] == 0)
+
+
+@pytest.mark.parametrize("name", ["ggx", "ashikhmin_shirley", "abc", "measured", "edited"])
+def test_mis_converges_to_the_light_sampling_estimate(gl, analytic_table, name):
+    """Both estimate the same integral; a lobe pdf that is not its sampling's would show."""
+    fit = {"diffuse": (0.3, 0.1, 0.05), "specular": (0.25, 0.3, 0.35), "roughness": 0.33}
+    shading = {
+        "ggx": GOLD,
+        "ashikhmin_shirley": Shading("analytic", "ashikhmin_shirley", {
+            "diffuse": (0.3,) * 3, "specular": (0.3,) * 3, "exponent": 30.0}),
+        "abc": Shading("analytic", "abc", {"diffuse": (0.01,) * 3, "A": (1.7, 1.1, 0.4),
+                                           "B": 53.7, "C": 1.5, "ior": 9.0}),
+        "measured": Shading("measured", measured=analytic_table),
+        "edited": Shading("edited", "ggx", fit, {**fit, "roughness": 0.2}, 0.2, analytic_table),
+    }[name]
+    env = studio(1024)
+    mis = _render(shading, Scene(environment=env), 24)
+    lights = _render(shading, Scene(lights=environment_lights(env.image, 16384)), 24)
+    m = lights[..., 3] > 0
+    ratio = mis[m, :3].mean(axis=0) / lights[m, :3].mean(axis=0)
+    # measured on llvmpipe: within 0.05% (ggx, abc, as) and 0.1% (measured); 0.5% allowed
+    np.testing.assert_allclose(ratio, 1.0, atol=5e-3)
+
+
+def test_chrome_and_rough_gold_converge_without_fireflies(gl):
+    """Relative RMSE against 4096 samples, 64 px (llvmpipe, measured):
+    chrome 1.0% (MIS, 256 samples) vs 1160% (1024 lights), max pixel error 14% vs 47000%;
+    gold 2.0% vs 5.3%, max 22% vs 43%."""
+    ref_env = studio(4096)
+    for shading, mis_max, old_min in ((CHROME, (0.02, 0.3), (5.0, 100.0)),
+                                      (GOLD, (0.03, 0.35), (0.04, 0.3))):
+        ref = _render(shading, Scene(environment=ref_env))
+        new = _rel_error(_render(shading, Scene(environment=studio())), ref)
+        old = _rel_error(_render(shading, Scene(lights=environment_lights(ref_env.image, 1024))),
+                         ref)
+        assert new[0] < mis_max[0] and new[1] < mis_max[1], new
+        assert old[0] > old_min[0] and old[1] > old_min[1], old
+
+
+def test_environment_renders_are_deterministic_and_lights_still_win(gl):
+    scene = Scene(environment=studio(32))
+    a = _render(GOLD, scene, 24)
+    b = _render(GOLD, scene, 24)
+    np.testing.assert_array_equal(a, b)
+    with Renderer(24, scene=scene) as r:
+        rig = r.render(GOLD, lights=Scene().lights)
+    np.testing.assert_array_equal(rig, _render(GOLD, Scene(), 24))
