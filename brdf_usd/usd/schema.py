@@ -8,6 +8,15 @@ The schema files are found with :mod:`importlib.resources` in an installed wheel
 (``brdf_usd/_data/schemas``, force-included by pyproject.toml) and fall back to the checkout's
 ``schemas/`` folder for an editable install. DCCs that do not import ``brdf_usd`` pick the same
 folder up through ``PXR_PLUGINPATH_NAME`` (see :func:`schema_dir`).
+
+The measured shader (``info:id = "usdbrdf_measured"``) has an Sdr shader definition in
+``schemas/shaders`` (a ``UsdShade`` shader definition in USD): :func:`register_shaders` adds it to
+the Sdr registry (``SdrRegistry.AddDiscoveryResult`` of
+``UsdShadeShaderDefUtils.GetDiscoveryResults``; pure Python, no Sdr plugin to compile), and,
+where Sdr does not know it already (usd-core has no MaterialX), the interface of the MaterialX
+``ND_open_pbr_surface_surfaceshader`` the OpenPBR fallback uses. It is not done on import, since
+building the Sdr registry takes ~0.4 s; other processes find the definitions through
+``PXR_SDR_FS_PLUGIN_SEARCH_PATHS`` (see :func:`shader_dirs`).
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ PUBLISHED_MTLX = "brdf:published:mtlx"
 RENDER_CONTEXT = "usdbrdf"
 
 _registered: list[str] = []
+_shaders_registered: list[str] = []
 
 
 def fit_attr(model: str, name: str) -> str:
@@ -98,3 +108,50 @@ def register() -> list[str]:
     _registered.append(str(folder))
     return [p.name for p in plugins]
 
+
+
+def shader_dirs() -> tuple[Path, Path]:
+    """(folder of the usdBrdf shader definitions, folder of the MaterialX interface fallback).
+
+    For a process that does not import ``brdf_usd`` (Sdr's filesystem discovery; add the second
+    folder only where USD has no MaterialX support)::
+
+        export PXR_SDR_FS_PLUGIN_SEARCH_PATHS=<first>:<second> PXR_SDR_FS_PLUGIN_ALLOWED_EXTS=usda
+    """
+    shaders = schema_dir() / "shaders"
+    return shaders, shaders / "materialx"
+
+
+def register_shaders() -> list[str]:
+    """Add the usdBrdf shader definitions to the Sdr registry (idempotent); returns the
+    identifiers this call added.
+
+    ``usdbrdf_measured`` always; ``ND_open_pbr_surface_surfaceshader`` only when Sdr has no
+    node of that identifier (a USD build without MaterialX). Raises
+    :class:`~brdf_usd.errors.StageError` when a definition file is missing or not a shader.
+    """
+    if _shaders_registered:
+        return []
+    from pxr import Sdr, Usd, UsdShade
+
+    from .fallbacks import MEASURED_SHADER_ID, OPENPBR_ID
+
+    registry = Sdr.Registry()
+    known = set(registry.GetShaderNodeIdentifiers())
+    shaders, materialx = shader_dirs()
+    added = []
+    for folder, identifier in ((shaders, MEASURED_SHADER_ID), (materialx, OPENPBR_ID)):
+        if identifier in known:
+            continue
+        path = folder / f"{identifier}.usda"
+        stage = Usd.Stage.Open(str(path)) if path.is_file() else None
+        prim = stage.GetPrimAtPath(f"/{identifier}") if stage else None
+        if not prim or not prim.IsA(UsdShade.Shader):
+            raise StageError(f"usdBrdf shader definition {path}: missing or not a Shader "
+                             f"/{identifier} (broken installation)")
+        for result in UsdShade.ShaderDefUtils.GetDiscoveryResults(
+                UsdShade.Shader(prim), str(path)):
+            registry.AddDiscoveryResult(result)
+        added.append(identifier)
+    _shaders_registered.append(str(shaders))
+    return added
