@@ -2,8 +2,10 @@
 
 Nothing here creates an OpenGL context at import time; :func:`context.get_context` does on
 first use and raises :class:`~brdf_usd.errors.RenderError` (saying what to install) when EGL is
-unusable. Images go through OpenImageIO (:mod:`.images`), contact sheets and BRDF slices are
-in :mod:`.sheet`, the numpy reference renderer in :mod:`.reference`.
+unusable. Lighting is the three-light rig or an environment map (:mod:`.environment`, the
+built-in studio by default for published previews) sampled with MIS. Images go through
+OpenImageIO (:mod:`.images`), contact sheets and BRDF slices are in :mod:`.sheet`, the numpy
+reference renderer in :mod:`.reference`.
 
 >>> from brdf_usd.render import Renderer, Shading                     # doctest: +SKIP
 >>> with Renderer(512) as r:                                          # doctest: +SKIP
@@ -18,6 +20,8 @@ _LAZY = {
     "Renderer": "previews", "Shading": "previews", "write_material_preview": "previews",
     "Scene": "scene", "Camera": "scene", "Lights": "scene",
     "LOOKDEV_RIG": "scene", "environment_lights": "scene", "read_environment": "scene",
+    "Environment": "environment", "studio": "environment", "studio_environment": "environment",
+    "default_scene": "previews",
     "get_context": "context", "egl_status": "context", "SheetRow": "sheet",
     "contact_sheet": "sheet", "slice_sheet": "sheet",
 }

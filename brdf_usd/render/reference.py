@@ -12,7 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from .previews import MAX_LIGHTS, Shading
-from .scene import Lights, Scene, geometry
+from .scene import Lights, Scene, environment_lights, geometry
+
+#: Lights that stand for a scene's environment in the reference (stratified light sampling).
+ENV_REFERENCE_LIGHTS = 4096
 
 
 def render(
@@ -25,10 +28,14 @@ def render(
     """Linear float64 (H, W, 4), row 0 at the top: radiance and coverage (alpha).
 
     Background pixels hold ``scene.background`` with alpha 0; sphere pixels
-    sum_l rho(wi_l, wo) E_l max(cos_i, 0) with alpha 1.
+    sum_l rho(wi_l, wo) E_l max(cos_i, 0) with alpha 1. A scene's environment becomes
+    ``ENV_REFERENCE_LIGHTS`` importance-sampled lights (:func:`.scene.environment_lights`): the
+    same integral as the renderer's MIS estimate by another estimator, noisy for sharp lobes.
     """
     height = width if height is None else height
     scene = scene or Scene()
+    if lights is None and scene.environment is not None:
+        lights = environment_lights(scene.environment.image, ENV_REFERENCE_LIGHTS)
     lights = scene.lights if lights is None else lights
     g = geometry(scene.camera, width, height)
     total = np.zeros((g.wo.shape[0], 3))

@@ -132,3 +132,14 @@ def test_environment_renders_are_deterministic_and_lights_still_win(gl):
     with Renderer(24, scene=scene) as r:
         rig = r.render(GOLD, lights=Scene().lights)
     np.testing.assert_array_equal(rig, _render(GOLD, Scene(), 24))
+
+
+def test_the_reference_samples_the_scene_s_environment(gl):
+    from brdf_usd.render import reference
+
+    scene = Scene(environment=studio(1024))
+    ref = reference.render(GOLD, 16, scene=scene)
+    img = _render(GOLD, scene, 16)
+    m = img[..., 3] > 0
+    np.testing.assert_array_equal(ref[..., 3] > 0, m)
+    np.testing.assert_allclose(img[m, :3].mean(axis=0), ref[m, :3].mean(axis=0), rtol=0.01)
