@@ -2,8 +2,11 @@
 
 The sampling density over the map is proportional to (luminance + 5% of its mean) x sin(theta)
 per pixel (piecewise constant), drawn by inverting a marginal CDF over rows and a conditional
-CDF over the columns of the chosen row (Pharr et al., *PBRT* 3rd ed., 13.6.7 and 14.2.4). In
-solid angle, a pixel's density is p_pixel W H / (2 pi^2 sin(theta)).
+CDF over the columns of the chosen row (Pharr et al., *PBRT* 3rd ed., 13.6.7 and 14.2.4). The
+shaders invert the CDFs exactly (monotone, so a stratified point set stays stratified) through a
+guide table (Chen & Asau 1974): for u in [j/n, (j+1)/n) the bin lies between guide[j] and
+guide[j+1], the last bins whose CDF is <= j/n and (j+1)/n, and a binary search there is short.
+In solid angle, a pixel's density is p_pixel W H / (2 pi^2 sin(theta)).
 :func:`studio_environment` is a procedural studio (softboxes and a floor/sky gradient) that
 needs no download.
 """
@@ -41,11 +44,33 @@ class Distribution:
     row_cdf: np.ndarray
     col_cdf: np.ndarray
 
+    @cached_property
+    def row_table(self) -> np.ndarray:
+        """(1, H + 1, 2) float32: the marginal CDF and its guide table (:func:`guided_cdf`)."""
+        return guided_cdf(self.row_cdf[None])
+
+    @cached_property
+    def col_table(self) -> np.ndarray:
+        """(H, W + 1, 2) float32: each row's conditional CDF and its guide table."""
+        return guided_cdf(self.col_cdf)
+
     @property
     def density(self) -> np.ndarray:
         """p W H: the density over (u, v) in [0, 1]^2 (mean 1), per pixel."""
         h, w = self.p.shape
         return self.p * (w * h)
+
+
+def guided_cdf(cdf: np.ndarray) -> np.ndarray:
+    """CDFs (R, n + 1), 0 to 1 per row, with their guide tables: (R, n + 1, 2) float32 of
+    (cdf[k], guide[k]), guide[j] the last bin k < n whose CDF value is <= j / n."""
+    m = cdf.shape[1]
+    n = m - 1
+    c = cdf.astype(np.float32).astype(np.float64)  # the values the shader compares with
+    levels = np.arange(m) / n
+    guide = np.stack([np.searchsorted(r, levels, side="right") - 1 for r in c])
+    guide = np.clip(guide, 0, n - 1)
+    return np.stack([c, guide], axis=-1).astype(np.float32)
 
 
 def distribution(rgb: np.ndarray) -> Distribution:

@@ -309,9 +309,8 @@ class Renderer:
         rgba = np.concatenate([env.image, dist.density[..., None]], axis=2).astype(np.float32)
         textures = (
             self.ctx.texture((w, h), 4, np.ascontiguousarray(rgba), dtype="f4"),
-            self.ctx.texture((h + 1, 1), 1, dist.row_cdf.astype(np.float32), dtype="f4"),
-            self.ctx.texture((w + 1, h), 1, np.ascontiguousarray(dist.col_cdf, np.float32),
-                             dtype="f4"),
+            self.ctx.texture((h + 1, 1), 2, np.ascontiguousarray(dist.row_table), dtype="f4"),
+            self.ctx.texture((w + 1, h), 2, np.ascontiguousarray(dist.col_table), dtype="f4"),
         )
         for tex in textures:
             tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)

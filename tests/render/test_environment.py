@@ -63,6 +63,23 @@ def test_distribution_is_a_distribution():
     assert np.all(np.diff(d.col_cdf, axis=1) > 0)
 
 
+def test_guide_tables_bound_the_inversion():
+    """For every u, the bin of the CDF's inversion lies between the guide entries of its cell
+    (what the shaders' short search relies on)."""
+    img = np.zeros((16, 32, 3))
+    img[3:5, 7:9] = 1e4  # a sharp light: many cells point at the same few bins
+    d = distribution(img)
+    for table, cdf in ((d.row_table[0], d.row_cdf), (d.col_table[4], d.col_cdf[4])):
+        n = cdf.size - 1
+        np.testing.assert_array_equal(table[:, 0], cdf.astype(np.float32))
+        u = np.random.default_rng(3).random(20000)
+        k = np.clip(np.searchsorted(table[:, 0], u.astype(np.float32), side="right") - 1,
+                    0, n - 1)
+        j = np.minimum((u * n).astype(int), n - 1)
+        guide = table[:, 1].astype(int)
+        assert np.all(guide[j] <= k) and np.all(k <= guide[j + 1])
+
+
 def test_environment_shrinks_wide_maps_by_a_box_filter():
     img = np.random.default_rng(2).uniform(0, 1, (8, 2 * envmod.MAX_WIDTH, 3))
     env = Environment(img)

@@ -22,8 +22,8 @@ uniform int u_samples;
 uniform vec3 u_lobe[N_PARAMS];     // the model's parameters that shape the sampled lobe
 uniform float u_spec_prob;         // probability of sampling the lobe rather than the cosine
 uniform sampler2D u_env;           // RGBA32F: radiance, density over (u, v) (mean 1)
-uniform sampler2D u_env_rows;      // R32F (H + 1) x 1: marginal CDF over rows
-uniform sampler2D u_env_cols;      // R32F (W + 1) x H: conditional CDF over each row's columns
+uniform sampler2D u_env_rows;      // RG32F (H + 1) x 1: marginal CDF over rows, guide table
+uniform sampler2D u_env_cols;      // RG32F (W + 1) x H: each row's conditional CDF, guide
 
 out vec4 frag;
 
@@ -58,13 +58,15 @@ float to_unit(uint x) {
     return float(x >> 8) * (1.0 / 16777216.0);
 }
 
-// The largest index k in [0, n) with cdf[k] <= u of a row of CDF values (cdf[0] = 0).
+// The largest index k in [0, n) with cdf[k] <= u of a row of CDF values (cdf[0] = 0), searched
+// between the guide table's bounds for u's 1/n cell (environment.guided_cdf).
 int search(sampler2D cdf, int row, int n, float u) {
-    int lo = 0;
-    int hi = n;
-    while (hi - lo > 1) {
-        int mid = (lo + hi) / 2;
-        if (texelFetch(cdf, ivec2(mid, row), 0).r <= u) lo = mid; else hi = mid;
+    int j = min(int(u * float(n)), n - 1);
+    int lo = int(texelFetch(cdf, ivec2(j, row), 0).g);
+    int hi = int(texelFetch(cdf, ivec2(j + 1, row), 0).g);
+    while (lo < hi) {
+        int mid = (lo + hi + 1) / 2;
+        if (texelFetch(cdf, ivec2(mid, row), 0).r <= u) lo = mid; else hi = mid - 1;
     }
     return lo;
 }
