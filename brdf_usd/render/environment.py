@@ -138,8 +138,10 @@ class Environment:
         return distribution(self.image.astype(np.float64))
 
     def with_samples(self, samples: int) -> Environment:
-        """The same map with another sample count (shares the pixels)."""
+        """The same map with another sample count (shares the pixels and their distribution)."""
         env = Environment.__new__(Environment)
+        env.__dict__.update({k: v for k, v in self.__dict__.items()
+                             if k in ("key", "distribution")})
         object.__setattr__(env, "image", self.image)
         object.__setattr__(env, "name", self.name)
         object.__setattr__(env, "samples", int(samples))

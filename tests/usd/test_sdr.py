@@ -30,12 +30,12 @@ def registry():
     return Sdr.Registry()
 
 
-def _errors(stage, names=None):
+def _errors(stage, names=None, kinds=(UsdValidation.ValidationErrorType.Error,)):
     reg = UsdValidation.ValidationRegistry()
     validators = (reg.GetOrLoadAllValidators() if names is None
                   else [reg.GetOrLoadValidatorByName(n) for n in names])
     return [e for e in UsdValidation.ValidationContext(validators).Validate(stage)
-            if e.GetType() == UsdValidation.ValidationErrorType.Error]
+            if e.GetType() in kinds]
 
 
 def _authored_types(shader) -> dict[str, str]:
@@ -89,7 +89,8 @@ def test_a_published_stage_validates_without_errors(registry, asset):
     shaders = [p for p in stage.Traverse() if p.IsA(UsdShade.Shader)]
     assert {UsdShade.Shader(p).GetIdAttr().Get() for p in shaders} >= {
         F.MEASURED_SHADER_ID, F.OPENPBR_ID, "UsdPreviewSurface"}
-    errors = _errors(stage)
+    errors = _errors(stage, kinds=(UsdValidation.ValidationErrorType.Error,
+                                   UsdValidation.ValidationErrorType.Warn))
     assert not errors, [(e.GetName(), e.GetMessage()) for e in errors]
 
 
