@@ -89,23 +89,27 @@ def distribution(rgb: np.ndarray) -> Distribution:
     return Distribution(p, row_cdf, col_cdf)
 
 
-def clean(image: np.ndarray) -> np.ndarray:
-    """An environment image as finite, non-negative float64 RGB (H, W, 3); checked."""
-    img = np.asarray(image, np.float64)
+def clean(image: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """An environment image as finite, non-negative RGB (H, W, 3) of ``dtype`` (one copy, then
+    cleaned in place: an 8k float32 map is not multiplied in memory); checked."""
+    img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] < 3 or img.shape[0] < 1 or img.shape[1] < 1:
         raise ParameterValueError(f"environment image must be (H, W, 3), got {img.shape}")
-    return np.clip(np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0, neginf=0.0), 0.0, None)
+    rgb = np.array(img[..., :3], dtype=dtype)
+    np.nan_to_num(rgb, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(rgb, 0.0, None, out=rgb)
 
 
 def shrink(rgb: np.ndarray, max_width: int = MAX_WIDTH) -> np.ndarray:
     """Box-filter a lat-long image down by the smallest integer factor that fits ``max_width``
-    (rows and columns alike; a ragged edge is dropped)."""
+    (rows and columns alike, rows by at most the height; a ragged edge is dropped)."""
     h, w = rgb.shape[:2]
     f = -(-w // max_width)
     if f <= 1:
         return rgb
-    hh, ww = max(h // f, 1), w // f
-    return rgb[: hh * f, : ww * f].reshape(hh, f, ww, f, 3).mean(axis=(1, 3))
+    fh = min(f, h)
+    hh, ww = h // fh, w // f
+    return rgb[: hh * fh, : ww * f].reshape(hh, fh, ww, f, 3).mean(axis=(1, 3))
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +126,7 @@ class Environment:
     samples: int = DEFAULT_SAMPLES
 
     def __post_init__(self):
-        rgb = shrink(clean(self.image)).astype(np.float32)
+        rgb = shrink(clean(self.image, np.float32)).astype(np.float32)
         object.__setattr__(self, "image", rgb)
         if not 1 <= int(self.samples) <= 1 << 20:
             raise ParameterValueError(f"environment samples {self.samples} must be in 1..1048576")

@@ -85,8 +85,14 @@ def test_environment_shrinks_wide_maps_by_a_box_filter():
     env = Environment(img)
     assert env.image.shape == (4, envmod.MAX_WIDTH, 3)
     np.testing.assert_allclose(env.image[0, 0], img[:2, :2].mean(axis=(0, 1)), rtol=1e-6)
+    assert Environment(np.ones((2, 3 * envmod.MAX_WIDTH, 3))).image.shape == (1, 2048, 3)
+    bad = np.full((4, 8, 3), np.nan)
+    bad[0, 0] = (np.inf, -1.0, 2.0)
+    np.testing.assert_array_equal(Environment(bad).image[0, 0], (0.0, 0.0, 2.0))
     with pytest.raises(ParameterValueError, match="samples"):
         Environment(img, samples=0)
+    with pytest.raises(ParameterValueError, match=r"\(H, W, 3\)"):
+        Environment(np.ones((4, 8)))
 
 
 def test_lambert_under_a_uniform_sky_is_its_albedo(gl):
