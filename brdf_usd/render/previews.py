@@ -366,7 +366,7 @@ class Renderer:
     def _draw_environment(self, shading: Shading, env, progress: bool | None) -> None:
         from .lobes import sampling_lobe
 
-        lobe_model, lobe, spec_prob = sampling_lobe(shading)
+        lobe_model, lobes = sampling_lobe(shading)
         model = lobe_model if shading.shade == "measured" else shading.model
         prog, vao = self._program(shading, "sphere_env.frag", model)
         self._bind(prog, shading)
@@ -375,8 +375,11 @@ class Renderer:
                                                self._env, strict=True), start=8):
             tex.use(unit)
             _set(prog, name, unit)
+        (lobe, spec_prob), (lobe2, spec_prob2) = (*lobes, (lobes[0][0], 0.0))[:2]
         _write(prog, "u_lobe", pack_params(model, lobe))
         _set(prog, "u_spec_prob", float(spec_prob))
+        _write(prog, "u_lobe2", pack_params(model, lobe2))
+        _set(prog, "u_spec_prob2", float(spec_prob2))
         _set(prog, "u_samples", env.samples)
         self._view(prog)
         starts = list(range(0, env.samples, ENV_BATCH))

@@ -166,3 +166,37 @@ def test_the_reference_samples_the_scene_s_environment(gl):
     m = img[..., 3] > 0
     np.testing.assert_array_equal(ref[..., 3] > 0, m)
     np.testing.assert_allclose(img[m, :3].mean(axis=0), ref[m, :3].mean(axis=0), rtol=0.01)
+
+
+def _ggx_table(*lobes):
+    from brdf_usd.measured.merl import MerlBrdf, bin_directions
+    from brdf_usd.models import MODELS
+
+    wi, wo = bin_directions()
+    rho = sum(MODELS["ggx"].evaluate(p, wi, wo) for p in lobes)
+    return MerlBrdf.from_values(rho, (wi[:, 2] > 0) & (wo[:, 2] > 0))
+
+
+@pytest.mark.parametrize("rough", [0.1, 0.3])
+def test_table_lobes_recover_a_known_ggx(rough):
+    """A measured table without a fit is sampled by the GGX lobe its peak shows."""
+    from brdf_usd.render.lobes import table_lobes
+
+    truth = {"diffuse": (0.2,) * 3, "specular": (0.3,) * 3, "roughness": rough}
+    (lobe,) = table_lobes(Shading("measured", measured=_ggx_table(truth)))
+    assert lobe["roughness"] == pytest.approx(rough, rel=0.05)
+    assert lobe["specular"][0] == pytest.approx(0.3, rel=0.25)  # sets only the mixture weight
+    assert lobe["diffuse"][0] == pytest.approx(0.2, rel=0.1)
+
+
+def test_table_lobes_see_a_coat_over_a_broad_lobe():
+    from brdf_usd.render.lobes import sampling_lobe, table_lobes
+
+    coat = {"diffuse": (0.0,) * 3, "specular": (0.04,) * 3, "roughness": 0.08}
+    base = {"diffuse": (0.05,) * 3, "specular": (0.5,) * 3, "roughness": 0.5}
+    shading = Shading("measured", measured=_ggx_table(coat, base))
+    first, second = table_lobes(shading)
+    assert first["roughness"] == pytest.approx(0.08, rel=0.25)
+    assert second["roughness"] > 2 * first["roughness"]
+    model, lobes = sampling_lobe(shading)
+    assert model == "ggx" and len(lobes) == 2 and lobes[0][1] == lobes[1][1]

@@ -21,6 +21,8 @@ uniform int u_sample_count;
 uniform int u_samples;
 uniform vec3 u_lobe[N_PARAMS];     // the model's parameters that shape the sampled lobe
 uniform float u_spec_prob;         // probability of sampling the lobe rather than the cosine
+uniform vec3 u_lobe2[N_PARAMS];    // a second lobe of the same model (measured tables)
+uniform float u_spec_prob2;        // its probability (0: none)
 uniform sampler2D u_env;           // RGBA32F: radiance, density over (u, v) (mean 1)
 uniform sampler2D u_env_rows;      // RG32F (H + 1) x 1: marginal CDF over rows, guide table
 uniform sampler2D u_env_cols;      // RG32F (W + 1) x H: each row's conditional CDF, guide
@@ -112,7 +114,9 @@ vec3 cosine_sample(vec2 u) {
 
 float brdf_pdf(vec3 wi, vec3 wo) {
     if (wi.z <= 0.0) return 0.0;
-    return (1.0 - u_spec_prob) * wi.z * INV_PI + u_spec_prob * lobe_pdf(u_lobe, wi, wo);
+    float p = (1.0 - u_spec_prob - u_spec_prob2) * wi.z * INV_PI
+        + u_spec_prob * lobe_pdf(u_lobe, wi, wo);
+    return u_spec_prob2 > 0.0 ? p + u_spec_prob2 * lobe_pdf(u_lobe2, wi, wo) : p;
 }
 
 void main() {
@@ -151,8 +155,10 @@ void main() {
             }
             // BRDF sample
             vec2 ub = fract(h + rot_b);
-            wi = fract(radical_inverse3(i) + rot_l) < u_spec_prob ? lobe_sample(u_lobe, wo, ub)
-                                                                  : cosine_sample(ub);
+            float pick = fract(radical_inverse3(i) + rot_l);
+            wi = pick < u_spec_prob ? lobe_sample(u_lobe, wo, ub)
+               : pick < u_spec_prob + u_spec_prob2 ? lobe_sample(u_lobe2, wo, ub)
+               : cosine_sample(ub);
             if (wi.z > 0.0) {
                 float pb = brdf_pdf(wi, wo);
                 vec4 lb = env_lookup(wi.x * t + wi.y * s + wi.z * n);
