@@ -92,11 +92,6 @@ def table_lobes(shading) -> list[dict]:
     return [lobe, {**lobe, "roughness": math.sqrt(broad)}]
 
 
-def table_lobe(shading) -> dict:
-    """The first (peak) lobe of :func:`table_lobes`."""
-    return table_lobes(shading)[0]
-
-
 def sampling_lobe(shading) -> tuple[str, list[tuple[dict, float]]]:
     """(model, [(parameters, probability)] of the one or two lobes to sample for ``shading``);
     the cosine gets the rest of the probability."""

@@ -188,7 +188,8 @@ class Renderer:
     Parameters
     ----------
     width, height : image size in pixels (height defaults to width).
-    scene : camera, lights and background (:class:`~brdf_usd.render.scene.Scene`).
+    scene : camera, lights or environment (integrated by multiple importance sampling) and
+        background (:class:`~brdf_usd.render.scene.Scene`).
     hardware_filter : take the measured table's trilinear weights from the texture unit (one
         fetch per lookup) instead of computing them (eight fetches). ``None``: where
         :func:`hardware_filter_exact` finds the unit's weights exact (llvmpipe), else not
@@ -375,11 +376,11 @@ class Renderer:
                                                self._env, strict=True), start=8):
             tex.use(unit)
             _set(prog, name, unit)
-        (lobe, spec_prob), (lobe2, spec_prob2) = (*lobes, (lobes[0][0], 0.0))[:2]
-        _write(prog, "u_lobe", pack_params(model, lobe))
-        _set(prog, "u_spec_prob", float(spec_prob))
-        _write(prog, "u_lobe2", pack_params(model, lobe2))
-        _set(prog, "u_spec_prob2", float(spec_prob2))
+        if len(lobes) == 1:  # no second lobe: probability 0 (its parameters are not used)
+            lobes = [*lobes, (lobes[0][0], 0.0)]
+        for suffix, (params, prob) in zip(("", "2"), lobes, strict=True):
+            _write(prog, "u_lobe" + suffix, pack_params(model, params))
+            _set(prog, "u_spec_prob" + suffix, float(prob))
         _set(prog, "u_samples", env.samples)
         self._view(prog)
         starts = list(range(0, env.samples, ENV_BATCH))
