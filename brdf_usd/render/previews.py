@@ -30,6 +30,8 @@ from .tables import adapter, table_texels  # noqa: F401 (re-exported: bench, tes
 SHADES = ("measured", "analytic", "edited")
 #: Lights per render pass (uniform array size); more lights take more passes.
 MAX_LIGHTS = 16
+#: Environment samples per render pass (each: two BRDF evaluations).
+ENV_BATCH = 16
 #: Parameter slots of the shaders (vec3 each; scalars are repeated).
 N_PARAMS = 5
 #: The uniform slot order of each model's GLSL (brdf_usd/render/glsl/<model>.glsl).
@@ -186,7 +188,8 @@ class Renderer:
     Parameters
     ----------
     width, height : image size in pixels (height defaults to width).
-    scene : camera, lights and background (:class:`~brdf_usd.render.scene.Scene`).
+    scene : camera, lights or environment (integrated by multiple importance sampling) and
+        background (:class:`~brdf_usd.render.scene.Scene`).
     hardware_filter : take the measured table's trilinear weights from the texture unit (one
         fetch per lookup) instead of computing them (eight fetches). ``None``: where
         :func:`hardware_filter_exact` finds the unit's weights exact (llvmpipe), else not
@@ -210,6 +213,9 @@ class Renderer:
         self._rgl_key = None
         self._rgl_uniforms: dict = {}
         self._vaos: dict = {}
+        #: The environment's textures (map, row CDF, column CDFs) and the key they hold.
+        self._env: tuple = ()
+        self._env_key = None
         #: Whether the texture unit's trilinear weights are exact (then one fetch per lookup).
         self.hardware_filter = hardware_filter_exact(self.ctx) if hardware_filter is None else (
             bool(hardware_filter))
@@ -257,11 +263,11 @@ class Renderer:
             self._table.repeat_z = False
         self._table.write(texels)
 
-    def _program(self, shading: Shading, fragment: str = "sphere.frag"):
+    def _program(self, shading: Shading, fragment: str = "sphere.frag", model: str | None = None):
         defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS,
                    **shading.defines(self.hardware_filter)}
-        aliases = {"MODEL_SOURCE": f"{shading.model}.glsl"}
-        vertex = "sphere.vert" if fragment == "sphere.frag" else "fullscreen.vert"
+        aliases = {"MODEL_SOURCE": f"{model or shading.model}.glsl"}
+        vertex = "fullscreen.vert" if fragment == "probe.frag" else "sphere.vert"
         prog = program(self.ctx, vertex, fragment, defines, aliases)
         vao = self._vaos.get(id(prog))
         if vao is None:
@@ -294,11 +300,25 @@ class Renderer:
 
     # -- rendering ---------------------------------------------------------------------
 
-    def draw(self, shading: Shading, lights: Lights | None = None, progress: bool | None = None):
-        """Render into the framebuffer (no read back); lights default to the scene's."""
-        lights = self.scene.lights if lights is None else lights
-        prog, vao = self._program(shading)
-        self._bind(prog, shading)
+    def _upload_environment(self, env) -> None:
+        if self._env_key == env.key:
+            return
+        for tex in self._env:
+            tex.release()
+        dist = env.distribution
+        h, w = dist.p.shape
+        rgba = np.concatenate([env.image, dist.density[..., None]], axis=2).astype(np.float32)
+        textures = (
+            self.ctx.texture((w, h), 4, np.ascontiguousarray(rgba), dtype="f4"),
+            self.ctx.texture((h + 1, 1), 2, np.ascontiguousarray(dist.row_table), dtype="f4"),
+            self.ctx.texture((w + 1, h), 2, np.ascontiguousarray(dist.col_table), dtype="f4"),
+        )
+        for tex in textures:
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        self._env = textures
+        self._env_key = env.key
+
+    def _view(self, prog) -> None:
         cam = self.scene.camera
         right, up, forward = cam.basis(self.width, self.height)
         _set(prog, "u_resolution", (float(self.width), float(self.height)))
@@ -312,6 +332,20 @@ class Renderer:
         self.ctx.viewport = (0, 0, self.width, self.height)
         bg = tuple(float(v) for v in self.scene.background)
         self.fbo.clear(*bg, 0.0)
+
+    def draw(self, shading: Shading, lights: Lights | None = None, progress: bool | None = None):
+        """Render into the framebuffer (no read back).
+
+        Lit by ``lights``, else by the scene's environment (multiple importance sampling,
+        sphere_env.frag), else by the scene's lights.
+        """
+        if lights is None and self.scene.environment is not None:
+            self._draw_environment(shading, self.scene.environment, progress)
+            return
+        lights = self.scene.lights if lights is None else lights
+        prog, vao = self._program(shading)
+        self._bind(prog, shading)
+        self._view(prog)
         batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
         show = progress if len(batches) > 1 else False
         for i, batch in enumerate(bar(batches, desc="render passes", enabled=show)):
@@ -322,6 +356,38 @@ class Renderer:
             _write(prog, "u_light_dir", dirs)
             _write(prog, "u_light_rad", rad)
             _set(prog, "u_count", k)
+            _set(prog, "u_first", 1 if i == 0 else 0)
+            if i == 0:
+                self.ctx.disable(self.ctx.BLEND)
+            else:
+                self.ctx.enable(self.ctx.BLEND)
+                self.ctx.blend_func = self.ctx.ONE, self.ctx.ONE
+            vao.render(self.ctx.TRIANGLES, vertices=6)
+        self.ctx.disable(self.ctx.BLEND)
+
+    def _draw_environment(self, shading: Shading, env, progress: bool | None) -> None:
+        from .lobes import sampling_lobe
+
+        lobe_model, lobes = sampling_lobe(shading)
+        model = lobe_model if shading.shade == "measured" else shading.model
+        prog, vao = self._program(shading, "sphere_env.frag", model)
+        self._bind(prog, shading)
+        self._upload_environment(env)
+        for unit, (name, tex) in enumerate(zip(("u_env", "u_env_rows", "u_env_cols"),
+                                               self._env, strict=True), start=8):
+            tex.use(unit)
+            _set(prog, name, unit)
+        if len(lobes) == 1:  # no second lobe: probability 0 (its parameters are not used)
+            lobes = [*lobes, (lobes[0][0], 0.0)]
+        for suffix, (params, prob) in zip(("", "2"), lobes, strict=True):
+            _write(prog, "u_lobe" + suffix, pack_params(model, params))
+            _set(prog, "u_spec_prob" + suffix, float(prob))
+        _set(prog, "u_samples", env.samples)
+        self._view(prog)
+        starts = list(range(0, env.samples, ENV_BATCH))
+        for i, first in enumerate(_progress(starts, progress)):
+            _set(prog, "u_sample_first", first)
+            _set(prog, "u_sample_count", min(ENV_BATCH, env.samples - first))
             _set(prog, "u_first", 1 if i == 0 else 0)
             if i == 0:
                 self.ctx.disable(self.ctx.BLEND)
@@ -403,9 +469,11 @@ class Renderer:
             vao.release()
         self._vaos.clear()
         park(self.ctx)
-        for obj in (self.fbo, self._colour, self._table, *self._rgl.values()):
+        for obj in (self.fbo, self._colour, self._table, *self._rgl.values(), *self._env):
             if obj is not None:
                 obj.release()
+        self._env = ()
+        self._env_key = None
         self._table = None
         self._table_key = None
         self._rgl = {}
@@ -488,7 +556,14 @@ def _write(prog, name: str, array: np.ndarray) -> None:
 # -- preview files -------------------------------------------------------------------------
 
 #: Bumped when the picture a preview shows changes (part of content-addressed names).
-PREVIEW_VERSION = 1
+PREVIEW_VERSION = 2
+
+
+def default_scene() -> Scene:
+    """The scene of published previews: the built-in studio environment (MIS-sampled)."""
+    from .environment import studio
+
+    return Scene(environment=studio())
 
 
 def write_material_preview(
@@ -518,7 +593,8 @@ def write_material_preview(
     model, fit_params, edited_params, blend : with ``model`` and ``edited_params``, show the
         shader-side differential edit of ``measured`` against ``fit_params``; otherwise show
         ``measured`` itself.
-    size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene.
+    size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene (default
+        :func:`default_scene`, the built-in studio; ``Scene()`` for the three-light rig).
 
     Returns
     -------
@@ -543,7 +619,7 @@ def write_material_preview(
     else:
         shading = Shading("measured", model or "ggx", None, None, 0.0, measured)
         params = {}
-    scene = scene or Scene()
+    scene = scene or default_scene()
     meta = {"material": name, "shade": shading.shade, "model": model or "",
             "params": params, "measured_sha256": table_sha, "size": int(size)}
     key_src = json.dumps({**meta, "exposure": float(exposure), "scene": repr(scene),
