@@ -385,7 +385,8 @@ class Renderer:
         _set(prog, "u_samples", env.samples)
         self._view(prog)
         starts = list(range(0, env.samples, ENV_BATCH))
-        for i, first in enumerate(_progress(starts, progress)):
+        show = progress if len(starts) > 1 else False
+        for i, first in enumerate(bar(starts, desc="environment samples", enabled=show)):
             _set(prog, "u_sample_first", first)
             _set(prog, "u_sample_count", min(ENV_BATCH, env.samples - first))
             _set(prog, "u_first", 1 if i == 0 else 0)
