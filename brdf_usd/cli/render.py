@@ -31,11 +31,16 @@ Examples:
               help="Image size in pixels.")
 @click.option("--spp", type=click.IntRange(1, 65536), default=16, show_default=True,
               help="Samples per pixel (per light).")
+@click.option("--lights", "light_set", type=click.Choice(["studio", "rig"]), default="studio",
+              show_default=True,
+              help="As usdbrdf preview: the built-in studio environment or the three-light rig.")
+@click.option("--env", "env", type=click.Path(path_type=Path),
+              help="Light with this lat-long environment map (EXR/HDR) instead.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def command(path, material, engine, output, size, spp, as_json):
+def command(path, material, engine, output, size, spp, light_set, env, as_json):
     """Path-trace the measured FILE (MERL or RGL), or the measured file of a STAGE's Material,
-    on the GLSL preview's sphere, camera and three-light rig with Mitsuba 3's measured BSDF;
-    write linear radiance to an EXR.
+    on the GLSL preview's sphere and camera, under its lights (the studio, a map or the rig),
+    with Mitsuba 3's measured BSDF; write linear radiance to an EXR.
 
     A MERL table is written as a temporary RGL tensor file first (usdbrdf convert does the
     same). Pixels off the sphere are 0.
@@ -55,13 +60,19 @@ def command(path, material, engine, output, size, spp, as_json):
         source = _stage_file(path, material)
     elif material:
         raise OutputError(f"{path}: --material needs a USD stage, not a measured file")
+    from .preview import _scene
+
+    scene = _scene(light_set, env, 1)  # the map (its samples are the preview's, not Mitsuba's)
     measured = load(source)
-    image = render(measured, size, spp=spp)
+    image = render(measured, size, scene=scene, spp=spp)
     from ..render.images import write_exr
 
-    write_exr(output, image, {"engine": engine, "source": str(source), "spp": spp})
+    lights = str(env) if env is not None else light_set
+    write_exr(output, image, {"engine": engine, "source": str(source), "spp": spp,
+                              "lights": lights})
     info = {"input": str(path), "measured": str(source), "output": str(output),
-            "engine": engine, "size": size, "spp": spp, "seconds": time.perf_counter() - t0}
+            "engine": engine, "size": size, "spp": spp, "lights": lights,
+            "seconds": time.perf_counter() - t0}
     if as_json:
         echo_json(info)
         return

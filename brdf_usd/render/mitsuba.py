@@ -35,6 +35,8 @@ def import_mitsuba(variant: str = VARIANT):
     """The ``mitsuba`` module with ``variant`` set; :class:`RenderError` naming the extra when
     it is not installed."""
     mi = require("mitsuba", what="the Mitsuba 3 reference")
+    # measured files may store slightly negative noise, which Mitsuba reports per sample
+    mi.set_log_level(mi.LogLevel.Error)
     try:
         mi.set_variant(variant)
     except (AttributeError, ImportError, ValueError) as exc:
@@ -67,8 +69,12 @@ def scene_dict(filename: str | os.PathLike, width: int, height: int, scene: Scen
                spp: int = 16, lights: list[int] | None = None) -> dict:
     """The Mitsuba scene of the preview: unit sphere with the measured BSDF, the pinhole camera
     at (0, 0, D) looking at the origin (y up, vertical fov), and the rig's directional lights
-    (``irradiance`` = the rig's radiance at normal incidence; no background light). ``lights``:
-    indices of the rig's lights to include (default all)."""
+    (``irradiance`` = the rig's radiance at normal incidence; no background light), or the
+    scene's environment as an ``envmap`` emitter (hidden from the camera, as the preview's
+    background is). ``lights``: indices of the rig's lights to include (default all).
+
+    The preview's lat-long maps put u = 0.5 at -z (``u = atan2(x, -z) / 2 pi + 0.5``), Mitsuba's
+    u = 0 there: the map goes to Mitsuba turned by half its width."""
     scene = scene or Scene()
     mi = import_mitsuba()
     cam = scene.camera
@@ -89,6 +95,12 @@ def scene_dict(filename: str | os.PathLike, width: int, height: int, scene: Scen
         "sphere": {"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 1.0,
                    "bsdf": {"type": "measured", "filename": str(filename)}},
     }
+    env = scene.environment
+    if env is not None:
+        image = np.roll(np.asarray(env.image, np.float32), -env.image.shape[1] // 2, axis=1)
+        d["integrator"]["hide_emitters"] = True
+        d["environment"] = {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(image))}
+        return d
     for i, (direction, e) in enumerate(zip(scene.lights.directions, scene.lights.radiance,
                                            strict=True)):
         if lights is not None and i not in lights:
@@ -122,9 +134,11 @@ def render(measured, width: int = 256, height: int | None = None, scene: Scene |
     scene = scene or Scene()
     total = np.zeros((height, width, 3), np.float64)
     with rgl_file(measured) as path:
-        for i in range(len(scene.lights)):
+        # each light on its own (Mitsuba's emitter sampling picks one per sample), or the map
+        for i in ([None] if scene.environment is not None else range(len(scene.lights))):
             try:
-                sc = mi.load_dict(scene_dict(path, width, height, scene, spp, [i]))
+                sc = mi.load_dict(scene_dict(path, width, height, scene, spp,
+                                             None if i is None else [i]))
             except RuntimeError as exc:
                 raise RenderError(f"{path}: Mitsuba cannot load it "
                                   f"({str(exc).splitlines()[0]})") from None

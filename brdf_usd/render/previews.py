@@ -373,8 +373,10 @@ class Renderer:
         prog, vao = self._program(shading, "sphere_env.frag", model)
         self._bind(prog, shading)
         self._upload_environment(env)
+        # after the table's units (a MERL table: 0; an RGL file's seven: 3-9), never on them
+        first = 3 + max(len(self._rgl), RGL_TEXTURES)
         for unit, (name, tex) in enumerate(zip(("u_env", "u_env_rows", "u_env_cols"),
-                                               self._env, strict=True), start=8):
+                                               self._env, strict=True), start=first):
             tex.use(unit)
             _set(prog, name, unit)
         if len(lobes) == 1:  # no second lobe: probability 0 (its parameters are not used)
@@ -554,10 +556,15 @@ def _write(prog, name: str, array: np.ndarray) -> None:
     u.write(np.ascontiguousarray(array, np.float32)[: u.array_length].tobytes())
 
 
+#: Texture units an RGL file's tables take from unit 3 (vndf, conditional, marginal, rgb, mask,
+#: ndf, sigma); environment maps are bound after them.
+RGL_TEXTURES = 7
+
+
 # -- preview files -------------------------------------------------------------------------
 
 #: Bumped when the picture a preview shows changes (part of content-addressed names).
-PREVIEW_VERSION = 2
+PREVIEW_VERSION = 3  # 3: RGL files under an environment read their own tables
 
 
 def default_scene() -> Scene:

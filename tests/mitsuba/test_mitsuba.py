@@ -182,6 +182,9 @@ def gl_context():
 #: centre) and 3.6% against the GLSL render of the MERL table (plus the RGL resampling, whose
 #: error grows at grazing angles).
 RENDER_TOLERANCE = {"rgl": 0.035, "merl": 0.05}
+#: The same under the studio map (MIS preview at 512 samples, Mitsuba at 128 spp): measured
+#: 2.5% for both at 48 px (the noise of the two renders).
+ENV_TOLERANCE = 0.04
 
 
 def test_mitsuba_sphere_matches_the_glsl_preview(gl_context, gold):
@@ -201,6 +204,29 @@ def test_mitsuba_sphere_matches_the_glsl_preview(gl_context, gold):
             print(f"GLSL ({name}) vs Mitsuba: mean relative error {err.mean():.4f}")
             assert err.mean() < RENDER_TOLERANCE[name], name
     assert (image[~binary_dilation(glsl[..., 3] > 0)] == 0).all()  # nothing off the sphere
+
+
+def test_mitsuba_sphere_under_the_studio_matches_the_glsl_preview(gl_context, gold):
+    """The studio map as Mitsuba's envmap (turned by half its width: its u = 0 is our 0.5):
+    the path-traced RGL file and the MIS preview of the MERL table and of the RGL file agree."""
+    from scipy.ndimage import binary_erosion
+
+    from brdf_usd.render.environment import studio
+    from brdf_usd.render.previews import Renderer, Shading
+    from brdf_usd.render.scene import Scene
+
+    size = 48
+    scene = Scene(environment=studio(512))
+    rgl = resample(gold)
+    image = mr.render(rgl, size, scene=scene, spp=128)
+    with Renderer(size, scene=scene) as r:
+        for name, measured in (("rgl", rgl), ("merl", gold)):
+            glsl = r.render(Shading("measured", measured=measured))
+            inside = binary_erosion(glsl[..., 3] > 0, iterations=2)
+            ref = glsl[..., :3][inside]
+            err = np.abs(image[inside] - ref).mean(axis=1) / np.maximum(ref.mean(axis=1), 1e-3)
+            print(f"studio: GLSL ({name}) vs Mitsuba: mean relative error {err.mean():.4f}")
+            assert err.mean() < ENV_TOLERANCE, name
 
 
 def test_cli_render_writes_an_exr(gold, tmp_path, capsys):

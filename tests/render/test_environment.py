@@ -200,3 +200,21 @@ def test_table_lobes_see_a_coat_over_a_broad_lobe():
     assert second["roughness"] > 2 * first["roughness"]
     model, lobes = sampling_lobe(shading)
     assert model == "ggx" and len(lobes) == 2 and lobes[0][1] == lobes[1][1]
+
+
+def test_an_rgl_file_under_the_studio_matches_its_merl_source(gl):
+    """An RGL file's own tables (seven texture units) and the environment's (three more) are
+    bound side by side: the RGL file written from a MERL table renders under the studio as
+    the table does (they once shared units, and the RGL shading read the map's CDFs)."""
+    from brdf_usd.measured.rgl.writer import resample
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    merl = synthetic_merl()[0]
+    rgl = resample(merl)
+    scene = Scene(environment=studio(256))
+    a = _render(Shading("measured", measured=merl), scene)
+    b = _render(Shading("measured", measured=rgl), scene)
+    inside = (a[..., 3] > 0) & (b[..., 3] > 0)
+    assert np.isfinite(b[..., :3]).all()
+    rel = np.abs(b[..., :3] - a[..., :3])[inside].mean() / a[..., :3][inside].mean()
+    assert rel < 0.03, rel

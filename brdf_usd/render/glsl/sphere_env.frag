@@ -73,6 +73,12 @@ int search(sampler2D cdf, int row, int n, float u) {
     return lo;
 }
 
+// A sample's contribution, or 0 where it is not finite: a direction of zero measure (the map's
+// pole, where its density is 1 / sin(theta) = inf, a grazing 1 / cos) must not poison a pixel.
+vec3 finite_or_zero(vec3 c) {
+    return any(isinf(c)) || any(isnan(c)) ? vec3(0.0) : c;
+}
+
 // Radiance and solid-angle density of the map towards world direction d.
 vec4 env_lookup(vec3 d) {
     ivec2 size = textureSize(u_env, 0);
@@ -151,7 +157,7 @@ void main() {
             if (wi.z > 0.0) {
                 float pb = brdf_pdf(wi, wo);
                 float w = le.a * le.a / (le.a * le.a + pb * pb);
-                sum += shade_rho(wi, wo) * le.rgb * (wi.z * w / le.a);
+                sum += finite_or_zero(shade_rho(wi, wo) * le.rgb * (wi.z * w / le.a));
             }
             // BRDF sample
             vec2 ub = fract(h + rot_b);
@@ -164,7 +170,7 @@ void main() {
                 vec4 lb = env_lookup(wi.x * t + wi.y * s + wi.z * n);
                 if (pb > 0.0) {
                     float w = pb * pb / (lb.a * lb.a + pb * pb);
-                    sum += shade_rho(wi, wo) * lb.rgb * (wi.z * w / pb);
+                    sum += finite_or_zero(shade_rho(wi, wo) * lb.rgb * (wi.z * w / pb));
                 }
             }
         }
