@@ -63,7 +63,8 @@ Examples:
                    "model's change, trusted less where the model changes a lot.")
 @click.option("--material", help="Stage only: the Material prim to edit.")
 @click.option("--library", type=click.Path(dir_okay=False),
-              help="Stage only: a library (`usdbrdf db build`) to make a large edit through.")
+              help="Stage only: a library (`usdbrdf db build`) to make a large edit through "
+                   "(without edit flags: the editor's \"through library\" toggle).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Edited measured file to write (same format as the input).")
 @click.option("--port", type=int, default=0, show_default=True,
@@ -94,7 +95,7 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
             from ..editor import run_editor
 
             raise SystemExit(run_editor(str(path), material=material, port=port,
-                                        open_browser=not no_browser))
+                                        open_browser=not no_browser, library=library))
         from .stage import edit_stage_command
 
         raise SystemExit(edit_stage_command(str(path), material, model, sets_d, hue_d, sat_d,

@@ -11,7 +11,9 @@ API (JSON in and out; errors are ``{"error": message}``):
     ``{"stage", "edits_layer", "materials": [{"path", "name", "file", "format", "models",
     "stale_models", "edited", "edit_model", "problem"}]}`` (``models``: fits that match the
     measured file).
-``GET /api/material?prim=PATH[&model=NAME]``
+``GET /api/material?prim=PATH[&model=NAME]``  (also ``library``: the editor's library path or
+    null, ``choice``: the stored edit's library choice, ``interpolation``: ``{"sources", "t",
+    "weights"}`` of an interpolated material)
     The material, its fit (``model`` default: the edit's model, else ggx, else the first),
     ``parameters`` (the model's spec with the slider of each: ``"linear"``, ``"log"``, ``"hsl"``
     for perceptual colours with offset ranges, ``"rgb"`` for other colours) and ``stored``: the
@@ -25,13 +27,18 @@ API (JSON in and out; errors are ``{"error": message}``):
     verdict of the edited table itself, :func:`brdf_usd.physics.verdict`, as validate and the
     publish gate judge it; the model's albedo at the edited parameters, for information;
     ``null`` when the state carries ``"verdict": false``: the page asks for it apart, below),
-    ``"residual"`` among the images (false colour up to ``"residual_max"``: with the state's
+    ``"applies_to"`` (what publish applies the edit to besides the previewed measurement: a
+    state with ``"library": true`` gets the library choice Save would store, ``"choice": null``
+    when the original is nearest; an interpolated material's state with ``"t"`` its sources'
+    weights; else null), ``"residual"`` among the images (false colour up to
+    ``"residual_max"``: with the state's
     ``"residual": "table"``, the default, |edited table - edited fit| per pixel; ``"edit"``,
     |edited fit - fit| as ``usdbrdf preview --residual edit``), ``"seconds"}``.
 ``POST /api/check``
     A state (and optionally ``"theta_i"`` degrees) -> ``{"plausibility"`` (as above),
     ``"slice": {"theta_i", "theta_o", "measured", "fit", "edited_fit", "edited"}}`` (rho in
-    1/sr on the incident plane, the edited table being the one the verdict judges); a check
+    1/sr on the incident plane, the edited table being the one the verdict judges),
+    ``"applies_to"`` (as above); a check
     asked for before a later preview arrived answers ``{"superseded": true}`` without work.
 ``POST /api/publish``
     Runs :func:`brdf_usd.usd.publish.publish` on the stage (in a child process: previews go
@@ -40,7 +47,10 @@ API (JSON in and out; errors are ``{"error": message}``):
     second publish while one runs answers 409.
 ``POST /api/save``
     A state -> stored through :func:`~brdf_usd.usd.ops.edit_stage`; the reply has the stored
-    ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state.
+    ``deltas``, ``edited`` parameters, ``blend``, ``edits_layer`` and the new ``stored`` state;
+    with ``"library": true`` through the editor's library (as ``usdbrdf edit STAGE --library``,
+    the stored ``library`` choice in the reply); an interpolated material's state with ``"t"``
+    re-authors the interpolation (:func:`brdf_usd.usd.interpolate.reinterpolate_stage`).
 ``POST /api/quit``
     Stops the editor (:func:`run_editor` returns 0).
 
@@ -406,19 +416,22 @@ class EditorServer:
     host : the interface (127.0.0.1: only this machine).
     size : preview size in pixels.
     verbose : log each request to stderr.
+    library : a library (``usdbrdf db build``) edits may be made through; not a library: a
+        :class:`~brdf_usd.errors.DatabaseError` here, before anything listens.
 
     >>> with EditorServer("shot.usda") as server:                 # doctest: +SKIP
     ...     print(server.url)
     """
 
     def __init__(self, stage_path: str, material: str | None = None, port: int = 0,
-                 host: str = "127.0.0.1", size: int = DEFAULT_SIZE, verbose: bool = False):
+                 host: str = "127.0.0.1", size: int = DEFAULT_SIZE, verbose: bool = False,
+                 library: str | None = None):
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ParameterValueError(f"port {port!r} must be 0 (any free port) to 65535")
         if not SIZE_RANGE[0] <= int(size) <= SIZE_RANGE[1]:
             raise ParameterValueError(f"preview size {size} must be in [{SIZE_RANGE[0]}, "
                                       f"{SIZE_RANGE[1]}]")
-        self.session = EditorSession(stage_path, size)
+        self.session = EditorSession(stage_path, size, library=library)
         if material is not None:
             from ..usd.stage import get_material
 
@@ -544,14 +557,15 @@ class EditorServer:
 
 
 def run_editor(stage_path: str, material: str | None = None, port: int = 0,
-               open_browser: bool = True, host: str = "127.0.0.1") -> int:
+               open_browser: bool = True, host: str = "127.0.0.1",
+               library: str | None = None) -> int:
     """Serve the editor of a stage until Ctrl-C or ``POST /api/quit``; returns the exit code.
 
     Prints the page's URL (and opens it in the default browser with ``open_browser``). A bad
-    stage, material or port raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass before
+    stage, material, port or library raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass before
     anything listens (the CLI prints it as one line, exit 2).
     """
-    server = EditorServer(stage_path, material, port, host).start()
+    server = EditorServer(stage_path, material, port, host, library=library).start()
     opened = None
     try:
         print(f"usdbrdf editor: {server.url}  (Ctrl-C to stop)", flush=True)

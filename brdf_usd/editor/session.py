@@ -13,9 +13,15 @@ child process, see :mod:`.publish_worker`). The transport is :mod:`.http`.
 A *state* is what ``usdbrdf edit`` takes: ``{"prim", "model", "set": {scalar: value,
 colour: [r, g, b]}, "hue": {colour: degrees}, "saturation": {colour: chroma offset},
 "lightness": {colour: offset}, "blend": number | "auto", "transfer": "auto" | "ratio" |
-"additive", "size": pixels}``: ``set`` values are absolute, ``hue``/``saturation``/``lightness``
-offsets against the fit (the stored colour deltas); what it does not name keeps the stored
-edit's value, as on the command line.
+"additive", "size": pixels, "library": bool, "t": {parameter: t}}``: ``set`` values are
+absolute, ``hue``/``saturation``/``lightness`` offsets against the fit (the stored colour deltas);
+what it does not name keeps the stored edit's value, as on the command line. ``library`` (only
+when the editor was given a library): the edit is made through it, as ``usdbrdf edit STAGE
+--library``: the check answers the choice Save stores (:func:`brdf_usd.usd.large_edit.choose`).
+``t`` (an interpolated material only, :mod:`brdf_usd.usd.interpolate`): the edited parameters
+are the interpolation of its sources at the per-parameter ``t`` (0 = A, 1 = B; ``set`` and the
+offsets are then ignored), and Save re-authors the interpolation
+(:func:`~brdf_usd.usd.interpolate.reinterpolate_stage`).
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ DEFAULT_SIZE = 192
 SIZE_RANGE = (32, 512)
 #: Keys a request state may have.
 STATE_KEYS = ("prim", "model", "set", "hue", "saturation", "lightness", "blend", "transfer",
-              "size")
+              "size", "library", "t")
 #: Largest chroma offset a saturation slider reaches (OkLCh chroma of sRGB is below ~0.33).
 MAX_CHROMA = 0.4
 #: The residual views of a preview: the edited table against the edited fit (what the edit
@@ -121,7 +127,12 @@ def _pop_number(body: Any, key: str, default: float, bounds: tuple[float, float]
 class _Request:
     """A checked state: the material, its base fit, the deltas and edited parameters."""
 
-    def __init__(self, material, sha256, base, model, deltas, edited, blend, size, transfer):
+    def __init__(self, material, sha256, base, model, deltas, edited, blend, size, transfer,
+                 library=False, t=None, weights=None, sources=None):
+        self.library = library  # made through the session's library
+        self.t = t  # per-parameter t of an interpolated material, else None
+        self.weights = weights  # (w_A, w_B) of that interpolation
+        self.sources = sources  # (A, B)
         self.material = material
         self.sha256 = sha256
         self.base = base
@@ -140,13 +151,23 @@ class EditorSession:
     ----------
     stage_path : the stage (its measured materials need fits: ``usdbrdf fit STAGE``).
     size : default preview size in pixels.
+    library : a library (``usdbrdf db build``) edits may be made through (the state's
+        ``"library"``); not a library: a :class:`~brdf_usd.errors.DatabaseError` here.
     """
 
-    def __init__(self, stage_path: str, size: int = DEFAULT_SIZE):
+    def __init__(self, stage_path: str, size: int = DEFAULT_SIZE, library: str | None = None):
+        from pathlib import Path
+
         from ..usd.stage import open_stage, select_materials
 
         self.stage_path = str(stage_path)
         self.size = int(size)
+        self.library = self.library_path = None
+        if library is not None:
+            from ..usd.library import Library
+
+            self.library = Library.open(library)  # a DatabaseError names the problem
+            self.library_path = str(Path(library).resolve())
         select_materials(open_stage(self.stage_path), None)  # a StageError names the problem
         from .render_worker import RenderProcess
 
@@ -250,6 +271,7 @@ class EditorSession:
         fits = A.read_fits(mat.prim)
         edit = A.read_edit(mat.prim)
         stored, problem = self._stored_state(mat, base, edit)
+        choice, interpolation = self._stored_choice(mat, base.model, edit, stored)
         params = []
         for p in m.parameters:
             item = {"name": p.name, "kind": p.kind, "space": p.space,
@@ -279,7 +301,40 @@ class EditorSession:
                     "params": base.params},
             "parameters": params, "stored": stored, "has_edit": edit is not None,
             "edit_model": edit.model if edit is not None else None, "problem": problem,
+            "library": self.library_path, "choice": choice, "interpolation": interpolation,
         }
+
+    def _stored_choice(self, mat, model: str, edit, stored: dict) -> tuple[dict | None,
+                                                                          dict | None]:
+        """The stored edit's choice (:func:`brdf_usd.usd.ops.edit_choice`) as the page shows
+        it, and the interpolation of an interpolated material; sets ``stored["library"]`` /
+        ``stored["t"]`` (the toggle starts on when the stored edit went through a library)."""
+        from ..usd import interpolate as I
+        from ..usd import ops
+        from ..usd.large_edit import LibraryChoice
+
+        interpolation = None
+        sources = I.source_paths(mat)
+        if sources is not None:
+            try:
+                ts = I.stored_t(mat, model)
+                choice = ops.edit_choice(mat, model)
+            except BrdfUsdError as exc:  # a source gone or re-measured: no t sliders
+                return None, {"sources": list(sources), "t": None, "weights": None,
+                              "problem": str(exc)}
+            stored["t"] = ts
+            interpolation = {"sources": list(sources), "t": ts,
+                             "weights": list(choice.weights), "problem": None}
+            return None, interpolation
+        try:
+            choice = ops.edit_choice(mat, model) if edit is not None else None
+        except BrdfUsdError as exc:
+            return {"kind": "library", "problem": str(exc)}, None
+        if self.library is not None:
+            stored["library"] = isinstance(choice, LibraryChoice)
+        if not isinstance(choice, LibraryChoice):
+            return None, None
+        return {"kind": "library", "problem": None, **_choice_view(choice)}, None
 
     def _stored_state(self, mat, base, edit) -> tuple[dict, str | None]:
         """The stored edit as a state (the fit itself when there is none for this model)."""
@@ -355,19 +410,80 @@ class EditorSession:
             transfer = check_transfer(body["transfer"])
         else:
             transfer = old.transfer if old is not None else DEFAULT_TRANSFER
+        library = body.get("library", False)
+        if not isinstance(library, bool):
+            raise ParameterValueError(f"'library' must be true or false, got {library!r}")
+        if library and self.library is None:
+            raise ParameterValueError("'library': this editor has no library; start it with "
+                                      "`usdbrdf edit STAGE --library LIBRARY.usda`")
+        interp = self._interpolation(mat, m, body.get("t"), library)
         size = body.get("size", self.size)
         if (isinstance(size, bool) or not isinstance(size, int)
                 or not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]):
             raise ParameterValueError(
                 f"'size' {size!r} must be a whole number of pixels in [{SIZE_RANGE[0]}, "
                 f"{SIZE_RANGE[1]}]")
+        if interp is not None:  # the interpolation's parameters, as re-authoring stores them
+            ts, p_i, weights, sources = interp
+            deltas = edit_request(m, base.params, set=p_i)
         try:
             edited = m.check(apply_deltas(m, base.params, deltas))
         except UnknownParameterError:
             raise
         except BrdfUsdError as exc:
             raise ParameterValueError(f"{mat.path}: {exc}") from None
-        return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer)
+        if interp is not None:
+            return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer,
+                            t=ts, weights=weights, sources=sources)
+        return _Request(mat, sha, base, m, deltas, edited, blend, size, transfer,
+                        library=library)
+
+    def _interpolation(self, mat, m, t: Any, library: bool):
+        """(t, p_I, (w_A, w_B), (A, B)) of a state's ``t`` on an interpolated material (None
+        without ``t``)."""
+        from ..library.interpolate import interpolation_weights
+        from ..models.space import check_t
+        from ..usd import interpolate as I
+        from ..usd.ops import current_fit
+        from ..usd.stage import get_material
+
+        sources = I.source_paths(mat)
+        if t is None:
+            return None
+        if sources is None:
+            raise ParameterValueError(f"'t': {mat.path} is not an interpolated material (make "
+                                      "one with `usdbrdf interpolate STAGE`)")
+        if library:
+            raise ParameterValueError(f"{mat.path}: an interpolated material cannot be edited "
+                                      "through a library")
+        if not isinstance(t, Mapping):
+            raise ParameterValueError(f"'t' must be an object of parameter names to t in "
+                                      f"[0, 1], got {t!r}")
+        for name, v in t.items():
+            _number(v, f"t {name}")
+        ts = check_t(m, dict(t))
+        fa, fb = (current_fit(get_material(mat.prim.GetStage(), p), m.name) for p in sources)
+        p_i, w1, w2 = interpolation_weights(m, fa.params, fb.params, ts)
+        return ts, p_i, (w1, w2), sources
+
+    def applies_to(self, req: _Request) -> dict | None:
+        """What publish applies the edit to, beside the previews' own measurement: the
+        interpolation's sources with their weights, the library choice of a state made
+        through the library (``{"choice": None}``: the original is nearest), else None."""
+        if req.t is not None:
+            return {"kind": "interpolation", "original_weight": req.weights[0],
+                    "materials": [{"name": req.sources[1], "weight": req.weights[1]}],
+                    "sources": list(req.sources), "weights": list(req.weights)}
+        if not req.library:
+            return None
+        from ..usd.large_edit import choose
+
+        choice = choose(self.library, req.model.name, req.edited, req.base.params,
+                        req.material.format, req.sha256)
+        if choice is None:
+            return {"kind": "library", "library": self.library_path, "choice": None,
+                    "original_weight": 1.0, "materials": []}
+        return {"kind": "library", "choice": choice.to_dict(), **_choice_view(choice)}
 
     def _editor_for(self, req: _Request):
         """The :class:`~brdf_usd.edit.EditSession` of the material and fit (the latest one kept)."""
@@ -490,7 +606,8 @@ class EditorSession:
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
             "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
-            "plausibility": verdict, "size": req.size, "seconds": time.perf_counter() - t0,
+            "plausibility": verdict, "size": req.size, "applies_to": self.applies_to(req),
+            "seconds": time.perf_counter() - t0,
         }
 
     def check(self, body: Any, cancelled=None) -> dict:
@@ -514,7 +631,7 @@ class EditorSession:
         key = (str(req.material.require_file()), req.sha256)
         if self._source_rec is None or self._source_rec[0] != key:
             self._source_rec = (key, reciprocity_error(editor.measured))
-        return req, editor, theta_i, self._source_rec[1]
+        return req, editor, theta_i, self._source_rec[1], self.applies_to(req)
 
     def run_check(self, prepared: tuple, cancelled=None) -> dict:
         """The numbers of a prepared check (no stage access); ``cancelled()``, if given, is
@@ -526,7 +643,7 @@ class EditorSession:
         from ..render.previews import Shading
 
         t0 = time.perf_counter()
-        req, editor, theta_i, source_reciprocity = prepared
+        req, editor, theta_i, source_reciprocity, applies = prepared
         stop = cancelled or (lambda: False)
         fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
@@ -555,6 +672,7 @@ class EditorSession:
                              "ok": report.ok},
             "slice": {"theta_i": theta_i, "theta_o": list(SLICE_THETA_O), "unit": "1/sr",
                       **{k: np.nan_to_num(v, nan=0.0).tolist() for k, v in curves.items()}},
+            "applies_to": applies, "edited": req.edited,
             "seconds": time.perf_counter() - t0,
         }
 
@@ -575,6 +693,18 @@ class EditorSession:
 
         req = self.request(body)  # every check before anything is written
         m = req.model
+        if req.t is not None:
+            from ..usd.interpolate import reinterpolate_stage
+
+            rec = reinterpolate_stage(self.stage_path, req.material.path, req.t, m.name,
+                                      req.blend, req.transfer)
+            layer = A.find_edits_layer(self._stage())
+            after = self.material(req.material.path, m.name)
+            return {"saved": True, "material": rec.material, "model": rec.model,
+                    "edited": rec.params, "weights": list(rec.weights), "t": req.t,
+                    "blend": req.blend, "transfer": req.transfer,
+                    "edits_layer": layer.realPath if layer is not None else None,
+                    "stored": after["stored"]}
         sets, offsets = {}, {k: {} for k in OFFSETS}
         for p in m.parameters:
             if p.kind == "colour" and p.space == "perceptual" and p.name in req.deltas:
@@ -584,9 +714,17 @@ class EditorSession:
                 sets[p.name] = req.edited[p.name]
         record = ops.edit_stage(self.stage_path, req.material.path, m.name, sets,
                                 offsets["hue"], offsets["saturation"], offsets["lightness"],
-                                req.blend, req.transfer)
+                                req.blend, req.transfer,
+                                library=self.library_path if req.library else None)
         layer = A.find_edits_layer(self._stage())
         after = self.material(req.material.path, m.name)
         return {"saved": True, **record.to_dict(),
                 "edits_layer": layer.realPath if layer is not None else None,
                 "stored": after["stored"]}
+
+
+def _choice_view(choice) -> dict:
+    """A :class:`~brdf_usd.usd.large_edit.LibraryChoice` as the page shows it."""
+    return {"library": str(choice.library), "original_weight": choice.original_weight,
+            "materials": [{"name": n, "weight": w}
+                          for n, w in zip(choice.materials, choice.weights, strict=True)]}

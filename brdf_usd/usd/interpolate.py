@@ -8,7 +8,8 @@ beside the edits layer), fitted, with an edit whose deltas take its fit to
 sources and stores the interpolation:
 
 - ``brdf:interpolate:sources`` (relationship): A and B;
-- ``brdf:interpolate:t`` (double): the mean ``t`` (per-parameter ``t`` is in the deltas);
+- ``brdf:interpolate:t`` (double): the mean ``t`` (per-parameter ``t`` is in the deltas:
+  :func:`stored_t` reads it back, :func:`reinterpolate_stage` re-authors it);
 - ``brdf:interpolate:weights`` (double[2]): ``w_A, w_B``
   (:func:`brdf_usd.library.interpolate.interpolation_weights`);
 - ``brdf:interpolate:sha256`` (string[2]): the files A's and B's fits were made on.
@@ -145,9 +146,9 @@ def interpolate_stage(stage_path: str | os.PathLike, a: str, b: str,
 
 
 def _interpolate(stage_path, a, b, t, name, model, blend):
-    from pxr import Sdf, Tf, Vt
+    from pxr import Tf
 
-    from ..edit import check_blend, edit_request
+    from ..edit import check_blend
     from ..library.interpolate import interpolation_weights, same_sampling
     from ..measured import load
     from ..measured.convert import to_merl
@@ -206,23 +207,141 @@ def _interpolate(stage_path, a, b, t, name, model, blend):
     else:
         file, sha, fmt = ma.require_file(), fa.sha256, ma.format
         own_fit = fa.to_fit()
-    base = own_fit.params
-    deltas = edit_request(m, base, set=p_i)
-    mode, bval = ("auto", 0.0) if blend_v == "auto" else ("fixed", float(blend_v))
-    edit = A.StageEdit(model=m.name, deltas=deltas, blend=bval, blend_mode=mode,
-                       base_metric=own_fit.metric, base_sha256=sha)
     with A.editing(stage) as layer:
         prim = define_measured_material(parent, name, A.anchored(layer, file), fmt).GetPrim()
         A.write_measured_sha(prim, measured_sha256(file), file_stat(file))
         A.write_fit(prim, own_fit, sha)
-        A.write_edit(prim, edit, base)
         prim.CreateRelationship(SOURCES).SetTargets([ma.prim.GetPath(), mb.prim.GetPath()])
-        ts = check_t(m, t)
-        prim.CreateAttribute(T, Sdf.ValueTypeNames.Double).Set(
-            float(sum(ts.values()) / len(ts)))
-        prim.CreateAttribute(WEIGHTS, Sdf.ValueTypeNames.DoubleArray).Set(
-            Vt.DoubleArray([float(w1), float(w2)]))
-        prim.CreateAttribute(SHA, Sdf.ValueTypeNames.StringArray).Set(
-            Vt.StringArray([fa.sha256, fb.sha256]))
+        _author_interpolation(prim, m, own_fit.params, own_fit.metric, sha, fa, fb, t,
+                              blend_v, None)
     return InterpolateRecord(str(new_path), (ma.path, mb.path), m.name, p_i, (w1, w2),
                              resampled)
+
+
+def _author_interpolation(prim, m, base: Mapping, base_metric: str, base_sha: str, fa, fb,
+                          t, blend_v, transfer: str | None) -> tuple[dict, float, float]:
+    """Author the edit taking the material's own fit ``base`` to ``p_I`` and the ``t``,
+    weights and source hashes (module docstring) in the current edit target; (p_I, w_A, w_B).
+    """
+    from pxr import Sdf, Vt
+
+    from ..edit import edit_request
+    from ..edit.transfer import DEFAULT_TRANSFER
+    from ..library.interpolate import interpolation_weights
+    from ..models.space import check_t
+    from . import author as A
+
+    p_i, w1, w2 = interpolation_weights(m, fa.params, fb.params, t)
+    deltas = edit_request(m, base, set=p_i)
+    mode, bval = ("auto", 0.0) if blend_v == "auto" else ("fixed", float(blend_v))
+    edit = A.StageEdit(model=m.name, deltas=deltas, blend=bval, blend_mode=mode,
+                       base_metric=base_metric, base_sha256=base_sha,
+                       transfer=transfer or DEFAULT_TRANSFER)
+    A.write_edit(prim, edit, base)
+    ts = check_t(m, t)
+    prim.CreateAttribute(T, Sdf.ValueTypeNames.Double).Set(float(sum(ts.values()) / len(ts)))
+    prim.CreateAttribute(WEIGHTS, Sdf.ValueTypeNames.DoubleArray).Set(
+        Vt.DoubleArray([float(w1), float(w2)]))
+    prim.CreateAttribute(SHA, Sdf.ValueTypeNames.StringArray).Set(
+        Vt.StringArray([fa.sha256, fb.sha256]))
+    return p_i, w1, w2
+
+
+def source_paths(material) -> tuple[str, str] | None:
+    """(A, B) of an interpolated material (None for another material)."""
+    rel = material.prim.GetRelationship(SOURCES)
+    if not rel:
+        return None
+    targets = [str(p) for p in rel.GetTargets()]
+    if len(targets) != 2:
+        raise StageError(f"{material.path}: {SOURCES} must hold two entries (A and B)")
+    return targets[0], targets[1]
+
+
+def t_of(model, pa: Mapping, pb: Mapping, pi: Mapping, default: float) -> dict[str, float]:
+    """The per-parameter ``t`` of interpolated parameters ``pi`` between ``pa`` and ``pb``:
+    ``t_k = <x_I - x_A, x_B - x_A> / |x_B - x_A|^2`` in parameter ``k``'s normalised space
+    (:func:`brdf_usd.models.space.embed`, where the interpolation is linear), clipped to
+    [0, 1]; ``default`` (the stored mean) where ``p_A`` and ``p_B`` agree."""
+    import numpy as np
+
+    from ..models import resolve
+    from ..models.space import embed
+
+    m = resolve(model)
+    xa, xb, xi = (embed(m, p) for p in (pa, pb, pi))
+    out, at = {}, 0
+    for spec in m.parameters:
+        n = 3 if spec.kind == "colour" else 1
+        d = xb[at:at + n] - xa[at:at + n]
+        dd = float(np.dot(d, d))
+        out[spec.name] = (float(min(1.0, max(0.0, np.dot(xi[at:at + n] - xa[at:at + n], d)
+                                              / dd))) if dd > 1e-18 else float(default))
+        at += n
+    return out
+
+
+def stored_t(material, model: str) -> dict[str, float] | None:
+    """The per-parameter ``t`` of an interpolated material's stored edit (:func:`t_of` between
+    A's and B's current fits; None for a material that is not an interpolation)."""
+    from .ops import current_fit, resolve_edit
+    from .stage import get_material
+
+    paths = source_paths(material)
+    if paths is None:
+        return None
+    stage = material.prim.GetStage()
+    fa, fb = (current_fit(get_material(stage, p), model) for p in paths)
+    _, edit, params = resolve_edit(material, material.sha256())
+    mean = material.prim.GetAttribute(T).Get() if material.prim.GetAttribute(T) else None
+    mean = 0.5 if mean is None else float(mean)
+    if edit is None or edit.model != model:
+        return {n: mean for n in fa.params}
+    return t_of(model, fa.params, fb.params, params, mean)
+
+
+def reinterpolate_stage(stage_path: str | os.PathLike, material: str,
+                        t: float | Mapping[str, float], model: str | None = None,
+                        blend: float | str | None = None, transfer: str | None = None
+                        ) -> InterpolateRecord:
+    """Re-author an interpolated material at another ``t`` (a number or a mapping parameter
+    -> t) from its sources' current fits, as :func:`interpolate_stage` authored it; ``blend``
+    and ``transfer``: None keeps the stored ones. Under the stage's publish lock."""
+    from ..edit import check_blend
+    from ..edit.transfer import check_transfer
+    from ..models import MODELS
+    from ..models.space import check_t
+    from . import author as A
+    from .lock import stage_lock
+    from .ops import current_fit
+    from .stage import get_material, open_stage
+
+    open_stage(stage_path)
+    with stage_lock(stage_path):
+        stage = open_stage(stage_path)
+        mat = get_material(stage, material)
+        paths = source_paths(mat)
+        if paths is None:
+            raise StageError(f"{mat.path}: not an interpolated material (no {SOURCES}); make "
+                             "one with `usdbrdf interpolate`")
+        old = A.read_edit(mat.prim)
+        model = model or (old.model if old is not None else "ggx")
+        A.check_models([model], mat.path)
+        m = MODELS[model]
+        check_t(m, t)
+        blend_v = check_blend(blend) if blend is not None else (
+            old.blend_value if old is not None else 0.0)
+        transfer = check_transfer(transfer) if transfer is not None else (
+            old.transfer if old is not None else None)
+        ma, mb = (get_material(stage, p) for p in paths)
+        fa, fb = current_fit(ma, model), current_fit(mb, model)
+        base = current_fit(mat, model)
+        A.check_writable(stage)
+        with A.editing(stage) as layer:
+            p_i, w1, w2 = _author_interpolation(mat.prim, m, base.params, base.metric,
+                                                base.sha256, fa, fb, t, blend_v, transfer)
+            from .large_edit import write_choice
+
+            write_choice(mat.prim, None, layer)
+        return InterpolateRecord(mat.path, (ma.path, mb.path), m.name, p_i, (w1, w2),
+                                 base.sha256 != fa.sha256)
