@@ -1,6 +1,7 @@
 // usdbrdf editor: the page over the JSON API of brdf_usd/editor/http.py (no dependencies).
 // State = what `usdbrdf edit` takes: {prim, model, set, hue, saturation, lightness, blend,
-// transfer}.
+// transfer}, plus `library` (true: through the editor's library, as `--library`) and, for an
+// interpolated material, `t` ({parameter: t}, 0 = A, 1 = B: the t sliders drive the edit).
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -112,6 +113,7 @@ async function selectMaterial(prim, model) {
   $("fit-info").textContent = `${data.fit.metric} fit error ${err} · ${data.file}`;
   $("img-measured").removeAttribute("src");
   buildControls();
+  buildChoice();
   history = {states: [], pos: -1};
   setState(clone(data.stored));
 }
@@ -220,7 +222,70 @@ function buildControls() {
   }
 }
 
+// the library toggle (only with a library, not on an interpolated material), the stored
+// choice, and the t sliders of an interpolated material
+function buildChoice() {
+  const interp = material.interpolation;
+  $("library-box").hidden = !material.library || Boolean(interp);
+  $("library-path").textContent = material.library || "";
+  buildChoiceRows();
+  $("choice-row").hidden = true;
+  $("applies-to").hidden = true;
+  const box = $("t-sliders");
+  box.replaceChildren();
+  $("interp-box").hidden = !interp;
+  $("params").querySelectorAll("fieldset").forEach((f) => { f.disabled = Boolean(interp && interp.t); });
+  if (!interp) return;
+  $("interp-sources").textContent = interp.problem ? interp.problem :
+    `A = ${interp.sources[0]}, B = ${interp.sources[1]}; the parameters below follow the t sliders`;
+  if (!interp.t) return;
+  const ts = Object.values(interp.t);
+  $("t-link").checked = ts.every((v) => Math.abs(v - ts[0]) < 1e-6);
+  for (const p of material.parameters) {
+    box.append(slider(`t-${p.name}`, `t ${p.name}`, 0, 1, 0.01, (v) => {
+      if ($("t-link").checked) for (const q of material.parameters) state.t[q.name] = v;
+      else state.t[p.name] = v;
+      changed();
+    }));
+  }
+}
+
+// "publish applies this edit to: A 0.6, B 0.4" from an applies_to reply (or a stored choice)
+function describeApplies(a, own) {
+  const parts = [];
+  if (a.original_weight > 0) parts.push(`${own} ${a.original_weight.toFixed(2)}`);
+  for (const m of a.materials) parts.push(`${m.name} ${m.weight.toFixed(2)}`);
+  return parts.join(", ");
+}
+
+function showApplies(r) {
+  const a = r.applies_to;
+  const line = $("applies-to");
+  if (!a) { line.hidden = true; $("choice-row").hidden = true; return; }
+  const own = a.kind === "interpolation" ? a.sources[0] : "this material";
+  if (a.kind === "library") {
+    $("choice-row").hidden = false;
+    $("choice").textContent = a.materials.length ? `Save stores: ${describeApplies(a, "the original")}`
+      : "the original is nearest (Save stores no library material)";
+  }
+  const moved = a.original_weight < 1 - 1e-9;
+  line.hidden = !moved;
+  line.textContent = moved ? `The previews show the edit of this material's own measurement; ` +
+    `publish applies this edit to: ${describeApplies(a, own)}` : "";
+  if (a.kind === "interpolation" && r.edited) {
+    $("interp-params").textContent = "interpolated: " + Object.entries(r.edited).map(([k, v]) =>
+      `${k} ${Array.isArray(v) ? v.map((x) => sig(x)).join(", ") : sig(v)}`).join(" · ");
+  }
+}
+
 function syncControls() {
+  if (state.t) {
+    for (const p of material.parameters) {
+      $(`t-${p.name}`).value = state.t[p.name];
+      $(`t-${p.name}-out`).textContent = (+state.t[p.name]).toFixed(2);
+    }
+  }
+  if (state.library !== undefined) $("library").checked = state.library;
   for (const p of material.parameters) {
     if (p.control === "hsl") {
       for (const key of ["hue", "saturation", "lightness"]) {
@@ -311,6 +376,7 @@ async function preview() {
     }
     $("residual-max").textContent = r.residual_max == null ? "" : `0 … ${sig(r.residual_max)} 1/sr`;
     showBlend(r);
+    showApplies(r);
     $("preview-state").textContent = r.render_error ? `preview failed: ${r.render_error}`
       : `preview ${r.size}px in ${(1000 * r.seconds).toFixed(0)} ms`;
     seq += 1;
@@ -340,6 +406,7 @@ async function check() {
     if (ctl.signal.aborted || r.superseded || !material || asked.prim !== material.path) return;
     showVerdict(r.plausibility);
     showBlend(r);
+    showApplies(r);
     drawSlice(r.slice);
     checkSeq += 1;
     document.body.dataset.checkSeq = String(checkSeq);
@@ -427,6 +494,8 @@ async function save() {
     const r = await api("/api/save", state);
     material.stored = r.stored;
     material.has_edit = true;
+    material.choice = r.choice;
+    buildChoiceRows();
     state = clone(r.stored);
     commit(); // the history stays: a save is no step back or forth
     syncControls();
@@ -495,9 +564,22 @@ async function loadMaterialsNotes() {
   }
 }
 
+function buildChoiceRows() {
+  // the stored edit's library choice (read back through ops.edit_choice)
+  const sc = material.choice;
+  $("stored-choice-row").hidden = !sc;
+  if (sc) {
+    $("stored-choice").textContent = sc.problem ? `through a library: ${sc.problem}` :
+      `through ${sc.library}: ${describeApplies(sc, "this material")}` +
+      (material.library ? "" : " (this editor has no library: Save stores the edit without one)");
+  }
+}
+
 function resetToFit() {
   const s = {prim: material.path, model: material.model, set: {}, hue: {}, saturation: {},
              lightness: {}, blend: 0, transfer: state.transfer || "auto"};
+  if (state.library !== undefined) s.library = state.library;
+  if (state.t) s.t = Object.fromEntries(material.parameters.map((p) => [p.name, 0])); // = A
   for (const p of material.parameters) {
     if (p.control === "hsl") for (const k of ["hue", "saturation", "lightness"]) s[k][p.name] = 0;
     else s.set[p.name] = clone(p.fit);
@@ -526,6 +608,7 @@ function init() {
   $("blend").addEventListener("input", (e) => { lastInput = lastInput ?? e.timeStamp; state.blend = +e.target.value; changed(); });
   $("blend").addEventListener("change", commit);
   $("transfer").addEventListener("change", (e) => { state.transfer = e.target.value; changed(); commit(); });
+  $("library").addEventListener("change", (e) => { state.library = e.target.checked; changed(); commit(); });
   $("blend-auto").addEventListener("change", (e) => {
     state.blend = e.target.checked ? "auto" : +$("blend").value; changed(); commit();
   });

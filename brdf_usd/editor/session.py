@@ -704,7 +704,8 @@ class EditorSession:
                     "edited": rec.params, "weights": list(rec.weights), "t": req.t,
                     "blend": req.blend, "transfer": req.transfer,
                     "edits_layer": layer.realPath if layer is not None else None,
-                    "stored": after["stored"]}
+                    "stored": after["stored"], "choice": after["choice"],
+                    "interpolation": after["interpolation"]}
         sets, offsets = {}, {k: {} for k in OFFSETS}
         for p in m.parameters:
             if p.kind == "colour" and p.space == "perceptual" and p.name in req.deltas:
@@ -720,7 +721,7 @@ class EditorSession:
         after = self.material(req.material.path, m.name)
         return {"saved": True, **record.to_dict(),
                 "edits_layer": layer.realPath if layer is not None else None,
-                "stored": after["stored"]}
+                "stored": after["stored"], "choice": after["choice"]}
 
 
 def _choice_view(choice) -> dict:

@@ -170,3 +170,41 @@ def gold_asset(tmp_path_factory) -> Path:
 def gold_copy(gold_asset, tmp_path) -> Path:
     """The stage of a fresh copy of :func:`gold_asset`."""
     return copy_asset(gold_asset, tmp_path / "gold")
+
+
+LIB_SATIN = "/World/Looks/satin"
+LIB_GLOSSY = "/World/Looks/glossy"
+LIB_MIX = "/World/Looks/mix"
+#: The per-parameter t the interpolated ``mix`` (satin = A, glossy = B) is made with.
+MIX_T = {"diffuse": 0.5, "specular": 0.7, "roughness": 0.25}
+
+
+@pytest.fixture(scope="session")
+def library_asset(tmp_path_factory) -> tuple[Path, Path]:
+    """(folder of ``shot.usda``, ``library.usda``): the library tests' three synthetic
+    materials (glossy, satin, matte) built into a library (the real ``build_library``), a
+    stage of satin and glossy fitted by the real solver, and ``mix``, their interpolation at
+    :data:`MIX_T` (``interpolate_stage``)."""
+    from brdf_usd.usd.build import build_demo_asset
+    from brdf_usd.usd.interpolate import interpolate_stage
+    from brdf_usd.usd.library import build_library
+    from brdf_usd.usd.ops import fit_stage
+    from tests.library.conftest import MATERIALS, write_material
+
+    tables = tmp_path_factory.mktemp("library_tables")
+    for i, (name, r, s) in enumerate(MATERIALS):
+        write_material(tables / f"{name}.binary", i, r, s)
+    library = tables.parent / f"{tables.name}_library.usda"
+    build_library([tables], library, workers=1, bar=False)
+    folder = tmp_path_factory.mktemp("library_asset")
+    stage = build_demo_asset(folder, {n: tables / f"{n}.binary" for n in ("satin", "glossy")})
+    fit_stage(stage)
+    interpolate_stage(stage, LIB_SATIN, LIB_GLOSSY, MIX_T, "mix")
+    return folder, library
+
+
+@pytest.fixture
+def library_copy(library_asset, tmp_path) -> tuple[Path, Path]:
+    """(stage of a fresh copy of :func:`library_asset`, the library)."""
+    folder, library = library_asset
+    return copy_asset(folder, tmp_path / "lib_asset"), library
