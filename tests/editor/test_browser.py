@@ -269,3 +269,72 @@ def test_publish_shows_it_is_busy_then_the_gate_message_and_then_the_report(brow
         items = [li.text for li in browser.find_elements(By.CSS_SELECTOR,
                                                          "#publish-materials li")]
         assert len(items) == 1 and items[0].startswith(GOLD)
+
+
+def test_library_toggle_shows_the_choice_and_interpolation_sliders_reauthor_the_mix(
+        browser, library_copy):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    from brdf_usd.editor import EditorServer
+    from brdf_usd.usd.interpolate import stored_t
+    from brdf_usd.usd.large_edit import read_choice
+    from brdf_usd.usd.stage import get_material, open_stage
+
+    from .conftest import LIB_GLOSSY, LIB_MIX, LIB_SATIN, MIX_T
+
+    stage, library = library_copy
+    wait, data, settled_after = _page(browser)
+    find = lambda i: browser.find_element(By.ID, i)  # noqa: E731
+    with EditorServer(str(stage), material=LIB_SATIN, size=64, library=str(library)) as server:
+        browser.get(server.url)
+        n = settled_after(0)
+        assert find("library-box").is_displayed()
+        assert find("library-path").text == str(library.resolve())
+        assert not find("library").is_selected() and not find("applies-to").is_displayed()
+        find("library").click()
+        n = settled_after(n)
+        assert "original is nearest" in find("choice").text  # the fit itself: no move
+        num = find("num-roughness")
+        num.clear()
+        num.send_keys("0.12", Keys.TAB)
+        n = settled_after(n)
+        assert "glossy" in find("choice").text and "Save stores" in find("choice").text
+        line = find("applies-to")
+        assert line.is_displayed() and "publish applies this edit to" in line.text
+        assert "glossy" in line.text and "own measurement" in line.text
+        find("save").click()
+        wait.until(lambda _: data("saved") == "1")
+        assert find("stored-choice-row").is_displayed() and "glossy" in find("stored-choice").text
+        held = open_stage(stage)
+        assert read_choice(get_material(held, LIB_SATIN).prim).materials == ("glossy",)
+
+        # the interpolated material: one t slider per parameter, from its stored t
+        browser.find_element(By.CSS_SELECTOR, f"#materials button[data-prim='{LIB_MIX}']").click()
+        wait.until(lambda _: find("material-title").text == LIB_MIX)
+        n = settled_after(n)
+        assert find("interp-box").is_displayed() and not find("library-box").is_displayed()
+        sources = find("interp-sources").text
+        assert LIB_SATIN in sources and LIB_GLOSSY in sources
+        for name, t in MIX_T.items():
+            assert float(find(f"t-{name}").get_attribute("value")) == pytest.approx(t, abs=0.01)
+        assert not find("t-link").is_selected()
+        assert find("param-roughness").get_attribute("disabled")  # the t sliders drive it
+        rough = find("t-roughness")
+        ActionChains(browser).click_and_hold(rough).move_by_offset(
+            rough.size["width"] // 4, 0).release().perform()
+        n = settled_after(n)
+        t_r = float(rough.get_attribute("value"))
+        assert t_r > 0.4
+        assert float(find("t-specular").get_attribute("value")) == pytest.approx(0.7, abs=0.01)
+        line = find("applies-to")
+        assert line.is_displayed() and LIB_SATIN in line.text and LIB_GLOSSY in line.text
+        assert "roughness" in find("interp-params").text
+        find("save").click()
+        wait.until(lambda _: data("saved") == "2")
+        assert not find("error").is_displayed()
+    held = open_stage(stage)
+    got = stored_t(get_material(held, LIB_MIX), "ggx")
+    assert got["roughness"] == pytest.approx(t_r, abs=1e-6)
+    assert got["specular"] == pytest.approx(MIX_T["specular"], abs=1e-6)
