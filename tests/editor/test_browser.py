@@ -302,6 +302,9 @@ def test_library_toggle_shows_the_choice_and_interpolation_sliders_reauthor_the_
         n = settled_after(n)
         assert "glossy" in find("choice").text and "Save stores" in find("choice").text
         line = find("applies-to")
+        if os.environ.get("BRDF_USD_EDITOR_SCREENSHOT"):
+            shot = Path(os.environ["BRDF_USD_EDITOR_SCREENSHOT"])
+            assert browser.save_screenshot(str(shot.with_name(f"{shot.stem}-lib{shot.suffix}")))
         assert line.is_displayed() and "publish applies this edit to" in line.text
         assert "glossy" in line.text and "own measurement" in line.text
         find("save").click()
@@ -331,6 +334,9 @@ def test_library_toggle_shows_the_choice_and_interpolation_sliders_reauthor_the_
         line = find("applies-to")
         assert line.is_displayed() and LIB_SATIN in line.text and LIB_GLOSSY in line.text
         assert "roughness" in find("interp-params").text
+        if os.environ.get("BRDF_USD_EDITOR_SCREENSHOT"):
+            shot = Path(os.environ["BRDF_USD_EDITOR_SCREENSHOT"])
+            assert browser.save_screenshot(str(shot.with_name(f"{shot.stem}-mix{shot.suffix}")))
         find("save").click()
         wait.until(lambda _: data("saved") == "2")
         assert not find("error").is_displayed()
