@@ -340,6 +340,14 @@ def test_library_toggle_shows_the_choice_and_interpolation_sliders_reauthor_the_
         find("save").click()
         wait.until(lambda _: data("saved") == "2")
         assert not find("error").is_displayed()
+        # link all: one slider moves every t to its value (not saved)
+        find("t-link").click()
+        diffuse = find("t-diffuse")
+        ActionChains(browser).click_and_hold(diffuse).move_by_offset(
+            -diffuse.size["width"] // 5, 0).release().perform()
+        settled_after(n)
+        linked = {name: float(find(f"t-{name}").get_attribute("value")) for name in MIX_T}
+        assert len(set(linked.values())) == 1 and linked["diffuse"] < 0.45, linked
     held = open_stage(stage)
     got = stored_t(get_material(held, LIB_MIX), "ggx")
     assert got["roughness"] == pytest.approx(t_r, abs=1e-6)

@@ -197,3 +197,19 @@ def test_reinterpolate_refuses_a_material_that_is_no_interpolation(library_copy)
     with pytest.raises(StageError, match="not an interpolated material"):
         reinterpolate_stage(stage, LIB_SATIN, 0.5)
     assert stage.with_name("shot.edits.usda").read_bytes() == before
+
+
+def test_t_of_recovers_the_per_parameter_t_of_lerp_params():
+    from brdf_usd.models.space import lerp_params
+    from brdf_usd.usd.interpolate import t_of
+
+    pa = {"diffuse": (0.2, 0.1, 0.05), "specular": (0.5, 0.5, 0.5), "roughness": 0.3}
+    pb = {"diffuse": (0.05, 0.2, 0.3), "specular": (0.9, 0.6, 0.2), "roughness": 0.1}
+    for t in ({"diffuse": 0.0, "specular": 1.0, "roughness": 0.5},
+              {"diffuse": 0.37, "specular": 0.81, "roughness": 0.06}):
+        got = t_of("ggx", pa, pb, lerp_params("ggx", pa, pb, t), default=0.5)
+        assert got == pytest.approx(t, abs=1e-9)
+    # a parameter A and B agree on has no t of its own: the stored mean
+    same = {**pb, "roughness": pa["roughness"]}
+    got = t_of("ggx", pa, same, lerp_params("ggx", pa, same, 0.2), default=0.42)
+    assert got["roughness"] == 0.42 and got["specular"] == pytest.approx(0.2, abs=1e-9)
