@@ -53,13 +53,16 @@ Examples:
               show_default=True,
               help="--sheet: the residual column, the edit's |rho(p_edit) - rho(p_fit)| (as the "
                    "paper's Figure 1) or the fit's |measured - fit|.")
+@click.option("--reference", type=click.Choice(["mitsuba"]), default=None,
+              help="--sheet: add the measured and edited tables path-traced in Mitsuba 3 under "
+                   "the same lights (the extra brdf_usd[mitsuba]).")
 @click.option("--blend", type=click.FloatRange(0.0, 1.0), default=None,
               help="Blend of the edit toward the edited analytic model (file: default 0).")
 @click.option("--exposure", type=float, default=0.0, show_default=True,
               help="Exposure of the PNG in stops (the EXR stays linear as rendered).")
 @click.option("--json", "as_json", is_flag=True, help="Print the written files as JSON.")
 def command(path, output, size, light_set, env, env_samples, sheet, material, model, sets, transfer,
-            residual, blend, exposure, as_json):
+            residual, reference, blend, exposure, as_json):
     """Render previews of PATH (a MERL .binary, an RGL .bsdf, or a USD stage) to OUTPUT.
 
     A lookdev sphere in the built-in studio environment (or --env, or the key/fill/rim rig
@@ -68,13 +71,19 @@ def command(path, output, size, light_set, env, env_samples, sheet, material, mo
     its differential edit against a fit made here); a stage shows each measured Material as
     edited (fit + stored deltas), its fit taken from the stage (or made here if it has none).
     """
+    if reference is not None:
+        if not sheet:
+            raise click.UsageError("--reference adds columns to a contact sheet: give --sheet")
+        from ..render.mitsuba import import_mitsuba
+
+        import_mitsuba()  # a missing extra is one line before any work
     scene = _scene(light_set, env, env_samples)
     from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 
     transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
     rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
         path, model, sets, blend, need_fit=sheet or bool(sets), transfer=transfer)
-    written = _write(rows, output, size, exposure, scene, sheet, residual)
+    written = _write(rows, output, size, exposure, scene, sheet, residual, reference)
     if as_json:
         echo_json({"written": [str(p) for p in written]})
     else:
@@ -147,7 +156,7 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
 
 
 def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
-           residual: str = "edit") -> list[Path]:
+           residual: str = "edit", reference: str | None = None) -> list[Path]:
     from ..render.images import write_image_pair
     from ..render.previews import Renderer, Shading
     from ..render.sheet import contact_sheet, slice_sheet
@@ -158,7 +167,7 @@ def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
     try:
         if sheet:
             image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer,
-                                        residual=residual)
+                                        residual=residual, reference=reference)
             written = list(write_image_pair(output, image, 0.0, meta))
             slices, smeta = slice_sheet(rows, residual=residual)
             slices_out = output.with_name(output.stem + "_slices.png")

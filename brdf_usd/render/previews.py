@@ -98,9 +98,10 @@ class Shading:
                    interpolation: str = "linear") -> Shading:
         """The ``edited`` shading of an :class:`~brdf_usd.edit.EditSession`'s edit (its model, fit,
         measurement, transfer, eps and tau)."""
-        return cls("edited", editor.model.name, editor.fit_params, edited_params, blend,
+        edited = editor.edited(edited_params)  # complete: what it does not name keeps the fit's
+        return cls("edited", editor.model.name, editor.fit_params, edited, blend,
                    editor.measured, interpolation, editor.transfer,
-                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited_params)))
+                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited)))
 
     @property
     def eps_rho(self) -> np.ndarray:

@@ -70,7 +70,7 @@ class SheetRow:
 
     def shadings(self, interpolation: str = "linear") -> list[Shading]:
         """Measured, analytic fit, edited measured, edited analytic."""
-        edited = self.edited_params or self.fit_params
+        edited = self.editor.edited(self.edited_params or {})  # complete, over the fit
         return [
             Shading("measured", self.model, self.fit_params, None, 0.0, self.measured,
                     interpolation),
@@ -159,20 +159,39 @@ def _residual(tiles: Sequence[np.ndarray], residual: str) -> np.ndarray:
     return np.abs(luminance(a) - luminance(b))
 
 
+#: Path-traced reference columns a sheet can add (``reference=``).
+REFERENCES = ("mitsuba",)
+
+
+def reference_tiles(row: SheetRow, size: int, scene: Scene | None, spp: int = 64
+                    ) -> list[np.ndarray]:
+    """Mitsuba 3's renders of a row's measured and edited tables under the sheet's lights
+    (:func:`brdf_usd.render.mitsuba.render`: the tables as RGL files, the same sphere, camera
+    and lights), linear RGB (size, size, 3)."""
+    from .mitsuba import render
+
+    edited = row.editor.apply(row.edited_params or row.fit_params, row.blend_value)
+    return [render(m, size, scene=scene, spp=spp)[..., :3] for m in (row.measured, edited)]
+
+
 def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0.0,
                   scene: Scene | None = None, interpolation: str = "linear",
                   renderer: Renderer | None = None, residual: str = "edit",
-                  ) -> tuple[np.ndarray, dict]:
+                  reference: str | None = None) -> tuple[np.ndarray, dict]:
     """The sheet as linear RGB (H, W, 3) and its metadata (scale of the residual map).
 
     ``residual``: ``"edit"`` (|rho(p_edit) - rho(p_fit)|, the paper's Figure 1) or ``"fit"``
     (|measured - fit|). The residual map's scale is the 99.5th percentile of the residuals
-    (:func:`robust_max`).
+    (:func:`robust_max`). ``reference="mitsuba"`` adds two path-traced columns, the measured
+    and the edited table in Mitsuba 3 (:func:`reference_tiles`), beside the GLSL ones.
 
     Renders are scaled by 2^exposure; labels and the false-colour map are made so that the
     sRGB PNG of the sheet (written with exposure 0) shows them as drawn.
     """
     check_residual(residual)
+    if reference is not None and reference not in REFERENCES:
+        raise ParameterValueError(f"reference {reference!r}: unknown; valid references: "
+                                  f"{choices(REFERENCES)}")
     own = renderer is None
     renderer = renderer or Renderer(size, scene=scene)
     try:
@@ -186,12 +205,17 @@ def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0
     k = np.float32(2.0**exposure)
     tiles = [[t * k for t in r] + [false_colour(res, vmax)]
              for r, res in zip(renders, residuals, strict=True)]
-    names = [f"{row.name} ({row.model}, {row.transfer})" for row in rows]
     columns = (*COLUMNS[:-1], f"|{residual} residual|")
+    if reference is not None:
+        size_px = renders[0][0].shape[0]
+        for tile_row, row in zip(tiles, rows, strict=True):
+            tile_row += [t * k for t in reference_tiles(row, size_px, scene)]
+        columns = (*columns, f"{reference}: measured", f"{reference}: edited")
+    names = [f"{row.name} ({row.model}, {row.transfer})" for row in rows]
     sheet = _grid(tiles, names, columns, vmax, "radiance")
     return sheet, {"residual_max": vmax, "residual": residual, "exposure": float(exposure),
                    "materials": [row.name for row in rows], "columns": list(columns),
-                   "transfers": [row.transfer for row in rows]}
+                   "transfers": [row.transfer for row in rows], "reference": reference}
 
 
 def write_contact_sheet(out_path: str | os.PathLike, rows: Sequence[SheetRow], size: int = 256,

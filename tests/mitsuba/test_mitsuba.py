@@ -307,3 +307,33 @@ def test_real_rgl_round_trip_in_mitsuba(rgl_dir, tmp_path):
         print(f"chm_orange round trip {name}: median {median:.2e} p95 {p95:.2e}")
         assert p95 < 1e-3, name
     assert _chi2(path, 30.0)
+
+
+def test_contact_sheet_adds_the_path_traced_reference_columns(gl_context, gold, tmp_path):
+    """``--sheet --reference mitsuba``: two more columns, the measured and the edited table
+    path-traced under the sheet's lights, which agree with the GLSL columns beside them."""
+    from brdf_usd.render.sheet import COLUMNS, SheetRow, contact_sheet, reference_tiles
+
+    row = SheetRow("gold", gold, "ggx", FIT["params"], EDIT, transfer="ratio")
+    sheet, meta = contact_sheet([row], size=24, reference="mitsuba")
+    assert meta["columns"][-2:] == ["mitsuba: measured", "mitsuba: edited"]
+    assert len(meta["columns"]) == len(COLUMNS) + 2
+    plain, _ = contact_sheet([row], size=24)
+    assert sheet.shape[1] > plain.shape[1]
+    from scipy.ndimage import binary_erosion
+
+    from brdf_usd.render.previews import Renderer
+
+    with Renderer(64) as r:
+        glsl = [r.render(s) for s in row.shadings()]
+    mi_measured, mi_edited = reference_tiles(row, 64, None, spp=16)
+    # measured 1.3% and 4.2% (the sharper edited highlight: Mitsuba averages pixel areas, the
+    # preview shades pixel centres; 16% at 32 px)
+    for ref, got, tol in ((glsl[0], mi_measured, 0.03), (glsl[2], mi_edited, 0.07)):
+        inside = binary_erosion(ref[..., 3] > 0, iterations=2)
+        rel = np.abs(got[inside] - ref[..., :3][inside]).mean() / ref[..., :3][inside].mean()
+        assert rel < tol, rel
+    r2 = subprocess.run([sys.executable, "-m", "brdf_usd.cli", "preview",
+                         str(tmp_path / "x.binary"), "-o", str(tmp_path / "x.png"),
+                         "--reference", "mitsuba"], capture_output=True, text=True)
+    assert r2.returncode == 2 and "--sheet" in r2.stderr
