@@ -103,3 +103,16 @@ def test_main_leaves_the_package_logger_as_it_found_it(capsys, merl):
     assert "usdbrdf: info [brdf_usd.measured]: read" in capsys.readouterr().err
     assert (logger.level, list(logger.handlers)) == before
     assert any(isinstance(h, logging.NullHandler) for h in logger.handlers)
+
+
+def test_publish_shows_bars_over_its_long_steps(capsys, stage, bars_on):
+    assert main(["fit", str(stage)]) == 0
+    assert main(["edit", str(stage), "--material", "/World/Looks/gold", "--set",
+                 "roughness=0.2"]) == 0
+    capsys.readouterr()
+    assert main(["publish", str(stage), "--no-previews"]) == 0
+    out, err = capsys.readouterr()
+    assert "new version v001" in out
+    assert "validating" in err and "publishing tables" in err and "1/1" in err
+    assert main(["-q", "publish", str(stage), "--no-previews"]) == 0
+    assert capsys.readouterr().err == ""

@@ -12,6 +12,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ..._progress import progress
 from ...errors import OutputError, ValidationError
 from ...files import atomic_write, sha256_bytes, sha256_file
 from .. import author as A
@@ -227,7 +228,8 @@ def extract(ctx: Context) -> None:
     # Two items at a time: one item's hashing and writing (which release the GIL) overlap the
     # next one's edit; the edit kernels serialise their own parallel passes.
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-extract") as pool:
-        for _ in pool.map(lambda item: extract_item(item, ctx), ctx.items):
+        jobs = pool.map(lambda item: extract_item(item, ctx), ctx.items)
+        for _ in progress(jobs, total=len(ctx.items), desc="publishing tables"):
             pass
     ctx.seconds["extract"] = time.perf_counter() - t0
 
@@ -293,7 +295,7 @@ def previews(ctx: Context) -> bool:
 
     t0 = time.perf_counter()
     try:
-        for item in ctx.items:
+        for item in progress(ctx.items, total=len(ctx.items), desc="previews"):
             preview_item(item, ctx)
         ctx.previews_made = True
     except RenderError:

@@ -10,6 +10,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from ..._progress import progress
 from ...errors import BrdfUsdError, ValidationError
 from .. import author as A
 from .collect import Context, Item
@@ -100,7 +101,9 @@ def validate(ctx: Context) -> None:
     t0 = time.perf_counter()
     # two items at a time, as extract: one's reading and serial parts overlap the other's passes
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-validate") as pool:
-        problems = [p for found in pool.map(validate_item, ctx.items) for p in found]
+        found = progress(pool.map(validate_item, ctx.items), total=len(ctx.items),
+                         desc="validating")
+        problems = [p for item_problems in found for p in item_problems]
     if not problems:
         problems = check_context(ctx)
     ctx.seconds["validate"] = time.perf_counter() - t0
