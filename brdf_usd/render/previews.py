@@ -348,8 +348,8 @@ class Renderer:
         self._bind(prog, shading)
         self._view(prog)
         batches = list(lights.batches(MAX_LIGHTS)) or [Lights(np.zeros((0, 3)), np.zeros((0, 3)))]
-        show = progress if len(batches) > 1 else False
-        for i, batch in enumerate(bar(batches, desc="render passes", enabled=show)):
+
+        def lights_of(batch) -> None:
             k = len(batch)
             dirs = np.zeros((MAX_LIGHTS, 3), np.float32)
             rad = np.zeros((MAX_LIGHTS, 3), np.float32)
@@ -357,6 +357,16 @@ class Renderer:
             _write(prog, "u_light_dir", dirs)
             _write(prog, "u_light_rad", rad)
             _set(prog, "u_count", k)
+
+        self._passes(prog, vao, batches, lights_of, "render passes", progress)
+
+    def _passes(self, prog, vao, items: list, set_pass, desc: str,
+                progress: bool | None) -> None:
+        """One draw per item (``set_pass(item)`` sets its uniforms): the first replaces the
+        frame, the others add to it (blending ONE, ONE); a bar over them when asked."""
+        show = progress if len(items) > 1 else False
+        for i, item in enumerate(bar(items, desc=desc, enabled=show)):
+            set_pass(item)
             _set(prog, "u_first", 1 if i == 0 else 0)
             if i == 0:
                 self.ctx.disable(self.ctx.BLEND)
@@ -375,9 +385,9 @@ class Renderer:
         self._bind(prog, shading)
         self._upload_environment(env)
         # after the table's units (a MERL table: 0; an RGL file's seven: 3-9), never on them
-        first = 3 + max(len(self._rgl), RGL_TEXTURES)
+        base = 3 + max(len(self._rgl), RGL_TEXTURES)
         for unit, (name, tex) in enumerate(zip(("u_env", "u_env_rows", "u_env_cols"),
-                                               self._env, strict=True), start=first):
+                                               self._env, strict=True), start=base):
             tex.use(unit)
             _set(prog, name, unit)
         if len(lobes) == 1:  # no second lobe: probability 0 (its parameters are not used)
@@ -387,19 +397,12 @@ class Renderer:
             _set(prog, "u_spec_prob" + suffix, float(prob))
         _set(prog, "u_samples", env.samples)
         self._view(prog)
-        starts = list(range(0, env.samples, ENV_BATCH))
-        show = progress if len(starts) > 1 else False
-        for i, first in enumerate(bar(starts, desc="environment samples", enabled=show)):
+        def samples_from(first: int) -> None:
             _set(prog, "u_sample_first", first)
             _set(prog, "u_sample_count", min(ENV_BATCH, env.samples - first))
-            _set(prog, "u_first", 1 if i == 0 else 0)
-            if i == 0:
-                self.ctx.disable(self.ctx.BLEND)
-            else:
-                self.ctx.enable(self.ctx.BLEND)
-                self.ctx.blend_func = self.ctx.ONE, self.ctx.ONE
-            vao.render(self.ctx.TRIANGLES, vertices=6)
-        self.ctx.disable(self.ctx.BLEND)
+
+        starts = list(range(0, env.samples, ENV_BATCH))
+        self._passes(prog, vao, starts, samples_from, "environment samples", progress)
 
     def _extent(self) -> tuple[float, float]:
         """NDC half-size of the quad over the sphere's silhouette (2 pixels of margin).
