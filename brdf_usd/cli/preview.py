@@ -105,7 +105,7 @@ def _scene(light_set: str, env: Path | None, samples: int):
 
 def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool, transfer: str):
     from ..measured import load
-    from ..render.previews import get_model
+    from ..render.shading import get_model
     from ..render.sheet import SheetRow
 
     measured = load(path)

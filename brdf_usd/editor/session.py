@@ -529,7 +529,7 @@ class EditorSession:
         """
         from ..edit import auto_blend
         from ..physics import plausibility
-        from ..render.previews import Shading
+        from ..render.shading import Shading
 
         t0 = time.perf_counter()
         body, with_verdict = _pop_flag(body, "verdict", True)
@@ -640,7 +640,7 @@ class EditorSession:
 
         from ..edit import auto_blend
         from ..physics import plausibility, verdict
-        from ..render.previews import Shading
+        from ..render.shading import Shading
 
         t0 = time.perf_counter()
         req, editor, theta_i, source_reciprocity, applies = prepared

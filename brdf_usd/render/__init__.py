@@ -5,7 +5,7 @@ first use and raises :class:`~brdf_usd.errors.RenderError` (saying what to insta
 unusable. Lighting is the three-light rig or an environment map (:mod:`.environment`, the
 built-in studio by default for published previews) sampled with MIS. Images go through
 OpenImageIO (:mod:`.images`), contact sheets and BRDF slices are in :mod:`.sheet`, the numpy
-reference renderer in :mod:`.reference`.
+reference renderer in :mod:`.reference`; what is shaded in :mod:`.shading`.
 
 >>> from brdf_usd.render import Renderer, Shading                     # doctest: +SKIP
 >>> with Renderer(512) as r:                                          # doctest: +SKIP
@@ -17,7 +17,7 @@ from __future__ import annotations
 from .._lazy import lazy_exports
 
 _LAZY = {
-    "Renderer": "previews", "Shading": "previews", "write_material_preview": "previews",
+    "Renderer": "previews", "Shading": "shading", "write_material_preview": "previews",
     "Scene": "scene", "Camera": "scene", "Lights": "scene",
     "LOOKDEV_RIG": "scene", "environment_lights": "scene", "read_environment": "scene",
     "Environment": "environment", "studio": "environment", "studio_environment": "environment",

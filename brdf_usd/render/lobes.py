@@ -95,7 +95,7 @@ def table_lobes(shading) -> list[dict]:
 def sampling_lobe(shading) -> tuple[str, list[tuple[dict, float]]]:
     """(model, [(parameters, probability)] of the one or two lobes to sample for ``shading``);
     the cosine gets the rest of the probability."""
-    from .previews import get_model
+    from .shading import get_model
 
     if shading.shade == "measured" and shading.fit_params is None:
         model, found = "ggx", table_lobes(shading)

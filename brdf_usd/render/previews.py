@@ -1,11 +1,12 @@
 """GLSL previews of measured, fitted and edited BRDFs on a lookdev sphere (moderngl, EGL).
 
-The measured table goes to the GPU once, as its format's texture adapter lays it out
-(:mod:`.tables`: MERL bins in a 3D texture, RGL's own tables with its warp in GLSL; any other
-format resampled once to MERL bins); what is shaded (measured, analytic, edited) and the
-model are compile-time variants; parameters and the blend are uniforms, so an edit re-renders
-without touching the table. :func:`brdf_usd.render.reference.render` is the numpy reference of
-the same picture (tests compare every pixel).
+What is shaded is a :class:`.shading.Shading`. The measured table goes to the GPU once, as its
+format's texture adapter lays it out (:mod:`.tables`: MERL bins in a 3D texture, RGL's own
+tables with its warp in GLSL; any other format resampled once to MERL bins); what is shaded
+(measured, analytic, edited) and the model are compile-time variants; parameters and the blend
+are uniforms, so an edit re-renders without touching the table. Under an environment the
+sphere is integrated by MIS (``sphere_env.frag``). :func:`brdf_usd.render.reference.render` is
+the numpy reference of the same picture (tests compare every pixel).
 """
 
 from __future__ import annotations
@@ -13,171 +14,31 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .._progress import progress as bar
-from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer, transfer_code
-from ..errors import ParameterValueError, UnknownModelError, choices
+from ..edit.transfer import transfer_code
+from ..errors import ParameterValueError
 from .context import check_errors, get_context, park
 from .scene import Lights, Scene
 from .shaders import program
+from .shading import (  # noqa: F401 (re-exported: the renderer's front)
+    GLSL_PARAMS,
+    INTERPOLATIONS,
+    N_PARAMS,
+    SHADES,
+    Shading,
+    get_model,
+    pack_params,
+)
 from .tables import adapter, table_texels  # noqa: F401 (re-exported: bench, tests)
 
-#: What a preview can show.
-SHADES = ("measured", "analytic", "edited")
 #: Lights per render pass (uniform array size); more lights take more passes.
 MAX_LIGHTS = 16
 #: Environment samples per render pass (each: two BRDF evaluations).
 ENV_BATCH = 16
-#: Parameter slots of the shaders (vec3 each; scalars are repeated).
-N_PARAMS = 5
-#: The uniform slot order of each model's GLSL (brdf_usd/render/glsl/<model>.glsl).
-GLSL_PARAMS: dict[str, tuple[str, ...]] = {
-    "ggx": ("diffuse", "specular", "roughness"),
-    "ashikhmin_shirley": ("diffuse", "specular", "exponent"),
-    "abc": ("diffuse", "A", "B", "C", "ior"),
-    "lambert": ("diffuse",),
-}
-INTERPOLATIONS = ("linear", "nearest")
-
-
-def get_model(name: str):
-    """The :class:`~brdf_usd.models.base.Model` of a name the shaders know."""
-    from ..models import LAMBERT, MODELS
-
-    if name not in GLSL_PARAMS:
-        raise UnknownModelError(
-            f"no GLSL preview for model {name!r}; valid models: {choices(GLSL_PARAMS)}"
-        )
-    return LAMBERT if name == "lambert" else MODELS[name]
-
-
-def pack_params(model: str, params: Mapping | None) -> np.ndarray:
-    """Checked parameters as the shaders' (N_PARAMS, 3) float32 slots."""
-    p = get_model(model).check(params or {})
-    out = np.zeros((N_PARAMS, 3), np.float32)
-    for i, name in enumerate(GLSL_PARAMS[model]):
-        out[i] = np.broadcast_to(np.asarray(p[name], np.float64), 3)
-    return out
-
-
-# -- what is shaded ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Shading:
-    """What a preview shows: ``shade`` (``"measured"``, ``"analytic"`` or ``"edited"``).
-
-    ``analytic`` shows ``model`` at ``fit_params``; ``edited`` shows the differential edit of
-    the measured table: the residual transfer ``transfer`` (:mod:`brdf_usd.edit.transfer`, with its
-    regulariser ``eps`` in 1/sr per channel and ``tau``) of the measurement from
-    rho(fit_params) to rho(edited_params) where measured, blended toward rho(edited_params) by
-    ``blend`` (left as it is where nothing is measured, as the edit leaves unmeasured
-    coefficients; 0 for MERL). :meth:`for_editor` takes all three from an
-    :class:`~brdf_usd.edit.EditSession`, as the table edit uses them.
-    ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
-    :meth:`MeasuredBrdf.evaluate`.
-    """
-
-    shade: str = "analytic"
-    model: str = "ggx"
-    fit_params: Mapping | None = None
-    edited_params: Mapping | None = None
-    blend: float = 0.0
-    measured: object = field(default=None, repr=False, compare=False)
-    interpolation: str = "linear"
-    transfer: str = DEFAULT_TRANSFER
-    eps: tuple[float, float, float] | None = None
-    tau: float = TAU
-
-    @classmethod
-    def for_editor(cls, editor, edited_params: Mapping, blend: float = 0.0,
-                   interpolation: str = "linear") -> Shading:
-        """The ``edited`` shading of an :class:`~brdf_usd.edit.EditSession`'s edit (its model, fit,
-        measurement, transfer, eps and tau)."""
-        edited = editor.edited(edited_params)  # complete: what it does not name keeps the fit's
-        return cls("edited", editor.model.name, editor.fit_params, edited, blend,
-                   editor.measured, interpolation, editor.transfer,
-                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited)))
-
-    @property
-    def eps_rho(self) -> np.ndarray:
-        """The regulariser (3,) in 1/sr: ``eps``, or :func:`brdf_usd.edit.transfer.eps_for` of the
-        fit."""
-        if self.eps is not None:
-            return np.asarray(self.eps, np.float64)
-        return eps_for(self.model, get_model(self.model).check(self.fit_params or {}))
-
-    def __post_init__(self):
-        if self.shade not in SHADES:
-            raise ParameterValueError(f"shade {self.shade!r} unknown; valid: {choices(SHADES)}")
-        if self.interpolation not in INTERPOLATIONS:
-            raise ParameterValueError(
-                f"interpolation {self.interpolation!r} unknown; valid: {choices(INTERPOLATIONS)}"
-            )
-        if self.shade != "analytic" and self.measured is None:
-            raise ParameterValueError(f"shade {self.shade!r} needs a measured BRDF")
-        if not 0.0 <= float(self.blend) <= 1.0:
-            raise ParameterValueError(f"blend {self.blend!r} must be in [0, 1]")
-        check_transfer(self.transfer)
-        if not (math.isfinite(float(self.tau)) and float(self.tau) >= 0.0):
-            raise ParameterValueError(f"transfer tau {self.tau!r}: must be a finite number >= 0")
-        get_model(self.model)
-
-    @property
-    def table(self):
-        """The texture adapter of the measured table (:func:`.tables.adapter`), None when
-        analytic."""
-        return None if self.shade == "analytic" else adapter(self.measured)
-
-    @property
-    def rgl(self) -> bool:
-        """Whether the measured lookup is the RGL warp (rgl.glsl) rather than MERL bins."""
-        return self.table is not None and self.table.format == "rgl"
-
-    def defines(self, hardware_filter: bool = False) -> dict[str, object]:
-        """Preprocessor defines of the shader variant."""
-        d: dict[str, object] = {"SHADE_" + self.shade.upper(): None}
-        table = self.table
-        if table is not None:
-            d.update(table.defines)
-        if self.interpolation == "nearest":
-            d["MERL_NEAREST"] = None
-        elif hardware_filter and table is not None and table.texture3d:
-            d["MERL_HW_FILTER"] = None
-        return d
-
-    def lookup(self, wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(rho (..., 3), measured (...,) bool) of the measured BRDF as the shaders look it up
-        (its texture adapter's ``lookup``)."""
-        return adapter(self.measured).lookup(self.measured, wi, wo, self.interpolation)
-
-    def evaluate(self, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """The numpy evaluation of the same BRDF (float64, (..., 3)): the reference.
-
-        Where the lookup finds nothing measured, the edit leaves the measured value as it is
-        (as :func:`brdf_usd.edit.edit` leaves unmeasured coefficients; 0 for MERL).
-        """
-        model = get_model(self.model)
-        if self.shade == "analytic":
-            return model.evaluate(self.fit_params or {}, wi, wo)
-        m, measured = self.lookup(wi, wo)
-        if self.shade == "measured":
-            return m
-        re = model.evaluate(self.edited_params or {}, wi, wo)
-        rf = model.evaluate(self.fit_params or {}, wi, wo)
-        return self.edit_rho(m, measured, rf, re)
-
-    def edit_rho(self, m: np.ndarray, measured: np.ndarray, rf: np.ndarray, re: np.ndarray
-                 ) -> np.ndarray:
-        """The edited BRDF from the looked-up measurement ``m`` (and where it is ``measured``)
-        and the model at the fit (``rf``) and at the edit (``re``): what edit.glsl computes."""
-        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau)
-        e = (1.0 - self.blend) * t + self.blend * re
-        return np.where(measured[..., None], e, m)
 
 
 # -- the renderer --------------------------------------------------------------------------

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .previews import MAX_LIGHTS, Shading
+from .previews import MAX_LIGHTS
 from .scene import Lights, Scene, environment_lights, geometry
+from .shading import Shading
 
 #: Lights that stand for a scene's environment in the reference (stratified light sampling).
 ENV_REFERENCE_LIGHTS = 4096
