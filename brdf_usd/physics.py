@@ -63,6 +63,11 @@ RECIPROCITY_TOLERANCE = 0.10
 RECIPROCITY_GROWTH = 1.5
 #: Incident angles (radians) :func:`plausibility` checks by default: 0 to 85 degrees by 5.
 THETA_I = np.radians(np.arange(0.0, 86.0, 5.0))
+#: The dense grid of incident angles on which every fit is plausible: 0 to 89 degrees by 1.
+DENSE_THETA_I = np.radians(np.arange(0.0, 90.0, 1.0))
+#: Gauss-Legendre nodes of :func:`hemispherical_albedo` (relative error ~1e-4 on models, ~5e-4
+#: on measured tables, against a 0.25 degree grid).
+N_HEMISPHERE = 12
 
 #: Quadrature resolution: cells in alpha (2 nodes each) and nodes along each azimuth arc.
 N_ALPHA = 64
@@ -229,6 +234,33 @@ def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
 def measured_albedo(measured, theta_i, interpolation: str = "linear") -> np.ndarray:
     """Directional albedo (n, 3) of a measured BRDF through its ``evaluate``."""
     return albedo(lambda wi, wo: measured.evaluate(wi, wo, interpolation), theta_i)
+
+
+def incidence_quadrature(n: int = N_HEMISPHERE) -> tuple[np.ndarray, np.ndarray]:
+    """Incident angles (n,) and weights (n,) of the hemispherical albedo.
+
+    ``H = (1 / pi) integral a(wi) cos_i dwi = integral_0^(pi/2) a(theta) sin(2 theta) dtheta``,
+    by Gauss-Legendre in theta: ``H = sum weight * a(theta)``; the weights sum to 1.
+    """
+    x, w = np.polynomial.legendre.leggauss(int(n))
+    theta = (x + 1.0) * (math.pi / 4)
+    weight = w * (math.pi / 4) * np.sin(2.0 * theta)
+    return theta, weight / weight.sum()
+
+
+def hemispherical_albedo(subject, params: Mapping | None = None) -> np.ndarray:
+    """Hemispherical (bi-hemispherical, "white-sky") albedo (3,): the directional albedo
+    averaged over incident directions with weight cos_i / pi, what the material reflects of
+    uniform light.
+
+    ``subject``: a measured BRDF, a model (or model name, with ``params``) or a callable.
+    """
+    theta, weight = incidence_quadrature()
+    if isinstance(subject, str) or _is_model(subject):
+        a = model_albedo(subject, params, theta)
+    else:
+        a = albedo(subject, theta)
+    return weight @ a
 
 
 def reciprocity_pairs(n_theta: int = 8, n_phi: int = 12, max_deg: float = 80.0):

@@ -22,8 +22,10 @@ FM = importlib.import_module("brdf_usd.fit.metrics")
 FS = importlib.import_module("brdf_usd.fit.sampling")
 FV = importlib.import_module("brdf_usd.fit.solver")
 
+#: Plausible parameters (directional albedo at most 0.94, 0.45 and 0.22 at every angle), so the
+#: energy-constrained fit can recover them.
 TRUTH = {
-    "ggx": {"diffuse": (0.12, 0.06, 0.02), "specular": (0.9, 0.55, 0.25), "roughness": 0.3},
+    "ggx": {"diffuse": (0.05, 0.06, 0.02), "specular": (0.9, 0.55, 0.25), "roughness": 0.3},
     "ashikhmin_shirley": {
         "diffuse": (0.35, 0.2, 0.1), "specular": (0.05, 0.05, 0.06), "exponent": 400.0,
     },

@@ -7,6 +7,7 @@ The method is in :mod:`brdf_usd.fit`'s docstring; the analytic basis derivatives
 from __future__ import annotations
 
 import itertools
+import logging
 import time
 from collections.abc import Callable, Mapping
 
@@ -14,9 +15,12 @@ import numpy as np
 
 from ..models import resolve
 from ..models.base import Model
-from .metrics import _check_metric, _Data, _errors, _errors_fused, _prepare
+from .energy import ENERGY_ERROR, Budget, _Rows
+from .metrics import _check_metric, _Data, _errors, _errors_fused, _prepare, _residuals
 from .result import Fit
 from .sampling import TARGET_SAMPLES, _subsample
+
+log = logging.getLogger("brdf_usd.fit")
 
 #: Samples of the coarse level that ranks and refines the starts before the final refinement.
 COARSE_SAMPLES = 3_000
@@ -154,35 +158,54 @@ def _box_lsq(G: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np
 
 
 class _Projection:
-    """Weighted L2 objective over the scalars with the colours solved exactly."""
+    """Weighted L2 objective over the scalars with the colours solved exactly (within the
+    energy constraints of ``budget`` when given, at its albedo rows ``rows``)."""
 
-    def __init__(self, prob: _Problem, d: _Data, W: np.ndarray):
+    def __init__(self, prob: _Problem, d: _Data, W: np.ndarray, budget: Budget | None = None,
+                 rows: str = "coarse"):
         self.prob, self.d, self.W = prob, d, W  # W (n, 3)
+        self.budget, self.rows = budget, rows
+        self._albedo: tuple | None = None
 
-    def solve(self, b: np.ndarray, o: np.ndarray, W=None, y=None) -> np.ndarray:
-        """x (K, 3) minimising sum W (b x + o - y)^2 within the bounds of x."""
+    def solve(self, b: np.ndarray, o: np.ndarray, W=None, y=None, band=None) -> np.ndarray:
+        """x (K, 3) minimising sum W (b x + o - y)^2 within the bounds of x (and the budget's
+        constraints, with the hemispherical albedo in ``band`` when given)."""
         W = self.W if W is None else W
         r = (self.d.y if y is None else y) - o
         K = b.shape[1]
         G = ((b[:, :, None] * b[:, None, :]).reshape(-1, K * K).T @ W).T.reshape(3, K, K)
         g = (b.T @ (W * r)).T
+        if self.budget is not None:
+            return self.budget.solve(G, g, *self._albedo, band=band)
         x = _box_lsq(G, g, self.prob.x_lo.T, self.prob.x_hi.T)
         return x.T  # (K, 3)
 
-    def value(self, u: np.ndarray, metric: str = "l2") -> tuple[float, np.ndarray]:
+    def at(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """basis, offset at ``u`` (and the albedo rows of the constraints there)."""
+        if self.budget is not None:
+            self._albedo = getattr(self.budget, self.rows).albedo_basis(self.prob, u)
+        return self.prob.basis(u, self.d)
+
+    def value(self, u: np.ndarray, metric: str = "l2", steps: int = 1
+              ) -> tuple[float, np.ndarray]:
         """(objective, x) at scalars ``u``: the projected L2 objective, or for "log" the log
-        metric after one Gauss-Newton step of the colours from the projected solution."""
-        b, o = self.prob.basis(u, self.d)
+        metric after ``steps`` Gauss-Newton steps of the colours from the projected solution."""
+        b, o = self.at(u)
         x = self.solve(b, o)
         if metric == "l2":
             r = b @ x + o - self.d.y
             return float(np.sum(self.W * r * r)), x
+        return self.log_steps(b, o, x, steps)
+
+    def log_steps(self, b, o, x, steps: int, band=None) -> tuple[float, np.ndarray]:
+        """Gauss-Newton steps of the colours under the log metric from ``x``."""
         d = self.d
         ci = d.ci[:, None]
-        rho = np.maximum(b @ x + o, 0.0)
-        s = ci / (1.0 + ci * rho)
-        r = np.log1p(ci * rho) - d.log_measured
-        x = self.solve(b, o, d.w * s * s, rho - r / s)
+        for _ in range(steps):
+            rho = np.maximum(b @ x + o, 0.0)
+            s = ci / (1.0 + ci * rho)
+            r = np.log1p(ci * rho) - d.log_measured
+            x = self.solve(b, o, d.w * s * s, rho - r / s, band)
         rho = np.maximum(b @ x + o, 0.0)
         r = np.log1p(ci * rho) - d.log_measured
         return float(np.sum(d.w * r * r)), x
@@ -217,14 +240,16 @@ def _pick(starts: np.ndarray, values: np.ndarray, k: int) -> list[int]:
 
 
 def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarray,
-            max_nfev: int, tol: float = 1e-9) -> tuple[float, np.ndarray, np.ndarray]:
+            max_nfev: int, tol: float = 1e-9, budget: Budget | None = None
+            ) -> tuple[float, np.ndarray, np.ndarray]:
     """Refine colours and scalars together under ``metric`` with bounded least squares.
 
     Residuals over (sample, channel): ``sqrt(w cos_i cos_o) (rho_f - rho_m)`` for "l2",
     ``sqrt(w) (ln(1 + cos_i rho_f) - ln(1 + cos_i rho_m))`` for "log". Jacobian, analytic:
     ``d r / d x[k, c] = s basis_k`` on channel c and ``d r / d u_j = s (sum_k d basis_k / d u_j
     x[k, c] + d offset_c / d u_j)``, with ``s = sqrt(w cos_i cos_o)`` or
-    ``sqrt(w) cos_i / (1 + cos_i rho_f)``.
+    ``sqrt(w) cos_i / (1 + cos_i rho_f)``. With a ``budget``, its penalty residuals
+    (:meth:`Budget.penalties`) follow: the scalars move toward where the constraints hold.
     """
     from scipy.optimize import least_squares
 
@@ -252,13 +277,19 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
             if metric == "log":
                 rho = np.maximum(rho, floor)
             cache.update(key=key, b=b, db=db, do=do, x=x, rho=rho)
+            if budget is not None:
+                cache["pen"] = budget.penalties(x, z[K * 3:])
         return cache
 
     def fun(z):
         t = terms(z)
         if metric == "l2":
-            return (sw * t["rho"] - target).ravel()
-        return (sw * (np.log1p(ci * t["rho"]) - target)).ravel()
+            r = (sw * t["rho"] - target).ravel()
+        else:
+            r = (sw * (np.log1p(ci * t["rho"]) - target)).ravel()
+        if budget is None:
+            return r
+        return np.concatenate([r, t["pen"][0]])
 
     def jac(z):
         t = terms(z)
@@ -269,7 +300,10 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
         if S:
             dr = np.einsum("nks,kc->ncs", t["db"], t["x"]) + t["do"]
             J[:, :, K * 3:] = s[:, :, None] * dr
-        return J.reshape(n * 3, K * 3 + S)
+        J = J.reshape(n * 3, K * 3 + S)
+        if budget is None:
+            return J
+        return np.concatenate([J, t["pen"][1]])
 
     res = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
                         tr_solver=TR_SOLVER, max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
@@ -277,9 +311,80 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
     return float(np.sum(res.fun**2)), z[: K * 3].reshape(K, 3), z[K * 3:]
 
 
+def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
+            budget: Budget, energy_error: float) -> np.ndarray:
+    """The colours at ``u``, exactly plausible at the physics module's quadrature, and as close
+    to the measurement's energy as ``energy_error`` allows (step 5).
+
+    Gauss-Newton steps of the constrained projection on the fine rows give the plausible
+    colours x_p (the dense grid of incident angles is checked, and any angle found above 1
+    joins the rows); the same with the energy band gives x_e. Per channel, x_e is kept where
+    its error is at most ``1 + energy_error`` times x_p's; elsewhere the band's target moves
+    from x_p's energy toward the measurement's as far as that error allows (bisection).
+    """
+    from ..physics import DENSE_THETA_I, model_albedo
+
+    W = d.w * ((d.ci * d.co)[:, None] if metric == "l2"
+               else (d.ci[:, None] / (1.0 + d.ci[:, None] * d.y)) ** 2)
+    proj = _Projection(prob, d, W, budget, "fine")
+    b, o = proj.at(u)
+
+    def colours(x, band=None, steps=4):
+        return proj.solve(b, o, band=band) if metric == "l2" else proj.log_steps(
+            b, o, x, steps, band)[1]
+
+    def checked(x, band=None):
+        for _ in range(3):
+            a = model_albedo(prob.model, prob.params(x, u), DENSE_THETA_I)
+            over = np.flatnonzero(a.max(axis=1) > 1.0)
+            if over.size == 0:
+                break
+            extra = _Rows(DENSE_THETA_I[over], None).albedo_basis(prob, u)
+            alpha, alpha_o, *rest = proj._albedo
+            v = rest[0] if rest else budget.v
+            proj._albedo = (np.concatenate([alpha, extra[0]]),
+                            np.concatenate([alpha_o, extra[1]]),
+                            np.concatenate([v, np.zeros(over.size)]))
+            x = colours(x, band, 2)
+        return x
+
+    def cost(x):  # per channel
+        rho = b @ x + o
+        return np.sum(d.w * _residuals(metric, np.maximum(rho, 0.0), d) ** 2, axis=0)
+
+    def energy(x):
+        alpha, alpha_o, *rest = proj._albedo
+        v = rest[0] if rest else budget.v
+        return v @ (alpha @ x + alpha_o)
+
+    x_p = checked(colours(x))
+    if not energy_error > 0 or budget.measured is None:
+        return x_p
+    x_e = checked(colours(x_p, (budget.lo, budget.hi)), (budget.lo, budget.hi))
+    limit = (1.0 + energy_error) ** 2 * cost(x_p)
+    if np.all(cost(x_e) <= limit):
+        return x_e
+    h_p, h_e = energy(x_p), energy(x_e)
+    good, bad = np.zeros(3), np.ones(3)  # fraction of the way from h_p to h_e
+    keep = cost(x_e) <= limit
+    good[keep] = 1.0
+    best = np.where(keep, x_e, x_p)
+    for _ in range(8):
+        t = np.where(keep, 1.0, 0.5 * (good + bad))
+        h = h_p + t * (h_e - h_p)
+        x_t = colours(best, (h, h), 2)
+        ok = cost(x_t) <= limit
+        best = np.where(ok & ~keep, x_t, best)
+        good = np.where(ok, t, good)
+        bad = np.where(ok, bad, t)
+    h = h_p + good * (h_e - h_p)
+    return checked(colours(best, (h, h), 2), (h, h))
+
+
 def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
            n_starts: int, polish: int, max_nfev: int, coarse: int,
-           tol: float) -> tuple[np.ndarray, np.ndarray]:
+           tol: float, budget: Budget | None = None, energy_error: float = 0.0
+           ) -> tuple[np.ndarray, np.ndarray]:
     """Best (x, u): projected multi-start and refinement of the best starts on a coarse
     subsample (``coarse`` samples; all of ``d`` when 0), then refinement of the winner on ``d``."""
     c = _subsample(d, rng, coarse, keep_peak=False) if coarse else d
@@ -287,27 +392,31 @@ def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
         W = c.w * (c.ci * c.co)[:, None]
     else:  # first-order expansion of the log residual around the measurement
         W = c.w * (c.ci[:, None] / (1.0 + c.ci[:, None] * c.y)) ** 2
-    proj = _Projection(prob, c, W)
+    proj = _Projection(prob, c, W, budget)
     starts = _starts(prob, n_starts, rng)
     found = [proj.value(u, metric) for u in starts]
     values = np.array([f for f, _ in found])
     best = None
     coarse_tol = (max(tol, 1e-6), min(max_nfev, 20)) if c is not d else (tol, max_nfev)
     for i in _pick(starts, values, polish):
-        f, x, u = _refine(prob, c, metric, found[i][1], starts[i], coarse_tol[1], coarse_tol[0])
+        f, x, u = _refine(prob, c, metric, found[i][1], starts[i], coarse_tol[1], coarse_tol[0],
+                          budget)
         if best is None or f < best[0]:
             best = (f, x, u)
     _, x, u = best
     if c is not d:  # re-project the colours on the full subsample, then refine everything
         Wd = d.w * ((d.ci * d.co)[:, None] if metric == "l2"
                     else (d.ci[:, None] / (1.0 + d.ci[:, None] * d.y)) ** 2)
-        x2 = _Projection(prob, d, Wd).value(u, metric)[1]
-        _, x, u = _refine(prob, d, metric, x2, u, max_nfev, tol)
+        x2 = _Projection(prob, d, Wd, budget).value(u, metric)[1]
+        _, x, u = _refine(prob, d, metric, x2, u, max_nfev, tol, budget)
+    if budget is not None:
+        x = _settle(prob, d, metric, x, u, budget, energy_error)
     return x, u
 
 
 def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
-         polish=6, max_nfev=40, coarse=COARSE_SAMPLES, tol=1e-6) -> Fit:
+         polish=6, max_nfev=40, coarse=COARSE_SAMPLES, tol=1e-6,
+         energy_error=ENERGY_ERROR) -> Fit:
     t0 = time.perf_counter()
     metric = _check_metric(metric)
     m = resolve(model)
@@ -316,8 +425,16 @@ def _run(measured, model, metric, cutoff_deg, seed, *, target=None, n_starts=12,
     target = TARGET_SAMPLES if target is None else target
     d = _subsample(full, rng, target) if target else full
     prob = _Problem(m)
+    budget = Budget(measured, prob)
+    if budget.overbright is not None:
+        a, c, theta = budget.overbright
+        log.warning("%s reflects more light than it receives (directional albedo %.3f in "
+                    "channel %s at theta_i %.0f degrees): fitting the closest plausible %s model",
+                    getattr(measured, "path", None) or "the measured BRDF", a, "rgb"[c], theta,
+                    m.name)
     x, u = _solve(prob, d, metric, rng, n_starts=n_starts, polish=polish, max_nfev=max_nfev,
-                  coarse=coarse if len(d) > 1.5 * coarse else 0, tol=tol)
+                  coarse=coarse if len(d) > 1.5 * coarse else 0, tol=tol, budget=budget,
+                  energy_error=energy_error)
     params = prob.params(x, u)
     if prob.kernel is not None:
         errors = _errors_fused(prob, params, full)

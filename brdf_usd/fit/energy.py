@@ -1,0 +1,267 @@
+"""The energy constraints of a fit: plausible at every incident angle, and the measurement's
+hemispherical albedo (step 5 of the solver, :mod:`brdf_usd.fit`'s docstring).
+
+At given scalar parameters u a model is linear in its colours x (K, 3), per channel, and so is
+its directional albedo: ``a_c(theta) = sum_k alpha_k(theta; u) x[k, c] + alpha_o,c(theta; u)``
+with alpha the albedos of the basis functions and of the offset. Both constraints are then
+linear in x, per channel c:
+
+- plausible: ``a_c(theta) <= 1`` at every incident angle theta;
+- energy: ``(1 - ENERGY_TOLERANCE) H_c <= sum_j v_j a_c(theta_j) <= (1 + ENERGY_TOLERANCE) H_c``
+  with H the measurement's hemispherical albedo and (theta_j, v_j) the quadrature of
+  :func:`brdf_usd.physics.incidence_quadrature`. Where no plausible x reaches that band (the
+  measurement itself reflects more than it receives, or the model's own floor, such as the
+  grazing Fresnel of Schlick's F0 = 0, lies above it) the band is moved to the nearest energy
+  a plausible x has.
+
+The colours are found by :func:`constrained_lsq` (a small quadratic program, solved exactly);
+the scalars feel the constraints through penalty residuals of the refinement (:class:`Budget`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import lru_cache
+
+import numpy as np
+
+from ..physics import (
+    ALBEDO_TOLERANCE,
+    DENSE_THETA_I,
+    hemisphere_quadrature,
+    incidence_quadrature,
+    measured_albedo,
+)
+from .metrics import _Data
+
+#: The fit's hemispherical albedo lies within this relative distance of the measurement's...
+ENERGY_TOLERANCE = 0.05
+#: ... where that costs at most this relative increase of the fit's error (per channel);
+#: otherwise it moves toward the measurement's as far as this allows.
+ENERGY_ERROR = 0.08
+#: Quadrature resolution (alpha cells, azimuth nodes) of the albedo rows inside the solver's
+#: iterations; the final colours use the default resolution of :mod:`brdf_usd.physics`.
+SOLVER_RESOLUTION = (16, 12)
+#: The refinement keeps the albedo this far below 1 (the final colours meet 1 exactly).
+MARGIN = 2e-3
+#: Weight (square root) of the penalty residuals: an albedo 0.01 above 1 costs as much as a
+#: log error of 0.01 * PENALTY.
+PENALTY = 3.0
+
+
+class _Rows:
+    """Albedo rows of a model at a set of incident angles: nodes as :class:`_Data` and the
+    (T, n) matrix that integrates node values into directional albedos."""
+
+    def __init__(self, theta: np.ndarray, resolution: tuple[int, int] | None):
+        theta = np.asarray(theta, np.float64)
+        wi, wo, w = hemisphere_quadrature(theta, *(resolution or ()))
+        wi = np.broadcast_to(wi, wo.shape)
+        keep = (w > 0) & (wo[..., 2] > 1e-9)
+        t_idx = np.nonzero(keep)[0]
+        wi, wo, w = wi[keep], wo[keep], w[keep]
+        ci, co = wi[:, 2], wo[:, 2]
+        cd = np.sqrt(np.maximum(0.5 * (1.0 + np.sum(wi * wo, axis=-1)), 1e-300))
+        ch = np.clip((ci + co) / (2.0 * cd), -1.0, 1.0)
+        zeros = np.zeros((len(w), 3))
+        self.nodes = _Data(np.ascontiguousarray(wi), np.ascontiguousarray(wo), ci, co, ch,
+                           np.minimum(cd, 1.0), zeros, zeros)
+        self.w = w
+        self.starts = np.searchsorted(t_idx, np.arange(theta.size))  # nodes sorted by angle
+        self.theta = theta
+
+    def _sum(self, values: np.ndarray) -> np.ndarray:
+        w = self.w.reshape(-1, *(1,) * (values.ndim - 1))
+        return np.add.reduceat(w * values, self.starts, axis=0)
+
+    def albedo_basis(self, prob, u: np.ndarray, deriv: bool = False):
+        """alpha (T, K), alpha_o (T, 3) [, d alpha / du (T, K, S), d alpha_o / du (T, 3, S)]."""
+        if not deriv:
+            b, o = prob.basis(u, self.nodes)
+            return self._sum(b), self._sum(o)
+        b, o, db, do = prob.basis_derivatives(u, self.nodes)
+        return self._sum(b), self._sum(o), self._sum(db), self._sum(do)
+
+
+@lru_cache(maxsize=1)
+def _solver_rows() -> tuple[_Rows, _Rows]:
+    """The solver's angles (the hemispherical quadrature plus both ends of the dense grid) at
+    its own resolution and at the physics module's."""
+    theta = np.concatenate([incidence_quadrature()[0], [DENSE_THETA_I[0], DENSE_THETA_I[-1]]])
+    return _Rows(theta, SOLVER_RESOLUTION), _Rows(theta, None)
+
+
+class Budget:
+    """The energy constraints of one fit: the measurement's albedo, the angles, the rows."""
+
+    def __init__(self, measured, prob):
+        self.prob = prob
+        theta_h, self.v_h = incidence_quadrature()
+        try:
+            self.measured = measured_albedo(measured, theta_h)  # (J, 3)
+        except NotImplementedError:  # samples that cannot be evaluated elsewhere: no energy
+            self.measured = None
+        else:
+            self.H = self.v_h @ self.measured  # (3,)
+            self.lo = (1.0 - ENERGY_TOLERANCE) * self.H
+            self.hi = (1.0 + ENERGY_TOLERANCE) * self.H
+        self.v = np.concatenate([self.v_h, [0.0, 0.0]])
+        self.coarse, self.fine = _solver_rows()
+
+    @property
+    def overbright(self) -> tuple[float, int, float] | None:
+        """(albedo, channel, theta_i degrees) where the measurement itself reflects more than
+        it receives (above :data:`~brdf_usd.physics.ALBEDO_TOLERANCE`), else None."""
+        if self.measured is None:
+            return None
+        j, c = np.unravel_index(np.argmax(self.measured), self.measured.shape)
+        a = float(self.measured[j, c])
+        theta_h, _ = incidence_quadrature()
+        return (a, int(c), float(np.degrees(theta_h[j]))) if a > ALBEDO_TOLERANCE else None
+
+    # -- the colours --------------------------------------------------------------------
+
+    def solve(self, G, b, alpha, alpha_o, v=None, band=None):
+        """x (K, 3) minimising ``x'Gx - 2b'x`` per channel within the box of x and plausible at
+        every angle of ``alpha`` (T, K) and ``alpha_o`` (T, 3); with ``band`` = (lo, hi) (3,)
+        also with its hemispherical albedo in that band, moved into reach where it is not
+        (``v``: the hemispherical weights of the angles, default the solver's)."""
+        prob = self.prob
+        K = prob.K
+        v = self.v if v is None else v
+        eye = np.eye(K)
+        box_A = np.broadcast_to(np.concatenate([eye, -eye]), (3, 2 * K, K))
+        box_c = np.concatenate([prob.x_hi, -prob.x_lo]).T  # (3, 2K)
+        plaus_A = np.broadcast_to(alpha, (3, *alpha.shape))
+        plaus_c = (1.0 - alpha_o).T  # (3, T)
+        h = np.broadcast_to(v @ alpha, (3, K))
+        h_o = v @ alpha_o
+
+        def attempt(lo, hi):
+            if band is None:
+                A = np.concatenate([box_A, plaus_A], axis=1)
+                c = np.concatenate([box_c, plaus_c], axis=1)
+                return constrained_lsq(G, b, A, c, 2 * K)
+            A = np.concatenate([box_A, np.stack([h, -h], axis=1), plaus_A], axis=1)
+            c = np.concatenate([box_c, np.stack([hi, -lo], axis=1), plaus_c], axis=1)
+            return constrained_lsq(G, b, A, c, 2 * K + 2)
+
+        lo, hi = (None, None) if band is None else (band[0] - h_o, band[1] - h_o)
+        x = attempt(lo, hi)
+        lost = np.isnan(x).any(axis=1)
+        if lost.any() and band is not None:  # out of reach: the nearest plausible energy
+            A0 = np.concatenate([box_A, plaus_A], axis=1)
+            c0 = np.concatenate([box_c, plaus_c], axis=1)
+            e_min, e_max = _reach(h, A0, c0)
+            x = np.where(lost[:, None], attempt(np.clip(lo, e_min, e_max),
+                                                np.clip(hi, e_min, e_max)), x)
+            lost = np.isnan(x).any(axis=1)
+        if lost.any():  # no plausible colours at these scalars at all: the box alone
+            from .solver import _box_lsq
+
+            x[lost] = _box_lsq(G[lost], b[lost], prob.x_lo.T[lost], prob.x_hi.T[lost])
+        return x.T
+
+    # -- the scalars (penalty residuals of the refinement) ------------------------------
+
+    def penalties(self, x: np.ndarray, u: np.ndarray):
+        """Residuals (T 3,) that are 0 where the model is plausible, the albedo above
+        1 - MARGIN at each of the solver's angles and channels, times PENALTY, and their
+        Jacobian (T 3, 3K + S) over (x flattened as in the solver, u)."""
+        prob = self.prob
+        K, S = prob.K, len(u)
+        alpha, alpha_o, da, dao = self.coarse.albedo_basis(prob, u, True)
+        over = alpha @ x + alpha_o - (1.0 - MARGIN)  # (T, 3)
+        T = over.shape[0]
+        chan = np.arange(3)
+        # d a[t, c] / d x[k, c] = alpha[t, k]; d a[t, c] / d u = sum_k da[t, k] x[k, c] + dao
+        J = np.zeros((T, 3, 3 * K + S))
+        for k in range(K):
+            J[:, chan, k * 3 + chan] = alpha[:, k, None]
+        if S:
+            J[:, :, 3 * K:] = np.einsum("tks,kc->tcs", da, x) + dao
+        active = (over > 0).ravel()
+        r = PENALTY * np.maximum(over, 0.0).ravel()
+        return r, PENALTY * J.reshape(T * 3, -1) * active[:, None]
+
+
+def _reach(h: np.ndarray, A: np.ndarray, c: np.ndarray):
+    """(min, max) of ``h . x`` per channel over ``A x <= c`` (h (3, K)), at the vertices."""
+    K = A.shape[2]
+    found_lo = np.full(h.shape[0], np.inf)
+    found_hi = np.full(h.shape[0], -np.inf)
+    idx = np.arange(A.shape[1])
+    x, ok = _candidates(A, c, idx, K)
+    val = np.einsum("ck,cnk->cn", h, x)
+    found_lo = np.where(ok, val, np.inf).min(axis=1)
+    found_hi = np.where(ok, val, -np.inf).max(axis=1)
+    return found_lo, np.maximum(found_hi, found_lo)
+
+
+def _candidates(A: np.ndarray, c: np.ndarray, rows: np.ndarray, size: int, G=None, b=None):
+    """Solutions with each set of ``size`` active rows among ``rows``, and whether they satisfy
+    every row of ``A x <= c``: the vertices (G None) or the KKT points of the QP."""
+    C, K = A.shape[0], A.shape[2]
+    norm = np.linalg.norm(A, axis=2, keepdims=True)
+    norm = np.where(norm > 0, norm, 1.0)
+    An, cn = A / norm, c / norm[..., 0]
+    combos = list(itertools.combinations(rows.tolist(), size))
+    sets = np.array(combos, np.intp).reshape(len(combos), size)
+    n = len(sets)
+    As = An[:, sets]  # (C, n, s, K)
+    cs = cn[:, sets]  # (C, n, s)
+    if G is None:  # vertices: size == K
+        mat, rhs = As, cs
+    else:
+        scale = np.maximum(np.einsum("ckk->c", G), 1e-300)[:, None, None]
+        mat = np.zeros((C, n, K + size, K + size))
+        mat[:, :, :K, :K] = (G / scale + 1e-12 * np.eye(K))[:, None]
+        mat[:, :, :K, K:] = np.swapaxes(As, 2, 3)
+        mat[:, :, K:, :K] = As
+        rhs = np.concatenate([np.broadcast_to((b / scale[..., 0])[:, None], (C, n, K)), cs],
+                             axis=2)
+    det = np.linalg.det(mat)
+    good = np.abs(det) > 1e-12
+    safe = np.where(good[..., None, None], mat, np.eye(mat.shape[-1]))
+    x = np.linalg.solve(safe, rhs[..., None])[..., :K, 0]
+    ok = good & np.all(np.einsum("cmk,cnk->cnm", An, x) <= cn[:, None, :] + 1e-9, axis=2)
+    return x, ok
+
+
+def constrained_lsq(G: np.ndarray, b: np.ndarray, A: np.ndarray, c: np.ndarray,
+                    n_always: int | None = None) -> np.ndarray:
+    """argmin_x x'Gx - 2b'x subject to A x <= c, per channel; G (C, K, K), b (C, K),
+    A (C, M, K), c (C, M) -> x (C, K); NaN for a channel whose feasible set is empty.
+
+    Exact for the small K of BRDF models: the optimum of a convex quadratic program is the KKT
+    point of some set of at most K active rows; every such set is solved and the best feasible
+    point kept. Rows past the first ``n_always`` join only once violated (a working set: the
+    optimum of fewer rows that meets every row is the optimum of all).
+    """
+    C, M, K = A.shape
+    work = list(range(M if n_always is None else n_always))
+    while True:
+        rows = np.array(work, np.intp)
+        sub_A, sub_c = A[:, rows], c[:, rows]
+        best = np.full((C, K), np.nan)
+        best_f = np.full(C, np.inf)
+        for size in range(min(K, len(rows)) + 1):
+            x, ok = _candidates(sub_A, sub_c, np.arange(len(rows)), size, G, b)
+            f = np.einsum("cnk,ckl,cnl->cn", x, G, x) - 2 * np.einsum("ck,cnk->cn", b, x)
+            f = np.where(ok, f, np.inf)
+            i = np.argmin(f, axis=1)
+            fi = f[np.arange(C), i]
+            better = fi < best_f
+            best = np.where(better[:, None], x[np.arange(C), i], best)
+            best_f = np.where(better, fi, best_f)
+        if len(work) == M:
+            return best
+        viol = np.einsum("cmk,ck->cm", A, np.nan_to_num(best)) - c
+        viol[:, rows] = -np.inf
+        worst = np.argmax(viol, axis=1)
+        tol = 1e-9 * (1.0 + np.abs(c[np.arange(C), worst]))
+        add = {int(worst[ch]) for ch in range(C)
+               if np.isfinite(best_f[ch]) and viol[ch, worst[ch]] > tol[ch]}
+        if not add:
+            return best
+        work.extend(sorted(add))
