@@ -107,7 +107,7 @@ def hemisphere_quadrature(
     return _quadrature(theta.tobytes(), int(n_alpha), int(n_azimuth))
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=8)
 def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     theta = np.frombuffer(theta_bytes, np.float64)
     wi = incident_directions(theta)
@@ -219,7 +219,7 @@ def _kernel_rho(m, p, theta_i) -> np.ndarray | None:
     return model_rho(m, p, wi, wo)
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=8)
 def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     """The quadrature's nodes at incident angles ``theta_bytes`` as (N, 3) arrays (default
     resolution), cached: the kernels' geometry cache is keyed by the arrays' identity."""

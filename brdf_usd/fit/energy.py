@@ -107,6 +107,12 @@ class Budget:
             self.hi = (1.0 + ENERGY_TOLERANCE) * self.H
         self.v = np.concatenate([self.v_h, [0.0, 0.0]])
         self.coarse, self.fine = _solver_rows()
+        # the box of x and the model's own linear rows: A x <= c, (M0, K) and (3, M0)
+        K, rows = prob.K, prob.model.linear_rows
+        self.box_A = np.concatenate([np.eye(K), -np.eye(K),
+                                     np.array([a for a, _ in rows], float).reshape(-1, K)])
+        self.box_c = np.concatenate([prob.x_hi, -prob.x_lo,
+                                     np.array([[c] * 3 for _, c in rows], float).reshape(-1, 3)]).T
 
     @property
     def overbright(self) -> tuple[float, int, float] | None:
@@ -121,17 +127,14 @@ class Budget:
 
     # -- the colours --------------------------------------------------------------------
 
-    def solve(self, G, b, alpha, alpha_o, v=None, band=None):
+    def solve(self, G, b, alpha, alpha_o, v, band=None):
         """x (K, 3) minimising ``x'Gx - 2b'x`` per channel within the box of x and plausible at
         every angle of ``alpha`` (T, K) and ``alpha_o`` (T, 3); with ``band`` = (lo, hi) (3,)
-        also with its hemispherical albedo in that band, moved into reach where it is not
-        (``v``: the hemispherical weights of the angles, default the solver's)."""
-        prob = self.prob
-        K = prob.K
-        v = self.v if v is None else v
-        eye = np.eye(K)
-        box_A = np.broadcast_to(np.concatenate([eye, -eye]), (3, 2 * K, K))
-        box_c = np.concatenate([prob.x_hi, -prob.x_lo]).T  # (3, 2K)
+        also with its hemispherical albedo (weights ``v`` (T,) over the angles) in that band,
+        moved into reach where it is not."""
+        K = self.prob.K
+        box_A = np.broadcast_to(self.box_A, (3, *self.box_A.shape))
+        box_c = self.box_c
         plaus_A = np.broadcast_to(alpha, (3, *alpha.shape))
         plaus_c = (1.0 - alpha_o).T  # (3, T)
         h = np.broadcast_to(v @ alpha, (3, K))
@@ -141,10 +144,10 @@ class Budget:
             if band is None:
                 A = np.concatenate([box_A, plaus_A], axis=1)
                 c = np.concatenate([box_c, plaus_c], axis=1)
-                return constrained_lsq(G, b, A, c, 2 * K)
+                return constrained_lsq(G, b, A, c, box_A.shape[1])
             A = np.concatenate([box_A, np.stack([h, -h], axis=1), plaus_A], axis=1)
             c = np.concatenate([box_c, np.stack([hi, -lo], axis=1), plaus_c], axis=1)
-            return constrained_lsq(G, b, A, c, 2 * K + 2)
+            return constrained_lsq(G, b, A, c, box_A.shape[1] + 2)
 
         lo, hi = (None, None) if band is None else (band[0] - h_o, band[1] - h_o)
         x = attempt(lo, hi)
@@ -159,7 +162,8 @@ class Budget:
         if lost.any():  # no plausible colours at these scalars at all: the box alone
             from .solver import _box_lsq
 
-            x[lost] = _box_lsq(G[lost], b[lost], prob.x_lo.T[lost], prob.x_hi.T[lost])
+            x[lost] = _box_lsq(G[lost], b[lost], self.prob.x_lo.T[lost],
+                               self.prob.x_hi.T[lost])
         return x.T
 
     # -- the scalars (penalty residuals of the refinement) ------------------------------
@@ -258,10 +262,8 @@ def constrained_lsq(G: np.ndarray, b: np.ndarray, A: np.ndarray, c: np.ndarray,
             return best
         viol = np.einsum("cmk,ck->cm", A, np.nan_to_num(best)) - c
         viol[:, rows] = -np.inf
-        worst = np.argmax(viol, axis=1)
-        tol = 1e-9 * (1.0 + np.abs(c[np.arange(C), worst]))
-        add = {int(worst[ch]) for ch in range(C)
-               if np.isfinite(best_f[ch]) and viol[ch, worst[ch]] > tol[ch]}
-        if not add:
+        viol[~np.isfinite(best_f)] = -np.inf
+        add = np.flatnonzero(np.any(viol > 1e-9 * (1.0 + np.abs(c)), axis=0))
+        if add.size == 0:
             return best
-        work.extend(sorted(add))
+        work.extend(add.tolist())

@@ -165,7 +165,7 @@ class _Projection:
                  rows: str = "coarse"):
         self.prob, self.d, self.W = prob, d, W  # W (n, 3)
         self.budget, self.rows = budget, rows
-        self._albedo: tuple | None = None
+        self.albedo: tuple | None = None  # albedo rows (alpha, alpha_o, hemispherical weights)
 
     def solve(self, b: np.ndarray, o: np.ndarray, W=None, y=None, band=None) -> np.ndarray:
         """x (K, 3) minimising sum W (b x + o - y)^2 within the bounds of x (and the budget's
@@ -176,14 +176,15 @@ class _Projection:
         G = ((b[:, :, None] * b[:, None, :]).reshape(-1, K * K).T @ W).T.reshape(3, K, K)
         g = (b.T @ (W * r)).T
         if self.budget is not None:
-            return self.budget.solve(G, g, *self._albedo, band=band)
+            return self.budget.solve(G, g, *self.albedo, band=band)
         x = _box_lsq(G, g, self.prob.x_lo.T, self.prob.x_hi.T)
         return x.T  # (K, 3)
 
     def at(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """basis, offset at ``u`` (and the albedo rows of the constraints there)."""
         if self.budget is not None:
-            self._albedo = getattr(self.budget, self.rows).albedo_basis(self.prob, u)
+            rows = getattr(self.budget, self.rows)
+            self.albedo = (*rows.albedo_basis(self.prob, u), self.budget.v)
         return self.prob.basis(u, self.d)
 
     def value(self, u: np.ndarray, metric: str = "l2", steps: int = 1
@@ -317,10 +318,11 @@ def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
     to the measurement's energy as ``energy_error`` allows (step 5).
 
     Gauss-Newton steps of the constrained projection on the fine rows give the plausible
-    colours x_p (the dense grid of incident angles is checked, and any angle found above 1
-    joins the rows); the same with the energy band gives x_e. Per channel, x_e is kept where
-    its error is at most ``1 + energy_error`` times x_p's; elsewhere the band's target moves
-    from x_p's energy toward the measurement's as far as that error allows (bisection).
+    colours x_p, and with the energy band x_e. Per channel, x_e is kept where its error is at
+    most ``1 + energy_error`` times x_p's; elsewhere the band's target moves from x_p's energy
+    toward x_e's as far as that error allows (bisection). The result is checked on the dense
+    grid of incident angles; any angle found above 1 joins the rows, and the colours are
+    solved again.
     """
     from ..physics import DENSE_THETA_I, model_albedo
 
@@ -329,56 +331,50 @@ def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
     proj = _Projection(prob, d, W, budget, "fine")
     b, o = proj.at(u)
 
-    def colours(x, band=None, steps=4):
-        return proj.solve(b, o, band=band) if metric == "l2" else proj.log_steps(
-            b, o, x, steps, band)[1]
-
-    def checked(x, band=None):
-        for _ in range(3):
-            a = model_albedo(prob.model, prob.params(x, u), DENSE_THETA_I)
-            over = np.flatnonzero(a.max(axis=1) > 1.0)
-            if over.size == 0:
-                break
-            extra = _Rows(DENSE_THETA_I[over], None).albedo_basis(prob, u)
-            alpha, alpha_o, *rest = proj._albedo
-            v = rest[0] if rest else budget.v
-            proj._albedo = (np.concatenate([alpha, extra[0]]),
-                            np.concatenate([alpha_o, extra[1]]),
-                            np.concatenate([v, np.zeros(over.size)]))
-            x = colours(x, band, 2)
-        return x
+    def colours(x, band=None, steps=3):
+        if metric == "l2":
+            return proj.solve(b, o, band=band)
+        return proj.log_steps(b, o, x, steps, band)[1]
 
     def cost(x):  # per channel
-        rho = b @ x + o
-        return np.sum(d.w * _residuals(metric, np.maximum(rho, 0.0), d) ** 2, axis=0)
+        return np.sum(d.w * _residuals(metric, np.maximum(b @ x + o, 0.0), d) ** 2, axis=0)
 
     def energy(x):
-        alpha, alpha_o, *rest = proj._albedo
-        v = rest[0] if rest else budget.v
+        alpha, alpha_o, v = proj.albedo
         return v @ (alpha @ x + alpha_o)
 
-    x_p = checked(colours(x))
-    if not energy_error > 0 or budget.measured is None:
-        return x_p
-    x_e = checked(colours(x_p, (budget.lo, budget.hi)), (budget.lo, budget.hi))
-    limit = (1.0 + energy_error) ** 2 * cost(x_p)
-    if np.all(cost(x_e) <= limit):
-        return x_e
-    h_p, h_e = energy(x_p), energy(x_e)
-    good, bad = np.zeros(3), np.ones(3)  # fraction of the way from h_p to h_e
-    keep = cost(x_e) <= limit
-    good[keep] = 1.0
-    best = np.where(keep, x_e, x_p)
-    for _ in range(8):
-        t = np.where(keep, 1.0, 0.5 * (good + bad))
-        h = h_p + t * (h_e - h_p)
-        x_t = colours(best, (h, h), 2)
-        ok = cost(x_t) <= limit
-        best = np.where(ok & ~keep, x_t, best)
-        good = np.where(ok, t, good)
-        bad = np.where(ok, bad, t)
-    h = h_p + good * (h_e - h_p)
-    return checked(colours(best, (h, h), 2), (h, h))
+    def settle(x):
+        x_p = colours(x)
+        if not energy_error > 0 or budget.measured is None:
+            return x_p
+        x_e = colours(x_p, (budget.lo, budget.hi))
+        limit = (1.0 + energy_error) ** 2 * cost(x_p)
+        keep = cost(x_e) <= limit
+        if keep.all():
+            return x_e
+        h_p, h_e = energy(x_p), energy(x_e)
+        good, bad = keep.astype(float), np.ones(3)  # fraction of the way from h_p to h_e
+        best = np.where(keep, x_e, x_p)
+        for _ in range(8):
+            t = np.where(keep, 1.0, 0.5 * (good + bad))
+            h = h_p + t * (h_e - h_p)
+            x_t = colours(best, (h, h), 1)
+            ok = cost(x_t) <= limit
+            best = np.where(ok & ~keep, x_t, best)
+            good, bad = np.where(ok, t, good), np.where(ok, bad, t)
+        return best
+
+    for _ in range(3):
+        x = settle(x)
+        a = model_albedo(prob.model, prob.params(x, u), DENSE_THETA_I)
+        theta = DENSE_THETA_I[a.max(axis=1) > 1.0]
+        if theta.size == 0:
+            break
+        extra = _Rows(theta, None).albedo_basis(prob, u)
+        alpha, alpha_o, v = proj.albedo
+        proj.albedo = (np.concatenate([alpha, extra[0]]), np.concatenate([alpha_o, extra[1]]),
+                       np.concatenate([v, np.zeros(theta.size)]))
+    return x
 
 
 def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
@@ -392,7 +388,7 @@ def _solve(prob: _Problem, d: _Data, metric: str, rng: np.random.Generator, *,
         W = c.w * (c.ci * c.co)[:, None]
     else:  # first-order expansion of the log residual around the measurement
         W = c.w * (c.ci[:, None] / (1.0 + c.ci[:, None] * c.y)) ** 2
-    proj = _Projection(prob, c, W, budget)
+    proj = _Projection(prob, c, W)  # the starts are ranked within the box alone
     starts = _starts(prob, n_starts, rng)
     found = [proj.value(u, metric) for u in starts]
     values = np.array([f for f, _ in found])

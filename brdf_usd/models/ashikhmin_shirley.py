@@ -106,4 +106,5 @@ MODEL = Model(
     "ashikhmin_shirley", PARAMETERS, _rho, _basis, _to_linear, _from_linear,
     doc="Ashikhmin-Shirley 2000, isotropic, with its coupled diffuse term",
     kernel="ashikhmin_shirley",
+    linear_rows=(((1.0, 1.0), 1.0),),  # Rd <= 1: Rd (1 - Rs) + Rs <= 1
 )

@@ -80,6 +80,9 @@ class Model:
     ``kernel`` names the model's numba formulas (``"ggx"``, ``"ashikhmin_shirley"``, ``"abc"``
     in :mod:`brdf_usd.edit._kernels` and :mod:`brdf_usd.fit._kernels`), which compute exactly
     ``rho`` and ``basis``; None (a model of your own) uses the generic numpy path.
+    ``linear_rows`` are the rows ``(a, c)`` of linear inequalities ``a . x[:, ch] <= c`` (per
+    channel) that keep the colours within their bounds where the box hull of x does not
+    (Ashikhmin-Shirley: ``Rd <= 1`` is ``Rd (1 - Rs) + Rs <= 1``).
     """
 
     name: str
@@ -90,6 +93,7 @@ class Model:
     from_linear: Callable[[Mapping[str, Value], np.ndarray], Params]
     doc: str = ""
     kernel: str | None = None
+    linear_rows: tuple[tuple[tuple[float, ...], float], ...] = ()
     by_name: dict[str, Parameter] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
