@@ -1,4 +1,4 @@
-"""The package layout of the README's "Architecture" section, enforced: every import of every
+"""The package layout of docs/architecture.md, enforced: every import of every
 module under brdf_usd/ (absolute ``brdf_usd.x`` and relative ``..x``, at module level or inside
 functions, ``importlib.import_module("brdf_usd.x")`` too) goes down the layers, never up.
 
@@ -86,13 +86,13 @@ def _top(dotted: str) -> str | None:
 def _violation(src: str | None, dst: str) -> str | None:
     """Why ``src`` (None: the package's __init__) may not import ``dst``, or None."""
     if dst not in LAYERS:
-        return f"brdf_usd.{dst} has no layer: add it to LAYERS and the README's Architecture"
+        return f"brdf_usd.{dst} has no layer: add it to LAYERS and docs/architecture.md"
     if src is None:
         if LAYERS[dst] <= 1 or dst in ROOT_MAY_IMPORT:
             return None
         return f"the package front may import the core and {sorted(ROOT_MAY_IMPORT)} only"
     if src not in LAYERS:
-        return f"brdf_usd.{src} has no layer: add it to LAYERS and the README's Architecture"
+        return f"brdf_usd.{src} has no layer: add it to LAYERS and docs/architecture.md"
     if LAYERS[dst] > LAYERS[src]:
         return f"layer {LAYERS[src]} ({src}) imports layer {LAYERS[dst]} ({dst})"
     if LAYERS[src] == LAYERS[dst] == TOP and src != "cli":
@@ -124,7 +124,7 @@ def test_every_top_level_package_has_a_layer():
     names = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     names |= {p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__"}
     missing = sorted(names - set(LAYERS))
-    assert not missing, f"add these to LAYERS and the README's Architecture: {missing}"
+    assert not missing, f"add these to LAYERS and docs/architecture.md: {missing}"
 
 
 @pytest.mark.parametrize(

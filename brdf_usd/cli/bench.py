@@ -1,4 +1,4 @@
-"""``usdbrdf bench``: measure the README's performance figures."""
+"""``usdbrdf bench``: measure the performance figures of docs/benchmarks.md."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def method_command(as_json: bool) -> None:
 
 
 def markdown(results) -> str:
-    """Results as the README's benchmark table."""
+    """Results as the benchmark table of docs/benchmarks.md."""
     rows = [
         "| figure | median | target | naive baseline | speed-up |",
         "|---|---:|---:|---:|---:|",
@@ -48,7 +48,7 @@ def markdown(results) -> str:
 Examples:
   usdbrdf bench                       # every figure, as a table
   usdbrdf bench --area edit --repeats 20 --json
-  usdbrdf bench --markdown            # rows for README.md
+  usdbrdf bench --markdown            # rows for docs/benchmarks.md
   usdbrdf bench --area method         # the edit against real sibling materials
   usdbrdf bench --area editor         # slider to screen in headless Chromium
   usdbrdf bench --area library        # library builds (pool, Dask), nearest queries
@@ -66,7 +66,8 @@ Examples:
 @click.option("--repeats", type=int, default=7, show_default=True,
               help="Timed runs per figure (the median is reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-@click.option("--markdown", "markdown_", is_flag=True, help="Print a markdown table for README.md.")
+@click.option("--markdown", "markdown_", is_flag=True,
+              help="Print a markdown table (docs/benchmarks.md).")
 def command(areas, repeats, as_json, markdown_):
     """Benchmark fits, edits, previews and publishing: medians and ratios to naive baselines.
 
