@@ -209,7 +209,7 @@ def link_or_copy(src: Path, dst: Path) -> None:
 
 
 def now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
 # -- the pointer ---------------------------------------------------------------------------
