@@ -53,6 +53,7 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 def _register_schemas() -> None:
     """Register the schemas when USD is there; without the ``usd`` extra (a numeric-core
     install) there is nothing to register, and the USD commands name the extra when used."""
+    from .errors import InstallError
     from .usd.schema import register
 
     try:
@@ -60,6 +61,8 @@ def _register_schemas() -> None:
     except ModuleNotFoundError as exc:
         if (exc.name or "").partition(".")[0] != "pxr":
             raise
+    except InstallError as exc:  # said again, as an error, by whatever opens a stage
+        logging.getLogger(__name__).warning("%s", exc)
 
 
 _register_schemas()

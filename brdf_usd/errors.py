@@ -41,6 +41,10 @@ class SourceOverwriteError(BrdfUsdError):
     """A write would replace the measured file a BRDF was read or derived from."""
 
 
+class InstallError(BrdfUsdError):
+    """The installation lacks files it ships (schemas, shader definitions)."""
+
+
 class StageError(BrdfUsdError):
     """A USD stage is missing, cannot be opened, or is not as the contract expects."""
 

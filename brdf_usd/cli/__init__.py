@@ -36,6 +36,7 @@ COMMANDS = {
     "interpolate": "Interpolate two measured materials through their fits (t=0 is A, t=1 is B).",
     "db": "A library of measured materials and fits: add, list, nearest, large edits.",
     "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
+    "env": "Print the variables other processes need to see the usdBrdf schemas and shaders.",
     "bench": "Measure the performance figures of README.md (medians, ratios to baselines).",
 }
 

@@ -35,6 +35,39 @@ def tool_version() -> str:
     return f"brdf_usd {__version__}"
 
 
+# -- layer metadata --------------------------------------------------------------------------
+
+
+def stamp_layer(layer, stage=None) -> None:
+    """Author the stage metadata usd-core's validators ask of every layer opened on its own:
+    ``defaultPrim``, ``metersPerUnit`` and ``upAxis``.
+
+    With ``stage``, the values are the composed stage's (its default prim, units and up axis),
+    so a sublayer says what the stage it belongs to says; without one (a material library, no
+    geometry), UsdGeom's fallbacks, which readers assume for the unauthored layer anyway. The
+    default prim is the stage's (a sublayer opened alone composes what it sublayers, so the
+    name holds even before the layer has prims of its own), else the layer's first root prim.
+    Values already authored are kept.
+    """
+    from pxr import UsdGeom
+
+    if stage is not None:
+        meters, up = UsdGeom.GetStageMetersPerUnit(stage), UsdGeom.GetStageUpAxis(stage)
+        default = stage.GetDefaultPrim()
+        name = default.GetName() if default else ""
+    else:
+        meters, up, name = UsdGeom.LinearUnits.centimeters, UsdGeom.GetFallbackUpAxis(), ""
+    if not layer.HasDefaultPrim():
+        name = name or next((p.name for p in layer.rootPrims), "")
+        if name:
+            layer.defaultPrim = name
+    info = layer.pseudoRoot
+    if "metersPerUnit" not in info.ListInfoKeys():
+        info.SetInfo("metersPerUnit", float(meters))
+    if "upAxis" not in info.ListInfoKeys():
+        info.SetInfo("upAxis", str(up))
+
+
 # -- the edits layer -------------------------------------------------------------------------
 
 
@@ -123,6 +156,7 @@ def edits_layer(stage):
             f"Edits of {Path(root.realPath).name} by brdf_usd (fits, edits as deltas, "
             "published state). Sublayered by the root layer."
         )
+        stamp_layer(layer, stage)
         layer.Save()
     root.subLayerPaths.insert(0, _sublayer_ref(path.parent, path))
     if not root.Save():
@@ -138,6 +172,8 @@ def editing(stage) -> Iterator[object]:
     layer = edits_layer(stage)
     with Usd.EditContext(stage, Usd.EditTarget(layer)):
         yield layer
+    if layer.dirty:
+        stamp_layer(layer, stage)
     if layer.dirty and not layer.Save():
         raise StageError(f"{layer.identifier}: cannot save the edits layer")
 

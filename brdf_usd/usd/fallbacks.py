@@ -10,7 +10,10 @@ Renderers without measured-BRDF support see a close approximation:
   ``specular_ior`` from the brightest F0 channel, ``(1 + sqrt F0) / (1 - sqrt F0)``, and
   ``specular_color = F0 / max F0``, so F0 is reproduced exactly at normal incidence.
 - ``outputs:usdbrdf:surface`` -> the measured shader (``info:id = usdbrdf_measured``) whose
-  ``inputs:file`` is the published (edited) table.
+  ``inputs:file`` is the published (edited) table. A published version also names the shader's
+  definition, shipped inside the version (``info:implementationSource = "sourceAsset"``,
+  ``info:usdbrdf:sourceAsset``): any USD process, usd-core alone included, then finds its Sdr
+  node, with source type ``usdbrdf``, without our plugins or environment.
 
 Non-GGX fits map to GGX-like parameters: Ashikhmin-Shirley exponent n -> alpha =
 sqrt(2 / (n + 2)) (the Blinn-Phong/Beckmann correspondence); others use the material's GGX fit
@@ -25,6 +28,8 @@ from collections.abc import Mapping
 import numpy as np
 
 MEASURED_SHADER_ID = "usdbrdf_measured"
+#: Sdr source type of the measured shader's definition (``info:usdbrdf:sourceAsset``).
+MEASURED_SOURCE_TYPE = "usdbrdf"
 OPENPBR_ID = "ND_open_pbr_surface_surfaceshader"
 PREVIEW_NAME = "UsdPreviewSurface"
 OPENPBR_NAME = "OpenPBRSurface"
@@ -183,8 +188,14 @@ def author_openpbr(material_prim, inputs: Mapping):
     return shader
 
 
-def author_measured_shader(material_prim, asset: str, fmt: str, render_context: str):
-    """The measured shader (``inputs:file``) on ``outputs:<render_context>:surface``."""
+def author_measured_shader(material_prim, asset: str, fmt: str, render_context: str,
+                           definition: str | None = None):
+    """The measured shader (``inputs:file``) on ``outputs:<render_context>:surface``.
+
+    ``definition``: an asset path to the shader's definition (``usdbrdf_measured.usda``); the
+    shader then names it as its implementation (source type ``usdbrdf``), so Sdr parses it
+    where it has no node registered under ``info:id``.
+    """
     from pxr import Sdf, UsdShade
 
     mat = UsdShade.Material(material_prim)
@@ -201,6 +212,9 @@ def author_measured_shader(material_prim, asset: str, fmt: str, render_context: 
     fmt_in = shader.CreateInput("format", Sdf.ValueTypeNames.Token)
     if fmt_in.Get() != fmt:
         fmt_in.Set(fmt)
+    if definition is not None:
+        shader.SetSourceAsset(Sdf.AssetPath(definition), MEASURED_SOURCE_TYPE)
+        shader.SetSourceAssetSubIdentifier(MEASURED_SHADER_ID, MEASURED_SOURCE_TYPE)
     shader.CreateOutput("surface", Sdf.ValueTypeNames.Token)
     _connect(out, shader, "surface")
     return shader

@@ -377,6 +377,7 @@ def _write(output: Path, old: Library, by_file: dict, results: list[dict],
             A.write_fit(prim, Fit.from_dict(d), r["sha256"])
         report.fitted.append(name)
         report.seconds[name] = float(r["seconds"])
+    A.stamp_layer(layer)
     text = layer.ExportToString()
     with atomic_write(output) as f:
         f.write(text.encode())

@@ -21,10 +21,12 @@ building the Sdr registry takes ~0.4 s; other processes find the definitions thr
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
-from ..errors import StageError
+from ..errors import InstallError, StageError
 
 #: Plugin name in plugInfo.json.
 PLUGIN = "usdBrdf"
@@ -93,14 +95,16 @@ def register() -> list[str]:
     """Register the ``usdBrdf`` plugin with USD's plugin registry (idempotent).
 
     Returns the names of the plugins this call registered (empty when already registered).
-    Raises :class:`~brdf_usd.errors.StageError` when the schema files are missing.
+    Raises :class:`~brdf_usd.errors.InstallError` when the schema files are missing (importing
+    ``brdf_usd`` then goes on, so that ``usdbrdf env`` can say so; opening a stage asks again).
     """
     if _registered:
         return []
     folder = schema_dir()
     info = folder / "plugInfo.json"
     if not info.is_file():
-        raise StageError(f"usdBrdf schema: {info} is missing (broken installation)")
+        raise InstallError(f"usdBrdf schema: {info} is missing (broken installation; "
+                           "reinstall brdf_usd)")
     from pxr import Plug
 
     plugins = Plug.Registry().RegisterPlugins(str(folder))
@@ -121,6 +125,12 @@ def shader_dirs() -> tuple[Path, Path]:
     """
     shaders = schema_dir() / "shaders"
     return shaders, shaders / "materialx"
+
+
+def measured_definition() -> Path:
+    """The Sdr definition of the measured shader (``usdbrdf_measured.usda``), which each
+    published version carries a copy of."""
+    return shader_dirs()[0] / "usdbrdf_measured.usda"
 
 
 def register_shaders() -> list[str]:
@@ -156,3 +166,63 @@ def register_shaders() -> list[str]:
         added.append(identifier)
     _shaders_registered.append(str(shaders))
     return added
+
+
+# -- the environment of processes that do not import brdf_usd ------------------------------
+
+#: Variables :func:`environment` prepends our folders to (path lists).
+PATH_VARIABLES = ("PXR_PLUGINPATH_NAME", "PXR_SDR_FS_PLUGIN_SEARCH_PATHS",
+                  "PXR_MTLX_STDLIB_SEARCH_PATHS")
+
+
+def _usd_has_materialx() -> bool:
+    try:
+        from pxr import UsdMtlx  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _materialx_libraries() -> Path | None:
+    try:
+        import MaterialX as mx
+    except ImportError:
+        return None
+    found = [Path(p) for p in mx.getDefaultDataSearchPath().asString().split(os.pathsep) if p]
+    return next((p / "libraries" for p in found if (p / "libraries" / "bxdf").is_dir()), None)
+
+
+def environment_paths() -> dict[str, list[str]]:
+    """Our folders for each variable a process that does not import ``brdf_usd`` needs: the
+    schemas (``PXR_PLUGINPATH_NAME``), the measured shader's Sdr definition and, for a USD
+    without MaterialX (usd-core), the OpenPBR node's interface (Sdr's filesystem discovery),
+    and MaterialX's own libraries (``PXR_MTLX_STDLIB_SEARCH_PATHS``, read by USD builds with
+    MaterialX). Raises :class:`~brdf_usd.errors.InstallError` naming every missing file."""
+    shaders, interface = shader_dirs()
+    needed = [schema_dir() / "plugInfo.json", schema_dir() / "generatedSchema.usda",
+              measured_definition(), interface / "ND_open_pbr_surface_surfaceshader.usda"]
+    missing = [str(p) for p in needed if not p.is_file()]
+    if missing:
+        raise InstallError(f"usdbrdf env: broken installation, missing {', '.join(missing)} "
+                           "(reinstall brdf_usd)")
+    sdr = [str(shaders)] + ([] if _usd_has_materialx() else [str(interface)])
+    paths = {"PXR_PLUGINPATH_NAME": [str(schema_dir())], "PXR_SDR_FS_PLUGIN_SEARCH_PATHS": sdr}
+    libraries = _materialx_libraries()
+    if libraries is not None:
+        paths["PXR_MTLX_STDLIB_SEARCH_PATHS"] = [str(libraries)]
+    return paths
+
+
+def environment(current: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The variables to set, as final values: :func:`environment_paths` prepended to what
+    ``current`` (default ``os.environ``) holds, without duplicates; Sdr's discovery allowed to
+    read ``.usda`` definitions; and Tf's banner for each changed setting turned off."""
+    current = os.environ if current is None else current
+    out = {}
+    for name, ours in environment_paths().items():
+        theirs = [p for p in current.get(name, "").split(os.pathsep) if p and p not in ours]
+        out[name] = os.pathsep.join(ours + theirs)
+    exts = [e for e in current.get("PXR_SDR_FS_PLUGIN_ALLOWED_EXTS", "").split(":") if e]
+    out["PXR_SDR_FS_PLUGIN_ALLOWED_EXTS"] = ":".join(exts + ["usda"] * ("usda" not in exts))
+    out["TF_ENV_SETTING_ALERTS_ENABLED"] = "0"
+    return out

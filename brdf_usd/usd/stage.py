@@ -24,6 +24,7 @@ def open_stage(path: str | os.PathLike):
     """Open a stage with every payload loaded; a missing or broken file names itself."""
     from pxr import Tf, Usd
 
+    S.register()  # a broken installation (no schema files) says so here, not by losing schemas
     path = Path(path)
     if not path.is_file():
         raise StageError(f"{path}: stage does not exist")

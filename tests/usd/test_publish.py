@@ -65,8 +65,10 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
     base, _, params = ops.resolve_edit(m)
     expected = edit(load(source), base.to_fit(), params, 0.0)
     assert load(table).to_bytes() == expected.to_bytes()
-    # unedited materials publish their measured file as it is
-    assert Path(plastic["file"]) == asset.parent / "asset" / "tables" / "red_plastic.binary"
+    # unedited materials publish their measured file as it is, copied into the version
+    measured = asset.parent / "asset" / "tables" / "red_plastic.binary"
+    assert Path(plastic["file"]) == table.parent / f"red_plastic.{plastic['sha256'][:16]}.binary"
+    assert plastic["sha256"] == sha256_file(measured) == sha256_file(plastic["file"])
 
     prim = stage.GetPrimAtPath(GOLD)
     assert Path(prim.GetAttribute("brdf:published:file").Get().resolvedPath) == table
@@ -109,9 +111,10 @@ def test_publishing_again_writes_nothing_new(asset):
     _edited(asset)
     first = publish(asset, with_previews=False)
     v1 = asset.parent / "published" / "v001"
-    # gold table + 2 sidecars + the version's layer and manifest
+    # gold table, plastic's measured table, 2 sidecars, the version's layer, the measured
+    # shader's definition and the manifest
     assert sorted(first.written) == sorted(str(p) for p in v1.iterdir())
-    assert len(first.written) == 5
+    assert len(first.written) == 7
     before = tree(asset.parent)
     second = publish(asset, with_previews=False)
     assert second.written == [] and not second.new_version and second.version == "v001"
@@ -215,7 +218,7 @@ def test_two_publishes_at_once_are_serialised_by_the_lock(asset):
     assert [p.returncode for p in procs] == [0, 0], [r[1] for r in results]
     reports = [json.loads(r[0]) for r in results]
     # one did the work; the other waited for the lock and found nothing left to do
-    assert sorted(len(r["written"]) for r in reports) == [0, 5]
+    assert sorted(len(r["written"]) for r in reports) == [0, 7]
     assert {r["version"] for r in reports} == {"v001"}
     assert reports[0]["materials"][0]["file"] == reports[1]["materials"][0]["file"]
     out = asset.parent / "published"

@@ -53,8 +53,10 @@ def test_a_change_makes_a_new_version_and_leaves_the_old_one_as_it_was(asset):
     assert (first.version, second.version) == ("v001", "v002") and second.new_version
     assert tree(v1) == before_v1  # never modified
     assert _published_file(asset).parent == out / "v002"
-    # the unedited material's table is the source, referenced from both versions
-    assert second.materials[1]["file"] == first.materials[1]["file"]
+    # the unedited material's table: a copy of the source in each version, one file on disk
+    plastic = [Path(r.materials[1]["file"]) for r in (first, second)]
+    assert [p.parent for p in plastic] == [v1, out / "v002"]
+    assert plastic[0].name == plastic[1].name and plastic[0].samefile(plastic[1])
     # one pointer in the edits layer; switching versions is rewriting it
     stage = open_stage(asset)
     edits = A.find_edits_layer(stage)
@@ -189,7 +191,7 @@ def test_previews_are_reused_from_the_cache_by_key(asset):
     assert Path(second.materials[0]["preview"]).name != Path(first.materials[0]["preview"]).name
     # the summary counts every file of the new version, previews included
     assert sorted(second.written) == sorted(str(p) for p in (out / "v002").iterdir())
-    assert second.reused_files == 2  # plastic's PNG and EXR (its table is the source)
+    assert second.reused_files == 3  # plastic's PNG, EXR and table (linked from v001)
     # without previews, the same content is unchanged: no version
     third = publish(asset, with_previews=False)
     assert not third.new_version and third.version == "v002"

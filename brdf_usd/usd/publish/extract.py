@@ -169,12 +169,47 @@ def extract_item(item: Item, ctx: Context) -> None:
         if "rgl" in ctx.emit:
             _extract_rgl(item, ctx)
     else:
-        item.table, item.table_sha256 = item.material.require_file(), item.sha256
+        item.table, item.table_sha256 = _extract_source(item, ctx), item.sha256
     text = F.mtlx_document(item.name, F.openpbr_inputs(item.fallback()))
     ok, message = F.validate_mtlx(text)
     if not ok:  # a bug, not bad input: the document is built from checked parameters
         raise ValidationError(f"{item.path}: MaterialX fallback does not validate: {message}")
     item.mtlx, _ = _write_addressed(out, item.name, ".mtlx", text.encode(), item)
+
+
+def _extract_source(item: Item, ctx: Context) -> Path:
+    """An unedited material's measured file, copied into the version under its content
+    address (``<material>.<hash>.<ext>``), so that the version folder holds everything it
+    references. A hard link to the latest version's copy when its manifest lists that file
+    with this sha256, size and modification time (read-only since; not read again), never to
+    the source (the finished version is made read-only, which would change the source's mode).
+    """
+    import hashlib
+
+    source = item.material.require_file()
+    target = ctx.staging / f"{item.name}.{item.sha256[:HASH_CHARS]}{source.suffix}"
+    if ctx.latest is not None:
+        version, manifest = ctx.latest
+        entry = manifest.get("files", {}).get(target.name)
+        previous = version.folder / target.name
+        if (isinstance(entry, dict) and entry.get("sha256") == item.sha256
+                and previous.is_file()
+                and V.file_entry(previous, item.sha256) == {**entry, "sha256": item.sha256}):
+            V.link_or_copy(previous, target)
+            item.linked += 1
+    if not target.exists():
+        digest = hashlib.sha256()
+        with open(source, "rb") as src, atomic_write(target) as dst:
+            while chunk := src.read(1 << 20):
+                digest.update(chunk)
+                dst.write(chunk)
+        if digest.hexdigest() != item.sha256:
+            target.unlink()
+            raise OutputError(f"{source}: the measured file changed while publishing "
+                              "(its sha256 no longer matches the collected one); publish again")
+    item.written.append(target)
+    item.hashes[target.name] = item.sha256
+    return target
 
 
 def _reuse(item: Item, ctx: Context, key: str) -> Path | None:

@@ -4,6 +4,7 @@ read-only, the stage pointed at it; the representations pipelines list."""
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from .collect import Context, Item, preview_settings
 
 def author_version_layer(path: Path, ctx: Context) -> None:
     """The version's layer: the published opinions of every material, on ``over`` prims (the
-    layer holds nothing else, so it composes under the edits layer of the working stage)."""
+    layer holds nothing else, so it composes under the edits layer of the working stage), and
+    beside it the measured shader's definition it names."""
     from pxr import Sdf, Usd
 
     layer = Sdf.Layer.CreateNew(str(path))
@@ -30,6 +32,8 @@ def author_version_layer(path: Path, ctx: Context) -> None:
     layer.documentation = (f"Published state of {ctx.stage_path.name} by brdf_usd "
                            f"({V.version_name(ctx.number)}); sublayered by the stage's edits "
                            "layer.")
+    definition = path.parent / S.measured_definition().name
+    shutil.copyfile(S.measured_definition(), definition)
     stage = Usd.Stage.Open(layer)
     for item in ctx.items:
         prim = stage.OverridePrim(item.path)
@@ -42,7 +46,8 @@ def author_version_layer(path: Path, ctx: Context) -> None:
         if item.rgl is not None:
             prim.CreateAttribute(S.PUBLISHED_RGL, Sdf.ValueTypeNames.Asset).Set(
                 Sdf.AssetPath(A.anchored(layer, item.rgl)))
-        F.author_measured_shader(prim, table_asset, item.material.format, S.RENDER_CONTEXT)
+        F.author_measured_shader(prim, table_asset, item.material.format, S.RENDER_CONTEXT,
+                                 A.anchored(layer, definition))
         fb = item.fallback()
         F.author_preview_surface(prim, fb)
         F.author_openpbr(prim, F.openpbr_inputs(fb))
@@ -52,6 +57,7 @@ def author_version_layer(path: Path, ctx: Context) -> None:
             "recipe": item.recipe, "source_sha256": item.sha256,
             "table_sha256": item.table_sha256})
     V.over_ancestors(layer)
+    A.stamp_layer(layer, ctx.stage)
     if not layer.Save():
         raise OutputError(f"{path}: cannot save the version's layer")
 
@@ -104,7 +110,8 @@ def integrate(ctx: Context) -> None:
                 if p is not None and p.parent.name.endswith(".staging"):
                     setattr(item, attr, ctx.version.folder / p.name)
             item.written = [ctx.version.folder / p.name for p in item.written]
-        ctx.written += [ctx.version.folder / n for n in (V.LAYER_NAME, V.MANIFEST_NAME)]
+        ctx.written += [ctx.version.folder / n for n in (V.LAYER_NAME, V.MANIFEST_NAME,
+                                                         S.measured_definition().name)]
         ctx.written += [p for i in ctx.items for p in i.written]
     if ctx.version is not None:
         ctx.pointed = V.point_to(ctx.stage, ctx.version)
