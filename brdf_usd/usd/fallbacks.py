@@ -2,8 +2,13 @@
 
 Renderers without measured-BRDF support see a close approximation:
 
-- ``outputs:surface`` -> a ``UsdPreviewSurface`` in the specular workflow: ``diffuseColor`` =
-  diffuse albedo, ``specularColor`` = F0, ``roughness`` = the GGX perceptual roughness.
+- ``outputs:surface`` -> a ``UsdPreviewSurface``, in the workflow DCC importers read best
+  (:func:`preview_inputs`): the metallic workflow for conductors (``diffuseColor`` = F0,
+  ``metallic`` = 1) and for dielectrics with a colourless F0 (``diffuseColor`` = diffuse albedo,
+  ``metallic`` = 0, ``ior`` from F0); the specular workflow (``diffuseColor`` = diffuse albedo,
+  ``specularColor`` = F0) only where the metallic one would lose more than
+  ``METALLIC_TOLERANCE`` of reflectance (a coloured F0 over a diffuse base). ``roughness`` = the
+  GGX perceptual roughness in every case.
 - ``outputs:mtlx:surface`` -> a MaterialX ``open_pbr_surface`` (MaterialX 1.39,
   ``ND_open_pbr_surface_surfaceshader``). Metals (no diffuse, bright F0) map to
   ``base_metalness = 1`` with ``base_color = F0``; dielectrics to ``base_color = diffuse``,
@@ -58,6 +63,40 @@ def ggx_like(model: str, params: Mapping, ggx_params: Mapping | None = None) -> 
         rough = 0.5
     return {"diffuse": _rgb(p["diffuse"]), "specular": _rgb(p["specular"]),
             "roughness": float(min(max(rough, 0.0), 1.0))}
+
+
+#: Reflectance (0-1, any channel) the metallic workflow may lose before the preview surface
+#: falls back to the specular workflow: the diffuse albedo a conductor drops, or the colour of
+#: F0 (its deviation from grey) a dielectric drops.
+METALLIC_TOLERANCE = 0.02
+
+
+def preview_inputs(fb: Mapping) -> dict:
+    """``UsdPreviewSurface`` inputs (name -> float, int or 3-tuple) for GGX-like parameters.
+
+    The metallic workflow represents either F0 as a colour with no diffuse (``metallic`` = 1,
+    ``diffuseColor`` = F0) or a diffuse colour with a grey F0 set through ``ior``
+    (``metallic`` = 0); whichever loses less of ``fb`` is used when the loss is at most
+    ``METALLIC_TOLERANCE``, otherwise the specular workflow, which holds both exactly.
+
+    >>> preview_inputs({"diffuse": (0, 0, 0), "specular": (0.9, 0.7, 0.3), "roughness": 0.2})
+    {'useSpecularWorkflow': 0, 'metallic': 1.0, 'diffuseColor': (0.9, 0.7, 0.3), 'roughness': 0.2}
+    """
+    diffuse = np.asarray(_rgb(fb["diffuse"]))
+    f0 = np.asarray(_rgb(fb["specular"]))
+    grey = float(f0.mean())
+    lost_metal = float(diffuse.max())  # the conductor's diffuse albedo
+    lost_dielectric = float(np.abs(f0 - grey).max())  # the colour of the dielectric's F0
+    rough = float(fb["roughness"])
+    if min(lost_metal, lost_dielectric) > METALLIC_TOLERANCE:
+        return {"useSpecularWorkflow": 1, "diffuseColor": _rgb(diffuse),
+                "specularColor": _rgb(f0), "roughness": rough}
+    if lost_metal <= lost_dielectric:
+        return {"useSpecularWorkflow": 0, "metallic": 1.0, "diffuseColor": _rgb(f0),
+                "roughness": rough}
+    s = math.sqrt(min(max(grey, 1e-4), 0.95))
+    return {"useSpecularWorkflow": 0, "metallic": 0.0, "diffuseColor": _rgb(diffuse),
+            "ior": float((1 + s) / (1 - s)), "roughness": rough}
 
 
 def openpbr_inputs(fb: Mapping) -> dict:
@@ -159,15 +198,17 @@ def _connect(output, shader, name: str) -> None:
 
 
 def author_preview_surface(material_prim, fb: Mapping):
-    """``UsdPreviewSurface`` on the universal ``outputs:surface``."""
+    """``UsdPreviewSurface`` on the universal ``outputs:surface`` (:func:`preview_inputs`)."""
     from pxr import UsdShade
 
     mat = UsdShade.Material(material_prim)
     shader = _shader(material_prim, PREVIEW_NAME, "UsdPreviewSurface")
-    _set(shader, "useSpecularWorkflow", 1)
-    _set(shader, "diffuseColor", _rgb(fb["diffuse"]))
-    _set(shader, "specularColor", _rgb(fb["specular"]))
-    _set(shader, "roughness", float(fb["roughness"]))
+    inputs = preview_inputs(fb)
+    for name in ("metallic", "specularColor", "ior"):  # of the other workflow, if any
+        if name not in inputs and shader.GetInput(name):
+            shader.GetPrim().RemoveProperty(f"inputs:{name}")
+    for name, value in inputs.items():
+        _set(shader, name, value)
     from pxr import Sdf
 
     shader.CreateOutput("surface", Sdf.ValueTypeNames.Token)

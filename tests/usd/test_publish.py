@@ -79,7 +79,10 @@ def test_publish_regenerates_the_edited_table_and_authors_fallbacks(asset):
     assert Path(measured_shader.GetInput("file").Get().resolvedPath) == table
     preview = mat.ComputeSurfaceSource()[0]
     assert preview.GetIdAttr().Get() == "UsdPreviewSurface"
-    assert np.allclose(preview.GetInput("specularColor").Get(), params["specular"], atol=1e-6)
+    # gold is a conductor: the metallic workflow, F0 as the base colour
+    assert preview.GetInput("metallic").Get() == 1.0
+    assert preview.GetInput("useSpecularWorkflow").Get() == 0
+    assert np.allclose(preview.GetInput("diffuseColor").Get(), params["specular"], atol=1e-6)
     assert preview.GetInput("roughness").Get() == pytest.approx(0.2, rel=1e-6)
     openpbr = mat.ComputeSurfaceSource("mtlx")[0]
     assert openpbr.GetIdAttr().Get() == "ND_open_pbr_surface_surfaceshader"
