@@ -17,8 +17,9 @@ from importlib import import_module
 #: Areas, in the order ``usdbrdf bench`` runs them; each is a module here with ``CASES``.
 AREAS = ("measured", "fit", "edit", "render", "usd")
 #: Areas run only when asked for (``--area``): ``editor`` drives a real browser (Chromium),
-#: ``library`` builds libraries on a process pool and a Dask LocalCluster (a minute or two).
-OPTIONAL_AREAS = ("editor", "library")
+#: ``library`` builds libraries on a process pool and a Dask LocalCluster (a minute or two),
+#: ``startup`` times fresh processes and an empty kernel cache (a few minutes).
+OPTIONAL_AREAS = ("editor", "library", "startup")
 
 
 @dataclass

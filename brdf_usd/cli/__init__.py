@@ -37,6 +37,7 @@ COMMANDS = {
     "db": "A library of measured materials and fits: add, list, nearest, large edits.",
     "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
     "bench": "Measure the performance figures of README.md (medians, ratios to baselines).",
+    "warm": "Compile every kernel once (after install, in a container build): no compile later.",
 }
 
 

@@ -52,17 +52,19 @@ Examples:
   usdbrdf bench --area method         # the edit against real sibling materials
   usdbrdf bench --area editor         # slider to screen in headless Chromium
   usdbrdf bench --area library        # library builds (pool, Dask), nearest queries
+  usdbrdf bench --area startup        # one-shot processes: first use, first calls, --help
 """,
 )
 @click.option("--area", "areas", multiple=True,
               type=click.Choice(["measured", "fit", "edit", "render", "usd", "editor", "method",
-                                 "library"]),
+                                 "library", "startup"]),
               help="Only these areas (repeatable); default all timed areas but editor and "
                    "library. 'method': the edit against real sibling measurements "
                    "(../shared/data, a few minutes); 'editor': slider move to new preview in "
                    "headless Chromium (needs chromium, chromedriver and selenium); 'library': "
                    "library builds on 2 cores and a Dask LocalCluster, nearest queries (a "
-                   "minute or two).")
+                   "minute or two); 'startup': fresh processes, first calls and an empty "
+                   "kernel cache (a few minutes).")
 @click.option("--repeats", type=int, default=7, show_default=True,
               help="Timed runs per figure (the median is reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")

@@ -1,0 +1,40 @@
+"""``usdbrdf warm``: compile every kernel once, so that later processes start warm."""
+
+from __future__ import annotations
+
+import click
+
+from .common import echo_json
+
+
+@click.command(
+    "warm",
+    epilog="""\b
+Examples:
+  usdbrdf warm                     # once after install, or in a container image's build
+  NUMBA_CACHE_DIR=/opt/cache usdbrdf warm --json   # a read-only install: the jobs' cache
+""",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def command(as_json):
+    """Fill numba's kernel cache by running every kind of fit, edit, verdict and RGL read on
+    small synthetic data (nothing is written but the cache).
+
+    A fresh process then loads the compiled kernels instead of compiling them: run it once
+    after installing, and in a container image's build step (with the NUMBA_CACHE_DIR the jobs
+    will have, if they set one), so render-farm jobs never compile. Takes about a minute with
+    an empty cache and a few seconds with a full one.
+    """
+    import sys
+
+    from ..warm import warm
+
+    def note(step: str) -> None:
+        if sys.stderr.isatty():
+            click.echo(f"  warming: {step}", err=True)
+
+    report = warm(progress=note)
+    if as_json:
+        echo_json(report.to_dict())
+        return
+    click.echo(f"kernels ready in {report.seconds:.1f} s (cache: {report.cache_dir})")
