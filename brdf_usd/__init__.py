@@ -30,7 +30,8 @@ True
 >>> tmp.cleanup()
 
 Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
-(before anything builds the schema registry) when USD is there. Heavy modules load lazily; the
+(before anything builds the schema registry) when USD is there: at once where ``pxr`` is loaded,
+else when it first is. Heavy modules load lazily; the
 numeric core needs numpy, scipy, numba and colour-science only, and USD, the previews, the editor
 and Pyblish come with extras (:mod:`brdf_usd._extras` names the missing one). Diagnostics go to
 the ``brdf_usd`` logger (a ``NullHandler`` here: the application decides where they go).
@@ -51,15 +52,14 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 
 def _register_schemas() -> None:
-    """Register the schemas when USD is there; without the ``usd`` extra (a numeric-core
-    install) there is nothing to register, and the USD commands name the extra when used."""
+    """Register the schemas with USD before anything can build its schema registry: now if
+    ``pxr`` is loaded, else as soon as it is (:mod:`brdf_usd._pxr`), so that processes that
+    never open a stage do not pay for loading USD. Without the ``usd`` extra (a numeric-core
+    install) that never happens, and the USD commands name the extra when used."""
+    from ._pxr import when_loaded
     from .usd.schema import register
 
-    try:
-        register()
-    except ModuleNotFoundError as exc:
-        if (exc.name or "").partition(".")[0] != "pxr":
-            raise
+    when_loaded(register)
 
 
 _register_schemas()

@@ -98,7 +98,7 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
 
     steps = [(f"fit {m}", fit(m)) for m in lobe]
     steps += [(f"edit {m}", edits(m)) for m in lobe]
-    return steps + [("rgl", rgl), ("preview texels", texels)]
+    return [*steps, ("rgl", rgl), ("preview texels", texels)]
 
 
 def warm(progress: Callable[[str], None] | None = None) -> WarmReport:

@@ -38,21 +38,26 @@ def usd_diagnostics() -> Iterator[list[str]]:
     one error line, so nothing is printed above ``usdbrdf: error:``.
     """
     messages: list[str] = []
-    try:
+    delegates: list = []
+
+    def install() -> None:  # with pxr loaded: at once, else when a command first loads it
         from pxr import UsdUtils
 
-        delegate = UsdUtils.CoalescingDiagnosticDelegate()
-    except ImportError:  # pragma: no cover - usd-core is a dependency
-        delegate = None
+        delegates.append(UsdUtils.CoalescingDiagnosticDelegate())
+
+    from .._pxr import cancel, when_loaded
+
+    when_loaded(install)
     try:
         yield messages
     finally:
-        if delegate is not None:
+        cancel(install)  # a command that never loaded USD leaves no delegate behind
+        for delegate in delegates:
             for d in delegate.TakeUncoalescedDiagnostics():
                 text = _INSTANTIATING.sub("", str(d.commentary)).strip()
                 if text and f"USD: {text}" not in messages:
                     messages.append(f"USD: {text}")
-            del delegate
+        delegates.clear()
 
 
 def oiio_pending() -> list[str]:

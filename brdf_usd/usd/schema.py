@@ -21,7 +21,6 @@ building the Sdr registry takes ~0.4 s; other processes find the definitions thr
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 from ..errors import StageError
@@ -65,6 +64,8 @@ def edit_attr(name: str) -> str:
 
 def _data_dir(name: str) -> Path:
     """A folder shipped in the wheel under ``brdf_usd/_data/<name>``, else the checkout's."""
+    from importlib import resources  # here: it costs every process's start-up otherwise
+
     try:
         packaged = resources.files("brdf_usd") / "_data" / name
         if packaged.is_dir():
