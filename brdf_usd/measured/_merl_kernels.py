@@ -7,17 +7,18 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+from numba import njit
 
 from .merl import RES_PD, RES_TD, RES_TH
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def trilinear(values, x, y, z, out):
-    """out[i] = the weighted mean of the measured ones among the eight bins around the
-    continuous bin coordinates (x, y, z)[i] (x, y clipped to the table, z periodic), 0 where
-    none is measured; ``values`` (N_BINS, 4) rows (r, g, b, measured) as ``MerlBrdf._values``."""
-    for i in prange(x.shape[0]):
+@njit(cache=True, nogil=True)
+def trilinear(start, stop, values, x, y, z, out):
+    """out[i] for i in [start, stop) = the weighted mean of the measured ones among the eight
+    bins around the continuous bin coordinates (x, y, z)[i] (x, y clipped to the table, z
+    periodic), 0 where none is measured; ``values`` (N_BINS, 4) rows (r, g, b, measured) as
+    ``MerlBrdf._values``. Serial: :func:`brdf_usd._parallel.chunked` runs chunks on threads."""
+    for i in range(start, stop):
         x0 = min(math.floor(x[i]), RES_TH - 2)
         y0 = min(math.floor(y[i]), RES_TD - 2)
         z0 = math.floor(z[i])

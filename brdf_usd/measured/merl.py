@@ -270,12 +270,11 @@ class MerlBrdf(MeasuredBrdf):
         y = np.clip(np.nan_to_num(y), 0.0, RES_TD - 1.0)
         z = np.nan_to_num(z)
         if theta_h.shape[0] >= KERNEL_MIN:
-            from .._parallel import LOCK
+            from .._parallel import chunked
             from ._merl_kernels import trilinear
 
             out = np.empty((theta_h.shape[0], 3))
-            with LOCK:
-                trilinear(values, x, y, z, out)
+            chunked(trilinear, theta_h.shape[0], values, x, y, z, out)
             return out
         x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
         y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)

@@ -298,15 +298,13 @@ class RglBrdf(MeasuredBrdf):
 
     def _kernel_eval(self, wi, wo, nearest: bool, out, measured) -> None:
         """The numba path of :meth:`evaluate_measured` (same formulas, one pass per pair)."""
-        from ..._parallel import LOCK
+        from ..._parallel import chunked
 
         v = self.vndf
-        with LOCK:  # a parallel kernel: one launch at a time
-            kernel.compiled()(
+        chunked(kernel.compiled(), wi.shape[0],
                 wi, wo, self.theta_i, v.data, v.cond, v.marg, v.shape[0], v.shape[1],
                 self._rgb64, self.resolution, self.ndf, self.sigma, self.mask.ravel(),
-                self.jacobian, nearest, out, measured,
-            )
+                self.jacobian, nearest, out, measured)
 
     def _lookup_points(self, wi: np.ndarray, wo: np.ndarray):
         """theta_i, phi_i, the half-vector square point u and the sample position of pairs."""

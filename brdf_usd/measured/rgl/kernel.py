@@ -1,5 +1,6 @@
 """The numba kernel of :meth:`RglBrdf.evaluate_measured <brdf_usd.measured.rgl.RglBrdf>`
-(the same formulas as its numpy path, one pass per pair; compiled on first use)."""
+(the same formulas as its numpy path, one pass per pair; compiled on first use). Serial over a
+range of pairs: :func:`brdf_usd._parallel.chunked` runs the chunks on threads."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import numpy as np
 #: Pair count from which :meth:`RglBrdf.evaluate_measured` uses the numba kernel.
 NUMBA_MIN_PAIRS = 20000
 _KERNEL: list = []
-_prange = range
 
 
 def compiled():
@@ -17,10 +17,9 @@ def compiled():
         import numba
 
         g = globals()
-        g["_prange"] = numba.prange
-        g["_lerp_lookup"] = numba.njit(cache=True)(_lerp_lookup)
-        g["_bilinear_at"] = numba.njit(cache=True)(_bilinear_at)
-        _KERNEL.append(numba.njit(parallel=True, cache=True)(_evaluate_pairs))
+        g["_lerp_lookup"] = numba.njit(cache=True, nogil=True)(_lerp_lookup)
+        g["_bilinear_at"] = numba.njit(cache=True, nogil=True)(_bilinear_at)
+        _KERNEL.append(numba.njit(cache=True, nogil=True)(_evaluate_pairs))
     return _KERNEL[0]
 
 
@@ -41,7 +40,7 @@ def _bilinear_at(grid, h, w, x, y):
     )
 
 
-def _evaluate_pairs(wi, wo, thetas, data, cond, marg, h, wd, rgb, r, ndf, sigma, mask,
+def _evaluate_pairs(start, stop, wi, wo, thetas, data, cond, marg, h, wd, rgb, r, ndf, sigma, mask,
                     jacobian, nearest, out, measured):  # pragma: no cover - compiled by numba
     """rho and the measured flag per pair, as RglBrdf._brdf_cos / evaluate_measured."""
     n_t = thetas.shape[0]
@@ -50,7 +49,7 @@ def _evaluate_pairs(wi, wo, thetas, data, cond, marg, h, wd, rgb, r, ndf, sigma,
     sig_h, sig_w = sigma.shape
     ndf_flat = ndf.ravel()
     sig_flat = sigma.ravel()
-    for j in _prange(wi.shape[0]):
+    for j in range(start, stop):
         ax, ay, az = wi[j, 0], wi[j, 1], wi[j, 2]
         bx, by, bz = wo[j, 0], wo[j, 1], wo[j, 2]
         ok = (np.isfinite(ax) and np.isfinite(ay) and np.isfinite(az) and np.isfinite(bx)
