@@ -38,6 +38,7 @@ COMMANDS = {
     "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
     "env": "Print the variables other processes need to see the usdBrdf schemas and shaders.",
     "bench": "Measure the performance figures (medians, ratios to naive baselines).",
+    "warm": "Compile every kernel once (after install, in a container build): no compile later.",
 }
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from importlib import resources
 from pathlib import Path
 
 from ..errors import InstallError, StageError
@@ -67,6 +66,8 @@ def edit_attr(name: str) -> str:
 
 def _data_dir(name: str) -> Path:
     """A folder shipped in the wheel under ``brdf_usd/_data/<name>``, else the checkout's."""
+    from importlib import resources  # here: it costs every process's start-up otherwise
+
     try:
         packaged = resources.files("brdf_usd") / "_data" / name
         if packaged.is_dir():
