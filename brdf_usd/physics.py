@@ -63,8 +63,9 @@ RECIPROCITY_TOLERANCE = 0.10
 RECIPROCITY_GROWTH = 1.5
 #: Incident angles (radians) :func:`plausibility` checks by default: 0 to 85 degrees by 5.
 THETA_I = np.radians(np.arange(0.0, 86.0, 5.0))
-#: The dense grid of incident angles on which every fit is plausible: 0 to 89 degrees by 1.
-DENSE_THETA_I = np.radians(np.arange(0.0, 90.0, 1.0))
+#: The dense grid of incident angles on which every fit is plausible: 0 to 85 degrees (the range
+#: :func:`verdict` judges) by 1.
+DENSE_THETA_I = np.radians(np.arange(0.0, 86.0, 1.0))
 #: Gauss-Legendre nodes of :func:`hemispherical_albedo` (relative error ~1e-4 on models, ~5e-4
 #: on measured tables, against a 0.25 degree grid).
 N_HEMISPHERE = 12

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 import brdf_usd
 from brdf_usd.models import MODELS
+from brdf_usd.physics import DENSE_THETA_I, hemispherical_albedo, model_albedo
 
 F = importlib.import_module("brdf_usd.fit")
 FV = importlib.import_module("brdf_usd.fit.solver")
@@ -143,3 +147,53 @@ def test_fast_fit_near_thorough_optimum_merl(merl_tables, merl_fit, metric):
     assert slow.samples > 2 * fast.samples
     assert fast.errors[metric] <= 1.03 * slow.errors[metric], (fast.errors, slow.errors)
     np.testing.assert_allclose(fast.params["roughness"], slow.params["roughness"], rtol=0.05)
+
+
+# -- plausible, energy-matching fits (issue 16) ---------------------------------------------
+
+#: MERL materials whose fits were implausible or far from their energy before the energy
+#: constraints, beside MERL_NAMES; BRDF_USD_ALL_MERL=1 checks all 100.
+PLAUSIBLE_MERL = (*MERL_NAMES, "yellow-phenolic", "specular-violet-phenolic", "two-layer-gold",
+                  "silver-paint", "black-obsidian")
+
+
+def _merl_names(nbrdf_tool):
+    if not os.environ.get("BRDF_USD_ALL_MERL"):
+        return PLAUSIBLE_MERL
+    out = subprocess.run([sys.executable, str(nbrdf_tool), "--list"], check=True,
+                         capture_output=True, text=True).stdout
+    return tuple(out.split())
+
+
+@pytest.mark.parametrize("model", list(LOG_BOUND))
+def test_every_fit_is_plausible_at_every_angle(rgl_tables, merl_from_nbrdf, nbrdf_tool, model):
+    """Model albedo <= 1 on 0..89 degrees for the fit of every RGL file and of the MERL subset
+    (all 100 with BRDF_USD_ALL_MERL=1; the tables are rebuilt once per session)."""
+    worst = {}
+    for name, m in rgl_tables.items():
+        worst[name] = model_albedo(model, F.fit(m, model).params, DENSE_THETA_I).max()
+    for name in _merl_names(nbrdf_tool):
+        m = brdf_usd.load(merl_from_nbrdf(name))
+        worst[name] = model_albedo(model, F.fit(m, model).params, DENSE_THETA_I).max()
+    bad = {k: round(float(v), 4) for k, v in worst.items() if not v <= 1.0 + 1e-9}
+    assert not bad, bad
+
+
+#: Today's (before issue 16) GGX log errors, from the unconstrained fit on main.
+UNCONSTRAINED_LOG = {"chm_orange": 0.03686, "ilm_solo_m_68": 0.02387}
+
+
+def test_issue_16_cases(rgl_tables):
+    """chm_orange's GGX fit had F0 red at its bound 1 plus diffuse (max albedo 1.04 for a
+    measurement of 0.97): now plausible, within 5% of the measurement's energy, and within 10%
+    of the unconstrained error. ilm_solo_m_68's fit reflected twice the measurement's energy:
+    Schlick's grazing Fresnel gives any smooth GGX lobe more energy than this measurement has in
+    red and green, so the fit keeps its lobe and its error, matches blue, and gets closer."""
+    for name, ratio_bound in (("chm_orange", (0.05, 0.05, 0.05)),
+                              ("ilm_solo_m_68", (0.8, 0.8, 0.05))):
+        m = rgl_tables[name]
+        fit = F.fit(m, "ggx")
+        assert model_albedo("ggx", fit.params, DENSE_THETA_I).max() <= 1.0 + 1e-9
+        assert fit.errors["log"] <= 1.1 * UNCONSTRAINED_LOG[name], fit.errors
+        ratio = hemispherical_albedo("ggx", fit.params) / hemispherical_albedo(m)
+        assert np.all(np.abs(ratio - 1.0) <= ratio_bound), (name, ratio)

@@ -268,3 +268,21 @@ def test_model_albedo_from_the_kernels_equals_the_model_formula(name, params):
     for theta in (THETA_I, np.radians([0.0, 33.0, 89.0])):
         want = albedo(lambda wi, wo: m.evaluate(p, wi, wo), theta)
         np.testing.assert_allclose(model_albedo(m, p, theta), want, rtol=1e-8, atol=1e-15)
+
+
+def test_hemispherical_albedo_against_lambert_and_a_fine_grid():
+    from brdf_usd.physics import hemispherical_albedo, incidence_quadrature
+
+    _, weight = incidence_quadrature()
+    assert weight.sum() == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(hemispherical_albedo(LAMBERT, {"diffuse": (0.8, 0.5, 0.2)}),
+                               [0.8, 0.5, 0.2], atol=1e-12)
+    # rho = cos_o^k has albedo 2 pi / (k + 2) at every incident angle, so its average is that
+    np.testing.assert_allclose(hemispherical_albedo(cosine_power(2)), np.pi / 2, rtol=1e-3)
+    # a smooth GGX lobe and its Schlick grazing rise, against a 0.25 degree midpoint grid
+    t = np.radians(np.arange(0.125, 90.0, 0.25))
+    w = np.sin(2 * t) * np.radians(0.25)
+    for p in ({"diffuse": 0.2, "specular": 0.04, "roughness": 0.05},
+              {"diffuse": 0.0, "specular": 0.0, "roughness": 0.01}):
+        ref = w @ model_albedo(MODELS["ggx"], p, t)
+        np.testing.assert_allclose(hemispherical_albedo("ggx", p), ref, rtol=1e-3)

@@ -55,13 +55,47 @@ Solver
    change the error. :func:`thorough_fit` is the slow reference: every sample, every start
    refined, tight tolerances.
 
+5. **Plausible, and the measurement's energy.** The fitted model is energy-conserving at every
+   incident angle and close to the measurement's hemispherical albedo (:mod:`.energy`; below).
+
 The reported errors are computed on every sample inside the cut-off, not on the subsample;
 ``Fit.samples`` is the number of samples the solver used.
+
+The model as fitted
+-------------------
+The model formulas are those of :mod:`brdf_usd.models` (unchanged: the kernels, the GLSL
+previews and the reference vectors evaluate the same functions); the fit restricts their
+parameters. With ``a_c(theta_i)`` the model's directional albedo (:func:`brdf_usd.physics.
+model_albedo`) and ``H_c`` a hemispherical albedo (:func:`brdf_usd.physics.hemispherical_albedo`,
+the directional albedo averaged with weight ``cos_i / pi``), per channel c:
+
+- **plausible**: ``a_c(theta) <= 1`` at every theta of :data:`brdf_usd.physics.DENSE_THETA_I`
+  (0 to 89 degrees by 1). This bounds the colours together: for GGX + Lambert,
+  ``diffuse + F0 E_1(theta) + E_0(theta) <= 1`` with ``E_1, E_0`` the albedos of the specular
+  lobe's F0 part and its Schlick part ``(1 - wi.h)^5`` (the diffuse term takes only what the
+  lobe leaves, at the angle where the lobe reflects most, usually grazing); for
+  Ashikhmin-Shirley ``Rd (1 - Rs) D(theta) + Rs S_1(theta) + S_0(theta) <= 1``; for ABC
+  ``kD + A S(theta) <= 1``.
+- **energy**: ``|H_fit / H_measured - 1| <= 0.05`` (:data:`.energy.ENERGY_TOLERANCE`) where that
+  costs at most 8% more error in the channel (:data:`.energy.ENERGY_ERROR`); otherwise the
+  fit's energy moves toward the measurement's as far as that 8% allows. Schlick's Fresnel
+  reaches 1 at grazing whatever F0 is, so a GGX or Ashikhmin-Shirley lobe has an energy floor
+  (0.048 for a smooth lobe with F0 = 0): a measurement whose albedo does not rise at grazing
+  (ilm_solo_m_68, specular-black-phenolic) cannot be matched without losing its lobe, and keeps
+  its lobe.
+
+The constraints are linear in the colours at given scalar parameters, so the colours are solved
+exactly as a small quadratic program (:func:`.energy.constrained_lsq`); the scalars feel the
+plausibility through penalty residuals of the refinement (step 4), and the final colours are
+solved on the physics module's own quadrature and checked on the dense grid. A measurement that
+itself reflects more than it receives (directional albedo above 1.01) gets one warning (logged;
+one line on stderr from the CLI) and the closest plausible fit.
 
 Layout
 ------
 :mod:`.metrics` (the metrics and the samples they run over), :mod:`.sampling` (step 1),
-:mod:`.solver` (steps 2-4), :mod:`._kernels` (numba), :mod:`.result` (:class:`Fit`). This front
+:mod:`.solver` (steps 2-4), :mod:`.energy` (step 5), :mod:`._kernels` (numba), :mod:`.result`
+(:class:`Fit`). This front
 holds :func:`fit`, :func:`thorough_fit` and :func:`error_table` and re-exports the public names,
 loading them on first use.
 

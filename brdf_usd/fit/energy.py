@@ -83,6 +83,14 @@ class _Rows:
         return self._sum(b), self._sum(o), self._sum(db), self._sum(do)
 
 
+def _judged(n: int) -> np.ndarray:
+    """Which of ``n`` albedo rows are judged for plausibility: the solver's angles within the
+    dense grid (the hemispherical quadrature's last node lies beyond it), and every row added
+    after them (angles of the dense grid itself)."""
+    theta = _solver_rows()[0].theta
+    return np.concatenate([theta <= DENSE_THETA_I[-1] + 1e-12, np.ones(n - theta.size, bool)])
+
+
 @lru_cache(maxsize=1)
 def _solver_rows() -> tuple[_Rows, _Rows]:
     """The solver's angles (the hemispherical quadrature plus both ends of the dense grid) at
@@ -135,8 +143,9 @@ class Budget:
         K = self.prob.K
         box_A = np.broadcast_to(self.box_A, (3, *self.box_A.shape))
         box_c = self.box_c
-        plaus_A = np.broadcast_to(alpha, (3, *alpha.shape))
-        plaus_c = (1.0 - alpha_o).T  # (3, T)
+        judged = _judged(alpha.shape[0])
+        plaus_A = np.broadcast_to(alpha[judged], (3, int(judged.sum()), K))
+        plaus_c = (1.0 - alpha_o[judged]).T  # (3, T)
         h = np.broadcast_to(v @ alpha, (3, K))
         h_o = v @ alpha_o
 
@@ -175,6 +184,8 @@ class Budget:
         prob = self.prob
         K, S = prob.K, len(u)
         alpha, alpha_o, da, dao = self.coarse.albedo_basis(prob, u, True)
+        judged = _judged(alpha.shape[0])
+        alpha, alpha_o, da, dao = alpha[judged], alpha_o[judged], da[judged], dao[judged]
         over = alpha @ x + alpha_o - (1.0 - MARGIN)  # (T, 3)
         T = over.shape[0]
         chan = np.arange(3)

@@ -348,8 +348,13 @@ def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
         if not energy_error > 0 or budget.measured is None:
             return x_p
         x_e = colours(x_p, (budget.lo, budget.hi))
+        # where the band is out of reach of plausible colours at these scalars, the nearest
+        # energy lies at a corner (F0 = 0 under a grazing-Fresnel floor): keep x_p
+        h = energy(x_e)
+        reach = (h >= budget.lo * (1 - 1e-6)) & (h <= budget.hi * (1 + 1e-6))
+        x_e = np.where(reach, x_e, x_p)
         limit = (1.0 + energy_error) ** 2 * cost(x_p)
-        keep = cost(x_e) <= limit
+        keep = cost(x_e) <= limit * (1 + 1e-12)
         if keep.all():
             return x_e
         h_p, h_e = energy(x_p), energy(x_e)
