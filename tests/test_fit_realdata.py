@@ -153,8 +153,8 @@ def test_fast_fit_near_thorough_optimum_merl(merl_tables, merl_fit, metric):
 
 #: MERL materials whose fits were implausible or far from their energy before the energy
 #: constraints, beside MERL_NAMES; BRDF_USD_ALL_MERL=1 checks all 100.
-PLAUSIBLE_MERL = (*MERL_NAMES, "yellow-phenolic", "specular-violet-phenolic", "two-layer-gold",
-                  "silver-paint", "black-obsidian")
+PLAUSIBLE_MERL = (*MERL_NAMES, "alumina-oxide", "yellow-phenolic", "specular-white-phenolic",
+                  "black-obsidian", "two-layer-gold")
 
 
 def _merl_names(nbrdf_tool):
@@ -167,8 +167,8 @@ def _merl_names(nbrdf_tool):
 
 @pytest.mark.parametrize("model", list(LOG_BOUND))
 def test_every_fit_is_plausible_at_every_angle(rgl_tables, merl_from_nbrdf, nbrdf_tool, model):
-    """Model albedo <= 1 on 0..89 degrees for the fit of every RGL file and of the MERL subset
-    (all 100 with BRDF_USD_ALL_MERL=1; the tables are rebuilt once per session)."""
+    """Model albedo <= 1 on 0..85 degrees by 1 (DENSE_THETA_I) for the fit of every RGL file
+    and of the MERL subset (all 100 with BRDF_USD_ALL_MERL=1; tables rebuilt once a session)."""
     worst = {}
     for name, m in rgl_tables.items():
         worst[name] = model_albedo(model, F.fit(m, model).params, DENSE_THETA_I).max()

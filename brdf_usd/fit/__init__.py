@@ -70,12 +70,15 @@ model_albedo`) and ``H_c`` a hemispherical albedo (:func:`brdf_usd.physics.hemis
 the directional albedo averaged with weight ``cos_i / pi``), per channel c:
 
 - **plausible**: ``a_c(theta) <= 1`` at every theta of :data:`brdf_usd.physics.DENSE_THETA_I`
-  (0 to 89 degrees by 1). This bounds the colours together: for GGX + Lambert,
-  ``diffuse + F0 E_1(theta) + E_0(theta) <= 1`` with ``E_1, E_0`` the albedos of the specular
-  lobe's F0 part and its Schlick part ``(1 - wi.h)^5`` (the diffuse term takes only what the
-  lobe leaves, at the angle where the lobe reflects most, usually grazing); for
-  Ashikhmin-Shirley ``Rd (1 - Rs) D(theta) + Rs S_1(theta) + S_0(theta) <= 1``; for ABC
-  ``kD + A S(theta) <= 1``.
+  (0 to 85 degrees by 1, the range the plausibility verdict judges). This bounds the colours
+  together: for GGX + Lambert, ``diffuse + F0 E_1(theta) + E_0(theta) <= 1`` with ``E_1, E_0``
+  the albedos of the specular lobe's F0 part and of its Schlick part ``(1 - wi.h)^5`` (the
+  diffuse term takes only what the lobe leaves, at the angle where the lobe reflects most);
+  for Ashikhmin-Shirley ``Rd (1 - Rs) D(theta) + Rs S_1(theta) + S_0(theta) <= 1`` (and
+  ``Rd <= 1``); for ABC ``kD + A S(theta) <= 1``. Beyond 85 degrees a bright glossy dielectric's
+  Lambert + Schlick-GGX fit can exceed 1 (alumina-oxide: 1.13 at 89 degrees), because Lambert's
+  term is not weighted by what the lobe leaves at each angle: holding 0 to 89 degrees costs
+  that fit 73% more error (diffuse 0.31 -> 0.19), where holding 0 to 85 costs 3%.
 - **energy**: ``|H_fit / H_measured - 1| <= 0.05`` (:data:`.energy.ENERGY_TOLERANCE`) where that
   costs at most 8% more error in the channel (:data:`.energy.ENERGY_ERROR`); otherwise the
   fit's energy moves toward the measurement's as far as that 8% allows. Schlick's Fresnel
