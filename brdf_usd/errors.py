@@ -37,8 +37,9 @@ class OutputError(BrdfUsdError):
     """An output file or folder cannot be written."""
 
 
-class SourceOverwriteError(BrdfUsdError):
-    """A write would replace the measured file a BRDF was read or derived from."""
+class SourceOverwriteError(OutputError):
+    """A write would replace an input: the measured file a BRDF was read or derived from, or
+    any file a command reads (also through a link or a hard link)."""
 
 
 class StageError(BrdfUsdError):

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from .errors import BrdfUsdError, FormatError, OutputError
+from .errors import BrdfUsdError, FormatError, OutputError, SourceOverwriteError
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,29 @@ def open_regular(path: str | os.PathLike,
     with contextlib.suppress(AttributeError, OSError):
         os.set_blocking(fd, True)
     return os.fdopen(fd, "rb"), int(st.st_size)
+
+
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """True when ``a`` and ``b`` name one file: the same path, a (symbolic) link to it, or a
+    hard link of it. A path that does not exist yet is compared by its resolved path."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def refuse_overwrite(output: str | os.PathLike | None,
+                     inputs: Iterator | list | tuple) -> None:
+    """Raise :class:`SourceOverwriteError` when ``output`` is one of ``inputs`` (also through a
+    link or as a hard link): checked by every command that writes, before it reads anything,
+    so that no input is ever replaced by an output."""
+    if output is None:
+        return
+    for src in inputs:
+        if src is not None and same_file(output, src):
+            via = "" if os.fspath(output) == os.fspath(src) else " (the same file, through a link)"
+            raise SourceOverwriteError(f"{output}: is the input file {src}{via}; write to "
+                                       "another path (inputs are never modified)")
 
 
 @contextlib.contextmanager

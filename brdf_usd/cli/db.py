@@ -247,9 +247,10 @@ def edit(db, model, sets, k, blend, output, as_json):
         raise OutputError("give -o/--output for the edited file (library files are never "
                           "modified)")
     database = Database.open(db)
-    stored = {database.path(n).resolve() for n in database.names}
-    stored.add((Path(db) / "index.json").resolve())
-    if output.resolve() in stored:
+    from ..files import same_file
+
+    stored = [database.path(n) for n in database.names] + [Path(db) / "index.json"]
+    if any(same_file(output, p) for p in stored):
         raise OutputError(f"{output}: is a file of the database {db}; write the edit elsewhere")
     target = _target(model, sets)
     blend_v = parse_blend(blend)

@@ -109,8 +109,9 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     if output is None:
         raise OutputError(f"{path}: give -o/--output for the edited file (the source is never "
                           "modified)")
-    if output.resolve() == path.resolve():
-        raise OutputError(f"{output}: is the source file; write the edit to another path")
+    from ..files import refuse_overwrite
+
+    refuse_overwrite(output, [path, fit_file])
     blend_v = parse_blend(blend)
     measured = load(path)
     if fit_file is not None:

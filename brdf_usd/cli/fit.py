@@ -40,6 +40,9 @@ def command(path, models, metric, cutoff_deg, output, material, force, as_json):
     Prints the fitted parameters and the error under every metric. On a stage, writes
     BrdfFitAPI attributes on each measured Material (reused while the file hash matches).
     """
+    from ..files import refuse_overwrite
+
+    refuse_overwrite(output, [path])  # before anything is read
     if is_stage(path):
         from .stage import fit_stage_command
 

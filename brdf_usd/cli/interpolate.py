@@ -105,9 +105,9 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     if output is None:
         raise OutputError("give -o/--output for the interpolated file (sources are never "
                           "modified)")
-    for src in (path_a, path_b):
-        if src.exists() and output.resolve() == src.resolve():
-            raise OutputError(f"{output}: is a source file; write the result to another path")
+    from ..files import refuse_overwrite
+
+    refuse_overwrite(output, [path_a, path_b, fit_a, fit_b])
     t_value = parse_t(t, t_params)
     blend_v = parse_blend(blend)
     a, b = load(path_a), load(path_b)

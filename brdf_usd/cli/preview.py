@@ -77,18 +77,29 @@ def command(path, output, size, light_set, env, env_samples, sheet, material, mo
         from ..render.mitsuba import import_mitsuba
 
         import_mitsuba()  # a missing extra is one line before any work
+    inputs = [path, env]
+    _refuse_inputs(output, inputs)  # before anything is read
     scene = _scene(light_set, env, env_samples)
     from ..edit.transfer import DEFAULT_TRANSFER, check_transfer
 
     transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
-    rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
+    rows = _stage_rows(path, material, model, inputs) if is_stage(path) else _file_rows(
         path, model, sets, blend, need_fit=sheet or bool(sets), transfer=transfer)
-    written = _write(rows, output, size, exposure, scene, sheet, residual, reference)
+    written = _write(rows, output, size, exposure, scene, sheet, residual, reference, inputs)
     if as_json:
         echo_json({"written": [str(p) for p in written]})
     else:
         for p in written:
             click.echo(str(p))
+
+
+def _refuse_inputs(output: Path, inputs: list) -> None:
+    """An image of ``output`` (the PNG and the EXR beside it) that is an input is refused."""
+    from ..files import refuse_overwrite
+
+    png = output if output.suffix.lower() == ".png" else output.with_suffix(".png")
+    for out in (output, png, png.with_suffix(".exr")):
+        refuse_overwrite(out, inputs)
 
 
 def _scene(light_set: str, env: Path | None, samples: int):
@@ -123,8 +134,9 @@ def _file_rows(path: Path, model: str | None, sets, blend, need_fit: bool, trans
                      f.errors.get("log"))]
 
 
-def _stage_rows(path: Path, material: str | None, model: str | None):
-    """One row per measured Material: the stage's fit and edit (through brdf_usd.usd)."""
+def _stage_rows(path: Path, material: str | None, model: str | None, inputs: list):
+    """One row per measured Material: the stage's fit and edit (through brdf_usd.usd); the
+    stage's layers and measured files are added to ``inputs``."""
     from ..edit.transfer import DEFAULT_TRANSFER
     from ..errors import StageError
     from ..measured import load
@@ -133,8 +145,11 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
     from ..usd.stage import open_stage, select_materials
 
     stage = open_stage(path)
+    materials = select_materials(stage, material)
+    inputs += [layer.realPath for layer in stage.GetUsedLayers() if layer.realPath]
+    inputs += [mat.require_file() for mat in materials]
     rows = []
-    for mat in select_materials(stage, material):
+    for mat in materials:
         measured = load(mat.require_file())
         try:
             if model is None:
@@ -156,13 +171,21 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
 
 
 def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
-           residual: str = "edit", reference: str | None = None) -> list[Path]:
+           residual: str = "edit", reference: str | None = None,
+           inputs: tuple | list = ()) -> list[Path]:
     from ..render.images import write_image_pair
     from ..render.previews import Renderer, Shading
     from ..render.sheet import contact_sheet, slice_sheet
 
     if output.suffix.lower() != ".png":
         output = output.with_suffix(".png")
+    if sheet:
+        outputs = [output, output.with_name(output.stem + "_slices.png")]
+    else:
+        outputs = [output] if len(rows) == 1 else [output.with_name(
+            f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png") for row in rows]
+    for out in outputs:
+        _refuse_inputs(out, list(inputs))
     renderer = Renderer(size, scene=scene)
     try:
         if sheet:

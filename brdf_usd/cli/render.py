@@ -53,11 +53,15 @@ def command(path, material, engine, output, size, spp, light_set, env, as_json):
 
     if output.suffix.lower() != ".exr":
         raise OutputError(f"{output}: the reference is linear radiance; name an .exr file")
+    from ..files import refuse_overwrite
+
+    refuse_overwrite(output, [path, env])  # before anything is read
     import_mitsuba()  # a missing extra is one line before any work
     t0 = time.perf_counter()
     source = path
     if is_stage(path):
         source = _stage_file(path, material)
+        refuse_overwrite(output, [source])
     elif material:
         raise OutputError(f"{path}: --material needs a USD stage, not a measured file")
     from .preview import _scene

@@ -16,15 +16,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..errors import SourceOverwriteError
-from ..files import atomic_write
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    """True when ``a`` and ``b`` name one file (links and hard links included)."""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return a.resolve() == b.resolve()
+from ..files import atomic_write, same_file
 
 
 class MeasuredBrdf(ABC):
@@ -68,7 +60,7 @@ class MeasuredBrdf(ABC):
         """
         path = Path(path)
         for src in (self.path, self.source):
-            if src is not None and _same_file(path, src):
+            if src is not None and same_file(path, src):
                 raise SourceOverwriteError(
                     f"{path}: is the source file {src} of this BRDF; save to another path (the "
                     "source measured file is never modified)")

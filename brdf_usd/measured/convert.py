@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError, UnknownFormatError, choices
+from ..files import refuse_overwrite
 from .base import MeasuredBrdf
 from .merl import MerlBrdf, bin_directions
 from .rgl import RglBrdf
@@ -75,9 +76,7 @@ def convert(in_path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     t0 = time.perf_counter()
     in_path, out_path = Path(in_path), Path(out_path)
     fmt = output_format(out_path)
-    if out_path.exists() and in_path.exists() and out_path.resolve() == in_path.resolve():
-        raise OutputError(f"{out_path}: is the input file; the source measured file is never "
-                          f"modified, choose another output path")
+    refuse_overwrite(out_path, [in_path])
     measured = load(in_path)
     if fmt == "rgl" and getattr(measured, "isotropic", True) is False:
         raise OutputError(

@@ -78,17 +78,25 @@ def _writable(path: Path) -> bool:
     return os.access(path, os.W_OK) and bool(st.st_mode & stat.S_IWUSR)
 
 
+def link_outside(path: Path, folder: Path) -> bool:
+    """True when ``path`` is a symbolic link that resolves outside ``folder`` (resolved): the
+    one link policy of everything a command writes (root layer, edits layer, ``published/``)."""
+    return path.is_symlink() and not path.resolve().is_relative_to(folder.resolve())
+
+
 def check_writable(stage) -> None:
-    """Raise :class:`StageError` unless the edits layer can be written: a link that points
-    outside the stage's folder, a read-only layer, or (when the layer must still be made) a
-    read-only folder or root layer are refused before anything is computed or written."""
+    """Raise :class:`StageError` unless the edits layer can be written: a root or edits layer
+    that is a link pointing outside the stage's folder, a read-only layer, or (when the layer
+    must still be made) a read-only folder or root layer are refused before anything is
+    computed or written."""
     path = edits_layer_path(stage)
     root = stage.GetRootLayer()
     folder = path.parent.resolve()
-    if path.is_symlink() and not path.resolve().is_relative_to(folder):
-        raise StageError(f"{root.identifier}: the edits layer {path} is a link to "
-                         f"{path.resolve()}, outside the stage's folder {folder}; refusing to "
-                         "write through it")
+    for what, link in (("root layer", Path(root.realPath)), ("edits layer", path)):
+        if link_outside(link, folder):
+            raise StageError(f"{root.identifier}: the {what} {link} is a link to "
+                             f"{link.resolve()}, outside the stage's folder {folder}; refusing "
+                             "to write through it (see docs/security.md)")
     if path.exists():
         if not path.is_file():
             raise StageError(f"{root.identifier}: the edits layer {path} is not a file")
@@ -124,7 +132,11 @@ def edits_layer(stage):
             "published state). Sublayered by the root layer."
         )
         layer.Save()
-    root.subLayerPaths.insert(0, _sublayer_ref(path.parent, path))
+    ref = _sublayer_ref(path.parent, path)
+    if ref in root.subLayerPaths or path.name in root.subLayerPaths:
+        stage.Reload()  # listed but missing (deleted): the stage composes the new layer
+        return layer
+    root.subLayerPaths.insert(0, ref)
     if not root.Save():
         raise StageError(f"{root.identifier}: cannot save the root layer to add the edits layer")
     return layer

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,45 +21,101 @@ from . import schema as S
 _SHA_CACHE: dict[tuple[str, int, int], str] = {}
 
 
+#: Largest layer file opened (the layers of real assets are kilobytes; USD's parser needs
+#: many times a layer's size in memory, see docs/security.md).
+MAX_LAYER_BYTES = 64 << 20
+
+
 def open_stage(path: str | os.PathLike):
-    """Open a stage with every payload loaded; a missing or broken file names itself."""
+    """Open a stage with every payload loaded; a missing or broken file names itself.
+
+    Every layer of the stage (:func:`layer_files`) is checked before USD opens any of it, so
+    a FIFO, device, folder, oversized or unreadable layer is one :class:`StageError` naming
+    it instead of a hang, a huge read or a layer USD skips with a warning.
+    """
     from pxr import Tf, Usd
 
     path = Path(path)
-    if not path.is_file():
-        raise StageError(f"{path}: stage does not exist")
+    layers = _open_layers(path)
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
-        first = str(exc).strip().splitlines()[-1].strip() if str(exc).strip() else "unknown error"
-        raise StageError(f"{path}: cannot open stage ({first})") from None
+        raise StageError(f"{path}: cannot open stage ({_usd_reason(exc)})") from None
+    finally:
+        del layers
     if stage is None:
         raise StageError(f"{path}: cannot open stage")
-    _check_sublayers(stage)
     # Layers still open elsewhere in this process are shared, not re-read: pick up changes
     # another process saved meanwhile (only layers whose file changed are reloaded).
     stage.Reload()
     return stage
 
 
-def _check_sublayers(stage) -> None:
-    """A sublayer of the root layer whose file exists but cannot be read (corrupt, empty,
-    garbage) is a :class:`StageError` naming it; USD itself only warns and skips it."""
+def _usd_reason(exc: Exception) -> str:
+    """The last line of a ``Tf.ErrorException``, without USD's call-site prefix."""
+    text = str(exc).strip()
+    if not text:
+        return "unknown error"
+    return text.splitlines()[-1].split(" : ", 1)[-1].strip(" '")
+
+
+def check_layer_file(path: str | os.PathLike, what: str) -> None:
+    """Raise :class:`StageError` unless ``path`` (``what`` says which layer of which stage)
+    is a regular file of at most :data:`MAX_LAYER_BYTES`; links are followed."""
+    from ..files import file_kind
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise StageError(f"{what}: does not exist") from None
+    except OSError as exc:
+        raise StageError(f"{what}: cannot be read ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise StageError(f"{what}: is {file_kind(st.st_mode)}, not a regular file")
+    if st.st_size > MAX_LAYER_BYTES:
+        raise StageError(f"{what}: is {st.st_size} bytes, larger than a layer may be "
+                         f"({MAX_LAYER_BYTES} bytes)")
+
+
+def _open_layers(path: Path) -> list:
+    """Check and open, one by one, the root layer and every layer it brings in (sublayers,
+    references and payloads, recursively) before the stage is composed; return the opened
+    layers (held until the stage has them). A layer that does not exist is left to USD (it
+    warns; a missing edits layer is made anew)."""
     from pxr import Sdf, Tf
 
-    root = stage.GetRootLayer()
-    loaded = {layer.identifier for layer in stage.GetLayerStack(includeSessionLayers=False)}
-    for sub in root.subLayerPaths:
-        ident = Sdf.ComputeAssetPathRelativeToLayer(root, sub)
-        if ident in loaded or not os.path.isfile(ident):
-            continue  # loaded, or missing (USD warns; the edits layer is then made anew)
-        reason = "USD skipped it"
+    if not os.path.exists(path):
+        raise StageError(f"{path}: stage does not exist")
+    check_layer_file(path, f"{path}: stage")
+    held, seen = [], set()
+    todo = [(str(path), None, "")]
+    while todo:
+        ident, parent, asset = todo.pop()
+        real = os.path.realpath(ident)
+        if real in seen:
+            continue
+        seen.add(real)
+        what = (f"{path}: stage" if parent is None
+                else f"{path}: layer {asset!r} ({ident}, used by {parent})")
+        if parent is not None:
+            if not os.path.lexists(ident):
+                continue
+            check_layer_file(ident, what)
         try:
-            Sdf.Layer.FindOrOpen(ident)
+            layer = Sdf.Layer.FindOrOpen(ident)
         except Tf.ErrorException as exc:
-            reason = str(exc).strip().splitlines()[-1].split(" : ", 1)[-1].strip(" '")
-        raise StageError(f"{root.identifier}: sublayer {sub!r} ({ident}) cannot be read "
-                         f"({reason}); repair it or remove it and its subLayers entry")
+            raise StageError(f"{what}: cannot be read ({_usd_reason(exc)}); repair it or "
+                             "remove it and the entry that uses it") from None
+        if layer is None:
+            raise StageError(f"{what}: cannot be read as a USD layer")
+        held.append(layer)
+        for dep in layer.GetCompositionAssetDependencies():
+            if not dep:
+                continue
+            sub = Sdf.ComputeAssetPathRelativeToLayer(layer, dep)
+            if sub and "[" not in sub:  # (a file inside a .usdz package is the package's)
+                todo.append((sub, layer.identifier, dep))
+    return held
 
 
 def file_stat(path: str | os.PathLike) -> list[int]:
@@ -77,10 +134,10 @@ def measured_sha256(path: str | os.PathLike, known: tuple[list, str] | None = No
     Cached in-process by path and :func:`file_stat`; ``known = (stat, sha256)`` recorded
     earlier (on the stage) is trusted while the file's stat is still exactly that.
     """
-    stat = file_stat(path)
-    if known is not None and known[1] and list(known[0]) == stat:
+    now = file_stat(path)
+    if known is not None and known[1] and list(known[0]) == now:
         return known[1]
-    key = (str(Path(path).resolve()), *stat)
+    key = (str(Path(path).resolve()), *now)
     sha = _SHA_CACHE.get(key)
     if sha is None:
         sha = _SHA_CACHE[key] = sha256_file(path)

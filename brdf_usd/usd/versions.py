@@ -146,11 +146,25 @@ def write_manifest(folder: Path, manifest: dict) -> Path:
     return path
 
 
+def squatters(out: Path) -> list[str]:
+    """Entries of ``out`` named like a version that are not one (a link, dangling or not, a
+    file): a publish would have to write through or beside them, so it stops first."""
+    found = []
+    if out.is_dir():
+        for p in sorted(out.iterdir()):
+            if _VERSION.match(p.name) and (p.is_symlink() or not p.is_dir()):
+                kind = "a link" if p.is_symlink() else "not a folder"
+                found.append(f"{p}: is {kind}, not a version folder; remove it")
+    return found
+
+
 def finish(staging: Path, out: Path, number: int) -> Version:
     """Rename a complete staging folder into place as the next free version number from
     ``number`` on, and make it read-only; return it."""
     while True:
         target = out / version_name(number)
+        if os.path.islink(target) or (target.exists() and not target.is_dir()):
+            raise OutputError(f"{target}: is not a version folder; remove it and publish again")
         if not target.exists():
             try:
                 os.rename(staging, target)  # fails when another publisher took that number

@@ -13,7 +13,8 @@ from pathlib import Path
 from ..._progress import progress
 from ...errors import BrdfUsdError, ValidationError
 from .. import author as A
-from .collect import Context, Item
+from .. import versions as V
+from .collect import Context, Item, default_out
 
 #: Bytes of edited tables validate may keep in memory for extract (beyond: recomputed).
 STASH_BYTES = 512 * 2**20
@@ -88,6 +89,10 @@ def check_output(out: Path) -> list[str]:
 def check_context(ctx: Context) -> list[str]:
     """Problems of the publish as a whole: the output folder, the edits layer."""
     problems = check_output(ctx.out)
+    if ctx.out == default_out(ctx.stage_path) and A.link_outside(ctx.out, ctx.out.parent):
+        problems.append(f"{ctx.out}: is a link to {ctx.out.resolve()}, outside the stage's "
+                        "folder; refusing to publish through it (give --out to publish there)")
+    problems += V.squatters(ctx.out)
     if not problems:
         try:  # the edits layer too, or the pointer could not be written after the version
             A.check_writable(ctx.stage)
