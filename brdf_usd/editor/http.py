@@ -160,6 +160,20 @@ class _Handler(BaseHTTPRequestHandler):
         if self.command != "HEAD":
             self.wfile.write(body)
 
+    def send_error(self, code: int, message: str | None = None,
+                   explain: str | None = None) -> None:
+        """Errors the HTTP server answers itself (a malformed request line, an unsupported
+        method, too many or too long headers): JSON with a status line and the security
+        headers, as every other response."""
+        if self.request_version == "HTTP/0.9":  # the request line was not understood
+            self.request_version = "HTTP/1.0"
+        self.close_connection = True
+        short = self.responses.get(code, ("error", ""))[0]
+        body = json.dumps({"error": message or short, "status": int(code)}).encode()
+        with contextlib.suppress(OSError):
+            self._send(code, body if code >= 200 and code not in (204, 304) else b"",
+                       "application/json", {"Connection": "close"})
+
     def _json(self, status: int, data: Any) -> None:
         body = json.dumps(data, default=jsonable, allow_nan=False).encode()
         self._send(status, body, "application/json")
@@ -264,6 +278,9 @@ class _Handler(BaseHTTPRequestHandler):
         if data is None or _depth(data) > MAX_DEPTH:
             raise ParameterValueError(f"POST {self.path}: the body's JSON nests deeper than "
                                       f"{MAX_DEPTH} levels")
+        huge = _huge_number(data)
+        if huge is not None:
+            raise ParameterValueError(f"{huge}: the number is beyond the range of a float")
         return data
 
     # -- routing ---------------------------------------------------------------------------
@@ -316,8 +333,12 @@ class _Handler(BaseHTTPRequestHandler):
         except BrdfUsdError as exc:
             self.close_connection = want == "POST"  # the body may be left unread
             self._error(HTTPStatus.BAD_REQUEST, str(exc))
-        except Exception as exc:  # a bug: one line to the page, the traceback to stderr
-            traceback.print_exc(file=sys.stderr)
+        except Exception as exc:  # a bug: one line to the page and to stderr (-v: traceback)
+            if self.editor.verbose:
+                traceback.print_exc(file=sys.stderr)
+            else:
+                sys.stderr.write(f"editor: {method} {url.path} failed: "
+                                 f"{type(exc).__name__}: {exc}\n")
             self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
                         f"internal error: {type(exc).__name__}: {exc}")
         else:
@@ -364,6 +385,24 @@ class PublishBusy(OutputError):
 
 class _TooLarge(ParameterValueError):
     """A request body over :data:`MAX_BODY` (HTTP 413)."""
+
+
+def _huge_number(data: Any) -> str | None:
+    """The field (``set.roughness``, ``hue.specular``, ``blend``) of the first JSON integer of a
+    parsed body too large for a float (checked before any field converts it), else None."""
+    stack = [(data, "")]
+    while stack:
+        value, where = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(value))
+        elif isinstance(value, int) and not isinstance(value, bool):
+            try:
+                float(value)
+            except OverflowError:
+                return where or "the body"
+    return None
 
 
 def _depth(data: Any) -> int:

@@ -87,8 +87,12 @@ def srgb_hex(rgb) -> str:
 
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterValueError(f"{where}: {value!r} is not a number")
-    v = float(value)
+        raise ParameterValueError(f"{where}: {str(value)[:40]!r} is not a number")
+    try:
+        v = float(value)
+    except OverflowError:  # a JSON integer beyond float range
+        raise ParameterValueError(f"{where}: an integer of {len(str(abs(value)))} digits is "
+                                  "beyond the range of a number") from None
     if not math.isfinite(v):
         raise ParameterValueError(f"{where}: {value!r} is not finite")
     return v
