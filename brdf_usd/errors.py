@@ -42,6 +42,10 @@ class SourceOverwriteError(OutputError):
     any file a command reads (also through a link or a hard link)."""
 
 
+class InstallError(BrdfUsdError):
+    """The installation lacks files it ships (schemas, shader definitions)."""
+
+
 class StageError(BrdfUsdError):
     """A USD stage is missing, cannot be opened, or is not as the contract expects."""
 

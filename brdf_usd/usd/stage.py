@@ -35,6 +35,7 @@ def open_stage(path: str | os.PathLike):
     """
     from pxr import Tf, Usd
 
+    S.register()  # a broken installation (no schema files) says so here, not by losing schemas
     path = Path(path)
     layers = _open_layers(path)
     try:
