@@ -13,7 +13,14 @@ from ...errors import FormatError
 from ...files import open_regular
 from ..base import MeasuredBrdf
 from . import kernel
-from .tensor import MAGIC, MAX_FILE_BYTES, MAX_TABLE_BYTES, check_fields, parse_fields, write_field
+from .tensor import (
+    MAGIC,
+    MAX_TABLE_BYTES,
+    check_budget,
+    check_fields,
+    parse_fields,
+    write_field,
+)
 from .warp import HALF_PI, Warp2D, bilinear, elevation, phi2u, theta2u, u2phi, u2theta
 
 #: Luminance from linear RGB as the RGL pipeline computes it (the Y row of the sRGB/Rec.709
@@ -70,17 +77,16 @@ class RglBrdf(MeasuredBrdf):
     @classmethod
     def read(cls, path: str | os.PathLike) -> RglBrdf:
         """Read a tensor file: its header and field table first, then only the bytes its
-        fields claim (never more than the file holds, nor :data:`MAX_FILE_BYTES`)."""
+        fields claim (never more than the file holds, nor than :func:`~.tensor.check_budget`
+        allows)."""
         path = Path(path)
         f, size = open_regular(path)  # a FIFO, device or folder is refused before any read
         try:
             with f:
                 head = f.read(min(size, MAX_TABLE_BYTES))
                 fields = parse_fields(head, str(path), size=size)
+                check_budget(fields, str(path))  # from the declared shapes, nothing read yet
                 end = max((x.offset + x.nbytes for x in fields.values()), default=len(head))
-                if end > MAX_FILE_BYTES:
-                    raise FormatError(f"{path}: fields claim {end} bytes, too large for an RGL "
-                                      f"tensor file (at most {MAX_FILE_BYTES})")
                 data = head[:end] + f.read(max(0, end - len(head)))
         except OSError as exc:
             raise FormatError(f"{path}: cannot read ({exc.strerror})") from None

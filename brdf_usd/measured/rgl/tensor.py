@@ -36,8 +36,17 @@ DTYPE_NAMES = {1: "uint8", 2: "int8", 3: "uint16", 4: "int16", 5: "uint32", 6: "
 #: Sanity bounds on a field table, checked before anything is allocated.
 MAX_FIELDS = 256
 MAX_NDIM = 8
-#: Largest file read (the real files are under 1 MB).
-MAX_FILE_BYTES = 1 << 30
+#: Largest file read (the real files are under 1 MB); with the sample bounds below, this keeps
+#: every command under the memory budget of docs/security.md (1.5 GB peak RSS).
+MAX_FILE_BYTES = 64 << 20
+#: Largest measured grid: incident angles x resolution^2 samples (the real files: 8 x 32^2;
+#: this tool writes 24 x 96^2;
+#: fitting and editing hold some 5 KB per sample, so this bounds them near 1 GB).
+MAX_SAMPLES = 1 << 18
+#: Largest VNDF table (incident angles x H x W; the real files: 8 x 128^2) and NDF / sigma
+#: table (H x W; the real files: 2 x 128).
+MAX_WARP_CELLS = 1 << 20
+MAX_GRID_CELLS = 1 << 16
 #: Bytes read first for the header and field table (the real tables are ~400 bytes); the rest
 #: is read only as far as the fields that table declares.
 MAX_TABLE_BYTES = 1 << 16
@@ -125,6 +134,34 @@ def parse_fields(data: bytes, where: str = "tensor file",
     return fields
 
 
+#: Field -> (elements per unit, the bound on units, what a unit is) of :func:`check_budget`.
+_BUDGET = {"rgb": (3, "MAX_SAMPLES", "samples"), "luminance": (1, "MAX_SAMPLES", "samples"),
+           "vndf": (1, "MAX_WARP_CELLS", "cells"), "ndf": (1, "MAX_GRID_CELLS", "cells"),
+           "sigma": (1, "MAX_GRID_CELLS", "cells")}
+
+
+def check_budget(fields: dict[str, TensorField], where: str) -> None:
+    """Refuse, from the declared shapes alone (before any array is read or made), a file whose
+    grids exceed :data:`MAX_SAMPLES`, :data:`MAX_WARP_CELLS` or :data:`MAX_GRID_CELLS`, or
+    whose fields claim more than :data:`MAX_FILE_BYTES`: the memory budget of every command
+    (docs/security.md). The error names the field, its size and the limit."""
+    end = max((f.offset + f.nbytes for f in fields.values()), default=0)
+    if end > MAX_FILE_BYTES:
+        raise FormatError(f"{where}: fields claim {end} bytes, more than an RGL tensor file may "
+                          f"hold ({MAX_FILE_BYTES} bytes, the memory budget)")
+    limits = {"MAX_SAMPLES": MAX_SAMPLES, "MAX_WARP_CELLS": MAX_WARP_CELLS,
+              "MAX_GRID_CELLS": MAX_GRID_CELLS}
+    for name, (per, limit, unit) in _BUDGET.items():
+        f = fields.get(name)
+        if f is None:
+            continue
+        units = int(np.prod(f.shape, dtype=object)) // per if f.shape else 0
+        if units > limits[limit]:
+            raise FormatError(f"{where}: field {name!r} of shape {list(f.shape)} holds {units} "
+                              f"{unit}, more than the {limits[limit]} this tool reads (the "
+                              "memory budget)")
+
+
 def field_array(data: bytes, field: TensorField) -> np.ndarray:
     """A read-only array view of a field's data (native byte order copy for non-native)."""
     count = int(np.prod(field.shape, dtype=np.int64)) if field.shape else 0
@@ -205,6 +242,7 @@ def check_fields(data: bytes, fields: dict[str, TensorField], where: str) -> dic
         if len(f.shape) != ndim:
             raise FormatError(f"{where}: field {name!r} has {len(f.shape)} dimensions "
                               f"{list(f.shape)}, expected {ndim}")
+    check_budget(fields, where)
     arrays = {n: field_array(data, fields[n]) for n in REQUIRED}
     n_t = fields["theta_i"].shape[0]
     n_p = fields["phi_i"].shape[0]
