@@ -255,10 +255,15 @@ def _apply_one(m: Model, spec, b: Value, delta: Any) -> np.ndarray:
                 f"[{spec.bounds[0]}, {spec.bounds[1]}])"
             )
         v = adjust(bv, hue=d[0], saturation=d[1], lightness=d[2], bounds=bounds, gamut="map")
-    elif spec.space == "log":
-        v = bv * np.exp(d if spec.kind == "colour" else d[0])
     else:
-        v = bv + (d if spec.kind == "colour" else d[0])
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond float range: said below
+            if spec.space == "log":
+                v = bv * np.exp(d if spec.kind == "colour" else d[0])
+            else:
+                v = bv + (d if spec.kind == "colour" else d[0])
+        if not np.all(np.isfinite(v)):
+            raise ParameterValueError(f"{where}: base {_fmt(b)} with edit delta {_fmt(delta)} "
+                                      "is beyond the range of a float")
     lo, hi = spec.bounds
     tol = _BOUND_SNAP * max(1.0, abs(lo), abs(hi))
     v = np.where(np.abs(v - lo) <= tol, lo, v)

@@ -18,6 +18,26 @@ import numpy as np
 from ..errors import SourceOverwriteError
 from ..files import atomic_write, same_file
 
+#: Largest magnitude of a stored value read (BRDF values in 1/sr, and the densities of a
+#: format's own tables): real measurements peak near 1e4; beyond this, sums and squares of a
+#: table leave floating-point range, so a file holding more is refused naming the field.
+MAX_VALUE = 1e12
+
+
+def check_range(values: np.ndarray, where: str, what: str) -> None:
+    """Raise :class:`~brdf_usd.errors.FormatError` naming the file ``where`` and the field
+    ``what`` when a value of ``values`` is NaN, infinite or beyond :data:`MAX_VALUE`."""
+    from ..errors import FormatError
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad = ~(np.abs(values) <= MAX_VALUE)  # (NaN compares False)
+    if bad.any():
+        flat = np.asarray(values).reshape(-1)
+        first = int(np.flatnonzero(bad.reshape(-1))[0])
+        raise FormatError(f"{where}: {what} holds {int(bad.sum())} non-finite or out-of-range "
+                          f"values (NaN, inf, or beyond +-{MAX_VALUE:g}), the first "
+                          f"{float(flat[first]):.3g} at index {first}")
+
 
 class MeasuredBrdf(ABC):
     """A measured BRDF in its native basis.

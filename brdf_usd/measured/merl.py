@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..files import open_regular
-from .base import MeasuredBrdf
+from .base import MeasuredBrdf, check_range
 from .coordinates import fold_phi_d, half_diff_from_directions
 
 RES_TH, RES_TD, RES_PD = 90, 90, 180
@@ -180,12 +180,8 @@ class MerlBrdf(MeasuredBrdf):
             raise FormatError(f"{path}: truncated MERL file (read {raw.size * 8} of "
                               f"{FILE_SIZE - HEADER.size} table bytes)")
         raw = raw.astype(np.float64, copy=False).reshape(3, N_BINS)
-        bad = ~np.isfinite(raw)
-        if bad.any():
-            first = int(np.flatnonzero(bad.any(axis=0))[0])
-            raise FormatError(
-                f"{path}: {int(bad.sum())} non-finite values (NaN/inf), first at bin {first}"
-            )
+        for channel, name in enumerate("RGB"):  # raw values in 1/sr are raw x scale
+            check_range(raw[channel] * SCALE[channel], str(path), f"channel {name} (in 1/sr)")
         return cls(raw, path)
 
     def to_bytes(self) -> bytearray:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import FormatError, choices
+from ..base import check_range
 from .warp import HALF_PI
 
 MAGIC = b"tensor_file\0"
@@ -276,11 +277,7 @@ def check_fields(data: bytes, fields: dict[str, TensorField], where: str) -> dic
             raise FormatError(f"{where}: field {name!r} has shape {list(fields[name].shape)}, "
                               f"expected {list(shp)}")
     for name in ("theta_i", "phi_i", "ndf", "sigma", "vndf", "luminance", "rgb"):
-        a = arrays[name]
-        bad = ~np.isfinite(a)
-        if bad.any():
-            raise FormatError(f"{where}: field {name!r} holds {int(bad.sum())} non-finite "
-                              f"values (NaN/inf)")
+        check_range(arrays[name], where, f"field {name!r}")
     th = arrays["theta_i"].astype(np.float64)
     if np.any(np.diff(th) <= 0) or th[0] < 0 or th[-1] > HALF_PI + 1e-6:
         raise FormatError(f"{where}: theta_i must increase within [0, pi/2], got "
