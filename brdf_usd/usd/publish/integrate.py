@@ -8,7 +8,7 @@ import shutil
 import time
 from pathlib import Path
 
-from ...errors import OutputError
+from ...errors import OutputError, StageError
 from ...files import sha256_file
 from .. import author as A
 from .. import fallbacks as F
@@ -91,9 +91,8 @@ def _manifest(ctx: Context, files: dict) -> dict:
 def integrate(ctx: Context) -> None:
     """Finish the version (layer, manifest, rename, read-only), point the stage at it, and
     check that every dependency of the stage resolves."""
-    from pxr import UsdUtils
-
     t0 = time.perf_counter()
+    _dependencies(ctx)  # every layer the stage reads, read before anything is renamed
     if ctx.staging is not None:
         layer_path = ctx.staging / V.LAYER_NAME
         author_version_layer(layer_path, ctx)
@@ -113,12 +112,38 @@ def integrate(ctx: Context) -> None:
         ctx.written += [ctx.version.folder / n for n in (V.LAYER_NAME, V.MANIFEST_NAME,
                                                          S.measured_definition().name)]
         ctx.written += [p for i in ctx.items for p in i.written]
-    if ctx.version is not None:
-        ctx.pointed = V.point_to(ctx.stage, ctx.version)
-    _layers, _assets, unresolved = UsdUtils.ComputeAllDependencies(
-        ctx.stage.GetRootLayer().realPath)
-    ctx.unresolved = [str(u) for u in unresolved]
+    layer = A.find_edits_layer(ctx.stage)
+    before = list(layer.subLayerPaths) if layer is not None else None
+    try:
+        if ctx.version is not None:
+            ctx.pointed = V.point_to(ctx.stage, ctx.version)
+        ctx.unresolved = _dependencies(ctx)
+    except BaseException:
+        # the stage keeps pointing where it did, and a version made by this publish goes
+        if ctx.pointed and layer is not None:
+            layer.subLayerPaths = before
+            layer.Save()
+            ctx.pointed = False
+        if ctx.new_version and ctx.version is not None:
+            V.discard_version(ctx.version)
+            ctx.version, ctx.new_version = None, False
+        raise
     ctx.seconds["integrate"] = time.perf_counter() - t0
+
+
+def _dependencies(ctx: Context) -> list[str]:
+    """The unresolved dependencies of the stage; a layer USD cannot read is a
+    :class:`~brdf_usd.errors.StageError` naming it (one line)."""
+    from pxr import Tf, UsdUtils
+
+    root = ctx.stage.GetRootLayer().realPath
+    try:
+        _layers, _assets, unresolved = UsdUtils.ComputeAllDependencies(root)
+    except Tf.ErrorException as exc:
+        reason = str(exc).strip().splitlines()[-1].split(" : ", 1)[-1].strip(" '")
+        raise StageError(f"{root}: a layer of the stage cannot be read ({reason}); nothing "
+                         "was published") from None
+    return [str(u) for u in unresolved]
 
 
 def representations(ctx: Context, item: Item) -> list[dict]:
