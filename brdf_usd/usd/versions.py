@@ -90,10 +90,52 @@ def read_manifest(version: Version) -> dict:
     return data
 
 
-def check_files(version: Version, manifest: dict, *, hashes: bool = True) -> list[str]:
+#: The content hashes verified in a folder of versions, by stat (:func:`check_files`).
+VERIFIED_NAME = "verified.json"
+
+
+def _stamp(st: os.stat_result) -> list[int]:
+    """What changes whenever a file's content may have: ``ctime`` too, which no tool can set
+    back (restoring the modification time after a write changes it), and the inode."""
+    return [int(st.st_dev), int(st.st_ino), int(st.st_size), int(st.st_mtime_ns),
+            int(st.st_ctime_ns)]
+
+
+def load_verified(out: Path) -> dict:
+    """``{"v001/name": [dev, ino, size, mtime_ns, ctime_ns, sha256]}``: the files of ``out``'s
+    versions whose sha256 was verified (or written) while their stat was that."""
+    try:
+        data = json.loads((out / CACHE_DIR / VERIFIED_NAME).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def save_verified(out: Path, verified: dict) -> None:
+    """Keep what :func:`check_files` verified (best effort: a read-only folder keeps none)."""
+    with contextlib.suppress(OSError, OutputError):
+        (out / CACHE_DIR).mkdir(exist_ok=True)
+        with atomic_write(out / CACHE_DIR / VERIFIED_NAME) as f:
+            f.write(json.dumps(verified, sort_keys=True).encode())
+
+
+def remember(verified: dict, version: Version, files: dict) -> None:
+    """Record the files of a version just made (their hashes are the manifest's)."""
+    for name, entry in files.items():
+        with contextlib.suppress(OSError, KeyError, TypeError):
+            st = (version.folder / name).stat()
+            verified[f"{version.name}/{name}"] = [*_stamp(st), entry["sha256"]]
+
+
+def check_files(version: Version, manifest: dict, *, hashes: bool = True,
+                verified: dict | None = None) -> list[str]:
     """What is wrong with a version's files against its manifest: missing, changed (sha256;
-    only size and modification time when ``hashes`` is False: any write changes them), or not
-    listed. Empty when intact."""
+    only size and modification time when ``hashes`` is False), or not listed. Empty when
+    intact.
+
+    ``verified`` (:func:`load_verified`) spares re-hashing a file whose stat, ``ctime`` and
+    inode included, is the one it had when its hash was last verified; it gains the files
+    verified here."""
     problems = []
     listed = manifest["files"]
     for name, entry in sorted(listed.items()):
@@ -110,8 +152,14 @@ def check_files(version: Version, manifest: dict, *, hashes: bool = True) -> lis
             problems.append(f"{name}: size changed")
         elif not hashes and st.st_mtime_ns != entry.get("mtime_ns"):
             problems.append(f"{name}: modified")
-        elif hashes and sha256_file(path) != entry.get("sha256"):
-            problems.append(f"{name}: content changed")
+        elif hashes:
+            key = f"{version.name}/{name}"
+            if verified is not None and verified.get(key) == [*_stamp(st), entry.get("sha256")]:
+                continue
+            if sha256_file(path) != entry.get("sha256"):
+                problems.append(f"{name}: content changed")
+            elif verified is not None:
+                verified[key] = [*_stamp(st), entry.get("sha256")]
     for p in version.folder.iterdir():
         if p.name not in listed and p.name != MANIFEST_NAME:
             problems.append(f"{p.name}: not in the manifest")

@@ -65,3 +65,33 @@ def test_a_bad_sublayer_planted_before_publish_is_refused_before_any_version(cli
     line = one_error_line(*cli("publish", asset, "--no-previews")[::2])
     assert "zero.usda" in line
     assert not (asset.parent / "published").exists()
+
+
+def test_a_byte_changed_with_its_mtime_restored_is_not_reused(cli, asset):
+    code, _, err = cli("edit", asset, "--material", GOLD, "--set", "roughness=0.2")
+    assert code in (0, 1), err
+    code, _, err = cli("publish", asset, "--no-previews")
+    assert code == 0, err
+    v001 = asset.parent / "published" / "v001"
+    table = next(v001.glob("gold.*.binary"))
+    st = table.stat()
+    os.chmod(v001, 0o755)
+    os.chmod(table, 0o644)
+    with open(table, "r+b") as f:  # one bit of one value, size kept
+        f.seek(4096)
+        byte = f.read(1)
+        f.seek(4096)
+        f.write(bytes([byte[0] ^ 1]))
+    os.utime(table, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.chmod(table, 0o444)
+    os.chmod(v001, 0o555)
+    assert table.stat().st_mtime_ns == st.st_mtime_ns and table.stat().st_size == st.st_size
+    code, out, err = cli("publish", asset, "--list")
+    assert "content changed" in out + err
+    code, out, err = cli("publish", asset, "--no-previews", "--json")
+    assert code == 0, err
+    import json
+
+    report = json.loads(out)
+    assert report["new_version"] and report["version"] == "v002"
+    assert _pointer(asset)[0].endswith("v002/publish.usda")

@@ -29,13 +29,14 @@ HASH_CHARS = 16
 # -- plan (under the lock) -----------------------------------------------------------------
 
 
-def _intact(version: V.Version) -> dict | None:
-    """A version's manifest when its files are all there with their sizes, else None."""
+def _intact(version: V.Version, verified: dict) -> dict | None:
+    """A version's manifest when its files are all there with their content (sha256, spared
+    for files whose stat is the one they had when last verified), else None."""
     try:
         manifest = V.read_manifest(version)
     except OutputError:
         return None
-    return manifest if not V.check_files(version, manifest, hashes=False) else None
+    return manifest if not V.check_files(version, manifest, verified=verified) else None
 
 
 def _previews_possible() -> bool:
@@ -54,8 +55,13 @@ def plan(ctx: Context) -> bool:
     layer = A.find_edits_layer(ctx.stage)
     pointed = V.pointed_version(layer, ctx.out) if layer is not None else None
     candidates = [v for v in found if v.number == pointed] + found[-1:]
+    verified = V.load_verified(ctx.out)
+    before = dict(verified)
     for version in candidates:
-        manifest = _intact(version)
+        manifest = _intact(version, verified)
+        if verified != before:
+            V.save_verified(ctx.out, verified)
+            before = dict(verified)
         if manifest is None:
             continue
         if version == found[-1]:

@@ -103,6 +103,9 @@ def integrate(ctx: Context) -> None:
         V.write_manifest(ctx.staging, ctx.manifest)
         ctx.version = V.finish(ctx.staging, ctx.out, ctx.number)
         ctx.staging = None
+        verified = V.load_verified(ctx.out)  # its hashes are known: the next publish trusts
+        V.remember(verified, ctx.version, files)  # them while each file's stat is unchanged
+        V.save_verified(ctx.out, verified)
         for item in ctx.items:  # paths of the finished version
             for attr in ("table", "mtlx", "rgl", "preview"):
                 p = getattr(item, attr)
