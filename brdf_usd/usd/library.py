@@ -33,6 +33,7 @@ from ..errors import (
     StageError,
     choices,
 )
+from ..files import refuse_overwrite
 from . import author as A
 from .stage import MeasuredMaterial, file_stat, find_materials, measured_sha256
 
@@ -287,6 +288,7 @@ def build_library(folders: Sequence[str | os.PathLike], output: str | os.PathLik
     if output.exists():
         Library.open(output)  # not a library: refused before any work
     files = find_measured(folders)
+    refuse_overwrite(output, files)
     report = BuildReport(str(output))
     with library_lock(output):
         old = Library.open(output) if output.exists() else Library(output, {})
