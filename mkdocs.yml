@@ -23,6 +23,7 @@ nav:
   - Material library: library.md
   - Previews: previews.md
   - Renderers: renderers.md
+  - DCCs and bare USD: dcc.md
   - Interactive editor: editor.md
   - Security: security.md
   - Architecture: architecture.md

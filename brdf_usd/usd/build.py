@@ -5,7 +5,7 @@
 
     DIR/asset/tables/<name>.binary     measured tables
     DIR/asset/looks.usda               /Looks/<name>: measured Materials (asset paths ./tables/...)
-    DIR/asset/geo.usda                 /Geo: a sphere per material (loaded as a payload)
+    DIR/asset/geo.usda                 /Geo: a ball (a sphere mesh) per material (a payload)
     DIR/shot.usda                      root: /World references looks.usda and payloads geo.usda
 
 so discovery goes through a reference and a payload, and every table resolves relative to the
@@ -37,6 +37,38 @@ def define_measured_material(parent, name: str, file: str, fmt: str = "merl"):
     prim.GetAttribute(S.MEASURED_FILE).Set(Sdf.AssetPath(file))
     prim.GetAttribute(S.MEASURED_FORMAT).Set(fmt)
     return material
+
+
+def define_ball(stage, path: str, radius: float = 1.0, segments: int = 32):
+    """A UV sphere as a ``Mesh`` (``segments`` around, half as many from pole to pole) with
+    its normals and extent: DCC importers bind materials to meshes, not to implicit
+    ``Sphere`` prims."""
+    import numpy as np
+    from pxr import Gf, UsdGeom, Vt
+
+    rings = segments // 2
+    theta = np.linspace(0.0, np.pi, rings + 1)[1:-1]
+    phi = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.stack([np.sin(t) * np.cos(p), np.cos(t), -np.sin(t) * np.sin(p)], -1)
+    normals = np.concatenate([[[0.0, 1.0, 0.0]], ring.reshape(-1, 3), [[0.0, -1.0, 0.0]]])
+    top, bottom = 0, len(normals) - 1
+    idx = 1 + np.arange((rings - 1) * segments).reshape(rings - 1, segments)
+    nxt = np.roll(idx, -1, axis=1)
+    faces = [np.stack([np.full(segments, top), idx[0], nxt[0]], -1)]
+    faces.append(np.stack([idx[:-1], idx[1:], nxt[1:], nxt[:-1]], -1).reshape(-1, 4))
+    faces.append(np.stack([idx[-1], np.full(segments, bottom), nxt[-1]], -1))
+    counts = [3] * segments + [4] * (segments * (rings - 2)) + [3] * segments
+    indices = np.concatenate([f.ravel() for f in faces]).astype(int)
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy((radius * normals).astype(np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray(counts))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(indices.astype(np.int32)))
+    mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(normals.astype(np.float32)))
+    mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateExtentAttr([Gf.Vec3f(-radius), Gf.Vec3f(radius)])
+    return mesh
 
 
 def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.PathLike]) -> Path:
@@ -77,7 +109,7 @@ def build_demo_asset(folder: str | os.PathLike, tables: Mapping[str, str | os.Pa
     g = UsdGeom.Xform.Define(geo, "/Geo")
     geo.SetDefaultPrim(g.GetPrim())
     for i, name in enumerate(formats):
-        s = UsdGeom.Sphere.Define(geo, f"/Geo/{name}_ball")
+        s = define_ball(geo, f"/Geo/{name}_ball")
         s.AddTranslateOp().Set(Gf.Vec3d(2.5 * i, 0, 0))
     geo.GetRootLayer().Save()
 

@@ -162,7 +162,7 @@ def test_a_bare_process_reads_plain_materials_and_meshes(published):
 
 def test_a_bare_process_validates_all_but_the_materialx_node(published):
     """usd-core has no MaterialX: its Sdr cannot know ND_open_pbr_surface_surfaceshader, the
-    one documented error per material (docs/outside.md); nothing else, no warnings."""
+    one documented error per material (docs/dcc.md); nothing else, no warnings."""
     stage_path, _, _ = published
     found = bare_python(VALIDATE, stage_path)["errors"]
     assert found, "the OpenPBR node is expected to be unknown to a bare usd-core"
