@@ -63,7 +63,15 @@ class HashMismatchError(BrdfUsdError):
 
 
 class ValidationError(BrdfUsdError):
-    """A publish or validation check failed; nothing was written."""
+    """A publish or validation check failed; nothing was written.
+
+    ``problems``: one line per failed material (and per failed whole-publish check), for
+    callers that report each (``usdbrdf publish`` prints one line on stderr for each).
+    """
+
+    def __init__(self, message: str, problems=()):
+        super().__init__(message)
+        self.problems = [str(p) for p in problems]
 
 
 class RenderError(BrdfUsdError):

@@ -15,6 +15,8 @@ integrated, its ``representations`` (name, ext, files, stagingDir, path, sha256)
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 from pathlib import Path
 
@@ -83,7 +85,8 @@ def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None
     context.data["usdbrdfPreviews"] = previews
     context.data["usdbrdfEmit"] = list(emit)
     try:
-        pyblish.util.publish(context)
+        with _quiet_pyblish():
+            pyblish.util.publish(context)
     finally:  # a run cut short (by a plugin pyblish did not reach) leaves nothing behind
         from .usd.publish import discard
 
@@ -93,10 +96,52 @@ def publish_pyblish(stage_path: str | os.PathLike, out: str | os.PathLike | None
             discard(session)
         if lock is not None:
             lock.close()
-    errors = [r["error"] for r in context.data.get("results", []) if r.get("error")]
-    if errors:
-        first = errors[0]
-        if isinstance(first, BrdfUsdError):
+    failed = [r for r in context.data.get("results", []) if r.get("error")]
+    if failed:
+        lines = _failure_lines(failed)
+        first = failed[0]["error"]
+        if len(lines) == 1 and isinstance(first, BrdfUsdError):
+            first.problems = lines
             raise first
-        raise ValidationError(f"{stage_path}: pyblish publish failed: {first}")
+        raise ValidationError(f"{stage_path}: pyblish publish failed: " + "; ".join(lines),
+                              problems=lines)
     return context
+
+
+def _failure_lines(results: list[dict]) -> list[str]:
+    """One line per failed material (a material's errors from several plugins joined), then
+    one per failed plugin of the whole publish; each names its prim or the stage."""
+    per_material: dict[str, list[str]] = {}
+    others: list[str] = []
+    for r in results:
+        instance, message = r.get("instance"), str(r["error"])
+        prim = instance.data.get("primPath") if instance is not None else None
+        if prim is None:
+            others.append(message)
+            continue
+        messages = per_material.setdefault(prim, [])
+        text = message if message.startswith(prim) else f"{prim}: {message}"
+        if text not in messages:
+            messages.append(text)
+    return ["; ".join(m) for m in per_material.values()] + list(dict.fromkeys(others))
+
+
+@contextlib.contextmanager
+def _quiet_pyblish():
+    """Pyblish's own reports of a failure, for the duration of a run: it prints each error on
+    stdout (which would break ``--json``), logs each traceback on ``pyblish.plugin`` and why it
+    stopped on ``pyblish.logic``; the errors are reported once, by :func:`publish_pyblish`.
+    Our plugins' own log records (``pyblish.<Plugin>``) still go through."""
+    import io
+
+    names = ("pyblish.plugin", "pyblish.util", "pyblish.logic")
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [log.level for log in loggers]
+    for log in loggers:
+        log.setLevel(logging.CRITICAL + 1)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        for log, level in zip(loggers, levels, strict=True):
+            log.setLevel(level)

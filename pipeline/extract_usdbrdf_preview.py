@@ -29,3 +29,5 @@ class ExtractUsdBrdfPreview(pyblish.api.InstancePlugin):
             publish.preview_item(item, session)
         except RenderError as exc:
             self.log.warning("no preview for %s: %s", item.path, exc)
+            return
+        instance.data["representations"] = publish.representations(session, item)

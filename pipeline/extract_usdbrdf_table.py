@@ -1,5 +1,6 @@
 """Pyblish extractor of one material's edited table and MaterialX fallback, into the staging
-folder of the new version (content-addressed; the source is never touched)."""
+folder of the new version (content-addressed; the source is never touched), listed as the
+instance's ``representations`` with that folder as their ``stagingDir``."""
 
 from typing import ClassVar
 
@@ -24,3 +25,6 @@ class ExtractUsdBrdfTable(pyblish.api.InstancePlugin):
         publish.extract_item(item, session)
         for path in item.written:
             self.log.info("wrote %s", path)
+        # the publish's own staging folder; the integrator moves it into the version
+        instance.data["stagingDir"] = str(session.staging)
+        instance.data["representations"] = publish.representations(session, item)

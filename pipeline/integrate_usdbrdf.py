@@ -1,5 +1,7 @@
-"""Pyblish integrator: finish the version (its layer, manifest, read-only folder), point the
-stage at it, and give each instance its ``representations``."""
+"""Pyblish integrator: finish the version (its layer, manifest, read-only folder) and move the
+publish's staging folder into it, point the stage at it, and give each instance its
+``representations`` (``stagingDir`` where they were extracted, ``publishedPath`` in the
+version)."""
 
 from typing import ClassVar
 
@@ -39,7 +41,8 @@ class IntegrateUsdBrdfStage(pyblish.api.ContextPlugin):
             for instance in context:
                 if instance.data.get("family") == "usdbrdf.material":
                     item = session.item(instance.data["primPath"])
-                    instance.data["representations"] = publish.representations(session, item)
+                    instance.data["representations"] = publish.representations(
+                        session, item, instance.data.get("stagingDir"))
             if session.unresolved:
                 raise ValidationError(f"{session.stage_path}: unresolved dependencies: "
                                       f"{', '.join(session.unresolved)}")

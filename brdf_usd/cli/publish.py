@@ -67,16 +67,36 @@ def command(stage, out, use_pyblish, wait, no_previews, emit, list_, prune, as_j
             click.echo(f"removed {len(removed)} version(s)"
                        + "".join(f"\n  {r}" for r in removed))
         return
-    if use_pyblish:
-        context = pipeline.publish_pyblish(stage, out, wait=wait, previews=not no_previews,
-                                           emit=emit)
-        report = context.data["usdbrdfReport"]
-    else:
-        report = pipeline.publish(stage, out, wait=wait, previews=not no_previews, emit=emit)
+    from ..errors import ValidationError
+
+    try:
+        if use_pyblish:
+            context = pipeline.publish_pyblish(stage, out, wait=wait, previews=not no_previews,
+                                               emit=emit)
+            report = context.data["usdbrdfReport"]
+        else:
+            report = pipeline.publish(stage, out, wait=wait, previews=not no_previews,
+                                      emit=emit)
+    except ValidationError as exc:
+        if not exc.problems:
+            raise
+        raise SystemExit(print_failure(stage, exc.problems, as_json)) from None
     if as_json:
         echo_json(report.to_dict())
         return
     print_report(report)
+
+
+def print_failure(stage: Path, problems: list[str], as_json: bool) -> int:
+    """A failed publish: one line per failed material on stderr (and, with ``--json``, the
+    same as JSON on stdout); returns the exit code, 2."""
+    from .common import one_line
+
+    for line in problems:
+        click.echo(f"usdbrdf: error: {one_line(line)}", err=True)
+    if as_json:
+        echo_json({"stage": str(stage), "ok": False, "errors": problems})
+    return 2
 
 
 def print_versions(rows: list[dict]) -> None:

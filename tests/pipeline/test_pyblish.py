@@ -107,11 +107,15 @@ def test_pyblish_publish_of_a_real_stage(asset, registered):
     assert set(reps) == {"table", "mtlx"}
     assert reps["table"]["path"] == str(table) and reps["table"]["ext"] == "binary"
     for r in reps.values():
-        path = Path(r["stagingDir"]) / r["files"]
-        assert str(path) == r["path"] and sha256_file(path) == r["sha256"]
+        assert r["publishedPath"] == r["path"] and Path(r["path"]).name == r["files"]
+        assert sha256_file(r["path"]) == r["sha256"]
+        # extracted into the publish's own staging folder, which the integrator moved
+        staging = Path(r["stagingDir"])
+        assert staging != table.parent and staging.parent == table.parent.parent
+        assert not staging.exists()
     plastic = {r["name"]: r for r in instances[PLASTIC].data["representations"]}
     source = asset.parent / "asset" / "tables" / "red_plastic.binary"
-    assert Path(plastic["table"]["path"]) == source.resolve()
+    assert Path(plastic["table"]["path"]).parent == table.parent  # copied into the version
     assert plastic["table"]["sha256"] == sha256_file(source)
     # the same stage through the plain hook: identical result, nothing new to write
     from brdf_usd.pipeline import publish
@@ -164,7 +168,7 @@ def test_cli_publish_through_pyblish(asset):
                 env={**os.environ})
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
-    assert report["ok"] and len(report["written"]) == 5 and report["version"] == "v001"
+    assert report["ok"] and len(report["written"]) == 7 and report["version"] == "v001"
     gold = report["materials"][0]
     assert gold["material"] == GOLD and gold["edited"]
     assert gold["params"]["roughness"] == pytest.approx(0.22)
@@ -201,3 +205,71 @@ def test_pyblish_previews_are_representations_and_come_from_the_cache(asset, reg
     second = run()
     assert second.data["usdbrdfVersion"]["version"] == "v002"
     assert second.data["usdbrdfReport"].previews_rendered == 1  # plastic's came from the cache
+
+
+class _StagedProbe:
+    """A Pyblish plugin (made in the test) that records, just before the integrator, where
+    each representation is and whether it is there: what an integrator of a studio sees."""
+
+    @staticmethod
+    def make(seen: list):
+        import pyblish.api
+
+        class ProbeStaged(pyblish.api.InstancePlugin):
+            order = pyblish.api.IntegratorOrder - 0.1
+            families = ["usdbrdf.material"]  # noqa: RUF012 (pyblish's own convention)
+
+            def process(self, instance):
+                for r in instance.data["representations"]:
+                    path = Path(r["stagingDir"]) / r["files"]
+                    seen.append((r["name"], str(path), path.is_file(), r.get("publishedPath")))
+
+        return ProbeStaged
+
+
+def test_extractors_stage_files_that_the_integrator_moves_into_the_version(asset, registered):
+    import pyblish.api
+
+    ops.edit_stage(asset, GOLD, sets={"roughness": 0.2})
+    seen: list = []
+    probe = _StagedProbe.make(seen)
+    pyblish.api.register_plugin(probe)
+    try:
+        context = _publish(asset)
+    finally:
+        pyblish.api.deregister_plugin(probe)
+    assert [r["error"] for r in context.data["results"] if r["error"]] == []
+    version = Path(context.data["usdbrdfVersion"]["folder"])
+    assert {name for name, *_ in seen} == {"table", "mtlx"} and len(seen) == 4
+    for _, staged, existed, published in seen:
+        assert existed and published is None  # in the staging folder, not yet published
+        assert Path(staged).parent != version and (version / Path(staged).name).is_file()
+
+
+def _two_failing(asset):
+    """Both materials' measured files replaced after their fits: two validation failures."""
+    tables = asset.parent / "asset" / "tables"
+    for name in ("gold", "red_plastic"):
+        data = bytearray((tables / f"{name}.binary").read_bytes())
+        data[-8:] = bytes(8)  # one coefficient changed: the fit's hash no longer matches
+        (tables / f"{name}.binary").unlink()
+        (tables / f"{name}.binary").write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("flags", [["--pyblish"], ["--pyblish", "-q"], []])
+def test_a_failed_publish_says_each_material_once_and_json_still_parses(asset, flags):
+    from tests.usd.assets import usdbrdf
+
+    _two_failing(asset)
+    quiet = ["-q"] if "-q" in flags else []
+    args = [*quiet, "publish", str(asset), *[f for f in flags if f != "-q"], "--json",
+            "--no-previews"]
+    r = usdbrdf(*args, cwd=ROOT, env={**os.environ})
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert [line.split(": ")[2] for line in lines] == [GOLD, PLASTIC], r.stderr
+    assert all(line.startswith("usdbrdf: error: ") for line in lines)
+    report = json.loads(r.stdout)
+    assert report["ok"] is False and [e.split(":")[0] for e in report["errors"]] == [GOLD, PLASTIC]
+    assert not (asset.parent / "published").exists()

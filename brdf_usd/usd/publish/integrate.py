@@ -121,9 +121,17 @@ def integrate(ctx: Context) -> None:
     ctx.seconds["integrate"] = time.perf_counter() - t0
 
 
-def representations(ctx: Context, item: Item) -> list[dict]:
-    """The item's published files as pipelines list them (OpenPype/AYON style): ``name``,
-    ``ext``, ``files``, ``stagingDir``, plus ``path`` and ``sha256``."""
+def representations(ctx: Context, item: Item, staging_dir: str | None = None) -> list[dict]:
+    """The item's files as pipelines list them (OpenPype/AYON style): ``name``, ``ext``,
+    ``files``, ``stagingDir``, plus ``path``, ``sha256`` and, once integrated,
+    ``publishedPath``.
+
+    Before integration (extractors) the files are in the publish's own staging folder, which
+    is ``stagingDir``; the integrator moves that folder into the version, and its
+    representations keep the ``stagingDir`` the files were extracted to (``staging_dir``)
+    with ``path`` = ``publishedPath`` in the version. A publish that changed nothing lists the
+    current version's files, staged nowhere else.
+    """
     files = (ctx.manifest or {}).get("files", {})
     exr = item.preview.with_suffix(".exr") if item.preview is not None else None
     out = []
@@ -131,10 +139,13 @@ def representations(ctx: Context, item: Item) -> list[dict]:
                        ("preview", item.preview), ("previewExr", exr)):
         if path is None:
             continue
-        entry = files.get(path.name) if ctx.version and path.parent == ctx.version.folder \
-            else None
-        sha = entry["sha256"] if entry else (item.table_sha256 if name == "table"
-                                             else sha256_file(path))
-        out.append({"name": name, "ext": path.suffix.lstrip("."), "files": path.name,
-                    "stagingDir": str(path.parent), "path": str(path), "sha256": sha})
+        published = ctx.version is not None and path.parent == ctx.version.folder
+        entry = files.get(path.name) if published else None
+        sha = (entry["sha256"] if entry else item.table_sha256 if name == "table"
+               else item.hashes.get(path.name) or sha256_file(path))
+        rep = {"name": name, "ext": path.suffix.lstrip("."), "files": path.name,
+               "stagingDir": staging_dir or str(path.parent), "path": str(path), "sha256": sha}
+        if published:
+            rep["publishedPath"] = str(path)
+        out.append(rep)
     return out

@@ -103,14 +103,17 @@ def validate(ctx: Context) -> None:
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-validate") as pool:
         found = progress(pool.map(validate_item, ctx.items), total=len(ctx.items),
                          desc="validating")
-        problems = [p for item_problems in found for p in item_problems]
+        found = [item_problems for item_problems in found if item_problems]
+    problems = [p for item_problems in found for p in item_problems]
+    lines = ["; ".join(item_problems) for item_problems in found]  # one per failed material
     if not problems:
-        problems = check_context(ctx)
+        problems = lines = check_context(ctx)
     ctx.seconds["validate"] = time.perf_counter() - t0
     if problems:
         release(ctx)
         raise ValidationError(
-            f"{ctx.stage_path}: publish stopped before writing anything: " + "; ".join(problems))
+            f"{ctx.stage_path}: publish stopped before writing anything: " + "; ".join(problems),
+            problems=lines)
 
 
 def release(ctx: Context) -> None:
