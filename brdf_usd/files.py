@@ -113,3 +113,102 @@ def jsonable(value):
 def sha256_bytes(data: bytes | memoryview) -> str:
     """Hex SHA-256 of bytes."""
     return hashlib.sha256(data).hexdigest()
+
+
+# -- inter-process locks ---------------------------------------------------------------------
+
+#: Bytes of the holder's pid record at the start of a lock file (padded, rewritten in place).
+PID_BYTES = 20
+
+
+def _check_lock_file(path: Path, what: str) -> None:
+    """Refuse a lock file planted as a link: a symbolic link (its target would be opened) or a
+    hard link (its other name's content would be written)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(st.st_mode):
+        raise OutputError(f"{path}: cannot open the {what} (it is a symbolic link; remove it)")
+    if not stat.S_ISREG(st.st_mode):
+        raise OutputError(f"{path}: cannot use the {what} (it is {file_kind(st.st_mode)}; "
+                          "remove it)")
+    if st.st_nlink != 1:
+        raise OutputError(f"{path}: cannot use the {what} (it is a hard link, not a regular "
+                          "file with one link; remove it)")
+
+
+def _record_pid(fd: int, pid: str) -> None:
+    os.lseek(fd, 0, os.SEEK_SET)
+    os.write(fd, pid.ljust(PID_BYTES).encode()[:PID_BYTES])
+
+
+def lock_holder(path: str | os.PathLike) -> str:
+    """`` (pid N)`` of the process holding the lock at ``path`` when it recorded one, else
+    ``""`` (for error messages; never fails)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return ""
+    try:
+        pid = os.read(fd, PID_BYTES).decode(errors="replace").strip()
+    except OSError:
+        return ""
+    finally:
+        os.close(fd)
+    return f" (pid {pid})" if pid.isdigit() else ""
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: str | os.PathLike, wait: float | None = None, *,
+                   what: str = "lock", busy=None) -> Iterator[Path]:
+    """Hold an exclusive lock between processes on the file ``path`` (``filelock``: ``flock``
+    on POSIX, ``LockFileEx`` on Windows, a soft lock file where neither exists); the system
+    releases a native lock when its holder dies, even killed.
+
+    ``wait``: seconds to wait for another holder (None: as long as it takes), then raise
+    ``busy(holder)`` (a :class:`~brdf_usd.errors.BrdfUsdError` made from :func:`lock_holder`'s
+    text), or :class:`TimeoutError`. A lock file planted as a symbolic or hard link is refused
+    (:class:`~brdf_usd.errors.OutputError` naming ``what``) and its target never written; the
+    file is never truncated, and holds the holder's pid while held (native locks).
+    """
+    import errno
+    import warnings
+
+    with warnings.catch_warnings():  # "only soft file lock is available": said in the docs
+        warnings.simplefilter("ignore")
+        import filelock
+
+    path = Path(path)
+    _check_lock_file(path, what)
+    held: list[int] = []
+
+    def acquired(fd: int) -> None:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:  # swapped in since the check
+            raise OutputError(f"{path}: cannot use the {what} (it is a hard link, not a "
+                              "regular file with one link; remove it)")
+        _record_pid(fd, str(os.getpid()))
+        held.append(fd)
+
+    native = not issubclass(filelock.FileLock, filelock.SoftFileLock)
+    lock = filelock.FileLock(str(path), timeout=-1 if wait is None else max(0.0, wait),
+                             **({"on_acquired": acquired} if native else {}))
+    try:
+        lock.acquire()
+    except filelock.Timeout:
+        if busy is None:
+            raise
+        raise busy(lock_holder(path)) from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputError(f"{path}: cannot open the {what} (it is a symbolic link; "
+                              "remove it)") from None
+        raise OutputError(f"{path}: cannot open the {what} ({exc.strerror or exc})") from None
+    try:
+        yield path
+    finally:
+        for fd in held:
+            with contextlib.suppress(OSError):
+                _record_pid(fd, "")
+        lock.release()

@@ -13,20 +13,19 @@ A database is a folder with ``index.json`` (written atomically)::
 the folder) and fits it; adding a file whose hash matches the stored one reuses its fits.
 
 Concurrent writers (two ``usdbrdf db add`` at once) lose nothing: every change takes an
-exclusive ``fcntl.flock`` on ``.index.lock`` in the folder (opened without following links,
-never truncated; POSIX), re-reads ``index.json``, applies only its own entry and rewrites the
-index atomically. Fits run outside the lock, so parallel adds still fit in parallel.
+exclusive lock (:func:`brdf_usd.files.exclusive_lock`: ``flock`` on POSIX, ``LockFileEx`` on
+Windows; a planted link refused, never truncated) on ``.index.lock`` in the folder, re-reads
+``index.json``, applies only its own entry and rewrites the index atomically. Fits run
+outside the lock, so parallel adds still fit in parallel.
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
 import json
 import os
 import re
 import shutil
-import stat
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import replace as dc_replace
 from pathlib import Path
@@ -38,7 +37,7 @@ from ..errors import (
     ParameterValueError,
     choices,
 )
-from ..files import atomic_write, sha256_file
+from ..files import atomic_write, exclusive_lock, sha256_file
 from ..fit import Fit
 from ..measured.base import MeasuredBrdf
 from ..models import resolve
@@ -94,17 +93,11 @@ class Database:
     def _locked(self) -> Iterator[None]:
         """Hold the database's write lock, with the index re-read into ``self``; a change made
         inside is saved (:meth:`_save`) before the lock is let go."""
-        fd = _open_lock(self.folder / LOCK_NAME)
-        try:
-            import fcntl
-
-            fcntl.flock(fd, fcntl.LOCK_EX)
+        with exclusive_lock(self.folder / LOCK_NAME, what="database lock"):
             index = self.folder / INDEX_NAME
             if index.exists():
                 self._materials = _read_index(index)
             yield
-        finally:
-            os.close(fd)  # releases the flock
 
     def _save(self) -> None:
         self.__dict__.pop("_indexes", None)
@@ -290,23 +283,6 @@ def _read_index(index: Path) -> dict:
     except (ValueError, KeyError, TypeError, OSError) as exc:
         raise DatabaseError(f"{index}: not a material database index ({exc})") from None
     return materials
-
-
-def _open_lock(path: Path) -> int:
-    """Open (or create) a lock file without following links; refuse anything but a regular
-    file with one link (its target would be the lock's, never written to either way)."""
-    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
-    try:
-        fd = os.open(path, flags, 0o644)
-    except OSError as exc:
-        why = "it is a symbolic link; remove it" if exc.errno == errno.ELOOP else exc.strerror
-        raise OutputError(f"{path}: cannot open the database lock ({why})") from None
-    st = os.fstat(fd)
-    if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
-        os.close(fd)
-        raise OutputError(f"{path}: cannot use the database lock (not a regular file with one "
-                          "link; remove it)")
-    return fd
 
 
 def edit_nearest(

@@ -10,9 +10,10 @@ Layout of ``library.usda``::
 A build (:func:`build_library`) finds measured files under folders by their content (MERL
 ``.binary``, RGL ``.bsdf``: the formats' ``sniff``), fits only new or changed files (by
 SHA-256; an unchanged stat spares re-hashing), drops entries whose file is gone, and rewrites
-the library atomically. The whole build holds an exclusive ``flock`` on ``.<library>.lock``
-beside it, so two builders at once run one after the other: the second finds the first's fits
-and fits only what is still missing. Tables are never held by the library: an entry loads its
+the library atomically. The whole build holds an exclusive lock
+(:func:`brdf_usd.files.exclusive_lock`) on ``.<library>.lock`` beside it, so two builders at
+once run one after the other: the second finds the first's fits and fits only what is still
+missing. Tables are never held by the library: an entry loads its
 table on demand (:meth:`LibraryEntry.load`), checked against the hash its fits were made on.
 """
 
@@ -51,16 +52,10 @@ def lock_path(library: str | os.PathLike) -> Path:
 @contextlib.contextmanager
 def library_lock(library: str | os.PathLike) -> Iterator[None]:
     """Hold the exclusive lock of a library (blocking until other builders let it go)."""
-    import fcntl
+    from ..files import exclusive_lock
 
-    from ..library.store import _open_lock
-
-    fd = _open_lock(lock_path(library))
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+    with exclusive_lock(lock_path(library), what="library lock"):
         yield
-    finally:
-        os.close(fd)
 
 
 # -- reading -----------------------------------------------------------------------------------
