@@ -67,6 +67,17 @@ def _space():
     return colour, cs, shear
 
 
+#: Luminance Y of linear Rec.709 RGB (ITU-R BT.709-6, item 3.2; colour-science's sRGB
+#: RGB -> XYZ matrix derived from the primaries and D65 gives the same to 5e-5): the one set of
+#: weights the previews, environment sampling, residual maps and lobe estimates use.
+REC709_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def luminance(rgb) -> np.ndarray:
+    """Rec.709 luminance (...,) of linear RGB (..., >=3)."""
+    return np.asarray(rgb)[..., :3] @ REC709_LUMINANCE
+
+
 def rgb_to_lch(rgb) -> np.ndarray:
     """Linear sRGB (..., 3) -> neutral-aligned OkLCh (..., 3): L, C, h in degrees [0, 360)."""
     colour, cs, shear = _space()
@@ -207,10 +218,12 @@ def hsl_offsets(rgb_from, rgb_to):
 __all__ = [
     "GAMUT_MODES",
     "GREY_CHROMA",
+    "REC709_LUMINANCE",
     "adjust",
     "hsl_offsets",
     "hue_rotate",
     "lch_to_rgb",
     "lightness_range",
+    "luminance",
     "rgb_to_lch",
 ]

@@ -29,7 +29,6 @@ import struct
 import subprocess
 import sys
 import threading
-import zlib
 
 from ..errors import BrdfUsdError, RenderError
 
@@ -37,34 +36,17 @@ from ..errors import BrdfUsdError, RenderError
 JOB_TIMEOUT = 120.0
 
 
-#: zlib level of the preview PNGs: the fastest (a 192 px sphere: ~1 ms instead of ~15 ms).
-PNG_LEVEL = 1
+def _display_png(pixels) -> bytes:
+    from ..render.images import png_bytes
 
-
-def encode_png(pixels) -> bytes:
-    """8-bit RGB pixels (H, W, 3) as PNG bytes, in memory (no filter, zlib :data:`PNG_LEVEL`);
-    the format's chunks as the PNG specification lays them out."""
-    import numpy as np
-
-    px = np.ascontiguousarray(np.asarray(pixels, np.uint8)[..., :3])
-    h, w = px.shape[:2]
-    rows = np.concatenate([np.zeros((h, 1), np.uint8), px.reshape(h, w * 3)], axis=1)
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (struct.pack(">I", len(data)) + kind + data
-                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
-
-    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, no interlace
-    srgb = struct.pack(">B", 0)  # the sRGB chunk: the pixels are display sRGB
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"sRGB", srgb)
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_LEVEL)) + chunk(b"IEND", b""))
+    return png_bytes(pixels)
 
 
 def _png_bytes(image, exposure: float) -> bytes:
     """Linear (H, W, 4) -> sRGB 8-bit PNG bytes, through the package's OCIO display path."""
-    from ..render.images import to_display
+    from ..render.images import png_bytes, to_display
 
-    return encode_png(to_display(image, exposure))
+    return png_bytes(to_display(image, exposure))
 
 
 #: Levels of the residual's false-colour map (the PNG has 8 bits a channel).
@@ -80,8 +62,9 @@ def residual_image(a, b) -> tuple:
     looked up per pixel."""
     import numpy as np
 
+    from ..colour import luminance
     from ..render.images import to_display
-    from ..render.sheet import false_colour, luminance, robust_max
+    from ..render.sheet import false_colour, robust_max
 
     res = np.abs(luminance(a[..., :3]) - luminance(b[..., :3]))
     vmax = robust_max([res])
@@ -144,7 +127,7 @@ def serve(conn, warm_size: int = 0) -> None:
                 if job.get("residual") is not None:
                     a, b = job["residual"]
                     picture, vmax = residual_image(images[a], images[b])
-                    pngs.append(encode_png(picture))
+                    pngs.append(_display_png(picture))
                 conn.send({"ok": True, "png": pngs, "device": r.device, "residual_max": vmax})
             except BrdfUsdError as exc:
                 conn.send({"ok": False, "error": str(exc)})

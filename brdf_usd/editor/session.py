@@ -76,13 +76,14 @@ def incident_plane(theta_i: float, theta_o) -> tuple:
 
 
 def srgb_hex(rgb) -> str:
-    """A linear Rec.709 colour as a display ``#rrggbb`` (sRGB transfer, clipped to [0, 1])."""
-    out = []
-    for v in rgb:
-        v = min(1.0, max(0.0, float(v))) if math.isfinite(float(v)) else 0.0
-        s = 12.92 * v if v <= 0.0031308 else 1.055 * v ** (1 / 2.4) - 0.055
-        out.append(round(s * 255))
-    return "#" + "".join(f"{c:02x}" for c in out)
+    """A linear Rec.709 colour as a display ``#rrggbb``: the previews' display path
+    (:func:`brdf_usd.render.images.to_display`, OCIO), clipped to [0, 1]."""
+    import numpy as np
+
+    from ..render.images import to_display
+
+    v = np.nan_to_num(np.clip(np.asarray(rgb, np.float64).ravel()[:3], 0.0, 1.0))
+    return "#" + "".join(f"{int(c):02x}" for c in to_display(v.reshape(1, 1, 3))[0, 0])
 
 
 def _number(value: Any, where: str) -> float:

@@ -20,6 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
+from ..colour import REC709_LUMINANCE
 from ..errors import ParameterValueError
 
 #: Samples per pixel of an environment preview (each: one BRDF and one environment sample).
@@ -29,7 +30,7 @@ MAX_WIDTH = 2048
 #: Share of the mean luminance added to every pixel's sampling weight (dark areas stay
 #: reachable, so the estimator stays unbiased where the map is black).
 FLOOR = 0.05
-_LUMA = np.array([0.2126, 0.7152, 0.0722])
+_LUMA = REC709_LUMINANCE
 
 
 @dataclass(frozen=True)

@@ -94,21 +94,59 @@ def write_exr(path: str | os.PathLike, image: np.ndarray, metadata: Mapping | No
     return _write(buf, Path(path), oiio.FLOAT, metadata)
 
 
-def to_display(image: np.ndarray, exposure: float = 0.0) -> np.ndarray:
-    """Linear (H, W, >=3) to display sRGB uint8 (H, W, 3): 2^exposure, OCIO, clamp, round."""
+def _convert(rgb: np.ndarray, src: str, dst: str) -> np.ndarray:
+    """Float RGB (..., 3) from colour space ``src`` to ``dst`` through OCIO (OIIO's built-in
+    config when $OCIO names one without both spaces)."""
     oiio = _oiio()
-    rgb = np.asarray(image, np.float32)[..., :3] * np.float32(2.0**exposure)
-    src = _buf(np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0))
-    out = oiio.ImageBufAlgo.colorconvert(src, LINEAR, DISPLAY)
+    rgb = np.asarray(rgb, np.float32)
+    flat = np.ascontiguousarray(rgb.reshape(1, -1, 3) if rgb.ndim != 3 else rgb)
+    buf = _buf(np.nan_to_num(flat, nan=0.0, posinf=0.0, neginf=0.0))
+    out = oiio.ImageBufAlgo.colorconvert(buf, src, dst)
     if out.has_error:  # $OCIO names a config without these spaces: OIIO's built-in one
         out.geterror()
-        out = oiio.ImageBufAlgo.colorconvert(src, LINEAR, DISPLAY, colorconfig="ocio://default")
+        out = oiio.ImageBufAlgo.colorconvert(buf, src, dst, colorconfig="ocio://default")
     if out.has_error:
-        raise RenderError(
-            f"colour conversion {LINEAR} -> {DISPLAY} failed ({out.geterror()}); check $OCIO"
-        )
-    px = np.asarray(out.get_pixels(oiio.FLOAT), np.float32).reshape(rgb.shape)
+        raise RenderError(f"colour conversion {src} -> {dst} failed ({out.geterror()}); "
+                          "check $OCIO")
+    return np.asarray(out.get_pixels(oiio.FLOAT), np.float32).reshape(rgb.shape)
+
+
+def to_display(image: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """Linear (H, W, >=3) to display sRGB uint8 (H, W, 3): 2^exposure, OCIO, clamp, round.
+    The one display path: previews, contact sheets, the editor's frames and colour swatches."""
+    rgb = np.asarray(image, np.float32)[..., :3] * np.float32(2.0**exposure)
+    px = _convert(rgb, LINEAR, DISPLAY)
     return np.round(np.clip(px, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def from_display(rgb: np.ndarray) -> np.ndarray:
+    """Display sRGB floats in [0, 1] (..., 3) to linear Rec.709 (float64): the inverse of
+    :func:`to_display`'s conversion, for colours chosen on a display (the false-colour map)."""
+    return _convert(np.asarray(rgb, np.float64), DISPLAY, LINEAR).astype(np.float64)
+
+
+def png_bytes(pixels: np.ndarray, level: int = 1) -> bytes:
+    """Display-ready uint8 pixels (H, W, 3) as PNG bytes, through OpenImageIO (zlib ``level``,
+    no row filter: ~1 ms for the editor's 192 px frames). OIIO writes files only, so the PNG
+    goes through a temporary file in a memory-backed folder where there is one."""
+    oiio = _oiio()
+    px = np.ascontiguousarray(np.asarray(pixels, np.uint8)[..., :3])
+    spec = oiio.ImageSpec(px.shape[1], px.shape[0], 3, "uint8")
+    spec.attribute("oiio:ColorSpace", DISPLAY)
+    spec.attribute("png:compressionLevel", int(level))
+    spec.attribute("png:filter", 8)  # PNG_FILTER_NONE: what the fast level is worth with
+    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+    fd, tmp = tempfile.mkstemp(prefix=".usdbrdf.", suffix=".png", dir=folder)
+    os.close(fd)
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec) or not out.write_image(px) or not out.close():
+            raise RenderError(f"cannot encode a PNG ({oiio.geterror()})")
+        with open(tmp, "rb") as f:
+            return f.read()
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def write_png(path: str | os.PathLike, image: np.ndarray, exposure: float = 0.0,

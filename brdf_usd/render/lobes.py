@@ -21,7 +21,9 @@ import math
 
 import numpy as np
 
-_LUMA = np.array([0.2126, 0.7152, 0.0722])
+from ..colour import REC709_LUMINANCE
+
+_LUMA = REC709_LUMINANCE
 #: Bounds of the probability of sampling the lobe rather than the cosine.
 SPEC_PROB = (0.2, 0.95)
 

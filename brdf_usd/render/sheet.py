@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..colour import luminance
 from ..edit.transfer import DEFAULT_TRANSFER
 from ..errors import ParameterValueError, choices
-from .images import draw_text, write_image_pair
+from .images import draw_text, from_display, write_image_pair
 from .previews import Renderer, Shading
 from .scene import Scene
 
@@ -80,24 +81,13 @@ class SheetRow:
         ]
 
 
-def srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 decoding (display sRGB -> linear), for colours made in display space."""
-    v = np.asarray(v, np.float64)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
 def false_colour(values: np.ndarray, vmax: float) -> np.ndarray:
     """Values (...,) in [0, vmax] to linear RGB (..., 3) of the false-colour map."""
     t = np.clip(np.nan_to_num(np.asarray(values, np.float64) / max(vmax, 1e-30)), 0.0, 1.0)
     x = t * (len(_MAP) - 1)
     i = np.minimum(np.floor(x).astype(int), len(_MAP) - 2)
     f = (x - i)[..., None]
-    return srgb_to_linear(_MAP[i] * (1.0 - f) + _MAP[i + 1] * f)
-
-
-def luminance(rgb: np.ndarray) -> np.ndarray:
-    """Rec.709 luminance of linear RGB (..., 3)."""
-    return np.asarray(rgb)[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    return from_display(_MAP[i] * (1.0 - f) + _MAP[i + 1] * f)
 
 
 def robust_max(arrays: Sequence[np.ndarray], q: float = 99.5) -> float:
@@ -258,7 +248,7 @@ def slice_sheet(rows: Sequence[SheetRow], size: int = 128,
     scale = np.log10(1.0 + rmax)
 
     def tone(rho):
-        return srgb_to_linear(np.clip(np.log10(1.0 + np.maximum(rho, 0.0)) / scale, 0.0, 1.0))
+        return from_display(np.clip(np.log10(1.0 + np.maximum(rho, 0.0)) / scale, 0.0, 1.0))
 
     tiles = []
     for s in slices:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from brdf_usd.colour import luminance
 from brdf_usd.measured.coordinates import half_diff_from_directions
+from brdf_usd.render.images import from_display
 from brdf_usd.render.previews import Renderer, Shading
 from brdf_usd.render.sheet import (
     COLUMNS,
@@ -12,10 +14,8 @@ from brdf_usd.render.sheet import (
     brdf_slice,
     contact_sheet,
     false_colour,
-    luminance,
     slice_directions,
     slice_sheet,
-    srgb_to_linear,
 )
 
 FIT = {"diffuse": (0.3, 0.1, 0.05), "specular": (0.25, 0.3, 0.35), "roughness": 0.33}
@@ -44,8 +44,9 @@ def test_false_colour_is_monotone_and_saturates():
     lum = luminance(false_colour(v, 1.0))
     assert np.all(np.diff(lum[v <= 1]) > 0)
     np.testing.assert_allclose(false_colour(np.array([5.0]), 1.0), false_colour(np.ones(1), 1.0))
-    np.testing.assert_allclose(srgb_to_linear(np.array([0.0, 0.5, 1.0])),
-                               [0.0, 0.21404114, 1.0], rtol=1e-6)
+    # the display path's decoding is IEC 61966-2-1's: ((v + 0.055) / 1.055) ** 2.4 at 0.5
+    np.testing.assert_allclose(from_display(np.array([0.0, 0.5, 1.0])),
+                               [0.0, 0.21404114, 1.0], atol=5e-5)  # OCIO in float32
 
 
 def test_contact_sheet_rows_and_columns(gl, analytic_table):
