@@ -27,7 +27,20 @@ nav:
   - Security: security.md
   - Architecture: architecture.md
   - Benchmarks: benchmarks.md
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
 markdown_extensions:
+  - attr_list
+  - mkdocs-click
   - tables
   - toc:
       permalink: true

@@ -172,11 +172,15 @@ def _run(argv: list[str] | None) -> tuple[int, str | None]:
     """Run the CLI; (exit code, the error line's message or None)."""
     try:
         cli.main(args=argv, prog_name="usdbrdf", standalone_mode=False)
+    except click.exceptions.NoArgsIsHelpError as exc:  # `usdbrdf` alone: the usage, not an error
+        click.echo(exc.ctx.get_help())
+        return 0, None
     except BrdfUsdError as exc:
         log.debug("the error's traceback (-vv)", exc_info=True)
         return 2, str(exc)
-    except click.exceptions.Abort:
-        _say("usdbrdf: aborted")
+    except click.exceptions.Abort as exc:  # click's form of Ctrl-C (or a prompt left with EOF)
+        interrupted = isinstance(exc.__context__, KeyboardInterrupt)
+        _say("usdbrdf: interrupted" if interrupted else "usdbrdf: aborted")
         return 130, None
     except click.UsageError as exc:  # bad arguments: one line too, with where to look
         where = f"{exc.ctx.command_path} --help" if exc.ctx else "usdbrdf --help"
@@ -194,4 +198,10 @@ def _run(argv: list[str] | None) -> tuple[int, str | None]:
 
 
 def run() -> None:
-    sys.exit(main())
+    """The ``usdbrdf`` script: :func:`main`'s exit code; Ctrl-C anywhere is one line, 130."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # between the commands' own handling (start-up, USD notes)
+        _say("usdbrdf: interrupted")
+        code = 130
+    sys.exit(code)

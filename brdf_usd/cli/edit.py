@@ -37,6 +37,8 @@ Examples:
   usdbrdf edit gold.binary --model ggx --set roughness=0.3 --hue specular=+120 -o gold_blue.binary
   usdbrdf edit gold.binary --fit gold.fit.json --set specular=0.9,0.6,0.2 --blend auto -o out.binary
   usdbrdf edit asset.usda --material /Looks/gold --set roughness=0.2 --hue specular=+60
+  usdbrdf edit asset.usda --material /Looks/gold --reset roughness   # undo one delta
+  usdbrdf edit asset.usda --material /Looks/gold --reset             # undo the whole edit
   usdbrdf edit asset.usda                     # the interactive editor in a browser
 """,
 )
@@ -65,6 +67,9 @@ Examples:
 @click.option("--library", type=click.Path(dir_okay=False),
               help="Stage only: a library (`usdbrdf db build`) to make a large edit through "
                    "(without edit flags: the editor's \"through library\" toggle).")
+@click.option("--reset", "reset", multiple=True, is_flag=False, flag_value="", metavar="[NAME]",
+              help="Stage only: remove the --material's edit from the edits layer; with a "
+                   "parameter NAME, only that delta (repeatable).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Edited measured file to write (same format as the input).")
 @click.option("--port", type=int, default=0, show_default=True,
@@ -73,7 +78,7 @@ Examples:
               help="Stage without edit flags: print the editor's URL, do not open a browser.")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(path, model, metric, fit_file, sets, hue, saturation, lightness, blend, transfer,
-            material, library, output, port, no_browser, as_json):
+            material, library, output, port, no_browser, as_json, reset):
     """Edit the fitted parameters of PATH and write the edited measurement.
 
     The edit is differential: the change from the fit to the edited fit is transferred onto
@@ -91,6 +96,14 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     if is_stage(path):
         editing = bool(sets_d or hue_d or sat_d or light_d) or blend is not None \
             or transfer is not None
+        if reset:
+            if editing or library is not None:
+                raise click.UsageError("--reset removes an edit; give it without edit flags "
+                                       "or --library")
+            from .stage import reset_stage_command
+
+            raise SystemExit(reset_stage_command(str(path), material,
+                                                 tuple(n for n in reset if n), as_json))
         if not editing and not as_json:
             from ..editor import run_editor
 
@@ -106,6 +119,9 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     from ..measured import load
     from ..models import MODELS
 
+    if reset:
+        raise click.UsageError("--reset removes a stored edit of a stage's material; a "
+                               "measured file keeps no edit (its source is never modified)")
     if output is None:
         raise OutputError(f"{path}: give -o/--output for the edited file (the source is never "
                           "modified)")

@@ -69,7 +69,51 @@ def edit_stage_command(stage_path: str, material: str | None, model: str | None,
     click.echo("  edited parameters:")
     click.echo(format_params(r.edited_params, indent="    "))
     echo_verdict(check, "the edited measurement (as publish will write it)")
-    click.echo(f"run `usdbrdf publish {stage_path}` to regenerate the edited table")
+    if check.ok:
+        click.echo(f"run `usdbrdf publish {stage_path}` to regenerate the edited table")
+    else:
+        changed = [n for part in ("set", "hue", "saturation", "lightness") for n in req[part]]
+        echo_next_steps(stage_path, r, list(dict.fromkeys(changed)))
+    return 0
+
+
+def echo_next_steps(stage_path: str, r, changed: list[str]) -> None:
+    """After an edit the verdict fails: publish will refuse it; how to undo it, and the
+    automatic blend toward the analytic result when that makes it plausible (one more
+    verdict, 1-2 s)."""
+    where = f"usdbrdf edit {stage_path} --material {r.material}"
+    steps = []
+    if r.blend != "auto" and ops.material_verdict(stage_path, r.material, blend="auto").ok:
+        steps.append((f"{where} --blend auto", "plausible with the automatic blend"))
+    if changed and set(changed) != set(r.deltas):
+        steps.append((f"{where} " + " ".join(f"--reset {n}" for n in changed),
+                      "back to the fit for " + ", ".join(changed)))
+    steps.append((f"{where} --reset", "remove the whole edit"))
+    click.echo("publish will refuse this edit; next:")
+    width = max(len(cmd) for cmd, _ in steps)
+    for cmd, why in steps:
+        click.echo(f"  {cmd:<{width}}  # {why}")
+
+
+def reset_stage_command(stage_path: str, material: str | None, names: tuple[str, ...],
+                        as_json: bool) -> int:
+    """Remove a material's edit (or the deltas of ``names``) from the edits layer."""
+    r = ops.reset_edit(stage_path, material, names)
+    label = material or (r.material if r is not None else "the material")
+    if as_json:
+        echo_json({"material": label, "reset": list(names) or "all",
+                   "edit": r.to_dict() if r is not None else None})
+        return 0
+    if r is None:
+        click.echo(f"{label}: edit removed from the edits layer (the material is unedited)")
+    else:
+        click.echo(f"{r.material}: removed the delta(s) of {', '.join(names)}; the edit keeps "
+                   + ", ".join(r.deltas))
+        click.echo("  edited parameters:")
+        click.echo(format_params(r.edited_params, indent="    "))
+        echo_verdict(ops.material_verdict(stage_path, r.material),
+                     "the edited measurement (as publish will write it)")
+    click.echo(f"run `usdbrdf publish {stage_path}` to publish the change")
     return 0
 
 

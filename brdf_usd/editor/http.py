@@ -574,8 +574,8 @@ def run_editor(stage_path: str, material: str | None = None, port: int = 0,
                 opened = open_in_browser(server.url)
         while not server.wait(0.5):
             pass
-    except KeyboardInterrupt:
-        print("", flush=True)
+    except KeyboardInterrupt:  # the CLI says "interrupted", exit 130, once all is stopped
+        raise
     finally:
         server.stop()
         if opened is not None:

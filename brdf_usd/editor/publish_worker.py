@@ -64,7 +64,10 @@ def main() -> None:
     sys.stdout = sys.stderr
     if len(sys.argv) != 2:
         sys.exit("usage: python -m brdf_usd.editor.publish_worker STAGE")
-    reply = publish_report(sys.argv[1])
+    try:
+        reply = publish_report(sys.argv[1])
+    except KeyboardInterrupt:  # Ctrl-C at the editor's terminal: publish leaves no version
+        sys.exit(130)
     out.write(json.dumps(reply, default=jsonable, allow_nan=False))
     out.close()
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import signal
 import struct
 import subprocess
 import sys
@@ -278,6 +279,9 @@ class RenderProcess:
 
 def main() -> None:
     """The child: the protocol on the original stdout; anything else printed goes to stderr."""
+    # Ctrl-C at the terminal reaches the whole process group: the parent stops this child by
+    # closing its pipe, so the child ignores it (no KeyboardInterrupt traceback of its own).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     out = os.fdopen(os.dup(1), "wb", buffering=0)
     os.dup2(2, 1)
     sys.stdout = sys.stderr

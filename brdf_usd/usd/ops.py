@@ -303,9 +303,10 @@ def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | N
     return edited, verdict(edited, measured)
 
 
-def material_verdict(stage_path: str | os.PathLike, material: str):
+def material_verdict(stage_path: str | os.PathLike, material: str, blend=None):
     """:func:`brdf_usd.physics.verdict` of a stage material's edited table (of its measurement
-    when it has no edit), as the publish gate judges it."""
+    when it has no edit), as the publish gate judges it; ``blend`` (a number or ``"auto"``)
+    in place of the stored one: what that blend would give."""
     from ..measured import load
     from ..physics import verdict
 
@@ -316,7 +317,8 @@ def material_verdict(stage_path: str | os.PathLike, material: str):
     if edit is None:
         return verdict(measured)
     return edit_verdict(measured, edit.model, base.params, log_error(base), params,
-                        edit.blend_value, edit.transfer, edit_choice(mat, edit.model))[1]
+                        edit.blend_value if blend is None else blend, edit.transfer,
+                        edit_choice(mat, edit.model))[1]
 
 
 def log_error(fit) -> float | None:
@@ -434,6 +436,80 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
     extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
                       extra)
+
+
+def _drop_api(layer, prim, api: str) -> None:
+    """Take ``api`` out of ``prim``'s apiSchemas in ``layer`` (the edits layer), leaving no
+    ``delete`` entry behind; :meth:`RemoveAPI` only where a weaker layer applies it too."""
+    spec = layer.GetPrimAtPath(prim.GetPath())
+    if spec is not None and spec.HasInfo("apiSchemas"):
+        op = spec.GetInfo("apiSchemas")
+        fields = ("explicitItems",) if op.isExplicit else ("prependedItems", "appendedItems")
+        for name in fields:
+            items = list(getattr(op, name))
+            if api in items:
+                setattr(op, name, [i for i in items if i != api])
+        spec.SetInfo("apiSchemas", op)
+    if prim.HasAPI(api):
+        prim.RemoveAPI(api)
+
+
+def reset_edit(stage_path: str | os.PathLike, material: str | None = None,
+               names: tuple[str, ...] | list[str] = ()) -> EditRecord | None:
+    """Remove a material's edit from the edits layer: all of it, or only the deltas of
+    ``names`` (the others, the blend and the transfer stay). Returns the edit that remains,
+    None when none does. A large edit's library choice goes with any reset (what remains
+    applies to the material alone, as an edit without ``library``). An interpolated
+    material's edit is its interpolation and is refused. Runs under the stage's publish lock;
+    the asset's own layers are never written."""
+    from ..errors import UnknownParameterError
+    from .interpolate import SOURCES
+    from .large_edit import write_choice
+
+    open_stage(stage_path)
+    with stage_lock(stage_path):
+        stage = open_stage(stage_path)
+        mats = select_materials(stage, material)
+        if material is None and len(mats) > 1:
+            raise StageError(f"{stage_path}: give --material; measured materials: "
+                             f"{choices(m.path for m in mats)}")
+        mat = mats[0]
+        old = A.read_edit(mat.prim)
+        if old is None:
+            raise StageError(f"{mat.path}: has no edit to reset")
+        if mat.prim.GetRelationship(SOURCES):
+            raise StageError(f"{mat.path}: an interpolated material's edit is its "
+                             "interpolation; re-run `usdbrdf interpolate` instead of --reset")
+        unknown = [n for n in names if n not in old.deltas]
+        if unknown:
+            raise UnknownParameterError(
+                f"{mat.path}: --reset {unknown[0]}: the edit has no such delta; its deltas: "
+                f"{choices(old.deltas)}")
+        keep = {k: v for k, v in old.deltas.items() if k not in names} if names else {}
+        base = current_fit(mat, old.model) if keep else None
+        with A.editing(stage) as layer:
+            write_choice(mat.prim, None, layer)
+            if keep:
+                A.write_edit(mat.prim, A.StageEdit(**{**vars(old), "deltas": keep}),
+                             base.params)
+            else:
+                for name in mat.prim.GetAuthoredPropertyNames():
+                    if name.startswith("brdf:edit:"):
+                        mat.prim.RemoveProperty(name)
+                _drop_api(layer, mat.prim, S.EDIT_API)
+                mat.prim.ClearCustomDataByKey("usdbrdf:edit")
+        if A.read_edit(mat.prim) is not None and not keep:
+            raise StageError(f"{mat.path}: its edit is also authored outside the edits layer "
+                             f"({authoring_layer(mat.prim.GetAttribute(S.EDIT_MODEL))}); "
+                             "remove it there")
+    if not keep:
+        return None
+    from ..edit import apply_deltas
+    from ..models import MODELS
+
+    m = MODELS[old.model]
+    return EditRecord(mat.path, m.name, keep, base.params, apply_deltas(m, base.params, keep),
+                      old.blend_value, old.transfer)
 
 
 # -- inspect and validate ------------------------------------------------------------------
