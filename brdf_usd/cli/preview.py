@@ -26,7 +26,8 @@ Examples:
 )
 @click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="PNG to write; the linear EXR master goes beside it (same name, .exr).")
+              help="PNG to write; the linear EXR master goes beside it as NAME.preview.exr "
+                   "(so that a reference NAME.exr is never overwritten).")
 @click.option("--size", type=click.IntRange(8, 4096), default=512, show_default=True,
               help="Image size in pixels (per tile for --sheet).")
 @click.option("--lights", "light_set", type=click.Choice(["studio", "rig"]), default="studio",
@@ -83,6 +84,7 @@ def command(path, output, size, light_set, env, env_samples, sheet, material, mo
     transfer = check_transfer(transfer) if transfer is not None else DEFAULT_TRANSFER
     rows = _stage_rows(path, material, model) if is_stage(path) else _file_rows(
         path, model, sets, blend, need_fit=sheet or bool(sets), transfer=transfer)
+    _never_an_input(_outputs(rows, output, sheet), [path, env])
     written = _write(rows, output, size, exposure, scene, sheet, residual, reference)
     if as_json:
         echo_json({"written": [str(p) for p in written]})
@@ -155,37 +157,64 @@ def _stage_rows(path: Path, material: str | None, model: str | None):
     return rows
 
 
+def master(png: Path) -> Path:
+    """The EXR master of a preview PNG: ``NAME.preview.exr`` beside ``NAME.png``."""
+    return png.with_name(f"{png.stem}.preview.exr")
+
+
+def _outputs(rows, output: Path, sheet: bool) -> list[Path]:
+    """The PNGs the command writes (each with its :func:`master`): one per row, or the sheet
+    and its slices."""
+    if output.suffix.lower() != ".png":
+        output = output.with_suffix(".png")
+    if sheet:
+        return [output, output.with_name(output.stem + "_slices.png")]
+    if len(rows) == 1:
+        return [output]
+    return [output.with_name(f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
+            for row in rows]
+
+
+def _never_an_input(pngs: list[Path], inputs: list) -> None:
+    """-o may replace an earlier output, never an input (the measured file, the stage or
+    the environment map): refused before anything renders."""
+    from ..errors import OutputError
+
+    given = {Path(p).resolve(): Path(p) for p in inputs if p is not None}
+    for out in (q for png in pngs for q in (png, master(png))):
+        if out.resolve() in given:
+            raise OutputError(f"-o {out}: would overwrite the input {given[out.resolve()]}; "
+                              "give another output name")
+
+
 def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
            residual: str = "edit", reference: str | None = None) -> list[Path]:
     from ..render.images import write_image_pair
     from ..render.previews import Renderer, Shading
     from ..render.sheet import contact_sheet, slice_sheet
 
-    if output.suffix.lower() != ".png":
-        output = output.with_suffix(".png")
+    pngs = _outputs(rows, output, sheet)
     renderer = Renderer(size, scene=scene)
     try:
         if sheet:
             image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer,
                                         residual=residual, reference=reference)
-            written = list(write_image_pair(output, image, 0.0, meta))
+            written = list(write_image_pair(pngs[0], image, 0.0, meta, master(pngs[0])))
             slices, smeta = slice_sheet(rows, residual=residual)
-            slices_out = output.with_name(output.stem + "_slices.png")
-            written += list(write_image_pair(slices_out, slices, 0.0, smeta))
+            written += list(write_image_pair(pngs[1], slices, 0.0, smeta, master(pngs[1])))
             return written
         written = []
-        for row in rows:
+        for row, out in zip(rows, pngs, strict=True):
             if row.edited_params is not None:
                 shading = row.shadings()[2]  # the table edit's transfer, eps and tau
             else:
                 shading = Shading("measured", row.model, None, None, 0.0, row.measured)
-            out = output if len(rows) == 1 else output.with_name(
-                f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
             meta = {"material": row.name, "shade": shading.shade, "model": row.model,
                     "params": {"fit": row.fit_params, "edited": row.edited_params,
                                "blend": shading.blend, "transfer": row.transfer},
                     "renderer": renderer.device}
-            written += list(write_image_pair(out, renderer.render(shading), exposure, meta))
+            written += list(write_image_pair(out, renderer.render(shading), exposure, meta,
+                                             master(out)))
         return written
     finally:
         renderer.release()

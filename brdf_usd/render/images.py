@@ -130,12 +130,13 @@ def write_display(path: str | os.PathLike, pixels: np.ndarray,
 
 
 def write_image_pair(out_path: str | os.PathLike, image: np.ndarray, exposure: float = 0.0,
-                     metadata: Mapping | None = None) -> tuple[Path, Path]:
+                     metadata: Mapping | None = None,
+                     exr: str | os.PathLike | None = None) -> tuple[Path, Path]:
     """The PNG at ``out_path`` (``.png`` added if it has another suffix) and the EXR master
-    beside it (same stem, ``.exr``); returns (png, exr)."""
+    ``exr`` (default beside it, same stem, ``.exr``); returns (png, exr)."""
     out_path = Path(out_path)
     png = out_path if out_path.suffix.lower() == ".png" else out_path.with_suffix(".png")
-    exr = png.with_suffix(".exr")
+    exr = png.with_suffix(".exr") if exr is None else Path(exr)
     meta = {**(metadata or {}), "exposure": float(exposure)}
     write_exr(exr, image, meta)
     write_png(png, image, exposure, meta)

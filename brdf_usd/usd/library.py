@@ -23,7 +23,7 @@ import os
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from ..errors import (
     BrdfUsdError,
@@ -147,11 +147,21 @@ class Library:
         return len(self.entries)
 
     def entry(self, name: str) -> LibraryEntry:
-        """The entry ``name``; the error lists the library's materials."""
-        if name not in self.entries:
-            raise DatabaseError(f"{self.path}: no material {name!r}; library materials: "
-                                f"{choices(self.names)}")
-        return self.entries[name]
+        """The entry ``name``: a material's name (``gold_metallic_paint``) or the stem of its
+        file (``gold-metallic-paint``, which names are made from); the error lists the
+        library's materials."""
+        if name in self.entries:
+            return self.entries[name]
+        by_stem = [e.name for e in self.entries.values()
+                   if PurePosixPath(e.asset).stem == name
+                   or (e.file is not None and e.file.stem == name)]
+        if len(by_stem) == 1:
+            return self.entries[by_stem[0]]
+        if by_stem:
+            raise DatabaseError(f"{self.path}: {name!r} is the file stem of several materials: "
+                                f"{choices(by_stem)}; give one of those names")
+        raise DatabaseError(f"{self.path}: no material {name!r} (by name or file stem); "
+                            f"library materials: {choices(self.names)}")
 
     def index(self, model: str = "ggx", formats: Sequence[str] | None = None):
         """The :class:`~brdf_usd.models.space.ParameterIndex` of the ``model`` fits (of the

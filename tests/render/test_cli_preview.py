@@ -23,8 +23,8 @@ def test_preview_file(gl, table_file, tmp_path, capsys):
     out = tmp_path / "p.png"
     assert main(["preview", str(table_file), "-o", str(out), "--size", "32",
                  "--exposure", "1"]) == 0
-    assert capsys.readouterr().out.split() == [str(out), str(out.with_suffix(".exr"))]
-    px, attrs = images.read_image(out.with_suffix(".exr"))
+    assert capsys.readouterr().out.split() == [str(out), str(tmp_path / "p.preview.exr")]
+    px, attrs = images.read_image(out.with_name(out.stem + ".preview.exr"))
     assert px.shape == (32, 32, 4) and attrs["brdf_usd:shade"] == "measured"
     assert attrs["brdf_usd:material"] == "ripple"
     assert float(images.read_image(out)[1]["brdf_usd:exposure"]) == 1.0
@@ -34,7 +34,7 @@ def test_preview_sheet_with_edit(gl, table_file, tmp_path):
     out = tmp_path / "s.png"
     assert main(["preview", str(table_file), "-o", str(out), "--size", "24", "--sheet",
                  "--set", "roughness=0.2", "--json"]) == 0
-    for p in (out, out.with_suffix(".exr"), tmp_path / "s_slices.png"):
+    for p in (out, out.with_name(out.stem + ".preview.exr"), tmp_path / "s_slices.png"):
         assert p.is_file()
 
 
@@ -42,7 +42,7 @@ def test_preview_sheet_residual_and_transfer(gl, table_file, tmp_path):
     out = tmp_path / "s.png"
     assert main(["preview", str(table_file), "-o", str(out), "--size", "24", "--sheet",
                  "--set", "roughness=0.2", "--transfer", "additive", "--residual", "fit"]) == 0
-    _, attrs = images.read_image(out.with_suffix(".exr"))
+    _, attrs = images.read_image(out.with_name(out.stem + ".preview.exr"))
     assert "|fit residual|" in str(attrs) and "additive" in str(attrs)
 
 
@@ -52,7 +52,7 @@ def test_preview_env(gl, table_file, tmp_path):
     out = tmp_path / "e.png"
     assert main(["preview", str(table_file), "-o", str(out), "--size", "16", "--env", str(env),
                  "--env-samples", "64"]) == 0
-    px, _ = images.read_image(out.with_suffix(".exr"))
+    px, _ = images.read_image(out.with_name(out.stem + ".preview.exr"))
     assert np.all(px[px[..., 3] > 0, :3] > 0)
 
 
@@ -67,7 +67,7 @@ def test_default_is_the_studio_and_rig_is_an_option(gl, table_file, tmp_path):
     for args, scene in (([], default_scene()), (["--lights", "rig"], Scene())):
         out = tmp_path / f"d{len(args)}.png"
         assert main(["preview", str(table_file), "-o", str(out), "--size", "16", *args]) == 0
-        px, _ = images.read_image(out.with_suffix(".exr"))
+        px, _ = images.read_image(out.with_name(out.stem + ".preview.exr"))
         with Renderer(16, scene=scene) as r:
             np.testing.assert_allclose(px, r.render(table), rtol=1e-6, atol=1e-7)
 
@@ -96,7 +96,7 @@ def test_an_env_that_is_not_an_image_is_one_line(gl, table_file, tmp_path):
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0], r.stderr
-        assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.exr").exists()
+        assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.preview.exr").exists()
 
 
 def test_bad_input_is_one_line(gl, table_file, tmp_path):
@@ -123,10 +123,33 @@ def test_preview_stage(gl, tmp_path, analytic_table):
     stage = build.build_demo_asset(tmp_path / "asset", {"ripple": table, "other": table})
     out = tmp_path / "looks.png"
     assert main(["preview", str(stage), "-o", str(out), "--size", "16", "--sheet"]) == 0
-    _, attrs = images.read_image(out.with_suffix(".exr"))
+    _, attrs = images.read_image(out.with_name(out.stem + ".preview.exr"))
     assert len(eval(attrs["brdf_usd:materials"])) == 2  # JSON list of two prim paths
     out1 = tmp_path / "one.png"
     prims = eval(attrs["brdf_usd:materials"])
     assert main(["preview", str(stage), "-o", str(out1), "--size", "16", "--material",
                  prims[0]]) == 0
     assert out1.is_file()
+
+
+def test_the_master_has_a_name_of_its_own_and_no_output_is_an_input(gl, table_file, tmp_path,
+                                                                     capsys):
+    """A reference ``gold.exr`` beside ``gold.png`` survives a preview; -o naming an input
+    (the table itself, the environment map) is one line, exit 2, nothing written."""
+    reference = tmp_path / "p.exr"
+    reference.write_bytes(b"a Mitsuba reference")
+    out = tmp_path / "p.png"
+    assert main(["preview", str(table_file), "-o", str(out), "--size", "8",
+                 "--lights", "rig"]) == 0
+    assert capsys.readouterr().out.split() == [str(out), str(tmp_path / "p.preview.exr")]
+    assert reference.read_bytes() == b"a Mitsuba reference"
+    env = tmp_path / "map.preview.exr"
+    images.write_exr(env, np.ones((8, 16, 3), np.float32))
+    before = env.read_bytes()
+    r = subprocess.run([sys.executable, "-c", "import sys; from brdf_usd.cli import main; "
+                        "sys.exit(main(sys.argv[1:]))", "preview", str(table_file), "--size",
+                        "8", "-o", str(tmp_path / "map.png"), "--env", str(env)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "would overwrite the input" in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1
+    assert env.read_bytes() == before and not (tmp_path / "map.png").exists()
