@@ -9,16 +9,20 @@ from .common import echo_json
 
 
 def method_command(as_json: bool) -> None:
-    """``--area method``: the quality figures of :mod:`brdf_usd.benchmarks.method`."""
-    import sys
-
+    """``--area method``: the quality figures of :mod:`brdf_usd.benchmarks.method`, with a
+    bar over its steps (pairs x models, then the blackout edits) and their time estimate."""
+    from .._progress import bar
     from ..benchmarks import method
 
-    def note(text: str) -> None:
-        if sys.stderr.isatty():
-            click.echo(f"  {text}", err=True)
+    steps = ((len(method.PAIRS) + len(method.HELD_OUT)) * len(method.MODELS_COMPARED)
+             + (len(method.BLACKOUT_MERL) + len(method.BLACKOUT_RGL))
+             * len(method.BLACKOUT_EDITS))
+    with bar(steps, "bench method", "step") as progress:
+        def note(text: str) -> None:
+            progress.set_postfix_str(text, refresh=False)
+            progress.update(1)
 
-    report = method.run(progress=note)
+        report = method.run(progress=note)
     if as_json:
         echo_json(report)
     else:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from .._progress import progress
 from .common import echo_json, is_stage, parse_assignments, parse_value
 
 #: brdf_usd.render.environment.DEFAULT_SAMPLES (not imported: the CLI starts without numpy).
@@ -204,7 +205,7 @@ def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
             written += list(write_image_pair(pngs[1], slices, 0.0, smeta, master(pngs[1])))
             return written
         written = []
-        for row, out in zip(rows, pngs, strict=True):
+        for row, out in progress(list(zip(rows, pngs, strict=True)), len(rows), "preview"):
             if row.edited_params is not None:
                 shading = row.shadings()[2]  # the table edit's transfer, eps and tau
             else:

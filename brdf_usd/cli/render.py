@@ -29,8 +29,9 @@ Examples:
               help="Linear EXR to write (atomically).")
 @click.option("--size", type=click.IntRange(8, 4096), default=256, show_default=True,
               help="Image size in pixels.")
-@click.option("--spp", type=click.IntRange(1, 65536), default=16, show_default=True,
-              help="Samples per pixel (per light).")
+@click.option("--spp", type=click.IntRange(1, 65536), default=None,
+              help="Samples per pixel (per light). Default: adaptive, passes of 16 until the "
+                   "grain left is under 4% (at most 1024), with a progress bar.")
 @click.option("--lights", "light_set", type=click.Choice(["studio", "rig"]), default="studio",
               show_default=True,
               help="As usdbrdf preview: the built-in studio environment or the three-light rig.")
@@ -64,19 +65,21 @@ def command(path, material, engine, output, size, spp, light_set, env, as_json):
 
     scene = _scene(light_set, env, 1)  # the map (its samples are the preview's, not Mitsuba's)
     measured = load(source)
-    image = render(measured, size, scene=scene, spp=spp)
+    taken: dict = {}
+    image = render(measured, size, scene=scene, spp=spp, info=taken, desc="mitsuba render")
     from ..render.images import write_exr
 
     lights = str(env) if env is not None else light_set
-    write_exr(output, image, {"engine": engine, "source": str(source), "spp": spp,
+    write_exr(output, image, {"engine": engine, "source": str(source), "spp": taken["spp"],
                               "lights": lights})
     info = {"input": str(path), "measured": str(source), "output": str(output),
-            "engine": engine, "size": size, "spp": spp, "lights": lights,
-            "seconds": time.perf_counter() - t0}
+            "engine": engine, "size": size, "spp": taken["spp"], "noise": taken["noise"],
+            "lights": lights, "seconds": time.perf_counter() - t0}
     if as_json:
         echo_json(info)
         return
-    click.echo(f"{output}: {engine} {size}x{size}, {spp} spp of {path}, "
+    grain = "" if taken["noise"] is None else f" (grain left {100 * taken['noise']:.1f}%)"
+    click.echo(f"{output}: {engine} {size}x{size}, {taken['spp']} spp{grain} of {path}, "
                f"{info['seconds']:.2f} s")
 
 

@@ -89,7 +89,7 @@ def scene_dict(filename: str | os.PathLike, width: int, height: int, scene: Scen
                 origin=[0.0, 0.0, float(cam.distance)], target=[0.0, 0.0, 0.0],
                 up=[0.0, 1.0, 0.0]),
             "film": {"type": "hdrfilm", "width": int(width), "height": int(height),
-                     "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+                     "rfilter": {"type": "box"}, "pixel_format": "rgba"},
             "sampler": {"type": "stratified", "sample_count": int(spp)},
         },
         "sphere": {"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 1.0,
@@ -125,26 +125,97 @@ def rgl_file(measured) -> Iterator[Path]:
         yield rgl.save(Path(tmp) / "measured.bsdf")
 
 
+#: Samples per pixel of one adaptive pass (stratified 8 x 8: the sampler's strata matter more
+#: than the pass count); passes are added until the render is converged.
+PASS_SPP = 64
+#: The most samples of one pass of a fixed count (a count up to it is one Mitsuba render).
+FIXED_PASS_SPP = 256
+#: Converged: :func:`noise` below this (4%: no grain left to see at the preview's exposure).
+NOISE = 0.04
+#: The most samples per pixel an adaptive render takes (a reference of its own: ``render``).
+MAX_SPP = 1024
+
+
+def noise(total: np.ndarray, total_sq: np.ndarray, passes: int, alpha: np.ndarray) -> float:
+    """The grain left in the mean of ``passes`` pass images (their sums ``total`` and
+    ``total_sq``): the 90th percentile over the sphere's pixels of each pixel's standard error
+    of the mean luminance, relative to that pixel's mean or, where darker, the sphere's mean
+    (dark pixels show no grain). ``inf`` before two passes."""
+    covered = alpha > 0.5
+    if passes < 2 or not covered.any():
+        return float("inf")
+    mean = total[covered] / passes
+    var = np.maximum(total_sq[covered] / passes - mean**2, 0.0) * passes / (passes - 1)
+    lum, se = mean.mean(axis=-1), np.sqrt(var.mean(axis=-1) / passes)
+    level = np.maximum(lum, lum.mean())
+    if not np.any(level > 0):
+        return 0.0
+    return float(np.percentile(se[level > 0] / level[level > 0], 90))
+
+
 def render(measured, width: int = 256, height: int | None = None, scene: Scene | None = None,
-           spp: int = 16) -> np.ndarray:
+           spp: int | None = None, *, target_noise: float = NOISE, max_spp: int = MAX_SPP,
+           alpha: bool = False, desc: str = "mitsuba", info: dict | None = None) -> np.ndarray:
     """Linear radiance (H, W, 3) float32 of ``measured`` on the lookdev sphere, path traced by
-    Mitsuba 3, row 0 at the top; pixels off the sphere are 0 (no background light)."""
+    Mitsuba 3, row 0 at the top; pixels off the sphere are 0 (no background light). With
+    ``alpha`` (H, W, 4): the sphere's coverage of each pixel as the fourth channel.
+
+    ``spp`` None (the default) renders until converged: passes of :data:`PASS_SPP` samples
+    (each its own seed) until the grain left (:func:`noise`: the standard error of the mean,
+    relative) is below ``target_noise``, at most ``max_spp``; a number renders exactly that
+    many (in passes of :data:`FIXED_PASS_SPP`). A progress bar counts the passes
+    (:mod:`brdf_usd._progress`). ``info``, if given, receives the samples per pixel taken
+    (``spp``, the most of any light) and the grain left (``noise``, the worst light's; None
+    for a fixed count)."""
+    from .._progress import bar
+
     height = width if height is None else height
     mi = import_mitsuba()
     scene = scene or Scene()
-    total = np.zeros((height, width, 3), np.float64)
-    with rgl_file(measured) as path:
+    groups = [None] if scene.environment is not None else list(range(len(scene.lights)))
+    fixed = spp is not None
+    budget = int(spp) if fixed else int(max_spp)
+    step = FIXED_PASS_SPP if fixed else PASS_SPP
+    sizes = [step] * (budget // step) + ([budget % step] if budget % step else [])
+    n_passes = len(sizes)
+    image = np.zeros((height, width, 3), np.float64)
+    cover = np.zeros((height, width), np.float64)
+    taken, grain = 0, None
+    with rgl_file(measured) as path, bar(n_passes * len(groups), desc, "pass") as progress:
         # each light on its own (Mitsuba's emitter sampling picks one per sample), or the map
-        for i in ([None] if scene.environment is not None else range(len(scene.lights))):
+        for i in groups:
             try:
-                sc = mi.load_dict(scene_dict(path, width, height, scene, spp,
+                sc = mi.load_dict(scene_dict(path, width, height, scene, sizes[0],
                                              None if i is None else [i]))
             except RuntimeError as exc:
                 raise RenderError(f"{path}: Mitsuba cannot load it "
                                   f"({str(exc).splitlines()[0]})") from None
-            total += np.asarray(mi.render(sc, spp=spp), np.float64)[..., :3]
-    return total.astype(np.float32)
+            total = np.zeros((height, width, 3), np.float64)
+            total_sq = np.zeros_like(total)
+            passes = samples = 0
+            for k, n in enumerate(sizes):
+                px = np.asarray(mi.render(sc, spp=n, seed=k), np.float64)
+                total += px[..., :3] * (n / step)  # sums of step-sample means
+                total_sq += px[..., :3] ** 2
+                cover = px[..., 3] if px.shape[-1] > 3 else cover
+                passes, samples = passes + 1, samples + n
+                progress.update(1)
+                if not fixed and passes >= 2:
+                    err = noise(total, total_sq, passes, cover)
+                    progress.set_postfix_str(f"noise {100 * err:.2f}%")
+                    if err < target_noise:
+                        progress.update(n_passes - passes)
+                        break
+            image += total * (step / samples)
+            taken = max(taken, samples)
+            if not fixed:
+                grain = max(grain or 0.0, noise(total, total_sq, passes, cover))
+    if info is not None:
+        info.update(spp=taken, noise=grain)
+    if alpha:
+        return np.dstack([image, cover]).astype(np.float32)
+    return image.astype(np.float32)
 
 
-__all__ = ["EXTRA", "VARIANT", "eval_rho", "import_mitsuba", "load_measured", "render",
-           "rgl_file", "scene_dict"]
+__all__ = ["EXTRA", "MAX_SPP", "NOISE", "PASS_SPP", "VARIANT", "eval_rho", "import_mitsuba",
+           "load_measured", "noise", "render", "rgl_file", "scene_dict"]

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import progress
 from ..edit.transfer import DEFAULT_TRANSFER
 from ..errors import ParameterValueError, choices
 from .images import draw_text, write_image_pair
@@ -163,15 +164,27 @@ def _residual(tiles: Sequence[np.ndarray], residual: str) -> np.ndarray:
 REFERENCES = ("mitsuba",)
 
 
-def reference_tiles(row: SheetRow, size: int, scene: Scene | None, spp: int = 64
+#: The most samples per pixel of a sheet's reference tile (adaptive below it: small tiles).
+REFERENCE_MAX_SPP = 256
+
+
+def reference_tiles(row: SheetRow, size: int, scene: Scene | None, spp: int | None = None
                     ) -> list[np.ndarray]:
     """Mitsuba 3's renders of a row's measured and edited tables under the sheet's lights
     (:func:`brdf_usd.render.mitsuba.render`: the tables as RGL files, the same sphere, camera
-    and lights), linear RGB (size, size, 3)."""
+    and lights; adaptive up to :data:`REFERENCE_MAX_SPP` unless ``spp`` is given), linear RGB
+    (size, size, 3) on the GLSL tiles' background (the scene's)."""
     from .mitsuba import render
 
+    background = np.asarray((scene or Scene()).background, np.float32)[:3]
     edited = row.editor.apply(row.edited_params or row.fit_params, row.blend_value)
-    return [render(m, size, scene=scene, spp=spp)[..., :3] for m in (row.measured, edited)]
+    tiles = []
+    for what, m in (("measured", row.measured), ("edited", edited)):
+        rgba = render(m, size, scene=scene, spp=spp, max_spp=REFERENCE_MAX_SPP, alpha=True,
+                      desc=f"mitsuba {row.name} {what}")
+        # Mitsuba's box filter averages coverage: the rgb is premultiplied by alpha
+        tiles.append(rgba[..., :3] + (1.0 - rgba[..., 3:4]) * background)
+    return tiles
 
 
 def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0.0,
@@ -196,7 +209,7 @@ def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0
     renderer = renderer or Renderer(size, scene=scene)
     try:
         renders = [[renderer.render(s)[..., :3] for s in row.shadings(interpolation)]
-                   for row in rows]
+                   for row in progress(rows, len(rows), "preview sheet")]
     finally:
         if own:
             renderer.release()

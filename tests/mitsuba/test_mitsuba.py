@@ -337,3 +337,29 @@ def test_contact_sheet_adds_the_path_traced_reference_columns(gl_context, gold, 
                          str(tmp_path / "x.binary"), "-o", str(tmp_path / "x.png"),
                          "--reference", "mitsuba"], capture_output=True, text=True)
     assert r2.returncode == 2 and "--sheet" in r2.stderr
+
+
+def test_the_reference_renders_until_converged_and_sits_on_the_preview_background(gold):
+    """Adaptive by default: under the studio it stops once the grain left is under
+    :data:`~brdf_usd.render.mitsuba.NOISE` (or at the most samples), under the rig's delta
+    lights after the first check; the sheet's tiles have the GLSL tiles' grey off the sphere."""
+    from brdf_usd.render.environment import studio
+    from brdf_usd.render.scene import Scene
+    from brdf_usd.render.sheet import SheetRow, reference_tiles
+
+    rgl = resample(gold)
+    info: dict = {}
+    image = mr.render(rgl, 16, scene=Scene(environment=studio(64)), info=info, alpha=True)
+    assert image.shape == (16, 16, 4)
+    assert info["noise"] < mr.NOISE or info["spp"] >= mr.MAX_SPP, info
+    assert 2 * mr.PASS_SPP <= info["spp"] <= mr.MAX_SPP
+    rig: dict = {}
+    mr.render(rgl, 16, info=rig)
+    assert rig["spp"] == 2 * mr.PASS_SPP and rig["noise"] < mr.NOISE, rig
+    fixed: dict = {}
+    mr.render(rgl, 16, spp=300, info=fixed)
+    assert fixed == {"spp": 300, "noise": None}  # exactly: passes of 256 + 44
+    row = SheetRow("gold", gold, "ggx", FIT["params"], EDIT)
+    for tile in reference_tiles(row, 16, None, spp=16):
+        corners = tile[[0, 0, -1, -1], [0, -1, 0, -1]]
+        np.testing.assert_allclose(corners, np.tile(Scene().background, (4, 1)), rtol=1e-6)
