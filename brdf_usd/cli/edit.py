@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import click
@@ -155,14 +156,68 @@ def command(path, model, metric, fit_file, sets, hue, saturation, lightness, ble
     }
     if as_json:
         echo_json(report)
-        return
+    else:
+        _echo_report(path, f, params, editor.transfer, blend_used, clamped, output, check)
+    if not check.ok:  # written, but implausible: exit 1, as `usdbrdf validate` does
+        click.echo(implausible_line(output, edited, m, params, blend_used, check), err=True)
+        raise SystemExit(1)
+
+
+def _echo_report(path, f, params, transfer, blend_used, clamped, output, check) -> None:
     click.echo(f"{path}: {f.model} fit ({f.metric}), edited:")
     for name, value in params.items():
         if value != f.params.get(name):
             click.echo(format_params({name: f.params[name]}) + "  ->  " +
                        format_params({name: value}, indent="").split(None, 1)[1])
-    lost = "clamped" if editor.transfer == "additive" else "rescaled by the transfer"
-    click.echo(f"  transfer {editor.transfer}, blend {blend_used:.3g}, residual {lost} "
+    lost = "clamped" if transfer == "additive" else "rescaled by the transfer"
+    click.echo(f"  transfer {transfer}, blend {blend_used:.3g}, residual {lost} "
                f"{clamped:.2%}")
     click.echo(f"wrote {output}")
     echo_verdict(check)
+
+
+def plausible_blend(edited, model, params, blend: float) -> float | None:
+    """The least blend that should bring an implausible table's albedo to 1 or below, or None
+    when none can (the edited model itself reflects 1 or more there).
+
+    Blending further toward the parametric table is linear in the table, so its albedo is
+    ``(1 - x) A + x A_e`` (``A`` the table's per incident angle and channel, ``A_e`` the edited
+    model's, :func:`brdf_usd.physics.model_albedo`, which the parametric table follows to
+    within the quadrature's error): the least ``x`` that brings every angle and channel to 1,
+    below the verdict's :data:`~brdf_usd.physics.ALBEDO_TOLERANCE`, as a blend from the one
+    used (``blend + x (1 - blend)``)."""
+    import numpy as np
+
+    from ..physics import THETA_I, albedo, model_albedo
+
+    a = albedo(edited, THETA_I)
+    a_e = model_albedo(model, params, THETA_I)
+    over = np.isfinite(a) & (a > 1.0)
+    if not over.any() or (a_e[over] >= 1.0).any():
+        return None
+    x = float(np.max((a[over] - 1.0) / (a[over] - a_e[over])))
+    return min(1.0, blend + x * (1.0 - blend))
+
+
+def implausible_line(output, edited, model, params, blend: float, check) -> str:
+    """The one stderr line of an edit that wrote an implausible table: what is wrong and
+    what to do next (the blend that should make it plausible, when one can)."""
+    import numpy as np
+
+    from ..physics import ALBEDO_TOLERANCE, model_albedo
+
+    worst = max(check.max_albedo)
+    what = (f"albedo up to {worst:.3f} (limit {ALBEDO_TOLERANCE:g})"
+            if worst > ALBEDO_TOLERANCE else
+            f"reciprocity error {check.reciprocity_error:.3f} (limit "
+            f"{check.reciprocity_tolerance:.3g})")
+    head = f"usdbrdf: {output} is written but NOT plausible: {what}"
+    if worst <= ALBEDO_TOLERANCE:
+        return f"{head}; make a smaller edit"
+    b = plausible_blend(edited, model, params, float(blend))
+    if b is not None:
+        b = math.ceil(b * 100.0) / 100.0
+        return f"{head}; --blend {b:.2f} should bring it to 1 or below (or try --blend auto)"
+    top = float(np.max(model_albedo(model, params, np.radians([0.0, 45.0, 85.0]))))
+    return (f"{head}; the edited model itself reflects up to {top:.3f}, so no blend helps: "
+            "lower its specular or diffuse")
