@@ -243,6 +243,65 @@ def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
                                                          np.asarray(edited[n]))}
 
 
+#: Share of a re-placed file's samples that follow the edited model's NDF; the rest follow
+#: the source's own, which is where the source's detail is (:func:`placement_ndf`). The
+#: transfer carries that detail into the edit (chm_orange's measured peak, far sharper than
+#: its fitted lobe, holds most of its grazing energy): on chm_orange's roughness 0.048 ...
+#: 0.043 a quarter kept every 2% step within 1% of max albedo, a half did not (2.2%).
+EDITED_SHARE = 0.25
+#: Width (NDF table nodes) of the smoothing that separates the source NDF's fine structure
+#: from its shape (:func:`placement_ndf`).
+NDF_SMOOTHING = 3.0
+#: A re-placed file's incident elevations: the source's, plus one every this many degrees
+#: (the plausibility check's angles, :data:`brdf_usd.physics.THETA_I`).
+REPLACE_STEP_DEG = 5.0
+#: A re-placed file's sample grid, relative to the source's (an RGL source's R; the
+#: writer's :data:`RESOLUTION` otherwise).
+REPLACE_SCALE = 2
+
+
+def placement_ndf(source_ndf: np.ndarray, edited_ndf: np.ndarray,
+                  share: float = EDITED_SHARE) -> np.ndarray:
+    """The NDF that places the samples of an edited table: ``(1 - share) D_s + share D_e
+    D_s / smooth(D_s)``, normalised, from the source's NDF ``D_s`` and the edited model's
+    ``D_e`` (both (n,) over u, :func:`retro_ndf`'s layout).
+
+    The edited lobe gets ``share`` of the samples and the source's own features (a measured
+    peak sharper than the fitted lobe, which the transfer carries into the edit) keep the
+    rest. ``D_e`` carries the source's node-to-node structure (``D_s`` over its smoothed
+    self, in log space): the reconstruction multiplies the samples by the NDF, so the source
+    function's fine structure along theta_h stays in the NDF and not between the samples.
+    The result depends continuously on ``D_e``, so on the edit.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    def unit(d):
+        d = np.maximum(np.asarray(d, np.float64), 0.0)
+        return d / projected_area(d, np.zeros(1))[0]
+
+    src = unit(source_ndf)
+    floor = np.maximum(src, NDF_FLOOR * src.max())
+    smooth = np.exp(gaussian_filter1d(np.log(floor), NDF_SMOOTHING, mode="nearest"))
+    return unit((1.0 - share) * src + share * unit(edited_ndf) * floor / smooth)
+
+
+def replacement_grid(measured: MeasuredBrdf) -> tuple[np.ndarray, int]:
+    """(theta_i, R) of a re-placed file. An RGL source: its incident elevations, plus one
+    every :data:`REPLACE_STEP_DEG` where they lie farther apart, and :data:`REPLACE_SCALE`
+    times its grid up to the writer's :data:`RESOLUTION` (the source is resampled between
+    its own samples: the new grid must be finer to follow it). Another source: the writer's
+    own grid (:data:`THETA_COUNT`, :data:`RESOLUTION`)."""
+    if not isinstance(measured, RglBrdf):
+        return np.linspace(0.0, HALF_PI, THETA_COUNT), RESOLUTION
+    theta = np.minimum(measured.theta_i, HALF_PI)
+    step = np.radians(REPLACE_STEP_DEG)
+    if len(theta) > 1 and np.max(np.diff(theta)) > step + 1e-6:
+        theta = np.unique(np.concatenate([theta, np.arange(0.0, HALF_PI + 1e-9, step)]))
+        theta = theta[np.concatenate([[True], np.diff(theta) > 1e-6])]  # float32 copies
+    r = measured.resolution
+    return theta, max(r, min(REPLACE_SCALE * r, RESOLUTION))
+
+
 def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,
                    transfer: str = "auto", theta_i: np.ndarray | None = None,
                    resolution: int | None = None, **edit_options) -> RglBrdf:
@@ -250,13 +309,23 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
 
     ``measured`` is the source measurement, ``fit`` its fit (``.model``/``.params`` or its
     dict) and ``params`` the edited parameters, as for :func:`brdf_usd.edit`. A colour-only
-    edit of an RGL source keeps its grid (the exact :meth:`RglBrdf.replace` path). Otherwise the
-    NDF comes from the retro-reflection of the edited model (:func:`retro_ndf` on
-    rho(p_edit)), the source is resampled at the samples it places, and the edit (measured +
-    transfer) is applied there. The grid defaults to the source's (RGL) or the writer's.
+    edit of an RGL source keeps its grid (the exact :meth:`RglBrdf.replace` path). Otherwise:
+
+    - the NDF is :func:`placement_ndf` of the source's (an RGL source's own, else the
+      retro-reflection NDF of its data) and the edited model's (:func:`retro_ndf` of
+      rho(p_edit)): :data:`EDITED_SHARE` of the samples follow the edited lobe, the rest the
+      source's features;
+    - the grid is :func:`replacement_grid` (``theta_i``/``resolution`` override it): denser
+      than the source's, since the source is resampled between its own samples;
+    - the source is resampled there (:func:`resample`) and the edit (measured + transfer,
+      :func:`brdf_usd.edit` with ``placement="keep"``) applied to it, with ``blend="auto"``
+      resolved on the source (:meth:`~brdf_usd.edit.EditSession.clamped_fraction`), so that
+      the blend does not depend on where the samples fall.
+
+    Each step depends continuously on the edit, so the table, its albedo and its verdict do.
     ``edit_options`` go to :func:`brdf_usd.edit` (e.g. ``eps``).
     """
-    from ...edit import edit
+    from ...edit import auto_blend, check_blend, edit
     from ...models import resolve
 
     model_name = fit["model"] if isinstance(fit, Mapping) else fit.model
@@ -266,17 +335,28 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     if isinstance(measured, RglBrdf) and changed <= set(model.colour_names):
         return edit(measured, fit, params, blend=blend, transfer=transfer, placement="keep",
                     **edit_options)
-    if isinstance(measured, RglBrdf):
-        theta_i = measured.theta_i if theta_i is None else theta_i
-        resolution = resolution or measured.resolution
-    edited = model.check(params, model.check(fit_params))
-    ndf = retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo))
+    grid_theta, grid_resolution = replacement_grid(measured)
+    theta_i = grid_theta if theta_i is None else theta_i
+    resolution = resolution or grid_resolution
+    if check_blend(blend) == "auto":
+        from ...edit import EditSession
+
+        errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
+        tau_error = errors.get("log") if isinstance(errors, Mapping) else None
+        session = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
+                              fit_error=tau_error, **edit_options)
+        blend = auto_blend(session.clamped_fraction(params))
+    base = model.check(fit_params)
+    edited = model.check(params, base)
+    source_ndf = (measured.ndf[0] if isinstance(measured, RglBrdf)
+                  else retro_ndf(measured.evaluate))
+    ndf = placement_ndf(source_ndf, retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo)))
     placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
     return edit(placed, fit, params, blend=blend, transfer=transfer, placement="keep",
                 **edit_options)
 
 
-__all__ = ["NDF_RESOLUTION", "RESOLUTION", "THETA_COUNT", "UNIFORM_MIX", "VNDF_RESOLUTION",
-           "measured_at",
-           "parameterisation", "projected_area", "replace_edited", "resample", "retro_ndf",
+__all__ = ["EDITED_SHARE", "NDF_RESOLUTION", "RESOLUTION", "THETA_COUNT", "UNIFORM_MIX",
+           "VNDF_RESOLUTION", "measured_at", "parameterisation", "placement_ndf",
+           "projected_area", "replace_edited", "replacement_grid", "resample", "retro_ndf",
            "vndf_density"]
