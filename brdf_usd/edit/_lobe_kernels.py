@@ -352,7 +352,10 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
 
     The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
     """
-    zeros = np.zeros(valid.shape)  # calloc: costs nothing until read
+    from .arrays import frozen
+
+    zeros = frozen(np.zeros(valid.shape))  # calloc: costs nothing until read
+    s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
     if parallel:

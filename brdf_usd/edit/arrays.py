@@ -64,6 +64,8 @@ class EditArrays:
         else:
             self.s_compact = np.ascontiguousarray(self.s)
         self.has_negative = bool(np.any((self.c < 0.0) & self.valid))
+        self.c, self.valid = frozen(self.c), frozen(self.valid)
+        self.s_compact = frozen(self.s_compact)
         self.wi, self.wo = measured.directions
         self.x_fit = np.asarray(model.to_linear(fit_params), np.float64)
 
@@ -81,7 +83,7 @@ class EditArrays:
     def weights(self) -> np.ndarray:
         """W (N,): the projected-solid-angle weights of the clamped fraction."""
         cos = np.clip(self.wi[:, 2], 0.0, None) * np.clip(self.wo[:, 2], 0.0, None)
-        return np.ascontiguousarray(np.asarray(self._weights, np.float64) * cos)
+        return frozen(np.asarray(self._weights, np.float64) * cos)
 
     @cached_property
     def energy(self) -> float:
@@ -97,9 +99,9 @@ class EditArrays:
         if self.kernels is not None:
             s_rho = self.kernels.scaled_rho(self, self.fit_params)
             if s_rho is not None:  # 0 where unmeasured, so the residual there is c itself
-                return np.subtract(self.c, s_rho, out=s_rho)
+                return frozen(np.subtract(self.c, s_rho, out=s_rho))
         rho_fit = self.model.evaluate(self.fit_params, self.wi, self.wo).T
-        return np.ascontiguousarray(np.where(self.valid, self.c - self.s * rho_fit, self.c))
+        return frozen(np.where(self.valid, self.c - self.s * rho_fit, self.c))
 
     @cached_property
     def basis_offset(self) -> tuple[np.ndarray, np.ndarray | None]:
@@ -109,7 +111,8 @@ class EditArrays:
         n = self.size
         offset = np.asarray(offset, np.float64)
         off = np.ascontiguousarray(np.broadcast_to(offset, (n,))) if offset.ndim <= 1 else None
-        return np.ascontiguousarray(np.asarray(basis, np.float64).reshape(n, -1).T), off
+        return (frozen(np.asarray(basis, np.float64).reshape(n, -1).T),
+                None if off is None else frozen(off))
 
     @property
     def basis(self) -> np.ndarray:
@@ -125,3 +128,14 @@ class EditArrays:
 
 
 __all__ = ["EditArrays"]
+
+
+def frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous, read-only array (a view where it already is contiguous).
+
+    The kernels get every input read-only: numba compiles a separate specialisation for each
+    mix of writeable and read-only arrays (each costs the full compile of a kernel), and the
+    sources differ (a file's table, a synthetic one, the cached geometry)."""
+    out = np.ascontiguousarray(a).view()
+    out.flags.writeable = False
+    return out
