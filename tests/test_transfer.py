@@ -13,7 +13,6 @@ import pytest
 from brdf_usd.edit import EditSession, edit
 from brdf_usd.edit.transfer import (
     EPS_REL,
-    LOBE_SCALE,
     NOISE_LOG,
     TAU,
     TRANSFERS,
@@ -21,6 +20,7 @@ from brdf_usd.edit.transfer import (
     check_eps,
     check_transfer,
     eps_for,
+    shape_params,
     tau_for,
     transfer,
 )
@@ -33,15 +33,19 @@ from .fakes import NORMAL, TableBrdf, ggx_at_normal, make_fit
 FIT = {"diffuse": (0.2, 0.3, 0.4), "specular": (0.5, 0.5, 0.5), "roughness": 0.5}
 
 
-def by_hand(kind, c, f, e, eps, tau):
-    """The module docstring's formulas, written out with g (not the kernels' one-division form)."""
+def by_hand(kind, c, f, e, eps, tau, es=None):
+    """The module docstring's formulas, written out with g (not the kernels' one-division form),
+    before the energy renormalisation; ``es`` the model at the edited lobe with the fit's
+    colours (default ``f``: a colour-only edit)."""
     if kind == "additive":
         return np.maximum(c + e - f, np.minimum(c, 0.0))
     g = (e + eps) / (f + eps)
     if kind == "ratio":
         return c * g
+    es = f if es is None else es
+    h = (e + eps) / (es + eps)
     u = np.maximum(e + (c - f) * g, 0.5 * c * g)
-    w = 1.0 / (1.0 + (g - 1.0) ** 2 / (g * tau**2))
+    w = 1.0 / (1.0 + (h - 1.0) ** 2 / (h * tau**2))
     return e + w * (u - e)
 
 
@@ -58,21 +62,26 @@ def test_single_coefficient_by_hand_for_every_transfer():
 
     a0 = model_albedo(MODELS["ggx"], MODELS["ggx"].check(FIT), np.array([0.0]))[0]
     assert np.allclose(eps, EPS_REL * a0 / math.pi, rtol=1e-12)
-    # the lobe change of the edit, by hand: ln g of the roughness change alone (the fit's
-    # colours), RMS over the channels weighted by the measured energy (W = 1 at the normal)
-    rho_s = ggx_at_normal(FIT["diffuse"], FIT["specular"], 1.0)
-    lg = np.log((rho_s + eps) / (rho_f[0] + eps))
-    lobe = math.sqrt(np.sum((c / s)[0] * lg**2) / np.sum(c / s))
-    tau = 0.3 / (1.0 + (lobe / LOBE_SCALE) ** 2)
+    # the edited lobe with the fit's colours, by hand
+    rho_s = ggx_at_normal(FIT["diffuse"], FIT["specular"], 1.0)[None]
+    assert shape_params("ggx", FIT, edited) == MODELS["ggx"].check({**FIT, "roughness": 1.0})
+    # one sample at the normal, on node 0: the renormalisation divides the transfer by how far
+    # the lobe change alone, carried by the ratio c g_s, departs from the model's own change
+    # es / f on the same samples
+    g_s = (rho_s + eps) / (rho_f + eps)
+    renorm = (rho_s / rho_f) / g_s
     for kind in TRANSFERS:
-        want = by_hand(kind, c, s * rho_f, s * rho_e, s * eps, tau)
+        want = by_hand(kind, c, s * rho_f, s * rho_e, s * eps, 0.3, s * rho_s)
+        if kind == "auto":
+            want = want * renorm
         for kernels in (True, False):
             ed = EditSession(m, "ggx", FIT, kernels=kernels, transfer=kind, fit_error=None)
             ed.__dict__["_tau"] = 0.3  # pin the material's tau: tau_for is tested below
-            if kind == "auto":
-                assert ed.tau_for(edited) == pytest.approx(tau, rel=1e-12)
-                # a colour-only edit has no lobe change
-                assert ed.tau_for({"specular": (0.1, 0.2, 0.3)}) == 0.3
+            if kind == "auto":  # the material's tau, whatever the edit
+                assert ed.tau_for(edited) == 0.3 == ed.tau_for({"specular": (0.1, 0.2, 0.3)})
+                assert ed.energy_factors({"specular": (0.1, 0.2, 0.3)}) is None
+            else:
+                assert ed.energy_factors(edited) is None
             got = ed.apply(edited).coefficients
             assert np.allclose(got, want, rtol=1e-12, atol=1e-15), kind
     # the additive transfer clamps G at 0; ratio and auto keep every coefficient above 0
@@ -132,7 +141,9 @@ def test_auto_equals_additive_where_the_measurement_equals_the_fit():
         for kernels in (True, False):
             auto = EditSession(m, "ggx", FIT, transfer="auto", kernels=kernels,
                                fit_error=0.05).coefficients(edited)
-            assert np.allclose(auto, add, rtol=1e-12, atol=0.0)
+            # a lobe edit's energy factors are 1 to the order of eps (EPS_REL, the ratio's eps)
+            # where the measurement equals the fit
+            assert np.allclose(auto, add, rtol=5 * EPS_REL, atol=0.0)
 
 
 def test_ratio_and_auto_never_black_out_a_measured_coefficient():
@@ -209,7 +220,7 @@ def test_front_function_takes_the_transfer_and_the_fit_error(merl_table):
     fit.errors["log"] = NOISE_LOG / 2  # a residual at the noise level: the least trust
     out = edit(m, fit, {"roughness": 0.2})  # default: auto
     pinned = EditSession(m, "ggx", truth, fit_error=NOISE_LOG / 2)
-    assert pinned._tau == TAU * TRUST_MIN > pinned.tau_for({"roughness": 0.2}) > 0
+    assert pinned._tau == TAU * TRUST_MIN == pinned.tau_for({"roughness": 0.2})
     assert np.array_equal(out.coefficients, pinned.coefficients({"roughness": 0.2}))
     ratio = edit(m, fit, {"roughness": 0.2}, transfer="ratio")
     assert not np.allclose(ratio.coefficients, out.coefficients)

@@ -64,6 +64,17 @@ BLACKOUT_RGL = ("chm_orange_rgb", "ilm_solo_m_68_rgb", "vch_golden_yellow_rgb")
 BLACKOUT_EDITS = (("ggx", "roughness", 0.5), ("ggx", "roughness", 1.5), ("abc", "B", 2.0),
                   ("abc", "B", 0.5))
 CUTOFF_DEG = 80.0
+#: Materials of the retention, energy and plausibility columns (issue 16): MERL, then RGL.
+KEEP_MERL = ("yellow-phenolic", "white-fabric", "gold-metallic-paint3",
+             "specular-violet-phenolic", "blue-acrylic", "aluminium", "two-layer-gold",
+             "dark-red-paint", "silver-paint", "grease-covered-steel")
+KEEP_RGL = ("chm_mint_rgb", "vch_silk_blue_rgb", "cc_nothern_aurora_rgb", "aurora_white_rgb",
+            "cm_military_green_rgb")
+#: Roughness factors of the retention and energy columns.
+ROUGHNESS_FACTORS = (0.5, 0.7, 1.5, 2.0)
+#: The five ordinary edits of the plausibility count (GGX).
+ORDINARY_EDITS = ("roughness x0.5", "roughness x2", "specular x0.5", "specular hue +120",
+                  "diffuse x1.3")
 
 
 def shared_folder() -> Path:
@@ -203,13 +214,79 @@ def blackout(lib: Library, name: str, model: str, param: str, factor: float) -> 
     return out
 
 
+def _ordinary(edit: str, p: dict) -> dict:
+    """The edited GGX parameters of one of :data:`ORDINARY_EDITS` (bounded as the sliders are)."""
+    from ..colour import adjust
+    from ..models import MODELS
+
+    spec = MODELS["ggx"].parameter
+    if edit.startswith("roughness"):
+        lo, hi = spec("roughness").bounds
+        return {"roughness": float(np.clip(p["roughness"] * float(edit.split("x")[1]), lo, hi))}
+    if edit == "specular x0.5":
+        return {"specular": tuple(0.5 * np.asarray(p["specular"]))}
+    if edit == "specular hue +120":
+        return {"specular": tuple(np.clip(adjust(p["specular"], hue=120.0), 0.0, 1.0))}
+    return {"diffuse": tuple(np.clip(1.3 * np.asarray(p["diffuse"]), 0.0, 1.0))}
+
+
+def keeps(lib: Library, name: str, model: str = "ggx") -> dict:
+    """Retention and energy of roughness edits and the plausibility of the ordinary edits, per
+    transfer (:mod:`brdf_usd.edit.measures`)."""
+    from ..edit import EditSession, edit
+    from ..edit.measures import energy, retention
+    from ..physics import verdict
+
+    m = lib.load(name)
+    f = lib.fit(name, model, m)
+    source_ok = verdict(m).ok
+    wi, wo = m.directions
+    out: dict = {"material": name, "source_plausible": source_ok, "transfers": {}}
+    for t in TRANSFERS:
+        ed = EditSession(m, model, f.params, transfer=t, fit_error=f.errors.get("log"))
+        a = ed.arrays
+        fit_c = (a.c - a.residual).T
+        eps = (a.s * a.eps_rho[:, None]).T
+        rows = {}
+        for factor in ROUGHNESS_FACTORS:
+            p = ed.edited(_ordinary(f"roughness x{factor:g}", f.params))
+            e = (a.s * ed.model.evaluate(p, wi, wo).T).T
+            tab = ed.coefficients(p)
+            ret = retention(a.c.T, fit_c, e, tab, a.valid.T, m.weights, wi, wo, eps, CUTOFF_DEG)
+            table = edit(m, f, p, transfer=t)
+            rows[f"roughness x{factor:g}"] = {
+                "retention": ret, "energy": energy(m, table, model, f.params, p)}
+        implausible = []
+        for name_e in ORDINARY_EDITS:
+            table = edit(m, f, _ordinary(name_e, f.params), transfer=t)
+            if not verdict(table, m).ok:
+                implausible.append(name_e)
+        out["transfers"][t] = {"roughness": rows, "implausible": implausible}
+    return out
+
+
+def keeps_summary(rows: list[dict]) -> dict:
+    """Per transfer: the share of roughness cases with retention in [0.7, 1.3] and energy
+    within 5%, and the implausible tables from plausible sources."""
+    out = {}
+    for t in TRANSFERS:
+        cases = [c for r in rows for c in r["transfers"][t]["roughness"].values()]
+        out[t] = {
+            "retention_ok": sum(0.7 <= c["retention"] <= 1.3 for c in cases), "cases": len(cases),
+            "energy_ok": sum(abs(c["energy"] - 1.0) <= 0.05 for c in cases),
+            "implausible": sum(len(r["transfers"][t]["implausible"]) for r in rows
+                               if r["source_plausible"]),
+            "edits": len(ORDINARY_EDITS) * sum(r["source_plausible"] for r in rows)}
+    return out
+
+
 def geomean(values) -> float:
     v = np.asarray(list(values), np.float64)
     return float(np.exp(np.mean(np.log(v))))
 
 
 def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BLACKOUT_MERL,
-        blackout_rgl=BLACKOUT_RGL, progress=None) -> dict:
+        blackout_rgl=BLACKOUT_RGL, progress=None, keep=(*KEEP_MERL, *KEEP_RGL)) -> dict:
     """Every figure of the method benchmark as a JSON-ready dict."""
     lib = Library()
     why = lib.available()
@@ -242,9 +319,43 @@ def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BL
                     progress(f"blackout: {name} {model} {param} x{factor:g}")
         out["blackout"] = {"rows": black, "worst": {
             t: max(r["blackout"][t] for r in black) for t in TRANSFERS}}
+        rows = []
+        for name in keep:
+            rows.append(keeps(lib, name))
+            if progress:
+                progress(f"keeps: {name}")
+        out["keeps"] = {"rows": rows, "summary": keeps_summary(rows)}
         return out
     finally:
         lib.close()
+
+
+def keeps_markdown(keeps_report: dict) -> str:
+    """The retention / energy / plausibility table: one row per material, per transfer the
+    retention and energy of roughness x0.5 / x0.7 / x1.5 / x2 and the implausible edits."""
+    head = " | ".join(f"{t} retention | {t} energy | {t} implausible" for t in TRANSFERS)
+    lines = ["**what an edit keeps** (GGX; retention of the measured detail, 0.7-1.3 is kept; "
+             "energy = table's brightness change / model's, per roughness x"
+             + " / x".join(f"{f:g}" for f in ROUGHNESS_FACTORS)
+             + "; implausible tables of the five ordinary edits)", "",
+             f"| material | {head} |", "|---|" + "---:|" * (3 * len(TRANSFERS))]
+    for r in keeps_report["rows"]:
+        cells = []
+        for t in TRANSFERS:
+            d = r["transfers"][t]
+            cells.append(" / ".join(f"{c['retention']:.2f}" for c in d["roughness"].values()))
+            cells.append(" / ".join(f"{c['energy']:.2f}" for c in d["roughness"].values()))
+            n = len(d["implausible"])
+            cells.append(f"{n}" + ("" if r["source_plausible"] else " (source implausible)"))
+        lines.append(f"| {r['material']} | " + " | ".join(cells) + " |")
+    s = keeps_report["summary"]
+    cells = []
+    for t in TRANSFERS:
+        x = s[t]
+        cells += [f"**{x['retention_ok']}/{x['cases']}**", f"**{x['energy_ok']}/{x['cases']}**",
+                  f"**{x['implausible']}/{x['edits']}**"]
+    lines.append("| in range | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown(report: dict) -> str:
@@ -264,6 +375,8 @@ def markdown(report: dict) -> str:
             cells = " | ".join(f"**{s[t][key]:.2f}**" for t in TRANSFERS)
             lines.append(f"| {key} | | {cells} | **{s['auto+blend auto'][key]:.2f}** |")
         lines.append("")
+    if "keeps" in report:
+        lines += keeps_markdown(report["keeps"]), ""
     w = report["blackout"]["worst"]
     lines += ["**blackout** (share of measured non-zero coefficients set to zero, worst over "
               f"{len(report['blackout']['rows'])} edits)", "",

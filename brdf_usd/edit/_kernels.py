@@ -104,12 +104,13 @@ class FastPath:
         if geo is None:
             return None
         kd, f0, q = lobe_params(self.kind, p)
+        kf, ff, _ = lobe_params(self.kind, a.fit_params)
         if self._par(a):
             with PAR_LOCK:
                 return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
-                                               a.residual, neg, a.weights, tk, eps, tau))
+                                               a.residual, neg, a.weights, tk, eps, tau, kf, ff))
         return float(_lobe_removed_range(0, a.size, self.kind, geo, kd, f0, q, c, s, valid,
-                                         a.residual, neg, a.weights, tk, eps, tau))
+                                         a.residual, neg, a.weights, tk, eps, tau, kf, ff))
 
     def apply(self, a, p, dx, b: float, tk: int, tau: float, out: np.ndarray | None = None,
               primed: bool = False) -> np.ndarray | None:
@@ -149,13 +150,14 @@ class FastPath:
                                  tk, eps, tau)
             return out
         kd, f0, q = lobe_params(self.kind, p)
+        kf, ff, _ = lobe_params(self.kind, a.fit_params)  # the edited lobe with the fit's colours
         if par:
             with PAR_LOCK:
                 _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
-                                neg, b, out, tk, eps, tau)
+                                neg, b, out, tk, eps, tau, kf, ff)
         else:
             _lobe_apply_range(0, a.size, self.kind, self.geometry, kd, f0, q, c, s, valid,
-                              a.residual, neg, b, out, tk, eps, tau)
+                              a.residual, neg, b, out, tk, eps, tau, kf, ff)
         return out
 
 

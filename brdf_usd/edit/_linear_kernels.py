@@ -75,9 +75,10 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
-def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
+def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
     """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.edit.transfer`):
-    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit. One loop
+    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit, g = s rho
+    at the edited lobe with the fit's colours (f itself for a colour-only edit). One loop
     per transfer and factor layout, so that LLVM vectorises each."""
     m = cc.shape[0]
     tau2 = tau * tau
@@ -88,10 +89,10 @@ def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
                 oo[i] = ratio_one(cc[i], ff[i], ee[i], se) if vv[i] else cc[i]
         else:
             for i in range(m):
-                oo[i] = auto_one(cc[i], ff[i], ee[i], se, tau2) if vv[i] else cc[i]
+                oo[i] = auto_one(cc[i], ff[i], ee[i], gg[i], se, tau2) if vv[i] else cc[i]
     else:
         for i in range(m):
-            r = transfer_one(kind, cc[i], ff[i], ee[i], ss[i] * eps, tau)
+            r = transfer_one(kind, cc[i], ff[i], ee[i], gg[i], ss[i] * eps, tau)
             oo[i] = r if vv[i] else cc[i]
     if b > 0.0:
         for i in range(m):
@@ -100,7 +101,7 @@ def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lost_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, ww):
+def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
     """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured samples,
     what a ratio or auto transfer changes of the residual (the clamp's share for additive)."""
     acc = 0.0
@@ -108,7 +109,7 @@ def _lost_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, ww):
         if vv[i]:
             si = ss[0] if per_channel else ss[i]
             cv = cc[i]
-            t = transfer_one(kind, cv, ff[i], ee[i], si * eps, tau)
+            t = transfer_one(kind, cv, ff[i], ee[i], gg[i], si * eps, tau)
             acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
     return acc
 
@@ -147,7 +148,8 @@ def _lin_apply_range(start, stop, c, s, valid, basis, dx, resid, neg, b, out, ki
             if kind == ADDITIVE:
                 _finish(cc, cc, vv, sd[:m], par[:m], neg, b, oo)
             else:
-                _finish_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
+                _finish_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch], tau, b,
+                          oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -172,8 +174,8 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind,
                 for i in range(m):
                     fit[i] = cc[i] - rr[i]
                     par[i] = fit[i] + sd[i]
-                tot += _lost_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
-                               W[lo:hi])
+                tot += _lost_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch],
+                               tau, W[lo:hi])
     return tot
 
 
@@ -312,7 +314,7 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
                 else:
                     for i in range(hi - lo):
                         f = o[i] * sc + b0[i] * x0 + b1[i] * x1
-                        oo[i] = auto_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, ec, tau2)
+                        oo[i] = auto_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, f, ec, tau2)
             continue
         for i in range(lo, hi):
             o = offset[off + i]
@@ -326,7 +328,7 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
                 if kind == RATIO:
                     out[ch, i] = ratio_one(c[ch, i], f, f + d, se[ch])
                 else:
-                    out[ch, i] = auto_one(c[ch, i], f, f + d, se[ch], tau2)
+                    out[ch, i] = auto_one(c[ch, i], f, f + d, f, se[ch], tau2)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

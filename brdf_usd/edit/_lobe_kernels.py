@@ -102,12 +102,13 @@ def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out,
-                      tkind, eps, tau):
+                      tkind, eps, tau, kd_fit, f0_fit):
     per_channel = s.shape[1] == 1
     t1 = np.empty(BLOCK)
     t2 = np.empty(BLOCK)
     par = np.empty(BLOCK)
     fit = np.empty(BLOCK)
+    shp = np.empty(BLOCK)
     for lo in range(start, stop, BLOCK):
         hi = min(stop, lo + BLOCK)
         m = hi - lo
@@ -125,17 +126,21 @@ def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg
             else:
                 for i in range(m):
                     fit[i] = cc[i] - rr[i]
-                _finish_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
+                _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
+                _scale(shp, ss, per_channel, m)
+                _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel, eps[ch], tau,
+                          b, oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W,
-                        tkind, eps, tau):
+                        tkind, eps, tau, kd_fit, f0_fit):
     per_channel = s.shape[1] == 1
     t1 = np.empty(BLOCK)
     t2 = np.empty(BLOCK)
     par = np.empty(BLOCK)
     fit = np.empty(BLOCK)
+    shp = np.empty(BLOCK)
     tot = 0.0
     for lo in range(start, stop, BLOCK):
         hi = min(stop, lo + BLOCK)
@@ -152,28 +157,33 @@ def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, n
             else:
                 for i in range(m):
                     fit[i] = cc[i] - rr[i]
-                tot += _lost_t(tkind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
-                               W[lo:hi])
+                _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)
+                _scale(shp, ss, per_channel, m)
+                tot += _lost_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel, eps[ch],
+                               tau, W[lo:hi])
     return tot
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau):
+def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau,
+                    kd_fit, f0_fit):
     n = c.shape[1]
     chunks = (n + CHUNK - 1) // CHUNK
     for j in prange(chunks):
         _lobe_apply_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0, q, c, s,
-                          valid, resid, neg, b, out, tkind, eps, tau)
+                          valid, resid, neg, b, out, tkind, eps, tau, kd_fit, f0_fit)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau):
+def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau,
+                      kd_fit, f0_fit):
     n = c.shape[1]
     chunks = (n + CHUNK - 1) // CHUNK
     part = np.zeros(chunks)
     for j in prange(chunks):
         part[j] = _lobe_removed_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0,
-                                      q, c, s, valid, resid, neg, W, tkind, eps, tau)
+                                      q, c, s, valid, resid, neg, W, tkind, eps, tau, kd_fit,
+                                      f0_fit)
     return part.sum()
 
 
@@ -358,10 +368,10 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     if parallel:
         with PAR_LOCK:
             _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
-                            ADDITIVE, _NO_EPS, 0.0)
+                            ADDITIVE, _NO_EPS, 0.0, kd, f0)
     else:
         _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
-                          False, 0.0, out, ADDITIVE, _NO_EPS, 0.0)
+                          False, 0.0, out, ADDITIVE, _NO_EPS, 0.0, kd, f0)
     return out
 
 

@@ -24,34 +24,36 @@ def ratio_one(c, f, e, eps):
 
 
 @njit(**_JIT)
-def auto_one(c, f, e, eps, tau2):
-    """``"auto"`` with ``tau2 = tau^2``: e + w (u - e) (module docstring), with ``g = A / B``
-    (``A = e + eps``, ``B = f + eps``) multiplied through, so one division::
+def auto_one(c, f, e, es, eps, tau2):
+    """``"auto"`` with ``tau2 = tau^2``: e + w (u - e) (module docstring), ``es`` the model at
+    the edited lobe with the fit's colours. With ``A = e + eps``, ``B = f + eps``,
+    ``K = es + eps`` multiplied through, so one division::
 
-        u B = max(e B + (c - f) A, c A / 2),   T = e + A tau2 (u B - e B) / (A tau2 B + (A - B)^2)
+        u B = max(e B + (c - f) A, c A / 2),   w = A K tau2 / (A K tau2 + (A - K)^2)
+        T = e + A K tau2 (u B - e B) / (B (A K tau2 + (A - K)^2))
     """
     a = e + eps
     b = f + eps
     if a == b:  # the model does not change here: the measurement as it is
         return c
+    k = es + eps
     eb = e * b
     ub = max(eb + (c - f) * a, 0.5 * c * a)
-    at = a * tau2
-    d = a - b
-    den = at * b + d * d
-    return e + at * (ub - eb) / den
+    akt = a * k * tau2
+    d = a - k
+    return e + akt * (ub - eb) / (b * (akt + d * d))
 
 
 @njit(**_JIT)
-def transfer_one(kind, c, f, e, eps, tau):
+def transfer_one(kind, c, f, e, es, eps, tau):
     """The transferred coefficient (module docstring) for one channel of one sample."""
     if kind == ADDITIVE:
         return additive_one(c, f, e)
     if kind == RATIO:
         return ratio_one(c, f, e, eps)
-    return auto_one(c, f, e, eps, tau * tau)
+    return auto_one(c, f, e, es, eps, tau * tau)
 
 
-@vectorize(["float64(int64, float64, float64, float64, float64, float64)"], cache=True)
-def transfer_ufunc(kind, c, f, e, eps, tau):
-    return transfer_one(kind, c, f, e, eps, tau)
+@vectorize(["float64(int64, float64, float64, float64, float64, float64, float64)"], cache=True)
+def transfer_ufunc(kind, c, f, e, es, eps, tau):
+    return transfer_one(kind, c, f, e, es, eps, tau)

@@ -28,8 +28,7 @@ from .transfer import (
     TAU,
     check_eps,
     check_transfer,
-    lobe_change,
-    lobe_tau,
+    shape_params,
     tau_for,
     transfer,
     transfer_code,
@@ -94,7 +93,7 @@ class EditSession:
         self.arrays = EditArrays(measured, self.model, self.fit_params, self.eps, fast)
         self._fit_error = fit_error
         self._last_fraction: tuple[Params, float] | None = None
-        self._last_tau: tuple[Params, float] | None = None
+        self._last_q: tuple[Params, np.ndarray] | None = None
         self._buffer: np.ndarray | None = None
         self._adopted: np.ndarray | None = None
         self._buffer_lock = threading.Lock()  # one caller at a time takes or returns the buffer
@@ -132,17 +131,6 @@ class EditSession:
         return any_valid[np.linspace(0, any_valid.size - 1, min(LOBE_SAMPLES, any_valid.size),
                                      dtype=np.int64)]
 
-    @cached_property
-    def _lobe_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(wi, wo, energy (n, 3)) of the strided samples: where
-        :func:`brdf_usd.edit.transfer.lobe_change` is summed."""
-        a = self.arrays
-        idx = self._strided
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rho = np.abs(a.c[:, idx] / a.s[:, idx])
-        energy = np.where(a.valid[:, idx] & np.isfinite(rho), rho * a.weights[idx], 0.0).T
-        return a.wi[idx], a.wo[idx], energy
-
     def _log_error(self, cutoff_deg: float = 80.0) -> float:
         """The fit's log-metric error (:func:`brdf_usd.fit.fit_errors`: its weights and
         cut-off) estimated on the strided samples, for an editor made without one."""
@@ -167,21 +155,83 @@ class EditSession:
         return float(math.sqrt(per.sum() / 3.0))
 
     def tau_for(self, params: Mapping[str, Value]) -> float:
-        """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`), shrunk by
-        the edit's lobe change (:func:`brdf_usd.edit.transfer.lobe_tau`); ``TAU`` for the other
-        transfers, which do not use it."""
+        """The auto transfer's ``tau`` for an edit: the material's (:attr:`_tau`; the same for
+        every edit: the trust shrinks with the model's colour change, sample by sample, never
+        with the lobe change); ``TAU`` for the other transfers, which do not use it."""
+        return self._tau if self._tkind == AUTO else TAU
+
+    # -- energy -------------------------------------------------------------------------------
+
+    @property
+    def renormalises(self) -> bool:
+        """Whether the edits are renormalised (:mod:`brdf_usd.edit.energy`): the auto transfer."""
+        return self._tkind == AUTO
+
+    @cached_property
+    def _renormaliser(self):
+        from .energy import Renormaliser
+
         a = self.arrays
-        if self._tkind != AUTO:
-            return TAU
+        return Renormaliser(a.wi, a.wo, a.weights, a.s_compact, a.valid, a.c,
+                            kernels=self._fast is not None, parallel=self.parallel)
+
+    @cached_property
+    def _energy_samples(self):
+        """The strided samples of :func:`brdf_usd.edit.energy.lobe_deviation`: (wi, wo, c, f,
+        s, valid, W) with channel-major (3, n) values."""
+        a = self.arrays
+        idx = self._strided
+        wi = np.ascontiguousarray(a.wi[idx])
+        wo = np.ascontiguousarray(a.wo[idx])
+        c = np.ascontiguousarray(a.c[:, idx])
+        f = c - a.residual[:, idx]
+        return wi, wo, c, f, np.ascontiguousarray(a.s[:, idx]), a.valid[:, idx], a.weights[idx]
+
+    def energy_factors(self, params: Mapping[str, Value]) -> np.ndarray | None:
+        """q (NODES, 3) of an edit: the reciprocal factors that keep its energy
+        (:mod:`brdf_usd.edit.energy`); None where nothing is renormalised (a transfer other
+        than auto, no edit, or an edit of colours only). The previews multiply by the same
+        factors."""
         p = self.edited(params)
-        hit = self._last_tau
+        if not self._lobe_edited(p):
+            return None
+        hit = self._last_q
         if hit is not None and hit[0] == p:
             return hit[1]
-        wi, wo, energy = self._lobe_samples
-        lobe = lobe_change(self.model, self.fit_params, p, wi, wo, energy, a.eps_rho)
-        tau = lobe_tau(self._tau, lobe)
-        self._last_tau = (p, tau)
-        return tau
+        a = self.arrays
+        t0 = None
+        if self._fast is not None:
+            t0 = self._fast.apply(a, p, self._linear_delta(p), 0.0, self._tkind, self.tau_for(p))
+        if t0 is None:
+            t0 = np.where(a.valid, self._transferred(p)[0], a.c)
+        return self._factors(p, t0)
+
+    def _lobe_edited(self, p: Params) -> bool:
+        """Whether an edit is renormalised: auto, with a lobe (nonlinear) parameter changed."""
+        return (self.renormalises
+                and shape_params(self.model, self.fit_params, p) != self.fit_params)
+
+    def _factors(self, p: Params, t0: np.ndarray) -> np.ndarray:
+        from .energy import lobe_deviation, solve
+
+        shape = shape_params(self.model, self.fit_params, p)
+        wi, wo, c, f, s, valid, w = self._energy_samples
+        es = self._sample_rho(shape, wi, wo) * s
+        d = lobe_deviation(wi, wo, w, s, valid, c, f, es, self.arrays.eps_rho)
+        m = self._renormaliser.matrix(t0)
+        q = solve(m, m.sum(axis=1) / d)
+        self._last_q = (p, q)
+        return q
+
+    def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""
+        if self._fast is not None:
+            from ._lobe_kernels import model_rho
+
+            rho = model_rho(self.model, p, wi, wo)
+            if rho is not None:
+                return rho
+        return self.model.evaluate(p, wi, wo).T
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -227,7 +277,13 @@ class EditSession:
         if self._tkind == ADDITIVE:
             return np.maximum(u, self._floor()), u, par
         fit = a.c - a.residual
-        t = transfer(self._tkind, a.c, fit, par, a.s * a.eps_rho[:, None], self.tau_for(p))
+        if how == "linear":
+            shape = fit  # a colour-only edit keeps the lobe
+        else:
+            shape = a.s * self.model.evaluate(shape_params(self.model, self.fit_params, p),
+                                              a.wi, a.wo).T
+        t = transfer(self._tkind, a.c, fit, par, a.s * a.eps_rho[:, None], self.tau_for(p),
+                     shape)
         return t, u, par
 
     def clamped_fraction(self, params: Mapping[str, Value]) -> float:
@@ -285,15 +341,31 @@ class EditSession:
         if b == 1.0:
             par = a.s * self.model.evaluate(p, a.wi, a.wo).T
             return np.where(a.valid, par, a.c)
+        renorm = self._lobe_edited(p)
+        res = None
         if self._fast is not None:
-            res = self._fast.apply(a, p, self._linear_delta(p), b, self._tkind, self.tau_for(p),
-                                   out, primed=out is not None)
-            if res is not None:
+            # renormalised: the transfer first, the energy factors, then the blend
+            res = self._fast.apply(a, p, self._linear_delta(p), 0.0 if renorm else b,
+                                   self._tkind, self.tau_for(p), out, primed=out is not None)
+            if res is not None and not renorm:
                 return res
-        res, _, par = self._transferred(p)
+        par = None
+        if res is None:
+            res, _, par = self._transferred(p)
+            res = np.where(a.valid, res, a.c)
+            if not renorm:
+                return np.where(a.valid, (1.0 - b) * res + b * par, a.c) if b > 0.0 else res
+        if renorm:
+            hit = self._last_q
+            q = hit[1] if hit is not None and hit[0] == p else self._factors(p, res)
+            res = self._renormaliser.scale(res, q, out=res)
         if b > 0.0:
-            res = (1.0 - b) * res + b * par
-        return np.where(a.valid, res, a.c)
+            if par is None:
+                par = self._fast.scaled_rho(a, p) if self._fast is not None else None
+            if par is None:
+                par = a.s * self.model.evaluate(p, a.wi, a.wo).T
+            res = np.where(a.valid, (1.0 - b) * res + b * par, a.c)
+        return res
 
     def apply(self, params: Mapping[str, Value], blend: float | str = 0.0) -> MeasuredBrdf:
         """The edited BRDF (same format and sampling; unmeasured coefficients untouched).

@@ -17,40 +17,57 @@ units of a coefficient (``c = s rho``): ``c`` measured, ``f = s rho(p_fit)``, ``
     T = c g                                           # > 0 wherever c > 0
 
 ``"auto"`` (the default): the residual, scaled by the model's own change ``g`` as the ratio
-transfer scales it, and trusted less where the model changes by a large factor::
+transfer scales it, and trusted less where the edit changes the model's *colour* by a large
+factor; then renormalised so that the edit keeps the measurement's energy
+(:mod:`brdf_usd.edit.energy`)::
 
     u = max(e + r g, c g / 2)                         # = c g + eps (e - f) / (f + eps)
-    w = 1 / (1 + (g - 1)^2 / (g tau^2))              # 1 where the model does not change
+    h = (e + eps) / (es + eps)                        # the colour change alone
+    w = 1 / (1 + (h - 1)^2 / (h tau^2))              # 1 where the colours do not change
     T = e + w (u - e)                                 # computed with one division
+    T <- T q(theta_i) q(theta_o)                      # energy kept (brdf_usd.edit.energy)
 
-- A zero edit (``e == f``) gives ``g = 1``, ``w = 1`` and ``T = u = c`` (and the editor returns
-  the source's own array, bit for bit).
-- Where the measurement equals the fit (``r = 0``) ``T = e`` for any edit: the additive
-  transfer, exactly (not only to first order).
+with ``es = s rho(p_shape)``, the model at the edit's nonlinear (lobe) parameters with the fit's
+colours (:func:`shape_params`; ``es = f`` for a colour-only edit, ``es = e`` for a lobe-only
+one). A lobe edit (roughness, exponent, B, C, ior) is therefore carried as the ratio transfer
+carries it: the measured detail ``c / f`` rides on the edited lobe, sample by sample, and is
+never shrunk toward the analytic model, however much the lobe changes; the energy
+renormalisation then removes what the ratio adds or takes away (a residual that is brighter
+than the fit where the edit raises the lobe). A colour edit that multiplies a channel by a
+large factor (blue to white) would multiply that channel's residual, measured against little
+energy, by the same factor: that residual is shrunk toward the edited model, as a Wiener filter
+shrinks noise, where the colour change is large.
+
+- A zero edit (``e == f == es``) gives ``g = 1``, ``w = 1`` and ``T = u = c`` (and the editor
+  returns the source's own array, bit for bit).
+- Where the measurement equals the fit (``r = 0``) ``T = e`` for any edit before the
+  renormalisation.
 - Where ``c > 0``, ``u >= c g / 2 > 0`` and ``T`` is a convex combination of ``u`` and ``e >= 0``:
   never zero, never negative. The floor ``c g / 2`` binds only where the measurement lies below
   ``eps`` under a model that the edit lowers.
-- ``w`` is ``1 / (1 + (ln g / tau)^2)`` to second order in ``ln g`` without a logarithm (four
-  flops), symmetric in ``g`` and ``1 / g``.
+- ``w`` is ``1 / (1 + (ln h / tau)^2)`` to second order in ``ln h`` without a logarithm,
+  symmetric in ``h`` and ``1 / h``.
 
-``tau`` says how far the residual of this material can be trusted to carry over, and it is
-decided from material A alone, by its fit's log-metric error ``E`` (:mod:`brdf_usd.fit`):
-a residual no larger than the level ``NOISE_LOG`` of the material's own detail carries no
-structure worth moving, so it is shrunk the way a Wiener filter shrinks noise::
+``tau`` says how far the residual of this material can be trusted to carry over a colour
+change, and it is decided from material A alone, by its fit's log-metric error ``E``
+(:mod:`brdf_usd.fit`): a residual no larger than the level ``NOISE_LOG`` of the material's own
+detail carries no structure worth moving, so it is shrunk the way a Wiener filter shrinks
+noise::
 
     tau = TAU * max(TRUST_MIN, 1 - (NOISE_LOG / E)^2)
 
 (``TRUST_MIN`` keeps a small edit of a well-fitted material close to its measurement: the
-transfer is continuous in the edit; ``tau = 0`` would be the parametric result wherever the
-model changes at all). An edit that reshapes the lobe moves the measured detail away from where
-the residual was measured (the method's large edits), so ``tau`` also shrinks with the lobe
-change ``L`` of the edit (:func:`lobe_change`): the RMS of ``ln g`` over the measurement's
-energy, with the colours held at the fit, so a colour edit has ``L = 0``::
+transfer is continuous in the edit). ``eps_rho`` regularises ``g`` where the model predicts
+almost nothing: per channel, ``EPS_REL`` times the fit's Lambertian-equivalent level
+``albedo(p_fit; theta_i = 0) / pi`` (:func:`eps_for`), a dark channel's albedo floored at 1% of
+the brightest channel's.
 
-    tau_edit = tau / (1 + (L / LOBE_SCALE)^2) ``eps_rho`` regularises
-``g`` where the model predicts almost nothing: per channel, ``EPS_REL`` times the fit's
-Lambertian-equivalent level ``albedo(p_fit; theta_i = 0) / pi`` (:func:`eps_for`), a dark
-channel's albedo floored at 1% of the brightest channel's.
+Earlier, ``"auto"`` also shrank ``tau`` with the lobe change of the edit; a roughness edit of
+gold-metallic-paint (0.56 -> 0.28) then kept 3% of the measured detail. The measures of
+``usdbrdf bench --area method`` (retention, energy, plausibility and the siblings) chose the
+present form; a residual moved with the lobe (looked up at the half-vector angle scaled by the
+lobe-width ratio) kept the energy without renormalisation but not the detail's size (docs,
+"Edit transfers").
 
 The constants were chosen on the seven sibling pairs of ``usdbrdf bench --area method`` and
 checked on thirteen pairs that played no part in choosing them (README, "Method").
@@ -73,13 +90,11 @@ DEFAULT_TRANSFER = "auto"
 EPS_REL = 1e-4
 #: Log-metric fit error at or below which a residual counts as the material's own detail.
 NOISE_LOG = 0.004
-#: Scale of the model's change ``|ln g|`` over which ``"auto"`` halves its trust in the residual
+#: Scale of the colour change ``|ln h|`` over which ``"auto"`` halves its trust in the residual
 #: of a well-structured residual (``E >> NOISE_LOG``).
 TAU = 0.5
-#: Lobe change ``L`` (RMS of ``ln g``) at which a lobe edit halves ``tau``.
-LOBE_SCALE = 1.0
-#: Measured samples (at most) over which :func:`lobe_change` is summed (evenly strided).
-LOBE_SAMPLES = 1 << 14
+#: Measured samples (at most) over which an editor made without a fit error estimates it.
+LOBE_SAMPLES = 1 << 16
 #: The least trust: ``tau >= TAU * TRUST_MIN``, so that a small edit never jumps to the
 #: parametric result (the transfer stays continuous in the edit, with ``T = c`` at no edit).
 TRUST_MIN = 0.1
@@ -132,44 +147,30 @@ def tau_for(log_error: float | None) -> float:
     return TAU * max(trust, TRUST_MIN)
 
 
-def lobe_change(model, fit_params: Mapping, edited_params: Mapping, wi: np.ndarray,
-                wo: np.ndarray, energy: np.ndarray, eps: np.ndarray) -> float:
-    """``L``: the energy-weighted RMS of ``ln((rho_s + eps) / (rho_fit + eps))`` at the sample
-    directions ``wi, wo`` (n, 3), with ``rho_s`` the model at the edit's nonlinear (lobe)
-    parameters and the fit's colours, ``energy`` (n, 3) the weight of each sample and channel
-    (the measurement's projected-solid-angle energy); 0 for an edit of colours only."""
+def shape_params(model, fit_params: Mapping, edited_params: Mapping) -> dict:
+    """The model's parameters at the edit's nonlinear (lobe) parameters with the fit's colours:
+    where ``es`` of ``"auto"`` is evaluated (module docstring)."""
     from ..models import resolve
 
     m = resolve(model)
     p = m.check(fit_params)
     edited = m.check(edited_params, base=p)
-    shape = {**p, **{s.name: edited[s.name] for s in m.parameters if s.kind != "colour"}}
-    if shape == p:
-        return 0.0
-    e = np.asarray(eps, np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lg = np.log((m.evaluate(shape, wi, wo) + e) / (m.evaluate(p, wi, wo) + e))
-    w = np.where(np.isfinite(lg), np.asarray(energy, np.float64), 0.0)
-    total = float(w.sum())
-    if total <= 0.0:
-        return 0.0
-    return float(np.sqrt(np.sum(w * np.where(np.isfinite(lg), lg, 0.0) ** 2) / total))
+    return {**p, **{s.name: edited[s.name] for s in m.parameters if s.kind != "colour"}}
 
 
-def lobe_tau(tau: float, lobe: float) -> float:
-    """``tau / (1 + (lobe / LOBE_SCALE)^2)`` (module docstring)."""
-    return float(tau) / (1.0 + (float(lobe) / LOBE_SCALE) ** 2)
-
-
-def transfer(kind: str | int, c, f, e, eps, tau: float = TAU) -> np.ndarray:
-    """The transfer of every coefficient (broadcasting): measured ``c``, fitted ``f`` and edited
-    ``e`` model values and ``eps`` in the coefficients' units."""
+def transfer(kind: str | int, c, f, e, eps, tau: float = TAU, shape=None) -> np.ndarray:
+    """The transfer of every coefficient (broadcasting), before the energy renormalisation:
+    measured ``c``, fitted ``f`` and edited ``e`` model values, ``eps`` in the coefficients'
+    units, and ``shape`` the model at the edited lobe with the fit's colours (``es`` of
+    ``"auto"``; default ``f``: a colour-only edit)."""
     from ._transfer_kernels import transfer_ufunc
 
     k = kind if isinstance(kind, (int, np.integer)) else transfer_code(kind)
+    f = np.asarray(f, np.float64)
+    es = f if shape is None else np.asarray(shape, np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return transfer_ufunc(np.int64(k), np.asarray(c, np.float64), np.asarray(f, np.float64),
-                               np.asarray(e, np.float64), np.asarray(eps, np.float64),
+        return transfer_ufunc(np.int64(k), np.asarray(c, np.float64), f,
+                               np.asarray(e, np.float64), es, np.asarray(eps, np.float64),
                                np.float64(tau))
 
 
@@ -178,7 +179,6 @@ __all__ = [
     "AUTO",
     "DEFAULT_TRANSFER",
     "EPS_REL",
-    "LOBE_SCALE",
     "NOISE_LOG",
     "RATIO",
     "TAU",
@@ -187,8 +187,7 @@ __all__ = [
     "check_eps",
     "check_transfer",
     "eps_for",
-    "lobe_change",
-    "lobe_tau",
+    "shape_params",
     "tau_for",
     "transfer",
     "transfer_code",

@@ -9,7 +9,7 @@ measured table itself, keeps its renderers, and answers one job at a time over i
 stdin/stdout (length-prefixed pickles between this package's own two processes):
 
 - job: ``{"file", "sha256", "size", "exposure", "shadings": [(shade, model, fit, edited,
-  blend, transfer, eps, tau), ...], "residual": (a, b) | None, "no_png": [index, ...]}``
+  blend, transfer, eps, tau[, energy]), ...], "residual": (a, b) | None, "no_png": [index, ...]}``
   (parameters as plain dicts, eps as 3 floats; ``residual``: two indices into the shadings;
   ``no_png``: shadings drawn for the residual only);
 - reply: ``{"ok": True, "png": [bytes, ...], "device": GL_RENDERER, "residual_max": float |
@@ -132,11 +132,13 @@ def serve(conn, warm_size: int = 0) -> None:
                     r = renderers[size] = Renderer(size)
                 pngs, images = [], []
                 no_png = set(job.get("no_png") or ())
-                for i, (shade, model, fit, edited, blend, transfer, eps, tau) in enumerate(
-                        job["shadings"]):
+                for i, (shade, model, fit, edited, blend, transfer, eps, tau, *energy) in (
+                        enumerate(job["shadings"])):
+                    q = energy[0] if energy else None  # the edit's energy factors
                     shading = Shading(shade, model, fit, edited, float(blend),
                                       None if shade == "analytic" else measured,
-                                      transfer=transfer, eps=tuple(eps), tau=float(tau))
+                                      transfer=transfer, eps=tuple(eps), tau=float(tau),
+                                      energy=None if q is None else tuple(map(tuple, q)))
                     images.append(r.render(shading))
                     if i not in no_png:
                         pngs.append(_png_bytes(images[-1], float(job["exposure"])))

@@ -554,7 +554,8 @@ class EditorSession:
         residual_max = None
         render_error = None
         original_key = (file, req.sha256, req.size)
-        how = (shading.transfer, list(shading.eps_rho), shading.tau)
+        how = (shading.transfer, list(shading.eps_rho), shading.tau,
+               None if shading.energy is None else [list(r) for r in shading.energy])
         shadings = [("edited", name, req.base.params, req.edited, blend, *how),
                     ("analytic", name, req.edited, None, 0.0, *how)]
         if original_key not in self._originals:

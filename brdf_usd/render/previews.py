@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .._progress import progress as bar
-from ..edit.transfer import transfer_code
+from ..edit.energy import NODES
+from ..edit.transfer import shape_params, transfer_code
 from ..errors import ParameterValueError
 from .context import check_errors, get_context, park
 from .scene import Lights, Scene
@@ -126,7 +127,7 @@ class Renderer:
         self._table.write(texels)
 
     def _program(self, shading: Shading, fragment: str = "sphere.frag", model: str | None = None):
-        defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS,
+        defines = {"N_PARAMS": N_PARAMS, "MAX_LIGHTS": MAX_LIGHTS, "ENERGY_NODES": NODES,
                    **shading.defines(self.hardware_filter)}
         aliases = {"MODEL_SOURCE": f"{model or shading.model}.glsl"}
         vertex = "fullscreen.vert" if fragment == "probe.frag" else "sphere.vert"
@@ -159,6 +160,11 @@ class Renderer:
             _set(prog, "u_transfer", transfer_code(shading.transfer))
             _set(prog, "u_eps", tuple(float(v) for v in shading.eps_rho))
             _set(prog, "u_tau2", float(shading.tau) ** 2)
+            m = get_model(shading.model)
+            fit = m.check(shading.fit_params or {})
+            shape = shape_params(m, fit, m.check(shading.edited_params or {}, base=fit))
+            _write(prog, "u_shape", pack_params(shading.model, shape))
+            _write(prog, "u_energy", shading.energy_table.astype(np.float32))
 
     # -- rendering ---------------------------------------------------------------------
 

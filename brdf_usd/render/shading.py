@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, transfer
+from ..edit.energy import NODES, energy_factor
+from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, shape_params, transfer
 from ..errors import ParameterValueError, UnknownModelError, choices
 from .tables import adapter
 
@@ -64,7 +65,9 @@ class Shading:
     coefficients; 0 for MERL). :meth:`for_editor` takes all three from an
     :class:`~brdf_usd.edit.EditSession`, as the table edit uses them.
     ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
-    :meth:`MeasuredBrdf.evaluate`.
+    :meth:`MeasuredBrdf.evaluate`. ``energy`` holds the edit's energy factors q (NODES rows of 3,
+    :mod:`brdf_usd.edit.energy`; None: all 1), by which the transferred value is multiplied,
+    ``q(theta_i) q(theta_o)``, before the blend.
     """
 
     shade: str = "analytic"
@@ -77,6 +80,7 @@ class Shading:
     transfer: str = DEFAULT_TRANSFER
     eps: tuple[float, float, float] | None = None
     tau: float = TAU
+    energy: tuple | None = None
 
     @classmethod
     def for_editor(cls, editor, edited_params: Mapping, blend: float = 0.0,
@@ -84,9 +88,19 @@ class Shading:
         """The ``edited`` shading of an :class:`~brdf_usd.edit.EditSession`'s edit (its model, fit,
         measurement, transfer, eps and tau)."""
         edited = editor.edited(edited_params)  # complete: what it does not name keeps the fit's
+        q = editor.energy_factors(edited)
+        energy = None if q is None else tuple(tuple(float(v) for v in row) for row in q)
         return cls("edited", editor.model.name, editor.fit_params, edited, blend,
                    editor.measured, interpolation, editor.transfer,
-                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited)))
+                   tuple(float(v) for v in editor.eps_rho), float(editor.tau_for(edited)),
+                   energy)
+
+    @property
+    def energy_table(self) -> np.ndarray:
+        """q (NODES, 3) as the shaders read it (ones when ``energy`` is None)."""
+        if self.energy is None:
+            return np.ones((NODES, 3))
+        return np.asarray(self.energy, np.float64).reshape(NODES, 3)
 
     @property
     def eps_rho(self) -> np.ndarray:
@@ -111,6 +125,11 @@ class Shading:
         if not (math.isfinite(float(self.tau)) and float(self.tau) >= 0.0):
             raise ParameterValueError(f"transfer tau {self.tau!r}: must be a finite number >= 0")
         get_model(self.model)
+        if self.energy is not None:
+            q = np.asarray(self.energy, np.float64)
+            if q.size != NODES * 3 or not np.all(np.isfinite(q) & (q > 0)):
+                raise ParameterValueError(f"energy factors: expected {NODES} x 3 finite "
+                                          "numbers > 0")
 
     @property
     def table(self):
@@ -152,14 +171,20 @@ class Shading:
         m, measured = self.lookup(wi, wo)
         if self.shade == "measured":
             return m
-        re = model.evaluate(self.edited_params or {}, wi, wo)
-        rf = model.evaluate(self.fit_params or {}, wi, wo)
-        return self.edit_rho(m, measured, rf, re)
+        fit = model.check(self.fit_params or {})
+        edited = model.check(self.edited_params or {}, base=fit)
+        re = model.evaluate(edited, wi, wo)
+        rf = model.evaluate(fit, wi, wo)
+        rs = model.evaluate(shape_params(model, fit, edited), wi, wo)
+        k = energy_factor(self.energy_table, wi, wo)
+        return self.edit_rho(m, measured, rf, re, rs, k)
 
-    def edit_rho(self, m: np.ndarray, measured: np.ndarray, rf: np.ndarray, re: np.ndarray
-                 ) -> np.ndarray:
-        """The edited BRDF from the looked-up measurement ``m`` (and where it is ``measured``)
-        and the model at the fit (``rf``) and at the edit (``re``): what edit.glsl computes."""
-        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau)
+    def edit_rho(self, m: np.ndarray, measured: np.ndarray, rf: np.ndarray, re: np.ndarray,
+                 rs: np.ndarray | None = None, k: np.ndarray | float = 1.0) -> np.ndarray:
+        """The edited BRDF from the looked-up measurement ``m`` (and where it is ``measured``),
+        the model at the fit (``rf``), at the edit (``re``) and at the edited lobe with the
+        fit's colours (``rs``, default ``rf``), and the energy factor ``k = q(theta_i)
+        q(theta_o)``: what edit.glsl computes."""
+        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau, rs) * k
         e = (1.0 - self.blend) * t + self.blend * re
         return np.where(measured[..., None], e, m)

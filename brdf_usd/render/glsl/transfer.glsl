@@ -1,22 +1,37 @@
-// The residual transfers of brdf_usd/transfer.py (its docstring has the formulas and why), in
-// BRDF units: c measured, f = rho(u_fit), e = rho(u_edit), eps the regulariser per channel,
-// tau2 = tau^2 of "auto". Codes as brdf_usd.edit.transfer.TRANSFERS: 0 additive, 1 ratio, 2 auto.
+// The residual transfers of brdf_usd/edit/transfer.py (its docstring has the formulas and why),
+// in BRDF units: c measured, f = rho(u_fit), e = rho(u_edit), es = rho at the edited lobe with
+// the fit's colours, eps the regulariser per channel, tau2 = tau^2 of "auto". Codes as
+// brdf_usd.edit.transfer.TRANSFERS: 0 additive, 1 ratio, 2 auto. The energy factors of
+// brdf_usd/edit/energy.py: energy_factor(wi, wo) = q(theta_i) q(theta_o) from u_energy.
 // tests/render compares every pixel with the numpy evaluation through brdf_usd.edit.transfer.
-float transfer1(int kind, float c, float f, float e, float eps, float tau2) {
+float transfer1(int kind, float c, float f, float e, float es, float eps, float tau2) {
     if (kind == 0) return max(c + (e - f), min(c, 0.0));
     float a = e + eps;
     float b = f + eps;
     if (kind == 1) return c * (a / b);
     if (a == b) return c;
+    float k = es + eps;
     float eb = e * b;
     float ub = max(eb + (c - f) * a, 0.5 * c * a);
-    float at = a * tau2;
-    float d = a - b;
-    return e + at * (ub - eb) / (at * b + d * d);
+    float akt = a * k * tau2;
+    float d = a - k;
+    return e + akt * (ub - eb) / (b * (akt + d * d));
 }
 
-vec3 transfer_rho(int kind, vec3 c, vec3 f, vec3 e, vec3 eps, float tau2) {
-    return vec3(transfer1(kind, c.r, f.r, e.r, eps.r, tau2),
-                transfer1(kind, c.g, f.g, e.g, eps.g, tau2),
-                transfer1(kind, c.b, f.b, e.b, eps.b, tau2));
+vec3 transfer_rho(int kind, vec3 c, vec3 f, vec3 e, vec3 es, vec3 eps, float tau2) {
+    return vec3(transfer1(kind, c.r, f.r, e.r, es.r, eps.r, tau2),
+                transfer1(kind, c.g, f.g, e.g, es.g, eps.g, tau2),
+                transfer1(kind, c.b, f.b, e.b, es.b, eps.b, tau2));
+}
+
+uniform vec3 u_energy[ENERGY_NODES];
+
+vec3 energy_q(float cos_theta) {
+    float x = acos(clamp(cos_theta, 0.0, 1.0)) * (float(ENERGY_NODES - 1) / HALF_PI);
+    int j = clamp(int(floor(x)), 0, ENERGY_NODES - 2);
+    return mix(u_energy[j], u_energy[j + 1], x - float(j));
+}
+
+vec3 energy_factor(vec3 wi, vec3 wo) {
+    return energy_q(wi.z) * energy_q(wo.z);
 }
