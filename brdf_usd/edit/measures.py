@@ -32,11 +32,10 @@ def retention(c, f, e, t, valid, weights, wi, wo, eps, cutoff_deg: float = 80.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         num = np.log((t + eps) / (e + eps))
         den = np.log((c + eps) / (f + eps))
-    ok &= np.isfinite(num) & np.isfinite(den)
-    d = float(np.sum(np.where(ok, w * den * den, 0.0)))
-    if d <= 0.0:
-        return math.nan
-    return math.sqrt(float(np.sum(np.where(ok, w * num * num, 0.0))) / d)
+        ok &= np.isfinite(num) & np.isfinite(den)
+        d = float(np.sum(np.where(ok, w * den * den, 0.0)))
+        n = float(np.sum(np.where(ok, w * num * num, 0.0)))
+    return math.sqrt(n / d) if d > 0.0 else math.nan
 
 
 def hemispherical(albedo: np.ndarray) -> np.ndarray:
