@@ -56,7 +56,12 @@ def _mark() -> None:
 def chunked(kernel: Callable, n: int, *args, chunk: int = CHUNK) -> list:
     """``[kernel(start, stop, *args) for each chunk of [0, n)]``, the chunks on the pool's
     threads (in order; serially where there is one chunk or one core, or from a pool thread)."""
-    bounds = [(lo, min(n, lo + chunk)) for lo in range(0, n, max(1, chunk))]
+    return over(kernel, [(lo, min(n, lo + chunk)) for lo in range(0, n, max(1, chunk))], *args)
+
+
+def over(kernel: Callable, bounds, *args) -> list:
+    """``[kernel(lo, hi, *args) for (lo, hi) in bounds]``, on the pool as :func:`chunked`."""
+    bounds = [(int(lo), int(hi)) for lo, hi in bounds]
     if len(bounds) <= 1 or workers() == 1 or getattr(_inside, "active", False):
         return [kernel(lo, hi, *args) for lo, hi in bounds]
     futures = [_executor().submit(kernel, lo, hi, *args) for lo, hi in bounds]

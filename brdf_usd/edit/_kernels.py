@@ -35,7 +35,7 @@ from ._lobe_kernels import (
     lobe_rho,
     shared_geometry,
 )
-from ._numba import PAR_LOCK, PAR_MIN
+from ._numba import PAR_MIN
 from .transfer import ADDITIVE
 
 
@@ -95,9 +95,8 @@ class FastPath:
         if dx is not None:
             resid = c if tk == ADDITIVE else a.residual
             if self._par(a):
-                with PAR_LOCK:
-                    return float(_lin_removed_par(c, s, valid, a.basis, dx, neg, a.weights,
-                                                  resid, tk, eps, tau))
+                return float(_lin_removed_par(c, s, valid, a.basis, dx, neg, a.weights,
+                                              resid, tk, eps, tau))
             return float(_lin_removed_range(0, a.size, c, s, valid, a.basis, dx, neg,
                                             a.weights, resid, tk, eps, tau))
         geo = self.geometry
@@ -106,9 +105,8 @@ class FastPath:
         kd, f0, q = lobe_params(self.kind, p)
         kf, ff, _ = lobe_params(self.kind, a.fit_params)
         if self._par(a):
-            with PAR_LOCK:
-                return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
-                                               a.residual, neg, a.weights, tk, eps, tau, kf, ff))
+            return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
+                                           a.residual, neg, a.weights, tk, eps, tau, kf, ff))
         return float(_lobe_removed_range(0, a.size, self.kind, geo, kd, f0, q, c, s, valid,
                                          a.residual, neg, a.weights, tk, eps, tau, kf, ff))
 
@@ -127,24 +125,22 @@ class FastPath:
             if plan is not None and (tk == ADDITIVE or plan[3] is not None):
                 runs, groups, packed, off = plan
                 fill = not primed  # a new buffer: unmeasured coefficients are copied from c
-                with PAR_LOCK:
-                    if tk == ADDITIVE and par:
-                        _lin_runs_par(groups, runs, c, s, packed, dx, fill, out)
-                    elif tk == ADDITIVE:
-                        _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
-                    elif par:
-                        _lin_runs_t_par(groups, runs, c, s, packed, off, a.x_fit, dx, fill,
-                                        out, tk, eps, tau)
-                    else:
-                        _lin_runs_t_range(0, len(runs), runs, c, s, packed, off, a.x_fit, dx,
-                                          fill, out, tk, eps, tau)
+                if tk == ADDITIVE and par:
+                    _lin_runs_par(groups, runs, c, s, packed, dx, fill, out)
+                elif tk == ADDITIVE:
+                    _lin_runs_range(0, len(runs), runs, c, s, packed, dx, fill, out)
+                elif par:
+                    _lin_runs_t_par(groups, runs, c, s, packed, off, a.x_fit, dx, fill,
+                                    out, tk, eps, tau)
+                else:
+                    _lin_runs_t_range(0, len(runs), runs, c, s, packed, off, a.x_fit, dx,
+                                      fill, out, tk, eps, tau)
                 return out
         if dx is not None:
             # the residual (the fitted table) enters the blend and the ratio and auto transfers
             resid = a.residual if (b > 0.0 or tk != ADDITIVE) else c
             if par:
-                with PAR_LOCK:
-                    _lin_apply_par(c, s, valid, a.basis, dx, resid, neg, b, out, tk, eps, tau)
+                _lin_apply_par(c, s, valid, a.basis, dx, resid, neg, b, out, tk, eps, tau)
             else:
                 _lin_apply_range(0, a.size, c, s, valid, a.basis, dx, resid, neg, b, out,
                                  tk, eps, tau)
@@ -152,9 +148,8 @@ class FastPath:
         kd, f0, q = lobe_params(self.kind, p)
         kf, ff, _ = lobe_params(self.kind, a.fit_params)  # the edited lobe with the fit's colours
         if par:
-            with PAR_LOCK:
-                _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
-                                neg, b, out, tk, eps, tau, kf, ff)
+            _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
+                            neg, b, out, tk, eps, tau, kf, ff)
         else:
             _lobe_apply_range(0, a.size, self.kind, self.geometry, kd, f0, q, c, s, valid,
                               a.residual, neg, b, out, tk, eps, tau, kf, ff)

@@ -4,16 +4,20 @@ Each kernel fuses one edit into a single pass over the channel-major (3, N) arra
 :class:`~brdf_usd.edit.arrays.EditArrays`, with the formulas of the numpy path of
 :class:`~brdf_usd.edit.EditSession` (which the tests compare them against). Every kernel is a
 serial ``*_range`` function over samples ``[start, stop)`` (cached on disk); the parallel drivers
-split the samples into chunks over threads (``prange``). The passes are memory-bound (a colour
+run chunks of samples on a thread pool (:func:`brdf_usd._parallel.chunked`; the kernels release
+the GIL). The passes are memory-bound (a colour
 edit into a reused buffer moves less memory than one copy of the table, as it touches measured
 samples only); the numpy error model is what lets LLVM vectorise the loops.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit, prange
+from itertools import pairwise
 
+import numpy as np
+from numba import njit
+
+from .._parallel import chunked, over
 from ._numba import BLOCK, CHUNK, FAST
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .transfer import ADDITIVE, RATIO
@@ -179,24 +183,16 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind,
     return tot
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_apply_par(c, s, valid, basis, dx, resid, neg, b, out, kind, eps, tau):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    for j in prange(chunks):
-        _lin_apply_range(j * CHUNK, min(n, (j + 1) * CHUNK), c, s, valid, basis, dx, resid,
-                         neg, b, out, kind, eps, tau)
+    """:func:`_lin_apply_range` over every sample, in chunks on the thread pool."""
+    chunked(_lin_apply_range, c.shape[1], c, s, valid, basis, dx, resid, neg, b, out, kind,
+            eps, tau)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_removed_par(c, s, valid, basis, dx, neg, W, resid, kind, eps, tau):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    part = np.zeros(chunks)
-    for j in prange(chunks):
-        part[j] = _lin_removed_range(j * CHUNK, min(n, (j + 1) * CHUNK), c, s, valid, basis,
-                                     dx, neg, W, resid, kind, eps, tau)
-    return part.sum()
+    """:func:`_lin_removed_range` over every sample, in chunks on the thread pool."""
+    return sum(chunked(_lin_removed_range, c.shape[1], c, s, valid, basis, dx, neg, W, resid,
+                       kind, eps, tau))
 
 
 # -- colour-only edits without a mask (the streaming pass) --------------------------------------
@@ -331,14 +327,12 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
                     out[ch, i] = auto_one(c[ch, i], f, f + d, f, se[ch], tau2)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_runs_t_par(groups, runs, c, s, basis, offset, xf, dx, fill, out, kind, eps, tau):
-    for g in prange(groups.shape[0] - 1):
-        _lin_runs_t_range(groups[g], groups[g + 1], runs, c, s, basis, offset, xf, dx, fill, out,
-                          kind, eps, tau)
+    """:func:`_lin_runs_t_range` over the run groups, on the thread pool."""
+    over(_lin_runs_t_range, pairwise(groups), runs, c, s, basis, offset, xf, dx,
+         fill, out, kind, eps, tau)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_runs_par(groups, runs, c, s, basis, dx, fill, out):
-    for g in prange(groups.shape[0] - 1):
-        _lin_runs_range(groups[g], groups[g + 1], runs, c, s, basis, dx, fill, out)
+    """:func:`_lin_runs_range` over the run groups, on the thread pool."""
+    over(_lin_runs_range, pairwise(groups), runs, c, s, basis, dx, fill, out)

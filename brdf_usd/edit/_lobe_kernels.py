@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from .._parallel import chunked
 from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
-from ._numba import BLOCK, CHUNK, FAST, INV_PI, PAR_LOCK, PAR_MIN
+from ._numba import BLOCK, FAST, INV_PI, PAR_MIN
 from .transfer import ADDITIVE
 
 # -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
@@ -164,27 +165,18 @@ def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, n
     return tot
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau,
                     kd_fit, f0_fit):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    for j in prange(chunks):
-        _lobe_apply_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0, q, c, s,
-                          valid, resid, neg, b, out, tkind, eps, tau, kd_fit, f0_fit)
+    """:func:`_lobe_apply_range` over every sample, in chunks on the thread pool."""
+    chunked(_lobe_apply_range, c.shape[1], kind, geo, kd, f0, q, c, s, valid, resid, neg, b,
+            out, tkind, eps, tau, kd_fit, f0_fit)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau,
                       kd_fit, f0_fit):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    part = np.zeros(chunks)
-    for j in prange(chunks):
-        part[j] = _lobe_removed_range(j * CHUNK, min(n, (j + 1) * CHUNK), kind, geo, kd, f0,
-                                      q, c, s, valid, resid, neg, W, tkind, eps, tau, kd_fit,
-                                      f0_fit)
-    return part.sum()
+    """:func:`_lobe_removed_range` over every sample, in chunks on the thread pool."""
+    return sum(chunked(_lobe_removed_range, c.shape[1], kind, geo, kd, f0, q, c, s, valid,
+                       resid, neg, W, tkind, eps, tau, kd_fit, f0_fit))
 
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
@@ -369,9 +361,8 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
     if parallel:
-        with PAR_LOCK:
-            _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
-                            ADDITIVE, _NO_EPS, 0.0, kd, f0)
+        _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
+                        ADDITIVE, _NO_EPS, 0.0, kd, f0)
     else:
         _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
                           False, 0.0, out, ADDITIVE, _NO_EPS, 0.0, kd, f0)
