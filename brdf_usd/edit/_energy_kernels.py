@@ -1,12 +1,14 @@
 """numba passes of the energy renormalisation (:mod:`brdf_usd.edit.energy`): the node matrix of a
-table and the reciprocal scaling, each one pass over the (3, N) channel-major arrays."""
+table and the reciprocal scaling, each one pass over the (3, N) channel-major arrays (serial
+kernels over ranges of samples; :func:`brdf_usd._parallel.chunked` runs chunks on threads)."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from ._numba import CHUNK, PAR_LOCK, PAR_MIN
+from .._parallel import chunked
+from ._numba import PAR_MIN
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -41,15 +43,10 @@ def _matrix_range(lo, hi, ji, ti, jo, to, w, s, valid, x, out):
             out[a + 1, b + 1, ch] += w11 * v
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _matrix_par(ji, ti, jo, to, w, s, valid, x, nodes):
-    n = x.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    part = np.zeros((chunks, nodes, nodes, 3))
-    for j in prange(chunks):
-        _matrix_range(j * CHUNK, min(n, (j + 1) * CHUNK), ji, ti, jo, to, w, s, valid, x,
-                      part[j])
-    return part.sum(axis=0)
+def _matrix_chunk(lo, hi, ji, ti, jo, to, w, s, valid, x, nodes):
+    out = np.zeros((nodes, nodes, 3))
+    _matrix_range(lo, hi, ji, ti, jo, to, w, s, valid, x, out)
+    return out
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -66,19 +63,10 @@ def _scale_range(lo, hi, ji, ti, jo, to, q, valid, x, out):
             out[ch, k] = v
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _scale_par(ji, ti, jo, to, q, valid, x, out):
-    n = x.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    for j in prange(chunks):
-        _scale_range(j * CHUNK, min(n, (j + 1) * CHUNK), ji, ti, jo, to, q, valid, x, out)
-
-
 def matrix(ji, ti, jo, to, w, s, valid, x, nodes: int, parallel: bool) -> np.ndarray:
     """M (nodes, nodes, 3) of ``x`` (3, N) (:meth:`brdf_usd.edit.energy.Renormaliser.matrix`)."""
-    if parallel and x.shape[1] >= PAR_MIN:
-        with PAR_LOCK:
-            return _matrix_par(ji, ti, jo, to, w, s, valid, x, nodes)
+    if parallel and x.shape[1] >= PAR_MIN:  # per-chunk matrices on the pool, then summed
+        return sum(chunked(_matrix_chunk, x.shape[1], ji, ti, jo, to, w, s, valid, x, nodes))
     out = np.zeros((nodes, nodes, 3))
     _matrix_range(0, x.shape[1], ji, ti, jo, to, w, s, valid, x, out)
     return out
@@ -88,8 +76,7 @@ def scale(ji, ti, jo, to, q, valid, x, out, parallel: bool) -> np.ndarray:
     """``x q(theta_i) q(theta_o)`` where valid into ``out`` (may be ``x`` itself)."""
     q = np.ascontiguousarray(q, np.float64)
     if parallel and x.shape[1] >= PAR_MIN:
-        with PAR_LOCK:
-            _scale_par(ji, ti, jo, to, q, valid, x, out)
+        chunked(_scale_range, x.shape[1], ji, ti, jo, to, q, valid, x, out)
     else:
         _scale_range(0, x.shape[1], ji, ti, jo, to, q, valid, x, out)
     return out
