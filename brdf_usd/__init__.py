@@ -53,11 +53,11 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 def _register_schemas() -> None:
     """Register the schemas with USD before anything can build its schema registry: now if
-    ``pxr`` is loaded, else as soon as it is (:mod:`brdf_usd._pxr`), so that processes that
+    ``pxr`` is loaded, else as soon as it is (:mod:`brdf_usd._imports`), so that processes that
     never open a stage do not pay for loading USD. Without the ``usd`` extra (a numeric-core
     install) that never happens, and the USD commands name the extra when used. A broken
     install is a warning here (``usdbrdf env`` says so; opening a stage asks again)."""
-    from ._pxr import when_loaded
+    from ._imports import when_imported
 
     def register() -> None:
         from .errors import InstallError
@@ -68,10 +68,22 @@ def _register_schemas() -> None:
         except InstallError as exc:
             logging.getLogger(__name__).warning("%s", exc)
 
-    when_loaded(register)
+    when_imported("pxr", register)
 
 
 _register_schemas()
+
+
+def _harden_kernel_cache() -> None:
+    """A corrupt or unwritable numba cache is a miss with a warning, never an error
+    (:mod:`brdf_usd._kernel_cache`), set up when numba first loads."""
+    from ._imports import when_imported
+    from ._kernel_cache import harden
+
+    when_imported("numba", harden)
+
+
+_harden_kernel_cache()
 
 # ``brdf_usd.edit`` and ``brdf_usd.fit`` are the front functions, and also the names of their
 # packages. Python sets a parent's attribute to a submodule only when it first loads it, so the

@@ -45,13 +45,13 @@ def usd_diagnostics() -> Iterator[list[str]]:
 
         delegates.append(UsdUtils.CoalescingDiagnosticDelegate())
 
-    from .._pxr import cancel, when_loaded
+    from .._imports import cancel, when_imported
 
-    when_loaded(install)
+    when_imported("pxr", install)
     try:
         yield messages
     finally:
-        cancel(install)  # a command that never loaded USD leaves no delegate behind
+        cancel("pxr", install)  # a command that never loaded USD leaves no delegate behind
         for delegate in delegates:
             for d in delegate.TakeUncoalescedDiagnostics():
                 text = _INSTANTIATING.sub("", str(d.commentary)).strip()

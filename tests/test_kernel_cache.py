@@ -1,0 +1,103 @@
+"""numba's kernel cache: a corrupt or unwritable cache is a miss with one warning, never an
+error and never a different result (brdf_usd._kernel_cache); pxr and numba load lazily."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(args, env=None, code=None, timeout=300):
+    cmd = [sys.executable, "-c", code] if code else [
+        sys.executable, "-c", "from brdf_usd.cli import run; run()", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env={**os.environ, **(env or {})})
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    from brdf_usd.measured.synthetic import synthetic_merl
+
+    return synthetic_merl(seed=3, preset="gold")[0].save(
+        tmp_path_factory.mktemp("kc") / "gold.binary")
+
+
+def test_a_corrupt_kernel_cache_is_rebuilt_with_one_warning(table, tmp_path):
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    first = run(["validate", str(table), "--json"], env)
+    assert first.returncode == 0, first.stderr
+    entries = [p for p in (tmp_path / "cache").rglob("*") if p.suffix in (".nbi", ".nbc")]
+    assert entries  # the kernels were cached there
+    for p in entries:  # torn writes: garbage where the pickles were
+        p.write_bytes(os.urandom(40))
+    again = run(["validate", str(table), "--json"], env)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == first.stdout  # the same verdict, to the last digit
+    warnings = [line for line in again.stderr.splitlines() if line.strip()]
+    assert len(warnings) == 1 and warnings[0].startswith("usdbrdf: warning: kernel cache")
+    assert "Traceback" not in again.stderr
+    third = run(["validate", str(table), "--json"], env)  # rewritten: clean again
+    assert third.returncode == 0 and third.stderr == "" and third.stdout == first.stdout
+
+
+def test_no_writable_cache_location_compiles_in_memory_with_one_warning():
+    # A kernel whose source file numba cannot place a cache beside (as in a read-only
+    # install with a read-only home): numba raises at decoration; we compile in memory.
+    code = textwrap.dedent("""
+        import logging, sys
+        logging.basicConfig(stream=sys.stderr, format="%(levelname)s %(message)s")
+        import brdf_usd, numba
+        src = "def twice(x):\\n    return 2 * x\\n"
+        space = {}
+        exec(compile(src, "/nonexistent/read-only/kernels.py", "exec"), space)
+        k = numba.njit(cache=True)(space["twice"])
+        print(k(21))
+    """)
+    r = run([], code=code)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "42"
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "no writable kernel cache" in lines[0], r.stderr
+
+
+def test_numba_without_brdf_usd_still_raises_there():
+    # the independent side of the test above: plain numba refuses, so the fix is ours
+    code = textwrap.dedent("""
+        import numba
+        space = {}
+        exec(compile("def f(x):\\n    return x\\n", "/nonexistent/k.py", "exec"), space)
+        numba.njit(cache=True)(space["f"])
+    """)
+    r = run([], code=code)
+    assert r.returncode != 0 and "cannot cache function" in r.stderr
+
+
+def test_import_and_help_load_neither_usd_nor_numba():
+    code = ("import sys, brdf_usd.cli as c; sys.argv = ['usdbrdf', '--help']\n"
+            "try:\n    c.run()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('pxr', 'numba', 'scipy') if m in sys.modules))")
+    r = run([], code=code)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_schemas_register_when_usd_loads_after_brdf_usd():
+    # brdf_usd first, pxr later: the schemas are there before the registry is built
+    code = textwrap.dedent("""
+        import sys, brdf_usd
+        assert "pxr" not in sys.modules
+        from pxr import Usd, UsdShade
+        stage = Usd.Stage.CreateInMemory()
+        prim = UsdShade.Material.Define(stage, "/M").GetPrim()
+        print(prim.ApplyAPI("MeasuredBrdfAPI"), prim.HasAPI("MeasuredBrdfAPI"))
+    """)
+    r = run([], code=code)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True"]
