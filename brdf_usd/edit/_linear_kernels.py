@@ -4,16 +4,20 @@ Each kernel fuses one edit into a single pass over the channel-major (3, N) arra
 :class:`~brdf_usd.edit.arrays.EditArrays`, with the formulas of the numpy path of
 :class:`~brdf_usd.edit.EditSession` (which the tests compare them against). Every kernel is a
 serial ``*_range`` function over samples ``[start, stop)`` (cached on disk); the parallel drivers
-split the samples into chunks over threads (``prange``). The passes are memory-bound (a colour
+run chunks of samples on a thread pool (:func:`brdf_usd._parallel.chunked`; the kernels release
+the GIL). The passes are memory-bound (a colour
 edit into a reused buffer moves less memory than one copy of the table, as it touches measured
 samples only); the numpy error model is what lets LLVM vectorise the loops.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit, prange
+from itertools import pairwise
 
+import numpy as np
+from numba import njit
+
+from .._parallel import chunked, over
 from ._numba import BLOCK, CHUNK, FAST
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .transfer import ADDITIVE, RATIO
@@ -75,9 +79,10 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
-def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
+def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
     """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.edit.transfer`):
-    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit. One loop
+    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit, g = s rho
+    at the edited lobe with the fit's colours (f itself for a colour-only edit). One loop
     per transfer and factor layout, so that LLVM vectorises each."""
     m = cc.shape[0]
     tau2 = tau * tau
@@ -88,10 +93,10 @@ def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
                 oo[i] = ratio_one(cc[i], ff[i], ee[i], se) if vv[i] else cc[i]
         else:
             for i in range(m):
-                oo[i] = auto_one(cc[i], ff[i], ee[i], se, tau2) if vv[i] else cc[i]
+                oo[i] = auto_one(cc[i], ff[i], ee[i], gg[i], se, tau2) if vv[i] else cc[i]
     else:
         for i in range(m):
-            r = transfer_one(kind, cc[i], ff[i], ee[i], ss[i] * eps, tau)
+            r = transfer_one(kind, cc[i], ff[i], ee[i], gg[i], ss[i] * eps, tau)
             oo[i] = r if vv[i] else cc[i]
     if b > 0.0:
         for i in range(m):
@@ -100,7 +105,7 @@ def _finish_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, b, oo):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lost_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, ww):
+def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
     """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured samples,
     what a ratio or auto transfer changes of the residual (the clamp's share for additive)."""
     acc = 0.0
@@ -108,7 +113,7 @@ def _lost_t(kind, cc, ff, ee, vv, ss, per_channel, eps, tau, ww):
         if vv[i]:
             si = ss[0] if per_channel else ss[i]
             cv = cc[i]
-            t = transfer_one(kind, cv, ff[i], ee[i], si * eps, tau)
+            t = transfer_one(kind, cv, ff[i], ee[i], gg[i], si * eps, tau)
             acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
     return acc
 
@@ -147,7 +152,8 @@ def _lin_apply_range(start, stop, c, s, valid, basis, dx, resid, neg, b, out, ki
             if kind == ADDITIVE:
                 _finish(cc, cc, vv, sd[:m], par[:m], neg, b, oo)
             else:
-                _finish_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau, b, oo)
+                _finish_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch], tau, b,
+                          oo)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -172,29 +178,21 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind,
                 for i in range(m):
                     fit[i] = cc[i] - rr[i]
                     par[i] = fit[i] + sd[i]
-                tot += _lost_t(kind, cc, fit[:m], par[:m], vv, ss, per_channel, eps[ch], tau,
-                               W[lo:hi])
+                tot += _lost_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch],
+                               tau, W[lo:hi])
     return tot
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_apply_par(c, s, valid, basis, dx, resid, neg, b, out, kind, eps, tau):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    for j in prange(chunks):
-        _lin_apply_range(j * CHUNK, min(n, (j + 1) * CHUNK), c, s, valid, basis, dx, resid,
-                         neg, b, out, kind, eps, tau)
+    """:func:`_lin_apply_range` over every sample, in chunks on the thread pool."""
+    chunked(_lin_apply_range, c.shape[1], c, s, valid, basis, dx, resid, neg, b, out, kind,
+            eps, tau)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_removed_par(c, s, valid, basis, dx, neg, W, resid, kind, eps, tau):
-    n = c.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    part = np.zeros(chunks)
-    for j in prange(chunks):
-        part[j] = _lin_removed_range(j * CHUNK, min(n, (j + 1) * CHUNK), c, s, valid, basis,
-                                     dx, neg, W, resid, kind, eps, tau)
-    return part.sum()
+    """:func:`_lin_removed_range` over every sample, in chunks on the thread pool."""
+    return sum(chunked(_lin_removed_range, c.shape[1], c, s, valid, basis, dx, neg, W, resid,
+                       kind, eps, tau))
 
 
 # -- colour-only edits without a mask (the streaming pass) --------------------------------------
@@ -312,7 +310,7 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
                 else:
                     for i in range(hi - lo):
                         f = o[i] * sc + b0[i] * x0 + b1[i] * x1
-                        oo[i] = auto_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, ec, tau2)
+                        oo[i] = auto_one(cc[i], f, f + b0[i] * d0 + b1[i] * d1, f, ec, tau2)
             continue
         for i in range(lo, hi):
             o = offset[off + i]
@@ -326,17 +324,15 @@ def _lin_runs_t_range(r0, r1, runs, c, s, basis, offset, xf, dx, fill, out, kind
                 if kind == RATIO:
                     out[ch, i] = ratio_one(c[ch, i], f, f + d, se[ch])
                 else:
-                    out[ch, i] = auto_one(c[ch, i], f, f + d, se[ch], tau2)
+                    out[ch, i] = auto_one(c[ch, i], f, f + d, f, se[ch], tau2)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_runs_t_par(groups, runs, c, s, basis, offset, xf, dx, fill, out, kind, eps, tau):
-    for g in prange(groups.shape[0] - 1):
-        _lin_runs_t_range(groups[g], groups[g + 1], runs, c, s, basis, offset, xf, dx, fill, out,
-                          kind, eps, tau)
+    """:func:`_lin_runs_t_range` over the run groups, on the thread pool."""
+    over(_lin_runs_t_range, pairwise(groups), runs, c, s, basis, offset, xf, dx,
+         fill, out, kind, eps, tau)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def _lin_runs_par(groups, runs, c, s, basis, dx, fill, out):
-    for g in prange(groups.shape[0] - 1):
-        _lin_runs_range(groups[g], groups[g + 1], runs, c, s, basis, dx, fill, out)
+    """:func:`_lin_runs_range` over the run groups, on the thread pool."""
+    over(_lin_runs_range, pairwise(groups), runs, c, s, basis, dx, fill, out)
