@@ -4,8 +4,9 @@ Everything goes through the pieces the CLI uses: discovery and fits from :mod:`b
 edits as deltas (:func:`brdf_usd.edit.edit_request` / :func:`~brdf_usd.edit.apply_deltas`), the
 share of the residual the transfer changes from :class:`brdf_usd.edit.EditSession`, GLSL previews
 (:mod:`brdf_usd.render`, in a child process, see :mod:`.render_worker`), the verdict of
-:func:`brdf_usd.physics.verdict` (with the incident-plane BRDF slice, in a request of its own:
-:meth:`EditorSession.check`), Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a save
+:func:`brdf_usd.physics.verdict` of the table publish writes (:meth:`EditorSession.table`, through
+:func:`brdf_usd.usd.ops.edited_table`; with the incident-plane BRDF slice, in a request of its
+own: :meth:`EditorSession.check`), Save is :func:`brdf_usd.usd.ops.edit_stage` itself, so a save
 equals ``usdbrdf edit STAGE --material PRIM --set ... --hue ...`` and lands in the stage's edits
 layer (never the asset's own layers), and Publish is :func:`brdf_usd.usd.publish.publish` (in a
 child process, see :mod:`.publish_worker`). The transport is :mod:`.http`.
@@ -199,7 +200,7 @@ class EditorSession:
 
             rgb_to_lch((0.5, 0.5, 0.5))
             hemisphere_quadrature(THETA_I)
-            self._verdict(req, self._editor_for(req), 0.0)
+            self._verdict(req, self._editor_for(req), self.choice(req))
 
     # -- reading ---------------------------------------------------------------------------
 
@@ -466,24 +467,55 @@ class EditorSession:
         p_i, w1, w2 = interpolation_weights(m, fa.params, fb.params, ts)
         return ts, p_i, (w1, w2), sources
 
-    def applies_to(self, req: _Request) -> dict | None:
+    def applies_to(self, req: _Request, choice=None) -> dict | None:
         """What publish applies the edit to, beside the previews' own measurement: the
         interpolation's sources with their weights, the library choice of a state made
-        through the library (``{"choice": None}``: the original is nearest), else None."""
+        through the library (``{"choice": None}``: the original is nearest), else None.
+        ``choice``: the state's :meth:`choice`, when already made."""
         if req.t is not None:
             return {"kind": "interpolation", "original_weight": req.weights[0],
                     "materials": [{"name": req.sources[1], "weight": req.weights[1]}],
                     "sources": list(req.sources), "weights": list(req.weights)}
         if not req.library:
             return None
-        from ..usd.large_edit import choose
-
-        choice = choose(self.library, req.model.name, req.edited, req.base.params,
-                        req.material.format, req.sha256)
+        choice = self.choice(req) if choice is None else choice
         if choice is None:
             return {"kind": "library", "library": self.library_path, "choice": None,
                     "original_weight": 1.0, "materials": []}
         return {"kind": "library", "choice": choice.to_dict(), **_choice_view(choice)}
+
+    def choice(self, req: _Request):
+        """What else publish applies the state's edit to (the ``library`` of
+        :func:`brdf_usd.usd.ops.edited_table`): the interpolation's other source at the
+        state's weights, the library choice Save stores (:func:`brdf_usd.usd.large_edit.
+        choose`), or None (reads the stage: call it on the work thread)."""
+        if req.t is not None:
+            from ..usd.interpolate import SourceChoice, StageSource
+            from ..usd.ops import current_fit
+            from ..usd.stage import get_material
+
+            b = get_material(req.material.prim.GetStage(), req.sources[1])
+            fb = current_fit(b, req.model.name)
+            return SourceChoice(StageSource(b.path, b.require_file(), fb.sha256,
+                                            dict(fb.params), fb.error, fb.metric),
+                                (float(req.weights[0]), float(req.weights[1])))
+        if not req.library:
+            return None
+        from ..usd.large_edit import choose
+
+        return choose(self.library, req.model.name, req.edited, req.base.params,
+                      req.material.format, req.sha256)
+
+    def table(self, req: _Request, editor, choice=None):
+        """The edited table publish writes for the state (:func:`brdf_usd.usd.ops.
+        edited_table`: an RGL lobe edit re-placed, the library choice or the interpolation
+        blended in), with the material's :class:`~brdf_usd.edit.EditSession` ``editor``
+        reused; ``choice``: the state's :meth:`choice`."""
+        from ..usd.ops import edited_table
+
+        fit_error = req.base.error if req.base.metric == "log" else None
+        return edited_table(editor.measured, req.model.name, req.base.params, fit_error,
+                            req.edited, req.blend, req.transfer, choice, session=editor)
 
     def _editor_for(self, req: _Request):
         """The :class:`~brdf_usd.edit.EditSession` of the material and fit (the latest one kept)."""
@@ -506,16 +538,16 @@ class EditorSession:
         self._editor = (key, editor)
         return editor
 
-    def _verdict(self, req: _Request, editor, blend: float):
-        """The plausibility verdict (:func:`brdf_usd.physics.verdict`) of the edited table
-        itself, as ``usdbrdf edit``, validate and the publish gate judge it (the source's
-        reciprocity error measured once per table)."""
+    def _verdict(self, req: _Request, editor, choice=None):
+        """The plausibility verdict (:func:`brdf_usd.physics.verdict`) of the table publish
+        writes (:meth:`table`), as ``usdbrdf edit``, validate and the publish gate judge it
+        (the source's reciprocity error measured once per table)."""
         from ..physics import reciprocity_error, verdict
 
         key = (str(req.material.require_file()), req.sha256)
         if self._source_rec is None or self._source_rec[0] != key:
             self._source_rec = (key, reciprocity_error(editor.measured))
-        return verdict(editor.apply(req.edited, blend), source_reciprocity=self._source_rec[1])
+        return verdict(self.table(req, editor, choice), source_reciprocity=self._source_rec[1])
 
     def preview(self, body: Any) -> dict:
         """``POST /api/preview``: the images, and with ``"verdict": true`` (the default) the
@@ -542,6 +574,7 @@ class EditorSession:
             body = {k: v for k, v in body.items() if k != "residual"}
         req = self.request(body, fresh=False)
         editor = self._editor_for(req)
+        choice = self.choice(req) if with_verdict or req.library else None
         fraction = None
         if with_verdict or req.blend == "auto":
             fraction = editor.clamped_fraction(req.edited)
@@ -569,7 +602,7 @@ class EditorSession:
             meanwhile["ran"] = True
             if with_verdict:
                 meanwhile["model"] = plausibility(name, req.edited, reciprocity=False)
-                meanwhile["edited"] = self._verdict(req, editor, blend)
+                meanwhile["edited"] = self._verdict(req, editor, choice)
 
         try:
             reply = self.renderer.render_reply({
@@ -606,14 +639,16 @@ class EditorSession:
             "fit": req.base.params, "swatches": swatches, "clamped_fraction": fraction,
             "blend": blend, "blend_mode": "auto" if req.blend == "auto" else "fixed",
             "transfer": req.transfer, "eps": list(shading.eps_rho), "tau": shading.tau,
-            "plausibility": verdict, "size": req.size, "applies_to": self.applies_to(req),
+            "plausibility": verdict, "size": req.size,
+            "applies_to": self.applies_to(req, choice),
             "seconds": time.perf_counter() - t0,
         }
 
     def check(self, body: Any, cancelled=None) -> dict:
-        """``POST /api/check``: the plausibility verdict of the edited table (exactly as
-        ``usdbrdf edit`` prints it) and the incident-plane BRDF slice of the measurement, the
-        fit, the edited fit and the edited table (the same table the verdict judges).
+        """``POST /api/check``: the plausibility verdict of the edited table publish writes
+        (:meth:`table`: an RGL lobe edit's re-placed grid, the library choice, the
+        interpolation's weights; exactly as ``usdbrdf edit`` prints it) and the
+        incident-plane BRDF slice of the measurement, the fit, the edited fit and that table.
 
         :meth:`prepare_check` then :meth:`run_check` (the server runs the second off the work
         thread, so that previews do not wait for it)."""
@@ -631,7 +666,9 @@ class EditorSession:
         key = (str(req.material.require_file()), req.sha256)
         if self._source_rec is None or self._source_rec[0] != key:
             self._source_rec = (key, reciprocity_error(editor.measured))
-        return req, editor, theta_i, self._source_rec[1], self.applies_to(req)
+        choice = self.choice(req)
+        return (req, editor, theta_i, self._source_rec[1], self.applies_to(req, choice),
+                choice)
 
     def run_check(self, prepared: tuple, cancelled=None) -> dict:
         """The numbers of a prepared check (no stage access); ``cancelled()``, if given, is
@@ -643,14 +680,14 @@ class EditorSession:
         from ..render.shading import Shading
 
         t0 = time.perf_counter()
-        req, editor, theta_i, source_reciprocity, applies = prepared
+        req, editor, theta_i, source_reciprocity, applies, choice = prepared
         stop = cancelled or (lambda: False)
         fraction = editor.clamped_fraction(req.edited)
         blend = auto_blend(fraction) if req.blend == "auto" else float(req.blend)
         name = req.model.name
         if stop():
             return {"superseded": True}
-        table = editor.apply(req.edited, blend)
+        table = self.table(req, editor, choice)  # what publish writes
         if stop():
             return {"superseded": True}
         report = verdict(table, source_reciprocity=source_reciprocity)

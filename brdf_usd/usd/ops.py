@@ -264,14 +264,18 @@ def edit_choice(material: MeasuredMaterial, model: str):
 
 
 def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str, library=None):
+                 params: Mapping, blend: float | str, transfer: str, library=None,
+                 session=None):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
-    gate judge (:func:`edit_verdict`), and the editor previews (the same
+    gate judge (:func:`edit_verdict`), and the editor's verdict and check judge (the same
     :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error). An
     RGL lobe edit has its samples re-placed for the edited lobe (:func:`brdf_usd.edit`).
 
     ``library``: what else the edit is applied to (:func:`edit_choice`: a large edit's library
-    materials or an interpolation's other source); None for a plain edit."""
+    materials or an interpolation's other source); None for a plain edit. ``session``: an
+    :class:`~brdf_usd.edit.EditSession` of ``measured`` with this model, fit, fit error and
+    transfer to reuse (the editor's, whose caches make a plain edit one pass); None makes
+    one."""
     from ..edit import EditSession
 
     choice = library
@@ -283,8 +287,10 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
         fit = {"model": model, "params": dict(fit_params), "errors": {"log": fit_error}}
         own = edit(measured, fit, params, blend=blend, transfer=transfer)
     elif choice is None or choice.original_weight > 0:
-        own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
-                          fit_error=fit_error).apply(params, blend)
+        if session is None:
+            session = EditSession(measured, model, fit_params, prepare=False,
+                                  transfer=transfer, fit_error=fit_error)
+        own = session.apply(params, blend)
     if choice is None:
         return own
     from .large_edit import library_edited_table
