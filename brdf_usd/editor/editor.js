@@ -270,8 +270,8 @@ function showApplies(r) {
   }
   const moved = a.original_weight < 1 - 1e-9;
   line.hidden = !moved;
-  line.textContent = moved ? `The previews and the verdict show the edit of this material's own measurement; ` +
-    `publish applies this edit to: ${describeApplies(a, own)}` : "";
+  line.textContent = moved ? `The previews show the edit of this material's own measurement; ` +
+    `publish applies this edit to (and the verdict judges): ${describeApplies(a, own)}` : "";
   if (a.kind === "interpolation" && r.edited) {
     $("interp-params").textContent = "interpolated: " + Object.entries(r.edited).map(([k, v]) =>
       `${k} ${Array.isArray(v) ? v.map((x) => sig(x)).join(", ") : sig(v)}`).join(" · ");
