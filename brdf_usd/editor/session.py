@@ -200,7 +200,14 @@ class EditorSession:
 
             rgb_to_lch((0.5, 0.5, 0.5))
             hemisphere_quadrature(THETA_I)
-            self._verdict(req, self._editor_for(req), self.choice(req))
+            editor = self._editor_for(req)
+            from ..physics import reciprocity_error, verdict
+
+            key = (str(req.material.require_file()), req.sha256)
+            self._source_rec = (key, reciprocity_error(editor.measured))
+            # the verdict's passes on the source's grid (a re-placed or blended table, which
+            # the check judges, can take seconds: it waits for the check)
+            verdict(editor.apply(req.edited), source_reciprocity=self._source_rec[1])
 
     # -- reading ---------------------------------------------------------------------------
 
