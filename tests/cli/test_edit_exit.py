@@ -31,6 +31,7 @@ def run(capsys, *args):
     return code, out, err
 
 
+@pytest.mark.slow
 def test_an_implausible_edit_is_written_exits_1_and_says_what_blend_helps(capsys, coated,
                                                                          tmp_path):
     src, fit_path = coated
@@ -59,6 +60,7 @@ def test_an_implausible_edit_is_written_exits_1_and_says_what_blend_helps(capsys
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_an_edit_whose_model_reflects_too_much_says_no_blend_helps(capsys, coated, tmp_path):
     src, fit_path = coated
     out = tmp_path / "white.binary"

@@ -45,6 +45,7 @@ def mitsuba_albedo(path, theta_deg, n: int = 64) -> np.ndarray:
     return out
 
 
+@pytest.mark.slow
 def test_mitsuba_albedo_of_a_replaced_file_is_the_edits(tmp_path):
     gold = synthetic_merl(**GOLD)[0]
     path = replace_edited(gold, FIT, EDIT, transfer="ratio").save(tmp_path / "edited.bsdf")
