@@ -72,7 +72,8 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
             f = fits[model]
             base = f.params[lobe[model]]
             for transfer in TRANSFERS:
-                e = brdf_usd.edit(table, f, {lobe[model]: base * 0.8}, transfer=transfer)
+                e = brdf_usd.edit(table, f, {lobe[model]: base * 0.8}, transfer=transfer,
+                                  blend="auto")  # auto: the clamped-fraction passes too
                 brdf_usd.edit(table, f, {colour[model]: (0.5, 0.3, 0.2)}, transfer=transfer,
                               blend="auto")
             verdict(e, table)
