@@ -101,3 +101,22 @@ def test_schemas_register_when_usd_loads_after_brdf_usd():
     r = run([], code=code)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["True", "True"]
+
+
+@pytest.mark.slow
+def test_after_warm_the_commands_compile_nothing(table, tmp_path):
+    # usdbrdf warm in an empty cache, then the everyday commands in fresh processes: numba
+    # writes no cache entry (NUMBA_DEBUG_CACHE prints one line per entry it saves)
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    r = run(["warm", "--json"], env, timeout=900)
+    assert r.returncode == 0, r.stderr
+    debug = {**env, "NUMBA_DEBUG_CACHE": "1"}
+    for args in (["fit", str(table), "--json"],
+                 ["edit", str(table), "--set", "roughness=0.2", "-o", str(tmp_path / "e.binary")],
+                 ["edit", str(table), "--hue", "specular=40", "--transfer", "ratio",
+                  "-o", str(tmp_path / "h.binary")],
+                 ["validate", str(tmp_path / "e.binary")]):
+        r = run(args, debug)
+        assert r.returncode in (0, 1), r.stderr
+        saved = [line for line in r.stdout.splitlines() if "data saved" in line]
+        assert saved == [], f"{args[0]} compiled {saved}"
