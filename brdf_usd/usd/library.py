@@ -10,9 +10,10 @@ Layout of ``library.usda``::
 A build (:func:`build_library`) finds measured files under folders by their content (MERL
 ``.binary``, RGL ``.bsdf``: the formats' ``sniff``), fits only new or changed files (by
 SHA-256; an unchanged stat spares re-hashing), drops entries whose file is gone, and rewrites
-the library atomically. The whole build holds an exclusive ``flock`` on ``.<library>.lock``
-beside it, so two builders at once run one after the other: the second finds the first's fits
-and fits only what is still missing. Tables are never held by the library: an entry loads its
+the library atomically. The whole build holds an exclusive lock
+(:func:`brdf_usd.files.exclusive_lock`) on ``.<library>.lock`` beside it, so two builders at
+once run one after the other: the second finds the first's fits and fits only what is still
+missing. Tables are never held by the library: an entry loads its
 table on demand (:meth:`LibraryEntry.load`), checked against the hash its fits were made on.
 """
 
@@ -23,7 +24,7 @@ import os
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from ..errors import (
     BrdfUsdError,
@@ -33,6 +34,7 @@ from ..errors import (
     StageError,
     choices,
 )
+from ..files import refuse_overwrite
 from . import author as A
 from .stage import MeasuredMaterial, file_stat, find_materials, measured_sha256
 
@@ -51,16 +53,10 @@ def lock_path(library: str | os.PathLike) -> Path:
 @contextlib.contextmanager
 def library_lock(library: str | os.PathLike) -> Iterator[None]:
     """Hold the exclusive lock of a library (blocking until other builders let it go)."""
-    import fcntl
+    from ..files import exclusive_lock
 
-    from ..library.store import _open_lock
-
-    fd = _open_lock(lock_path(library))
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+    with exclusive_lock(lock_path(library), what="library lock"):
         yield
-    finally:
-        os.close(fd)
 
 
 # -- reading -----------------------------------------------------------------------------------
@@ -147,11 +143,21 @@ class Library:
         return len(self.entries)
 
     def entry(self, name: str) -> LibraryEntry:
-        """The entry ``name``; the error lists the library's materials."""
-        if name not in self.entries:
-            raise DatabaseError(f"{self.path}: no material {name!r}; library materials: "
-                                f"{choices(self.names)}")
-        return self.entries[name]
+        """The entry ``name``: a material's name (``gold_metallic_paint``) or the stem of its
+        file (``gold-metallic-paint``, which names are made from); the error lists the
+        library's materials."""
+        if name in self.entries:
+            return self.entries[name]
+        by_stem = [e.name for e in self.entries.values()
+                   if PurePosixPath(e.asset).stem == name
+                   or (e.file is not None and e.file.stem == name)]
+        if len(by_stem) == 1:
+            return self.entries[by_stem[0]]
+        if by_stem:
+            raise DatabaseError(f"{self.path}: {name!r} is the file stem of several materials: "
+                                f"{choices(by_stem)}; give one of those names")
+        raise DatabaseError(f"{self.path}: no material {name!r} (by name or file stem); "
+                            f"library materials: {choices(self.names)}")
 
     def index(self, model: str = "ggx", formats: Sequence[str] | None = None):
         """The :class:`~brdf_usd.models.space.ParameterIndex` of the ``model`` fits (of the
@@ -287,6 +293,7 @@ def build_library(folders: Sequence[str | os.PathLike], output: str | os.PathLik
     if output.exists():
         Library.open(output)  # not a library: refused before any work
     files = find_measured(folders)
+    refuse_overwrite(output, files)
     report = BuildReport(str(output))
     with library_lock(output):
         old = Library.open(output) if output.exists() else Library(output, {})
