@@ -264,14 +264,18 @@ def edit_choice(material: MeasuredMaterial, model: str):
 
 
 def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | None,
-                 params: Mapping, blend: float | str, transfer: str, library=None):
+                 params: Mapping, blend: float | str, transfer: str, library=None,
+                 session=None):
     """The edited measurement of a stage edit: what publish writes, validate and the publish
-    gate judge (:func:`edit_verdict`), and the editor previews (the same
+    gate judge (:func:`edit_verdict`), and the editor's verdict and check judge (the same
     :class:`~brdf_usd.edit.EditSession`, its transfer and the base fit's log-metric error). An
     RGL lobe edit has its samples re-placed for the edited lobe (:func:`brdf_usd.edit`).
 
     ``library``: what else the edit is applied to (:func:`edit_choice`: a large edit's library
-    materials or an interpolation's other source); None for a plain edit."""
+    materials or an interpolation's other source); None for a plain edit. ``session``: an
+    :class:`~brdf_usd.edit.EditSession` of ``measured`` with this model, fit, fit error and
+    transfer to reuse (the editor's, whose caches make a plain edit one pass); None makes
+    one."""
     from ..edit import EditSession
 
     choice = library
@@ -283,8 +287,10 @@ def edited_table(measured, model: str, fit_params: Mapping, fit_error: float | N
         fit = {"model": model, "params": dict(fit_params), "errors": {"log": fit_error}}
         own = edit(measured, fit, params, blend=blend, transfer=transfer)
     elif choice is None or choice.original_weight > 0:
-        own = EditSession(measured, model, fit_params, prepare=False, transfer=transfer,
-                          fit_error=fit_error).apply(params, blend)
+        if session is None:
+            session = EditSession(measured, model, fit_params, prepare=False,
+                                  transfer=transfer, fit_error=fit_error)
+        own = session.apply(params, blend)
     if choice is None:
         return own
     from .large_edit import library_edited_table
@@ -303,9 +309,10 @@ def edit_verdict(measured, model: str, fit_params: Mapping, fit_error: float | N
     return edited, verdict(edited, measured)
 
 
-def material_verdict(stage_path: str | os.PathLike, material: str):
+def material_verdict(stage_path: str | os.PathLike, material: str, blend=None):
     """:func:`brdf_usd.physics.verdict` of a stage material's edited table (of its measurement
-    when it has no edit), as the publish gate judges it."""
+    when it has no edit), as the publish gate judges it; ``blend`` (a number or ``"auto"``)
+    in place of the stored one: what that blend would give."""
     from ..measured import load
     from ..physics import verdict
 
@@ -316,7 +323,8 @@ def material_verdict(stage_path: str | os.PathLike, material: str):
     if edit is None:
         return verdict(measured)
     return edit_verdict(measured, edit.model, base.params, log_error(base), params,
-                        edit.blend_value, edit.transfer, edit_choice(mat, edit.model))[1]
+                        edit.blend_value if blend is None else blend, edit.transfer,
+                        edit_choice(mat, edit.model))[1]
 
 
 def log_error(fit) -> float | None:
@@ -434,6 +442,80 @@ def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, b
     extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
                       extra)
+
+
+def _drop_api(layer, prim, api: str) -> None:
+    """Take ``api`` out of ``prim``'s apiSchemas in ``layer`` (the edits layer), leaving no
+    ``delete`` entry behind; :meth:`RemoveAPI` only where a weaker layer applies it too."""
+    spec = layer.GetPrimAtPath(prim.GetPath())
+    if spec is not None and spec.HasInfo("apiSchemas"):
+        op = spec.GetInfo("apiSchemas")
+        fields = ("explicitItems",) if op.isExplicit else ("prependedItems", "appendedItems")
+        for name in fields:
+            items = list(getattr(op, name))
+            if api in items:
+                setattr(op, name, [i for i in items if i != api])
+        spec.SetInfo("apiSchemas", op)
+    if prim.HasAPI(api):
+        prim.RemoveAPI(api)
+
+
+def reset_edit(stage_path: str | os.PathLike, material: str | None = None,
+               names: tuple[str, ...] | list[str] = ()) -> EditRecord | None:
+    """Remove a material's edit from the edits layer: all of it, or only the deltas of
+    ``names`` (the others, the blend and the transfer stay). Returns the edit that remains,
+    None when none does. A large edit's library choice goes with any reset (what remains
+    applies to the material alone, as an edit without ``library``). An interpolated
+    material's edit is its interpolation and is refused. Runs under the stage's publish lock;
+    the asset's own layers are never written."""
+    from ..errors import UnknownParameterError
+    from .interpolate import SOURCES
+    from .large_edit import write_choice
+
+    open_stage(stage_path)
+    with stage_lock(stage_path):
+        stage = open_stage(stage_path)
+        mats = select_materials(stage, material)
+        if material is None and len(mats) > 1:
+            raise StageError(f"{stage_path}: give --material; measured materials: "
+                             f"{choices(m.path for m in mats)}")
+        mat = mats[0]
+        old = A.read_edit(mat.prim)
+        if old is None:
+            raise StageError(f"{mat.path}: has no edit to reset")
+        if mat.prim.GetRelationship(SOURCES):
+            raise StageError(f"{mat.path}: an interpolated material's edit is its "
+                             "interpolation; re-run `usdbrdf interpolate` instead of --reset")
+        unknown = [n for n in names if n not in old.deltas]
+        if unknown:
+            raise UnknownParameterError(
+                f"{mat.path}: --reset {unknown[0]}: the edit has no such delta; its deltas: "
+                f"{choices(old.deltas)}")
+        keep = {k: v for k, v in old.deltas.items() if k not in names} if names else {}
+        base = current_fit(mat, old.model) if keep else None
+        with A.editing(stage) as layer:
+            write_choice(mat.prim, None, layer)
+            if keep:
+                A.write_edit(mat.prim, A.StageEdit(**{**vars(old), "deltas": keep}),
+                             base.params)
+            else:
+                for name in mat.prim.GetAuthoredPropertyNames():
+                    if name.startswith("brdf:edit:"):
+                        mat.prim.RemoveProperty(name)
+                _drop_api(layer, mat.prim, S.EDIT_API)
+                mat.prim.ClearCustomDataByKey("usdbrdf:edit")
+        if A.read_edit(mat.prim) is not None and not keep:
+            raise StageError(f"{mat.path}: its edit is also authored outside the edits layer "
+                             f"({authoring_layer(mat.prim.GetAttribute(S.EDIT_MODEL))}); "
+                             "remove it there")
+    if not keep:
+        return None
+    from ..edit import apply_deltas
+    from ..models import MODELS
+
+    m = MODELS[old.model]
+    return EditRecord(mat.path, m.name, keep, base.params, apply_deltas(m, base.params, keep),
+                      old.blend_value, old.transfer)
 
 
 # -- inspect and validate ------------------------------------------------------------------
