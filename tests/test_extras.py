@@ -172,7 +172,7 @@ def test_a_fresh_venv_with_the_core_alone(tmp_path, merl):
     pip = [python, "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     steps = [[*pip, "--no-deps", "-e", str(ROOT)],
              [*pip, *_pins("numpy", "scipy", "numba", "llvmlite", "colour-science", "click",
-                           "tqdm", "threadpoolctl")]]
+                           "tqdm", "threadpoolctl", "filelock")]]
     for step in steps:
         done = subprocess.run(step, capture_output=True, text=True, timeout=600, env=env)
         if done.returncode and any(s in done.stderr for s in (
@@ -200,7 +200,7 @@ print(json.dumps({"file": brdf_usd.__file__, "missing": missing, "core": core}))
     assert data["missing"] == ["pxr", "OpenImageIO", "moderngl", "MaterialX", "pyblish"]
     names = {r.split(">")[0].split("=")[0].split("<")[0].strip().lower() for r in data["core"]}
     assert names == {"numpy", "scipy", "numba", "colour-science", "threadpoolctl", "tqdm",
-                     "click"}
+                     "click", "filelock"}
 
     usdbrdf = str(env_dir / "bin" / "usdbrdf")
     preview = subprocess.run([usdbrdf, "preview", str(merl), "-o", str(tmp_path / "p.png")],
