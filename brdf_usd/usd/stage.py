@@ -29,9 +29,9 @@ MAX_LAYER_BYTES = 64 << 20
 def open_stage(path: str | os.PathLike):
     """Open a stage with every payload loaded; a missing or broken file names itself.
 
-    Every layer of the stage (:func:`layer_files`) is checked before USD opens any of it, so
-    a FIFO, device, folder, oversized or unreadable layer is one :class:`StageError` naming
-    it instead of a hang, a huge read or a layer USD skips with a warning.
+    Every layer of the stage (:func:`_open_layers`) is checked before USD opens any of it,
+    so a FIFO, device, folder, oversized or unreadable layer is one :class:`StageError`
+    naming it instead of a hang, a huge read or a layer USD skips with a warning.
     """
     from pxr import Tf, Usd
 
@@ -46,10 +46,27 @@ def open_stage(path: str | os.PathLike):
         del layers
     if stage is None:
         raise StageError(f"{path}: cannot open stage")
+    _check_sublayers(stage)
     # Layers still open elsewhere in this process are shared, not re-read: pick up changes
     # another process saved meanwhile (only layers whose file changed are reloaded).
     stage.Reload()
     return stage
+
+
+def _check_sublayers(stage) -> None:
+    """A sublayer of the stage's layer stack whose file exists but that USD skipped (empty,
+    garbage: USD only warns) is a :class:`StageError` naming it."""
+    from pxr import Sdf
+
+    stack = stage.GetLayerStack(includeSessionLayers=False)
+    loaded = {layer.identifier for layer in stack}
+    for layer in stack:
+        for sub in layer.subLayerPaths:
+            ident = Sdf.ComputeAssetPathRelativeToLayer(layer, sub)
+            if ident in loaded or not os.path.isfile(ident):
+                continue  # loaded, or missing (USD warns; the edits layer is then made anew)
+            raise StageError(f"{layer.identifier}: sublayer {sub!r} ({ident}) cannot be read "
+                             "(USD skipped it); repair it or remove it and its subLayers entry")
 
 
 def _usd_reason(exc: Exception) -> str:
