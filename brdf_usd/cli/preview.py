@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from .._progress import progress
 from .common import echo_json, is_stage, parse_assignments, parse_value
 
 #: brdf_usd.render.environment.DEFAULT_SAMPLES (not imported: the CLI starts without numpy).
@@ -26,7 +27,8 @@ Examples:
 )
 @click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="PNG to write; the linear EXR master goes beside it (same name, .exr).")
+              help="PNG to write; the linear EXR master goes beside it as NAME.preview.exr "
+                   "(so that a reference NAME.exr is never overwritten).")
 @click.option("--size", type=click.IntRange(8, 4096), default=512, show_default=True,
               help="Image size in pixels (per tile for --sheet).")
 @click.option("--lights", "light_set", type=click.Choice(["studio", "rig"]), default="studio",
@@ -94,11 +96,12 @@ def command(path, output, size, light_set, env, env_samples, sheet, material, mo
 
 
 def _refuse_inputs(output: Path, inputs: list) -> None:
-    """An image of ``output`` (the PNG and the EXR beside it) that is an input is refused."""
+    """An image of ``output`` (the PNG and its EXR :func:`master`) that is an input (a link
+    or hard link to one too) is refused: -o may replace an earlier output, never an input."""
     from ..files import refuse_overwrite
 
     png = output if output.suffix.lower() == ".png" else output.with_suffix(".png")
-    for out in (output, png, png.with_suffix(".exr")):
+    for out in (output, png, master(png)):
         refuse_overwrite(out, inputs)
 
 
@@ -170,6 +173,24 @@ def _stage_rows(path: Path, material: str | None, model: str | None, inputs: lis
     return rows
 
 
+def master(png: Path) -> Path:
+    """The EXR master of a preview PNG: ``NAME.preview.exr`` beside ``NAME.png``."""
+    return png.with_name(f"{png.stem}.preview.exr")
+
+
+def _outputs(rows, output: Path, sheet: bool) -> list[Path]:
+    """The PNGs the command writes (each with its :func:`master`): one per row, or the sheet
+    and its slices."""
+    if output.suffix.lower() != ".png":
+        output = output.with_suffix(".png")
+    if sheet:
+        return [output, output.with_name(output.stem + "_slices.png")]
+    if len(rows) == 1:
+        return [output]
+    return [output.with_name(f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
+            for row in rows]
+
+
 def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
            residual: str = "edit", reference: str | None = None,
            inputs: tuple | list = ()) -> list[Path]:
@@ -177,38 +198,30 @@ def _write(rows, output: Path, size: int, exposure: float, scene, sheet: bool,
     from ..render.previews import Renderer, Shading
     from ..render.sheet import contact_sheet, slice_sheet
 
-    if output.suffix.lower() != ".png":
-        output = output.with_suffix(".png")
-    if sheet:
-        outputs = [output, output.with_name(output.stem + "_slices.png")]
-    else:
-        outputs = [output] if len(rows) == 1 else [output.with_name(
-            f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png") for row in rows]
-    for out in outputs:
+    pngs = _outputs(rows, output, sheet)
+    for out in pngs:  # the rows' own outputs too (a stage's materials), before rendering
         _refuse_inputs(out, list(inputs))
     renderer = Renderer(size, scene=scene)
     try:
         if sheet:
             image, meta = contact_sheet(rows, size, exposure, scene, renderer=renderer,
                                         residual=residual, reference=reference)
-            written = list(write_image_pair(output, image, 0.0, meta))
+            written = list(write_image_pair(pngs[0], image, 0.0, meta, master(pngs[0])))
             slices, smeta = slice_sheet(rows, residual=residual)
-            slices_out = output.with_name(output.stem + "_slices.png")
-            written += list(write_image_pair(slices_out, slices, 0.0, smeta))
+            written += list(write_image_pair(pngs[1], slices, 0.0, smeta, master(pngs[1])))
             return written
         written = []
-        for row in rows:
+        for row, out in progress(list(zip(rows, pngs, strict=True)), len(rows), "preview"):
             if row.edited_params is not None:
                 shading = row.shadings()[2]  # the table edit's transfer, eps and tau
             else:
                 shading = Shading("measured", row.model, None, None, 0.0, row.measured)
-            out = output if len(rows) == 1 else output.with_name(
-                f"{output.stem}_{row.name.strip('/').replace('/', '_')}.png")
             meta = {"material": row.name, "shade": shading.shade, "model": row.model,
                     "params": {"fit": row.fit_params, "edited": row.edited_params,
                                "blend": shading.blend, "transfer": row.transfer},
                     "renderer": renderer.device}
-            written += list(write_image_pair(out, renderer.render(shading), exposure, meta))
+            written += list(write_image_pair(out, renderer.render(shading), exposure, meta,
+                                             master(out)))
         return written
     finally:
         renderer.release()

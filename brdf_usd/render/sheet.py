@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .._progress import progress
+from ..colour import luminance
 from ..edit.transfer import DEFAULT_TRANSFER
 from ..errors import ParameterValueError, choices
-from .images import draw_text, write_image_pair
+from .images import draw_text, from_display, write_image_pair
 from .previews import Renderer, Shading
 from .scene import Scene
 
@@ -80,24 +82,13 @@ class SheetRow:
         ]
 
 
-def srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 decoding (display sRGB -> linear), for colours made in display space."""
-    v = np.asarray(v, np.float64)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
 def false_colour(values: np.ndarray, vmax: float) -> np.ndarray:
     """Values (...,) in [0, vmax] to linear RGB (..., 3) of the false-colour map."""
     t = np.clip(np.nan_to_num(np.asarray(values, np.float64) / max(vmax, 1e-30)), 0.0, 1.0)
     x = t * (len(_MAP) - 1)
     i = np.minimum(np.floor(x).astype(int), len(_MAP) - 2)
     f = (x - i)[..., None]
-    return srgb_to_linear(_MAP[i] * (1.0 - f) + _MAP[i + 1] * f)
-
-
-def luminance(rgb: np.ndarray) -> np.ndarray:
-    """Rec.709 luminance of linear RGB (..., 3)."""
-    return np.asarray(rgb)[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    return from_display(_MAP[i] * (1.0 - f) + _MAP[i + 1] * f)
 
 
 def robust_max(arrays: Sequence[np.ndarray], q: float = 99.5) -> float:
@@ -163,15 +154,27 @@ def _residual(tiles: Sequence[np.ndarray], residual: str) -> np.ndarray:
 REFERENCES = ("mitsuba",)
 
 
-def reference_tiles(row: SheetRow, size: int, scene: Scene | None, spp: int = 64
+#: The most samples per pixel of a sheet's reference tile (adaptive below it: small tiles).
+REFERENCE_MAX_SPP = 256
+
+
+def reference_tiles(row: SheetRow, size: int, scene: Scene | None, spp: int | None = None
                     ) -> list[np.ndarray]:
     """Mitsuba 3's renders of a row's measured and edited tables under the sheet's lights
     (:func:`brdf_usd.render.mitsuba.render`: the tables as RGL files, the same sphere, camera
-    and lights), linear RGB (size, size, 3)."""
+    and lights; adaptive up to :data:`REFERENCE_MAX_SPP` unless ``spp`` is given), linear RGB
+    (size, size, 3) on the GLSL tiles' background (the scene's)."""
     from .mitsuba import render
 
+    background = np.asarray((scene or Scene()).background, np.float32)[:3]
     edited = row.editor.apply(row.edited_params or row.fit_params, row.blend_value)
-    return [render(m, size, scene=scene, spp=spp)[..., :3] for m in (row.measured, edited)]
+    tiles = []
+    for what, m in (("measured", row.measured), ("edited", edited)):
+        rgba = render(m, size, scene=scene, spp=spp, max_spp=REFERENCE_MAX_SPP, alpha=True,
+                      desc=f"mitsuba {row.name} {what}")
+        # Mitsuba's box filter averages coverage: the rgb is premultiplied by alpha
+        tiles.append(rgba[..., :3] + (1.0 - rgba[..., 3:4]) * background)
+    return tiles
 
 
 def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0.0,
@@ -196,7 +199,7 @@ def contact_sheet(rows: Sequence[SheetRow], size: int = 256, exposure: float = 0
     renderer = renderer or Renderer(size, scene=scene)
     try:
         renders = [[renderer.render(s)[..., :3] for s in row.shadings(interpolation)]
-                   for row in rows]
+                   for row in progress(rows, len(rows), "preview sheet")]
     finally:
         if own:
             renderer.release()
@@ -258,7 +261,7 @@ def slice_sheet(rows: Sequence[SheetRow], size: int = 128,
     scale = np.log10(1.0 + rmax)
 
     def tone(rho):
-        return srgb_to_linear(np.clip(np.log10(1.0 + np.maximum(rho, 0.0)) / scale, 0.0, 1.0))
+        return from_display(np.clip(np.log10(1.0 + np.maximum(rho, 0.0)) / scale, 0.0, 1.0))
 
     tiles = []
     for s in slices:
