@@ -90,8 +90,15 @@ def read_manifest(version: Version) -> dict:
     return data
 
 
-#: The content hashes verified in a folder of versions, by stat (:func:`check_files`).
-VERIFIED_NAME = "verified.json"
+def verified_path(out: Path) -> Path:
+    """Where the hashes verified in the folder of versions ``out`` are remembered: the user's
+    cache (``$XDG_CACHE_HOME/usdbrdf/verified/``), one file per folder, so that ``published/``
+    holds nothing but versions (and the preview cache)."""
+    from ..files import sha256_bytes
+
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    key = sha256_bytes(os.fsencode(os.path.abspath(out)))[:16]
+    return base / "usdbrdf" / "verified" / f"{key}.json"
 
 
 def _stamp(st: os.stat_result) -> list[int]:
@@ -105,7 +112,7 @@ def load_verified(out: Path) -> dict:
     """``{"v001/name": [dev, ino, size, mtime_ns, ctime_ns, sha256]}``: the files of ``out``'s
     versions whose sha256 was verified (or written) while their stat was that."""
     try:
-        data = json.loads((out / CACHE_DIR / VERIFIED_NAME).read_text())
+        data = json.loads(verified_path(out).read_text())
     except (OSError, UnicodeDecodeError, ValueError):
         return {}
     return data if isinstance(data, dict) else {}
@@ -113,9 +120,10 @@ def load_verified(out: Path) -> dict:
 
 def save_verified(out: Path, verified: dict) -> None:
     """Keep what :func:`check_files` verified (best effort: a read-only folder keeps none)."""
+    path = verified_path(out)
     with contextlib.suppress(OSError, OutputError):
-        (out / CACHE_DIR).mkdir(exist_ok=True)
-        with atomic_write(out / CACHE_DIR / VERIFIED_NAME) as f:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path) as f:
             f.write(json.dumps(verified, sort_keys=True).encode())
 
 
