@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from brdf_usd.edit import EditSession
-from brdf_usd.edit.energy import NODES, Renormaliser, energy_factor, hat_position, solve
+from brdf_usd.edit.energy import NODES, Renormaliser, energy_factor, hat_position
 from brdf_usd.edit.measures import energy, retention
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.models import MODELS
@@ -32,19 +32,15 @@ def detailed():
     return MerlBrdf.from_values(np.clip(rho, 0, None), valid)
 
 
-def test_solve_meets_its_target_on_a_small_matrix():
-    rng = np.random.default_rng(0)
-    m = rng.uniform(0.1, 1.0, (NODES, NODES, 3))
-    m = m + m.transpose(1, 0, 2)
-    target = m.sum(axis=1) * rng.uniform(0.5, 2.0, (NODES, 3))
-    q = solve(m, target, iterations=200)
-    assert np.allclose(q * np.einsum("abc,bc->ac", m, q), target, rtol=1e-9)
-    assert np.array_equal(solve(m, m.sum(axis=1)), np.ones((NODES, 3)))  # nothing to change
-
-
 def test_hat_positions_interpolate_the_nodes():
     theta = np.linspace(0.0, np.pi / 2, NODES)
     j, t = hat_position(np.cos(theta))
+    assert np.allclose(j + t, np.arange(NODES), atol=1e-9)  # on the nodes
+    q = np.linspace(1.0, 2.0, NODES)[:, None] * np.ones(3)
+    r = Renormaliser(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]), np.ones((3, 1)))
+    for kernels in (True, False):
+        r.kernels = kernels
+        assert np.allclose(r.scale(np.full((3, 1), 2.0), q), 2.0)  # q(0)^2 = 1
     q = np.arange(NODES * 3, dtype=float).reshape(NODES, 3)
     k = energy_factor(q, np.stack([np.sin(theta), 0 * theta, np.cos(theta)], -1),
                       np.array([0.0, 0.0, 1.0]))
@@ -56,17 +52,20 @@ def test_roughness_edit_changes_the_albedo_as_the_model_and_keeps_the_residual(d
     m = detailed
     ed = EditSession(m, "ggx", TRUTH, fit_error=0.05)
     a = ed.arrays
-    r = Renormaliser(a.wi, a.wo, a.weights, a.s_compact, a.valid, a.c)
+    ws = np.where(a.valid, a.weights / a.s, 0.0)  # projected-solid-angle energy per unit
+
+    def total(x):
+        return np.where(a.valid, ws * x, 0.0).sum(axis=1)
+
     for factor in (0.5, 2.0):
         p = ed.edited({"roughness": TRUTH["roughness"] * factor})
         t = ed.coefficients(p).T
         f = a.c - a.residual
         e = a.s * ed.model.evaluate(p, a.wi, a.wo).T
-        # per incident angle and channel: A_T / A_c = A_e / A_f on the table's samples
-        got = r.matrix(t).sum(axis=1) / r.albedo_c
-        want = r.matrix(e).sum(axis=1) / r.matrix(f).sum(axis=1)
-        live = r.albedo_c > 1e-6 * r.albedo_c.max()
-        assert np.allclose(got[live], want[live], rtol=0.01), factor
+        # per channel: A_T / A_c = A_e / A_f, summed over the table's samples
+        got = total(t) / total(a.c)
+        want = total(e) / total(f)
+        assert np.allclose(got, want, rtol=0.005), factor
         # and through the table's own lookup against the model's quadrature, hemispherically
         assert energy(m, m.replace(t.T), "ggx", TRUTH, p) == pytest.approx(1.0, abs=0.02)
         # the residual is a smooth factor: the edit keeps it (retention 1 up to the energy

@@ -1,5 +1,5 @@
-"""numba passes of the energy renormalisation (:mod:`brdf_usd.edit.energy`): the node matrix of a
-table and the reciprocal scaling, each one pass over the (3, N) channel-major arrays."""
+"""The numba pass of the energy renormalisation (:mod:`brdf_usd.edit.energy`): the reciprocal
+scaling, one pass over the (3, N) channel-major arrays."""
 
 from __future__ import annotations
 
@@ -7,49 +7,6 @@ import numpy as np
 from numba import njit, prange
 
 from ._numba import CHUNK, PAR_LOCK, PAR_MIN
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _matrix_range(lo, hi, ji, ti, jo, to, w, s, valid, x, out):
-    """out[a, b, ch] += hat_a(theta_i) hat_b(theta_o) W x / s over samples [lo, hi)."""
-    per_channel = s.shape[1] == 1
-    inv = np.empty(3)
-    for ch in range(3):
-        inv[ch] = 1.0 / s[ch, 0] if s[ch, 0] > 0.0 else 0.0
-    for k in range(lo, hi):
-        a, b = ji[k], jo[k]
-        u, t = ti[k], to[k]
-        wk = w[k]
-        w11 = wk * u * t
-        w10 = wk * u - w11
-        w01 = wk * t - w11
-        w00 = wk - w10 - w01 - w11
-        for ch in range(3):
-            v = x[ch, k]
-            if not valid[ch, k] or v != v:
-                continue
-            if per_channel:
-                v *= inv[ch]
-            else:
-                sk = s[ch, k]
-                if not (sk > 0.0):
-                    continue
-                v /= sk
-            out[a, b, ch] += w00 * v
-            out[a, b + 1, ch] += w01 * v
-            out[a + 1, b, ch] += w10 * v
-            out[a + 1, b + 1, ch] += w11 * v
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _matrix_par(ji, ti, jo, to, w, s, valid, x, nodes):
-    n = x.shape[1]
-    chunks = (n + CHUNK - 1) // CHUNK
-    part = np.zeros((chunks, nodes, nodes, 3))
-    for j in prange(chunks):
-        _matrix_range(j * CHUNK, min(n, (j + 1) * CHUNK), ji, ti, jo, to, w, s, valid, x,
-                      part[j])
-    return part.sum(axis=0)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -72,16 +29,6 @@ def _scale_par(ji, ti, jo, to, q, valid, x, out):
     chunks = (n + CHUNK - 1) // CHUNK
     for j in prange(chunks):
         _scale_range(j * CHUNK, min(n, (j + 1) * CHUNK), ji, ti, jo, to, q, valid, x, out)
-
-
-def matrix(ji, ti, jo, to, w, s, valid, x, nodes: int, parallel: bool) -> np.ndarray:
-    """M (nodes, nodes, 3) of ``x`` (3, N) (:meth:`brdf_usd.edit.energy.Renormaliser.matrix`)."""
-    if parallel and x.shape[1] >= PAR_MIN:
-        with PAR_LOCK:
-            return _matrix_par(ji, ti, jo, to, w, s, valid, x, nodes)
-    out = np.zeros((nodes, nodes, 3))
-    _matrix_range(0, x.shape[1], ji, ti, jo, to, w, s, valid, x, out)
-    return out
 
 
 def scale(ji, ti, jo, to, q, valid, x, out, parallel: bool) -> np.ndarray:

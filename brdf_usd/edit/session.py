@@ -172,8 +172,8 @@ class EditSession:
         from .energy import Renormaliser
 
         a = self.arrays
-        return Renormaliser(a.wi, a.wo, a.weights, a.s_compact, a.valid, a.c,
-                            kernels=self._fast is not None, parallel=self.parallel)
+        return Renormaliser(a.wi, a.wo, a.valid, kernels=self._fast is not None,
+                            parallel=self.parallel)
 
     @cached_property
     def _energy_samples(self):
@@ -195,31 +195,24 @@ class EditSession:
         p = self.edited(params)
         if not self._lobe_edited(p):
             return None
-        hit = self._last_q
-        if hit is not None and hit[0] == p:
-            return hit[1]
-        a = self.arrays
-        t0 = None
-        if self._fast is not None:
-            t0 = self._fast.apply(a, p, self._linear_delta(p), 0.0, self._tkind, self.tau_for(p))
-        if t0 is None:
-            t0 = np.where(a.valid, self._transferred(p)[0], a.c)
-        return self._factors(p, t0)
+        return self._factors(p)
 
     def _lobe_edited(self, p: Params) -> bool:
         """Whether an edit is renormalised: auto, with a lobe (nonlinear) parameter changed."""
         return (self.renormalises
                 and shape_params(self.model, self.fit_params, p) != self.fit_params)
 
-    def _factors(self, p: Params, t0: np.ndarray) -> np.ndarray:
-        from .energy import lobe_deviation, solve
+    def _factors(self, p: Params) -> np.ndarray:
+        """q of a lobe edit (cached for the last edit): from the strided samples alone."""
+        hit = self._last_q
+        if hit is not None and hit[0] == p:
+            return hit[1]
+        from .energy import factors, lobe_deviation
 
         shape = shape_params(self.model, self.fit_params, p)
         wi, wo, c, f, s, valid, w = self._energy_samples
         es = self._sample_rho(shape, wi, wo) * s
-        d = lobe_deviation(wi, wo, w, s, valid, c, f, es, self.arrays.eps_rho)
-        m = self._renormaliser.matrix(t0)
-        q = solve(m, m.sum(axis=1) / d)
+        q = factors(lobe_deviation(w, s, valid, c, f, es, self.arrays.eps_rho))
         self._last_q = (p, q)
         return q
 
@@ -356,9 +349,7 @@ class EditSession:
             if not renorm:
                 return np.where(a.valid, (1.0 - b) * res + b * par, a.c) if b > 0.0 else res
         if renorm:
-            hit = self._last_q
-            q = hit[1] if hit is not None and hit[0] == p else self._factors(p, res)
-            res = self._renormaliser.scale(res, q, out=res)
+            res = self._renormaliser.scale(res, self._factors(p), out=res)
         if b > 0.0:
             if par is None:
                 par = self._fast.scaled_rho(a, p) if self._fast is not None else None
