@@ -104,3 +104,27 @@ def test_colour_only_and_zero_edits_are_not_renormalised(detailed):
     assert ed.energy_factors({}) is None
     assert ed.coefficients({}) is ed.arrays.c.T or np.shares_memory(
         ed.coefficients({}), ed.arrays.c)
+
+
+@pytest.mark.slow
+def test_real_gold_roughness_edit_keeps_its_detail_and_energy(merl_from_nbrdf):
+    """gold-metallic-paint (the issue's example), roughness 0.56 -> x0.5: the default keeps the
+    measured detail (retention 0.7-1.3; the earlier auto kept 0.03) and changes the table's
+    brightness as the model's (within 5%), and the edited table stays plausible."""
+    import brdf_usd
+    from brdf_usd.physics import verdict
+
+    m = brdf_usd.load(merl_from_nbrdf("gold-metallic-paint"))
+    fit = brdf_usd.fit(m, model="ggx", metric="log")
+    p = {"roughness": fit.params["roughness"] * 0.5}
+    ed = EditSession(m, "ggx", fit.params, fit_error=fit.errors["log"])
+    a = ed.arrays
+    e = a.s * ed.model.evaluate(ed.edited(p), a.wi, a.wo).T
+    t = ed.coefficients(p)
+    ret = retention(a.c.T, (a.c - a.residual).T, e.T, t, a.valid.T, m.weights, a.wi, a.wo,
+                    (a.s * a.eps_rho[:, None]).T)
+    assert 0.7 <= ret <= 1.3
+    edited = m.replace(t)
+    assert energy(m, edited, "ggx", fit.params, ed.edited(p)) == pytest.approx(1.0, abs=0.05)
+    if verdict(m).ok:
+        assert verdict(edited, m).ok

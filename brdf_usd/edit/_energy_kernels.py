@@ -11,12 +11,12 @@ from ._numba import CHUNK, PAR_LOCK, PAR_MIN
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _scale_range(lo, hi, ji, ti, jo, to, q, valid, x, out):
-    """out = x q(theta_i) q(theta_o) where valid, x elsewhere, over samples [lo, hi)."""
+    """out = x q(theta_i) q(theta_o) where valid and x > 0, x elsewhere, over [lo, hi)."""
     for k in range(lo, hi):
         a, b, u, t = ji[k], jo[k], ti[k], to[k]
         for ch in range(3):
             v = x[ch, k]
-            if valid[ch, k]:
+            if valid[ch, k] and v > 0.0:  # noise below zero keeps its value
                 qi = q[a, ch] + u * (q[a + 1, ch] - q[a, ch])
                 qo = q[b, ch] + t * (q[b + 1, ch] - q[b, ch])
                 v = v * (qi * qo)

@@ -36,6 +36,8 @@ def auto_one(c, f, e, es, eps, tau2):
     b = f + eps
     if a == b:  # the model does not change here: the measurement as it is
         return c
+    if c < 0.0:  # measurement noise below zero has no ratio: additive, floored at c
+        return max(c + (e - f), c)
     k = es + eps
     eb = e * b
     ub = max(eb + (c - f) * a, 0.5 * c * a)

@@ -132,8 +132,8 @@ class Renormaliser:
         self.parallel = bool(parallel)
 
     def scale(self, t0: np.ndarray, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``t0 q(theta_i) q(theta_o)`` where measured, ``t0`` elsewhere (into ``out``, which may
-        be ``t0``; a new array when None)."""
+        """``t0 q(theta_i) q(theta_o)`` where measured and positive, ``t0`` elsewhere (noise below
+        zero keeps its value; into ``out``, which may be ``t0``; a new array when None)."""
         if self.kernels:
             from ._energy_kernels import scale
 
@@ -141,7 +141,7 @@ class Renormaliser:
             return scale(self.ji, self.ti, self.jo, self.to, q, self.valid, t0, dst,
                          self.parallel)
         k = interpolate(q, self.ji, self.ti) * interpolate(q, self.jo, self.to)
-        res = np.where(self.valid, t0 * k, t0)
+        res = np.where(self.valid & (t0 > 0), t0 * k, t0)
         if out is not None:
             out[...] = res
             return out

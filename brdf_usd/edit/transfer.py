@@ -42,6 +42,9 @@ shrinks noise, where the colour change is large.
   returns the source's own array, bit for bit).
 - Where the measurement equals the fit (``r = 0``) ``T = e`` for any edit before the
   renormalisation.
+- Where ``c < 0`` (measurement noise below zero, as in some RGL files) there is no ratio to
+  carry: ``T = max(c + e - f, c)``, the additive transfer floored at ``c``, and the energy
+  factors leave it as it is.
 - Where ``c > 0``, ``u >= c g / 2 > 0`` and ``T`` is a convex combination of ``u`` and ``e >= 0``:
   never zero, never negative. The floor ``c g / 2`` binds only where the measurement lies below
   ``eps`` under a model that the edit lowers.

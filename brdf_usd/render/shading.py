@@ -185,6 +185,7 @@ class Shading:
         the model at the fit (``rf``), at the edit (``re``) and at the edited lobe with the
         fit's colours (``rs``, default ``rf``), and the energy factor ``k = q(theta_i)
         q(theta_o)``: what edit.glsl computes."""
-        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau, rs) * k
+        t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau, rs)
+        t = np.where(t >= 0.0, t * k, t)  # noise below zero keeps its value
         e = (1.0 - self.blend) * t + self.blend * re
         return np.where(measured[..., None], e, m)

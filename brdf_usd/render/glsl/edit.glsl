@@ -5,7 +5,7 @@
 //                   transfer u_transfer (transfer.glsl) of the measurement from rho(u_fit) to
 //                   rho(u_edit) where measured, blended toward rho(u_edit) by u_blend; left as
 //                   it is where nothing is measured.
-// The transferred value is multiplied by the edit's energy factors (energy_factor, u_energy)
+// The transferred value is multiplied by the edit's energy factors (energy_scaled, u_energy)
 // before the blend. A parameter change is a uniform update (u_fit, u_edit, u_shape, u_blend,
 // u_transfer, u_eps, u_tau2, u_energy), never a table rebuild.
 // The measured lookup is MERL's (merl.glsl) or, with FORMAT_RGL, the RGL warp (rgl.glsl).
@@ -40,8 +40,8 @@ vec3 shade_rho(vec3 wi, vec3 wo) {
     vec4 m = measured_lookup(wi, wo);
     if (m.a <= 0.0) return m.rgb;  // nothing measured: left as it is (0 for MERL)
     vec3 re = analytic_rho(u_edit, wi, wo);
-    vec3 e = transfer_rho(u_transfer, m.rgb, analytic_rho(u_fit, wi, wo), re,
-                          analytic_rho(u_shape, wi, wo), u_eps, u_tau2) * energy_factor(wi, wo);
+    vec3 e = energy_scaled(transfer_rho(u_transfer, m.rgb, analytic_rho(u_fit, wi, wo), re,
+                                        analytic_rho(u_shape, wi, wo), u_eps, u_tau2), wi, wo);
     return mix(e, re, u_blend);
 #endif
 }

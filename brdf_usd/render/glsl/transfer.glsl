@@ -2,7 +2,7 @@
 // in BRDF units: c measured, f = rho(u_fit), e = rho(u_edit), es = rho at the edited lobe with
 // the fit's colours, eps the regulariser per channel, tau2 = tau^2 of "auto". Codes as
 // brdf_usd.edit.transfer.TRANSFERS: 0 additive, 1 ratio, 2 auto. The energy factors of
-// brdf_usd/edit/energy.py: energy_factor(wi, wo) = q(theta_i) q(theta_o) from u_energy.
+// brdf_usd/edit/energy.py: energy_scaled(t, wi, wo) = t q(theta_i) q(theta_o) from u_energy.
 // tests/render compares every pixel with the numpy evaluation through brdf_usd.edit.transfer.
 float transfer1(int kind, float c, float f, float e, float es, float eps, float tau2) {
     if (kind == 0) return max(c + (e - f), min(c, 0.0));
@@ -10,6 +10,7 @@ float transfer1(int kind, float c, float f, float e, float es, float eps, float 
     float b = f + eps;
     if (kind == 1) return c * (a / b);
     if (a == b) return c;
+    if (c < 0.0) return max(c + (e - f), c);
     float k = es + eps;
     float eb = e * b;
     float ub = max(eb + (c - f) * a, 0.5 * c * a);
@@ -32,6 +33,7 @@ vec3 energy_q(float cos_theta) {
     return mix(u_energy[j], u_energy[j + 1], x - float(j));
 }
 
-vec3 energy_factor(vec3 wi, vec3 wo) {
-    return energy_q(wi.z) * energy_q(wo.z);
+// The factor applies to positive values only (measurement noise below zero keeps its value).
+vec3 energy_scaled(vec3 t, vec3 wi, vec3 wo) {
+    return mix(t, t * energy_q(wi.z) * energy_q(wo.z), step(0.0, t));
 }
