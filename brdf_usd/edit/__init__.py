@@ -20,8 +20,9 @@ Large edits
 -----------
 Where the model changes a lot, the measured residual carries the edit less faithfully: the
 additive transfer clamps it away, the ratio transfer rescales it by large factors, the auto
-transfer shrinks it. The result is blended toward the parametric table ``s rho(p_edit)`` on the
-measured coefficients::
+transfer rescales it too (and shrinks it where the colour changes a lot), then renormalises the
+energy of a lobe edit (:mod:`brdf_usd.edit.energy`). The result can be blended toward the
+parametric table ``s rho(p_edit)`` on the measured coefficients::
 
     result = (1 - b) * d + b * s * rho(p_edit)              # b = 0 differential, 1 parametric
 
