@@ -25,6 +25,9 @@ vec3 transfer_rho(int kind, vec3 c, vec3 f, vec3 e, vec3 es, vec3 eps, float tau
                 transfer1(kind, c.b, f.b, e.b, es.b, eps.b, tau2));
 }
 
+#ifndef ENERGY_NODES  // the previews define it as brdf_usd.edit.energy.NODES
+#define ENERGY_NODES 24
+#endif
 uniform vec3 u_energy[ENERGY_NODES];
 
 vec3 energy_q(float cos_theta) {
