@@ -46,11 +46,6 @@ NODES = 24
 Q_MIN, Q_MAX = 1e-3, 1e3
 
 
-def node_theta() -> np.ndarray:
-    """The nodes (NODES,) in radians."""
-    return np.linspace(0.0, 0.5 * math.pi, NODES)
-
-
 def hat_position(cos_theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(j (int32), t (float64)): the node below ``theta = arccos(cos_theta)`` and the fraction
     towards the next one (theta clipped to [0, pi/2])."""
@@ -158,5 +153,4 @@ __all__ = [
     "hat_position",
     "interpolate",
     "lobe_deviation",
-    "node_theta",
 ]
