@@ -9,8 +9,8 @@ one-shot process pays on first use, and numba's fallback threading layer (workqu
 entered from two threads at once, which needed a lock around every launch. Threads releasing
 the GIL do as well on these memory-bound passes, and the pool may be used from any thread.
 
-:data:`LOCK` remains for the kernels that still use ``parallel=True``: they are launched under
-it (the editor's server is threaded; publish validates and extracts two items at a time).
+:data:`LOCK` guards the pool's creation (the editor's server is threaded; publish validates and
+extracts two items at a time).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-#: Re-entrant: a pass may first build a cache with another kernel.
+#: Guards the pool's creation (re-entrant).
 LOCK = threading.RLock()
 #: Samples per task of :func:`chunked`.
 CHUNK = 1 << 15
