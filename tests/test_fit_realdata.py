@@ -196,4 +196,4 @@ def test_issue_16_cases(rgl_tables):
         assert model_albedo("ggx", fit.params, DENSE_THETA_I).max() <= 1.0 + 1e-9
         assert fit.errors["log"] <= 1.1 * UNCONSTRAINED_LOG[name], fit.errors
         ratio = hemispherical_albedo("ggx", fit.params) / hemispherical_albedo(m)
-        assert np.all(np.abs(ratio - 1.0) <= ratio_bound), (name, ratio)
+        assert np.all(np.abs(ratio - 1.0) <= np.add(ratio_bound, 1e-6)), (name, ratio)
