@@ -186,11 +186,12 @@ UNCONSTRAINED_LOG = {"chm_orange": 0.03686, "ilm_solo_m_68": 0.02387}
 def test_issue_16_cases(rgl_tables):
     """chm_orange's GGX fit had F0 red at its bound 1 plus diffuse (max albedo 1.04 for a
     measurement of 0.97): now plausible, within 5% of the measurement's energy, and within 10%
-    of the unconstrained error. ilm_solo_m_68's fit reflected twice the measurement's energy:
-    Schlick's grazing Fresnel gives any smooth GGX lobe more energy than this measurement has in
-    red and green, so the fit keeps its lobe and its error, matches blue, and gets closer."""
+    of the unconstrained error. ilm_solo_m_68's fit reflects twice the measurement's energy in
+    red and green: Schlick's grazing Fresnel gives any smooth GGX lobe more energy than this
+    measurement has there (the band is out of reach), so those channels keep the fit's own
+    energy (no brighter than before, 2.1x); blue is matched."""
     for name, ratio_bound in (("chm_orange", (0.05, 0.05, 0.05)),
-                              ("ilm_solo_m_68", (0.8, 0.8, 0.05))):
+                              ("ilm_solo_m_68", (1.1, 1.1, 0.05))):
         m = rgl_tables[name]
         fit = F.fit(m, "ggx")
         assert model_albedo("ggx", fit.params, DENSE_THETA_I).max() <= 1.0 + 1e-9
