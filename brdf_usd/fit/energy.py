@@ -12,7 +12,8 @@ linear in x, per channel c:
   :func:`brdf_usd.physics.incidence_quadrature`. Where no plausible x reaches that band (the
   measurement itself reflects more than it receives, or the model's own floor, such as the
   grazing Fresnel of Schlick's F0 = 0, lies above it) the band is moved to the nearest energy
-  a plausible x has.
+  a plausible x has, and the solver's last step (``solver._settle``) keeps that channel's
+  plausible fit instead: the nearest energy is a corner such as F0 = 0.
 
 The colours are found by :func:`constrained_lsq` (a small quadratic program, solved exactly);
 the scalars feel the constraints through penalty residuals of the refinement (:class:`Budget`).
