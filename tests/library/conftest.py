@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 
 #: (name, roughness, specular) of the synthetic materials (GGX over a Burley diffuse, with 2%
-#: noise: each measurement holds detail a GGX fit misses, its own residual).
+#: noise: each measurement holds detail a GGX fit misses, its own residual). The diffuse takes
+#: what the specular leaves, (1 - F0) of (0.2, 0.1, 0.05), so that every one is a plausible
+#: measurement (albedo <= 1 at every angle): glossy's full diffuse reflected 1.12 at 85 degrees.
 MATERIALS = [
     ("glossy", 0.1, (0.9, 0.6, 0.2)),
     ("satin", 0.3, (0.5, 0.5, 0.5)),
@@ -16,7 +18,8 @@ MATERIALS = [
 def write_material(path, seed: int, roughness: float, specular) -> None:
     from brdf_usd.measured.synthetic import synthetic_merl
 
-    table, _ = synthetic_merl(seed, diffuse=(0.2, 0.1, 0.05), specular=specular,
+    diffuse = tuple(d * (1.0 - f) for d, f in zip((0.2, 0.1, 0.05), specular, strict=True))
+    table, _ = synthetic_merl(seed, diffuse=diffuse, specular=specular,
                               roughness=roughness, noise=0.02, holes=0.0, retro=True)
     table.save(path)
 

@@ -290,7 +290,9 @@ def replacement_grid(measured: MeasuredBrdf) -> tuple[np.ndarray, int]:
     every :data:`REPLACE_STEP_DEG` where they lie farther apart, and :data:`REPLACE_SCALE`
     times its grid up to the writer's :data:`RESOLUTION` (the source is resampled between
     its own samples: the new grid must be finer to follow it). Another source: the writer's
-    own grid (:data:`THETA_COUNT`, :data:`RESOLUTION`)."""
+    own grid (:data:`THETA_COUNT`, :data:`RESOLUTION`). Never more samples than the reader
+    takes (:data:`~brdf_usd.measured.rgl.tensor.MAX_SAMPLES`, the memory budget): a source
+    already at that bound keeps a grid within it."""
     if not isinstance(measured, RglBrdf):
         return np.linspace(0.0, HALF_PI, THETA_COUNT), RESOLUTION
     theta = np.minimum(measured.theta_i, HALF_PI)
@@ -298,8 +300,11 @@ def replacement_grid(measured: MeasuredBrdf) -> tuple[np.ndarray, int]:
     if len(theta) > 1 and np.max(np.diff(theta)) > step + 1e-6:
         theta = np.unique(np.concatenate([theta, np.arange(0.0, HALF_PI + 1e-9, step)]))
         theta = theta[np.concatenate([[True], np.diff(theta) > 1e-6])]  # float32 copies
+    from .tensor import MAX_SAMPLES
+
     r = measured.resolution
-    return theta, max(r, min(REPLACE_SCALE * r, RESOLUTION))
+    budget = int(np.sqrt(MAX_SAMPLES // len(theta)))
+    return theta, min(max(r, min(REPLACE_SCALE * r, RESOLUTION)), budget)
 
 
 def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,
