@@ -88,3 +88,21 @@ def test_ctrl_c_in_the_editor_exits_130_without_the_render_childs_traceback(asse
     assert code == 130, err
     _one_line(err)
     assert edits.read_bytes() == before
+
+
+def test_ctrl_c_in_a_publish_leaves_no_version_and_no_staging_folder(asset):
+    from brdf_usd.usd import ops
+    from brdf_usd.usd.versions import list_versions
+
+    ops.edit_stage(asset, "/World/Looks/gold", "ggx", sets={"roughness": 0.2})
+    edits = asset.parent / "shot.edits.usda"
+    before = edits.read_bytes()
+    proc = _start("-v", "publish", str(asset), cwd=asset.parent)
+    seen = _wait_for(proc.stderr, ".staging/")  # tables written, previews and integrate next
+    code, _, err = _interrupt(proc)
+    assert code == 130, seen + err
+    _one_line(err, seen)
+    published = asset.parent / "published"
+    assert not [p.name for p in published.iterdir() if "staging" in p.name or
+                p.name.startswith("v0")]
+    assert list_versions(published) == [] and edits.read_bytes() == before
