@@ -7,6 +7,9 @@ skip when it is absent). A ``"quoted"`` fragment in a comment of a block is what
 print (``...`` between fragments). Python blocks (```pycon) run as doctests in the same folder.
 A block that cannot run here is marked on the line before it with
 ``<!-- docs-test: skip (why) -->``; each such block is a test of its own that skips, saying why.
+A block whose text is the same as one run before (docs/quickstart.md repeats the README's) runs
+once: a later page's copy is said to have run there; nothing after it in the page depends on
+it (each page's blocks build on the demo's files only).
 """
 
 from __future__ import annotations
@@ -114,12 +117,19 @@ def _expected(block: Block) -> list[list[str]]:
     return out
 
 
+#: Text of each block run so far (this session) -> where it ran.
+_RAN: dict[str, str] = {}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("page", RUN_PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_page_blocks_run(page, demo_folder, tmp_path, monkeypatch):
     work = _workdir(tmp_path, demo_folder)
     for block in blocks(page):
         if block.skip:
+            continue
+        if block.text in _RAN:
+            print(f"{block.id}: the same block as {_RAN[block.text]}, run there")
             continue
         if "../shared" in block.text and not DATA.is_dir():
             pytest.skip(f"{block.id} reads ../shared/data: real data not available at {DATA}")
@@ -145,3 +155,4 @@ def test_page_blocks_run(page, demo_folder, tmp_path, monkeypatch):
             result = runner.summarize(verbose=False)
             assert test.examples, f"{block.id}: a Python block without >>> examples"
             assert result.failed == 0, f"{block.id}: {result.failed} example(s) failed"
+        _RAN[block.text] = block.id
