@@ -295,6 +295,7 @@ def test_cli_help_has_examples():
         assert code == 0 and "Example" in out
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_cli_db_add_list_nearest_edit(tables, tmp_path):
     lib = tmp_path / "lib"
     gold, satin = tables["gold"][0], tables["blue_satin"][0]
@@ -328,6 +329,7 @@ def test_cli_db_add_list_nearest_edit(tables, tmp_path):
     assert stored.read_bytes() == before
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_cli_interpolate_with_fits_and_bad_input(tables, tmp_path):
     (a, _, f1), (b, _, f2) = tables["gold"], tables["blue_satin"]
     fa, fb = tmp_path / "a.json", tmp_path / "b.json"

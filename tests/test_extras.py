@@ -69,6 +69,7 @@ def _the_extra_line(result, command: str, extra: str, module: str) -> None:
         f"pip install 'brdf_usd[{extra}]' (No module named {module!r})")
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_the_core_imports_fits_and_edits_without_the_extras(merl):
     code = PRELUDE + f"""
 import json
@@ -101,6 +102,7 @@ print(json.dumps({{
     assert data["sharper"] and data["plausible"]
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_the_file_commands_work_and_the_stage_and_preview_ones_name_their_extra(
         merl, stage, tmp_path):
     fitted = _python(CLI, "fit", merl, "--json")

@@ -226,6 +226,7 @@ def test_undo_and_redo_step_over_committed_changes_with_buttons_and_keys(browser
         assert not find("error").is_displayed()
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_publish_shows_it_is_busy_then_the_gate_message_and_then_the_report(browser,
                                                                               gold_copy):
     from selenium.webdriver.common.by import By

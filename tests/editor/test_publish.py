@@ -7,6 +7,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from .conftest import GOLD, Client
 
 IMPLAUSIBLE = {"prim": GOLD, "set": {"diffuse": [0.9, 0.9, 0.9]}}  # reflects more than it gets
@@ -18,6 +20,7 @@ def _published(stage: Path) -> list[str]:
     return sorted(p.name for p in out.rglob("*") if p.is_file()) if out.exists() else []
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_publish_reports_the_gate_failure_then_publishes_a_plausible_edit(gold_copy):
     from brdf_usd.editor import EditorServer
 
@@ -44,6 +47,7 @@ def test_publish_reports_the_gate_failure_then_publishes_a_plausible_edit(gold_c
         assert {p.name for p in written} <= set(_published(gold_copy))
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_a_publish_does_not_hold_up_previews_and_a_second_one_waits_its_turn(gold_copy):
     from brdf_usd.editor import EditorServer
 

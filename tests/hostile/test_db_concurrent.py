@@ -52,6 +52,7 @@ def _check_all_there(folder: Path, expected: dict[str, Path]) -> None:
         assert rec["fits"]["ggx"]["measured_sha256"] == rec["sha256"]
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_parallel_processes_adding_materials_lose_none(tables, tmp_path):
     folder, go = tmp_path / "lib", tmp_path / "go"
     workers, per = 3, 1
@@ -79,6 +80,7 @@ def test_parallel_processes_adding_materials_lose_none(tables, tmp_path):
     _check_all_there(folder, expected)
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_two_usdbrdf_db_add_at_once_both_exit_0_and_both_materials_are_listed(tables,
                                                                                 tmp_path):
     exe = Path(sys.executable).with_name("usdbrdf")

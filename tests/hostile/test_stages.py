@@ -158,6 +158,7 @@ def test_publish_checks_format_and_blend_mode_tokens(cli, asset):
     assert not (asset.parent / "published").exists()
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_a_flipped_published_byte_is_found_and_repaired(cli, asset):
     from brdf_usd.files import sha256_file
 

@@ -52,6 +52,7 @@ def test_process_pool_build_equals_in_process_fits(measured_dir, reference_fits,
     assert len(find_materials(open_stage(out))) == 3
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_dask_local_cluster_build_equals_in_process_fits(measured_dir, reference_fits,
                                                           tmp_path):
     distributed = pytest.importorskip("distributed")
@@ -64,6 +65,7 @@ def test_dask_local_cluster_build_equals_in_process_fits(measured_dir, reference
     assert_equal_fits(Library.open(out), reference_fits)
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_rebuild_fits_only_new_or_changed_files_and_drops_removed(measured_dir, tmp_path):
     folder = tmp_path / "m"
     shutil.copytree(measured_dir, folder)

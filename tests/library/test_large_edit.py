@@ -124,6 +124,7 @@ def test_small_edit_stays_on_the_original(built, stage):
     assert read_choice(get_material(held, SATIN).prim) is None
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_missing_or_changed_library_material_stops_publish_naming_it(built, stage, tmp_path):
     import shutil
 
@@ -162,6 +163,7 @@ def test_missing_or_changed_library_material_stops_publish_naming_it(built, stag
     assert (stage.parent / "shot.edits.usda").read_text() == before
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_the_same_edit_without_the_library_publishes_the_original_alone(built, stage):
     from brdf_usd.usd import author as A
     from brdf_usd.usd.stage import get_material, open_stage

@@ -150,6 +150,7 @@ def test_cli_convert_merl_to_rgl_and_refuses_spectral(gold, tmp_path, capsys):
     assert not (tmp_path / "out.bsdf").exists()
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_colour_only_edit_keeps_the_grid_exactly(gold_rgl):
     params = {"specular": (0.5, 0.6, 0.9)}
     out = replace_edited(gold_rgl, FIT, params)
@@ -160,6 +161,7 @@ def test_colour_only_edit_keeps_the_grid_exactly(gold_rgl):
             gold_rgl.to_bytes()[f.offset:f.offset + f.nbytes]
 
 
+@pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_lobe_edit_replaces_the_samples_and_evaluates_to_the_edit(gold, gold_rgl):
     params = {"roughness": 0.2}
     out = replace_edited(gold_rgl, FIT, params, transfer="ratio")
