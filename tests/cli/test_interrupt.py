@@ -22,7 +22,14 @@ def _start(*args: str, cwd: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen([sys.executable, "-c", CODE, *args], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)  # its own process group, as in a terminal
+                            start_new_session=True,  # its own process group, as in a terminal
+                            preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    """SIGINT as a terminal gives it: a test run started in the background (``cmd &``) has it
+    ignored, which its children inherit, and Python then installs no Ctrl-C handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for(stream, words: str, timeout: float = 120.0) -> str:

@@ -37,9 +37,11 @@ def stage(tmp_path, merl):
 
 
 @pytest.fixture
-def bars_on():
-    """Progress bars forced on (stderr is no terminal under pytest), restored afterwards."""
+def bars_on(monkeypatch):
+    """Progress bars forced on (stderr is no terminal under pytest) and shown at once (not
+    after :data:`brdf_usd._progress.DELAY`: these steps are quick here), restored afterwards."""
     saved = _progress._enabled
+    monkeypatch.setattr(_progress, "DELAY", 0.0)
     _progress.set_enabled(True)
     yield
     _progress.set_enabled(saved)
