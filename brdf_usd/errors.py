@@ -37,8 +37,9 @@ class OutputError(BrdfUsdError):
     """An output file or folder cannot be written."""
 
 
-class SourceOverwriteError(BrdfUsdError):
-    """A write would replace the measured file a BRDF was read or derived from."""
+class SourceOverwriteError(OutputError):
+    """A write would replace an input: the measured file a BRDF was read or derived from, or
+    any file a command reads (also through a link or a hard link)."""
 
 
 class InstallError(BrdfUsdError):
@@ -63,7 +64,15 @@ class HashMismatchError(BrdfUsdError):
 
 
 class ValidationError(BrdfUsdError):
-    """A publish or validation check failed; nothing was written."""
+    """A publish or validation check failed; nothing was written.
+
+    ``problems``: one line per failed material (and per failed whole-publish check), for
+    callers that report each (``usdbrdf publish`` prints one line on stderr for each).
+    """
+
+    def __init__(self, message: str, problems=()):
+        super().__init__(message)
+        self.problems = [str(p) for p in problems]
 
 
 class RenderError(BrdfUsdError):

@@ -13,7 +13,8 @@ from pathlib import Path
 from ..._progress import progress
 from ...errors import BrdfUsdError, ValidationError
 from .. import author as A
-from .collect import Context, Item
+from .. import versions as V
+from .collect import Context, Item, default_out
 
 #: Bytes of edited tables validate may keep in memory for extract (beyond: recomputed).
 STASH_BYTES = 512 * 2**20
@@ -88,6 +89,10 @@ def check_output(out: Path) -> list[str]:
 def check_context(ctx: Context) -> list[str]:
     """Problems of the publish as a whole: the output folder, the edits layer."""
     problems = check_output(ctx.out)
+    if ctx.out == default_out(ctx.stage_path) and A.link_outside(ctx.out, ctx.out.parent):
+        problems.append(f"{ctx.out}: is a link to {ctx.out.resolve()}, outside the stage's "
+                        "folder; refusing to publish through it (give --out to publish there)")
+    problems += V.squatters(ctx.out)
     if not problems:
         try:  # the edits layer too, or the pointer could not be written after the version
             A.check_writable(ctx.stage)
@@ -103,14 +108,17 @@ def validate(ctx: Context) -> None:
     with ThreadPoolExecutor(max_workers=2, thread_name_prefix="usdbrdf-validate") as pool:
         found = progress(pool.map(validate_item, ctx.items), total=len(ctx.items),
                          desc="validating")
-        problems = [p for item_problems in found for p in item_problems]
+        found = [item_problems for item_problems in found if item_problems]
+    problems = [p for item_problems in found for p in item_problems]
+    lines = ["; ".join(item_problems) for item_problems in found]  # one per failed material
     if not problems:
-        problems = check_context(ctx)
+        problems = lines = check_context(ctx)
     ctx.seconds["validate"] = time.perf_counter() - t0
     if problems:
         release(ctx)
         raise ValidationError(
-            f"{ctx.stage_path}: publish stopped before writing anything: " + "; ".join(problems))
+            f"{ctx.stage_path}: publish stopped before writing anything: " + "; ".join(problems),
+            problems=lines)
 
 
 def release(ctx: Context) -> None:
