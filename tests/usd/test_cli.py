@@ -68,8 +68,9 @@ def test_demo_on_an_existing_asset_edits_and_publishes(asset):
     assert result["edit"]["material"] == GOLD
     assert result["edit"]["deltas"]["specular"][0] in (120.0, 60.0, 30.0)
     pub = result["publish"]
-    # two edited tables, two sidecars, the version's layer and manifest
-    assert pub["ok"] and len(pub["written"]) == 6 and pub["version"] == "v001"
+    # two edited tables, two sidecars, the version's layer and manifest, and the measured
+    # shader's definition (usdbrdf_measured.usda: a version folder resolves on its own)
+    assert pub["ok"] and len(pub["written"]) == 7 and pub["version"] == "v001"
     assert sorted(pub["written"]) == sorted(str(p) for p in (folder / "published" / "v001")
                                             .iterdir())
     assert validity(asset)
