@@ -293,7 +293,7 @@ def build_library(folders: Sequence[str | os.PathLike], output: str | os.PathLik
     if output.exists():
         Library.open(output)  # not a library: refused before any work
     files = find_measured(folders)
-    refuse_overwrite(output, files)
+    refuse_overwrite(output, [path for path, _ in files])  # (path, format) pairs
     report = BuildReport(str(output))
     with library_lock(output):
         old = Library.open(output) if output.exists() else Library(output, {})
