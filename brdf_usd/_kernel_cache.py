@@ -1,17 +1,26 @@
 """numba's kernel cache, made safe for a pipeline (private; applied when numba first loads).
 
-numba caches compiled kernels on disk (``cache=True``) and trusts what it finds there: a
-corrupt index or data file (a disk filled mid-write, two hosts sharing a cache folder) raises a
-pickle error from deep inside numba, and a package whose folder and cache folders are all
-read-only raises ``RuntimeError: cannot cache function`` when a kernel module is imported.
-:func:`harden` makes both a cache miss instead: the kernel is compiled (and the broken entry
-rewritten where the folder is writable), and one warning line says what happened
-(``usdbrdf: warning: ...``). A result never depends on the cache: it only skips compiling.
+numba caches compiled kernels on disk (``cache=True``) and trusts what it finds there:
+
+- an entry is fresh while *its own* source file is unchanged, but our kernels inline and call
+  functions of other modules (the transfer formulas, the models' terms): after a change there,
+  numba ran the old compiled code, a wrong result with no warning;
+- a corrupt index or data file (a disk filled mid-write, two hosts sharing a cache folder)
+  raises a pickle error from deep inside numba;
+- a package whose folder and cache folders are all read-only raises ``RuntimeError: cannot
+  cache function`` when a kernel module is imported.
+
+:func:`harden` stamps every entry of the package's kernels with a digest of all its kernel
+sources (every module that uses numba), so a change anywhere among them is a miss, and makes a
+corrupt or unwritable cache a miss too: the kernel is compiled (and the entry rewritten where
+the folder is writable), and one warning line says what happened (``usdbrdf: warning: ...``).
+A result never depends on the cache: it only skips compiling.
 """
 
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 log = logging.getLogger("brdf_usd")
 _said: set[str] = set()
@@ -23,14 +32,44 @@ def _warn_once(kind: str, text: str) -> None:
         log.warning("%s", text)
 
 
+def kernel_digest() -> str:
+    """sha256 of the sources of every module of the package that uses numba (cached)."""
+    if not _digest:
+        import hashlib
+
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            text = path.read_bytes()
+            if b"numba" in text:
+                h.update(str(path.relative_to(root)).encode() + b"\0" + text)
+        _digest.append(h.hexdigest())
+    return _digest[0]
+
+
+_digest: list[str] = []
+
+
 def harden() -> None:
-    """Patch numba's cache (idempotent): corrupt entries are misses, an unwritable cache
-    compiles in memory; each says so once."""
+    """Patch numba's cache (idempotent): the package's entries are stale when any of its kernel
+    sources changed, corrupt entries are misses, an unwritable cache compiles in memory (each
+    of the last two says so once)."""
     from numba.core import caching, dispatcher
 
     if getattr(caching, "_brdf_usd_hardened", False):
         return
     caching._brdf_usd_hardened = True
+    mixin = caching._SourceFileBackedLocatorMixin
+    source_stamp = mixin.get_source_stamp
+    package = str(Path(__file__).resolve().parent)
+
+    def get_source_stamp(self):
+        stamp = source_stamp(self)
+        if str(self._py_file).startswith(package):  # ours: stale when any kernel source changed
+            return (stamp, kernel_digest())
+        return stamp
+
+    mixin.get_source_stamp = get_source_stamp
     index_file = caching.IndexDataCacheFile
     load_index, load_data = index_file._load_index, index_file._load_data
 

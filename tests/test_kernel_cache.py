@@ -4,6 +4,7 @@ error and never a different result (brdf_usd._kernel_cache); pxr and numba load 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -14,10 +15,10 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def run(args, env=None, code=None, timeout=300):
+def run(args, env=None, code=None, timeout=300, cwd=ROOT):
     cmd = [sys.executable, "-c", code] if code else [
         sys.executable, "-c", "from brdf_usd.cli import run; run()", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd,
                           env={**os.environ, **(env or {})})
 
 
@@ -120,3 +121,34 @@ def test_after_warm_the_commands_compile_nothing(table, tmp_path):
         assert r.returncode in (0, 1), r.stderr
         saved = [line for line in r.stdout.splitlines() if "data saved" in line]
         assert saved == [], f"{args[0]} compiled {saved}"
+
+
+@pytest.mark.slow
+def test_a_change_in_an_inlined_module_recompiles_the_kernels_that_use_it(tmp_path):
+    # numba keys an entry on its own file only: the lobe kernels inline the transfer formulas
+    # of _transfer_kernels.py, and used to keep their old compiled code after a change there
+    copy = tmp_path / "pkg"
+    shutil.copytree(ROOT / "brdf_usd", copy / "brdf_usd",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    code = textwrap.dedent("""
+        import numpy as np, brdf_usd
+        from brdf_usd.edit import EditSession
+        from brdf_usd.measured.synthetic import synthetic_merl
+        m = synthetic_merl(seed=2, preset="gold")[0]
+        fitp = {"diffuse": (0.0, 0.0, 0.0), "specular": (0.9, 0.6, 0.3), "roughness": 0.3}
+        ed = EditSession(m, "ggx", fitp, transfer="ratio")
+        assert brdf_usd.__file__.startswith(COPY), brdf_usd.__file__
+        got = ed.coefficients({"roughness": 0.2})
+        print(float(np.sum(np.where(m.valid & np.isfinite(got), got, 0.0))))
+    """).replace("COPY", repr(str(copy)))
+    env = {"PYTHONPATH": str(copy), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    before = run([], env, code=code, cwd=tmp_path)
+    assert before.returncode == 0, before.stderr
+    kernels = copy / "brdf_usd" / "edit" / "_transfer_kernels.py"
+    text = kernels.read_text()
+    assert "return c * ((e + eps) / (f + eps))" in text
+    kernels.write_text(text.replace("return c * ((e + eps) / (f + eps))",
+                                    "return 2.0 * c * ((e + eps) / (f + eps))"))
+    after = run([], env, code=code, cwd=tmp_path)
+    assert after.returncode == 0, after.stderr
+    assert float(after.stdout) == pytest.approx(2.0 * float(before.stdout), rel=1e-9)
