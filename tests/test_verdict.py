@@ -55,8 +55,9 @@ def _four_verdicts(tmp_path, stage, prim, sets, capsys):
     for k, v in sets.items():
         args += ["--set", f"{k}={v}"]
     capsys.readouterr()
-    assert main(args) == 0
+    code = main(args)  # exit 1 when the table it wrote is not plausible, as validate
     cli = json.loads(capsys.readouterr().out)["plausibility"]["ok"]
+    assert code == (0 if cli else 1)
     # 3a. usdbrdf validate OUT (the edited file on its own)
     capsys.readouterr()
     file_ok = main(["validate", str(out), "--json"]) == 0
@@ -102,9 +103,11 @@ def test_one_verdict_on_merl(tmp_path, edit, capsys):
 
 
 @pytest.mark.parametrize("edit, want", [
-    ({"roughness": "0.07"}, True),  # a little glossier (the fit: 0.086)
-    # rougher: the edit leans toward the fit, whose red lobe (F0 = 1) exceeds 1 on its own
-    ({"roughness": "0.1"}, False),
+    # a little glossier (the fit: 0.086): the measured detail, kept at full size by the auto
+    # transfer, carries chm_orange's grazing excess past 1 (issue 16's energy per angle is open)
+    ({"roughness": "0.07"}, False),
+    # rougher: the fit is plausible now (F0 and diffuse bounded together), and so is the edit
+    ({"roughness": "0.1"}, True),
     ({"diffuse": "0.3,0.2,0.1"}, False),
 ])
 def test_one_verdict_on_rgl(tmp_path, edit, want, capsys):
