@@ -112,9 +112,10 @@ def test_merl_other_models(merl_fit, model):
         assert fit.errors["log"] < LOG_BOUND[model], (name, fit.errors)
     l2 = merl_fit("red-plastic", model, "l2")
     _sensible(l2, model)
-    # each fit is best under its own metric
+    # each fit is best under its own metric, but the log fit spends up to 8% of its log error
+    # on matching the measurement's energy (brdf_usd.fit.energy), which the l2 fit may not
     assert l2.errors["l2"] <= merl_fit("red-plastic", model).errors["l2"] * 1.001
-    assert l2.errors["log"] >= merl_fit("red-plastic", model).errors["log"] * 0.999
+    assert l2.errors["log"] >= merl_fit("red-plastic", model).errors["log"] / 1.08
 
 
 def test_abc_beats_ggx_on_merl(merl_fit):

@@ -164,8 +164,10 @@ class EditSession:
 
     @property
     def renormalises(self) -> bool:
-        """Whether the edits are renormalised (:mod:`brdf_usd.edit.energy`): the auto transfer."""
-        return self._tkind == AUTO
+        """Whether the edits are renormalised (:mod:`brdf_usd.edit.energy`): the auto transfer
+        on a format whose sample weights integrate (MERL; not RGL, whose samples follow the
+        source's lobe: an RGL lobe edit is carried as the ratio carries it, unrenormalised)."""
+        return self._tkind == AUTO and getattr(self.measured, "integrating_weights", True)
 
     @cached_property
     def _renormaliser(self):

@@ -50,6 +50,10 @@ class MeasuredBrdf(ABC):
     format: ClassVar[str]
     #: File extensions, with the dot, the first being the canonical one.
     extensions: ClassVar[tuple[str, ...]]
+    #: Whether :attr:`weights` integrate any function over the samples (sums of ``w f``
+    #: approximate its integral): true of a regular grid (MERL's bins); the energy
+    #: renormalisation of an edit (:mod:`brdf_usd.edit.energy`) measures energies that way.
+    integrating_weights: ClassVar[bool] = True
 
     #: The file this BRDF was read from, if any.
     path: Path | None = None

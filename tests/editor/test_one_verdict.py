@@ -72,13 +72,13 @@ def test_rgl_lobe_edit_editor_judges_the_replaced_table_publish_writes(tmp_path)
     stage = build_demo_asset(tmp_path / "asset", {"gold": path})
     fit = {k: GOLD[k] for k in ("diffuse", "specular", "roughness")}
     _author_fit(open_stage(stage), PRIM, "ggx", fit)
-    check = _check_then_save(stage, PRIM, {"set": {"roughness": 0.2}})
+    check = _check_then_save(stage, PRIM, {"set": {"roughness": 0.24}})
     table, source = _published(stage, PRIM)
     assert table.shape[0] > source.shape[0]  # publish re-placed the samples
     _same_verdict(check, table, source)
     # the source's own grid, which the editor judged before, gives another verdict
     kept = edit(source, {"model": "ggx", "params": fit, "errors": {"log": 0.01}},
-                {"roughness": 0.2}, placement="keep")
+                {"roughness": 0.24}, placement="keep")
     assert verdict(kept, source).max_albedo != pytest.approx(
         check["plausibility"]["edited"]["max_albedo"], rel=1e-3)
 

@@ -150,6 +150,6 @@ def test_the_master_has_a_name_of_its_own_and_no_output_is_an_input(gl, table_fi
                         "sys.exit(main(sys.argv[1:]))", "preview", str(table_file), "--size",
                         "8", "-o", str(tmp_path / "map.png"), "--env", str(env)],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "would overwrite the input" in r.stderr, r.stderr
+    assert r.returncode == 2 and "is the input file" in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1
     assert env.read_bytes() == before and not (tmp_path / "map.png").exists()

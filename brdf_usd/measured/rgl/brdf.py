@@ -44,6 +44,10 @@ class RglBrdf(MeasuredBrdf):
 
     format = "rgl"
     extensions = (".bsdf",)
+    #: The samples are placed for the source's lobe: their weights integrate what follows it,
+    #: not an edited lobe's energy (chm_orange, roughness 0.088 -> 0.045: the estimate of the
+    #: edit's energy change was off by 2x), so RGL edits are not renormalised.
+    integrating_weights = False
 
     def __init__(self, data: bytes, path: str | os.PathLike | None = None):
         """Parse and check a tensor file's bytes; ``path`` (if any) names it in errors."""
