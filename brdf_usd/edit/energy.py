@@ -31,7 +31,9 @@ siblings (blue-acrylic -> white-acrylic 1.96 -> 0.84), it distorts more of the m
 (silver-paint roughness x0.5: retention 1.50 against 1.37), and RGL files, measured on a few
 incident angles, leave most nodes without samples (docs/edit_transfers.md).
 
-A zero edit is never renormalised (the editor returns the source).
+A zero edit is never renormalised (the editor returns the source), and neither is a format
+whose sample weights do not integrate an edited lobe (``MeasuredBrdf.integrating_weights``
+False: RGL, whose samples follow the source's lobe; the estimate of ``D`` was off by 2x there).
 """
 
 from __future__ import annotations
