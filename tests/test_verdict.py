@@ -103,9 +103,8 @@ def test_one_verdict_on_merl(tmp_path, edit, capsys):
 
 
 @pytest.mark.parametrize("edit, want", [
-    # a little glossier (the fit: 0.086): the measured detail, kept at full size by the auto
-    # transfer, carries chm_orange's grazing excess past 1 (issue 16's energy per angle is open)
-    ({"roughness": "0.07"}, False),
+    # a little glossier (the fit: 0.086), carried as the ratio carries it (RGL: no energy factor)
+    ({"roughness": "0.07"}, True),
     # rougher: the fit is plausible now (F0 and diffuse bounded together), and so is the edit
     ({"roughness": "0.1"}, True),
     ({"diffuse": "0.3,0.2,0.1"}, False),
