@@ -23,17 +23,31 @@ pass stays one pass), and in a mixed edit only the lobe's deviation is removed.
 
 ``q`` is a table of :data:`NODES` values per channel over theta in [0, 90] degrees, interpolated
 linearly (:func:`energy_factor`), which the previews read as uniforms (``render/glsl/
-transfer.glsl``). Today every node holds the same value: a factor per incident angle (matching
-``A_T(theta) / A_c(theta) = A_e(theta) / A_f(theta)`` angle by angle, by a symmetric Sinkhorn
-iteration on a node matrix of the table's energies) was measured too and lost: where the fit's
-angular distribution differs from the measurement's it moves energy between angles against the real
-siblings (blue-acrylic -> white-acrylic 1.96 -> 0.84), it distorts more of the measured detail
-(silver-paint roughness x0.5: retention 1.50 against 1.37), and RGL files, measured on a few
-incident angles, leave most nodes without samples (docs/edit_transfers.md).
+transfer.glsl``). How it is found depends on how the format measures:
 
-A zero edit is never renormalised (the editor returns the source), and neither is a format
-whose sample weights do not integrate an edited lobe (``MeasuredBrdf.integrating_weights``
-False: RGL, whose samples follow the source's lobe; the estimate of ``D`` was off by 2x there).
+- Bins that spread over every incident angle (MERL): every node holds the same value, the
+  lobe's deviation above, from sums over a strided subset of the samples. A factor per
+  incident angle was measured there too and lost on the real siblings (blue-acrylic ->
+  white-acrylic 1.96 -> 0.84: where the fit's angular distribution differs from the
+  measurement's it moves energy between angles), so colour changes stay the artist's and the
+  colour-only pass stays one pass.
+- Incident slices (RGL, :attr:`~brdf_usd.measured.base.MeasuredBrdf.incident_slices`): every
+  edit, colour or lobe, keeps its energy slice by slice, :func:`slice_target`::
+
+      A_T(theta_t) = A_c A_es / A_f + (A_e - A_es)      at each slice's elevation theta_t
+
+  with the directional albedos of the measurement and of the unscaled table through their own
+  reconstruction and the models' by the verdict's quadrature
+  (:func:`brdf_usd.physics.hemisphere_quadrature`), so what is balanced is what the verdict
+  and a renderer integrate. :func:`balance` finds the reciprocal ``q`` that meets every
+  slice (a symmetric Sinkhorn iteration on :func:`node_matrix`). The ratio that carries a
+  lobe edit moves energy between incident angles where the measured peak leaves the mirror
+  direction at oblique incidence (chm_orange, roughness 0.088 -> 0.045: 0.92 of the intended
+  energy at normal incidence, 0.53 at 30 degrees; chm_mint, roughness x1.5: 2.5x at 81
+  degrees), which one factor per channel cannot undo. A re-placed file's slices (every 5
+  degrees, :func:`brdf_usd.measured.rgl.writer.replacement_grid`) hold it between the source's.
+
+A zero edit is never renormalised (the editor returns the source).
 """
 
 from __future__ import annotations
@@ -109,6 +123,44 @@ def factors(deviation: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(q, (NODES, 3)))
 
 
+#: Iterations (at most) of the per-slice balance (:meth:`Renormaliser.balance`) and the
+#: largest ``|ln(target / energy)|`` of a slice at which it stops.
+BALANCE_ITERATIONS = 60
+BALANCE_TOLERANCE = 1e-4
+
+
+def node_matrix(rho: np.ndarray, w: np.ndarray, cos_o: np.ndarray) -> np.ndarray:
+    """M (3, n, NODES): the energy ``sum_m w rho`` of each incident angle (rows of ``rho``
+    (n, m, 3), quadrature weights ``w`` (n, m) with cos_o in them) that rides on each node of
+    ``q(theta_o)`` (the hat weights of ``cos_o`` (n, m)); negative values count as 0."""
+    n = rho.shape[0]
+    j, t = hat_position(np.asarray(cos_o).reshape(-1))
+    row = np.repeat(np.arange(n), rho.shape[1]) * NODES
+    e = (np.clip(np.nan_to_num(np.asarray(rho, np.float64)), 0.0, None)
+         * np.asarray(w)[..., None]).reshape(-1, 3)
+    m = np.empty((3, n * NODES))
+    for ch in range(3):
+        m[ch] = (np.bincount(row + j, e[:, ch] * (1.0 - t), n * NODES)
+                 + np.bincount(row + j + 1, e[:, ch] * t, n * NODES))
+    return m.reshape(3, n, NODES)
+
+
+def slice_target(ac: np.ndarray, af: np.ndarray, ae: np.ndarray,
+                 aes: np.ndarray) -> np.ndarray:
+    """The edited table's energy per slice and channel: ``A_c A_es / A_f + (A_e - A_es)``.
+
+    The lobe change (``es``, the model at the edited lobe with the fit's colours) scales the
+    measurement's energy as it scales the model's, ``A_T / A_c = A_es / A_f``; the colour
+    change adds what it adds to the model, ``A_e - A_es``, so that the energy the fit does
+    not explain is neither multiplied by a colour edit nor taken away by it. A lobe-only edit
+    gives ``A_c A_e / A_f``, a colour-only one ``A_c + (A_e - A_f)``, no edit ``A_c``.
+    Slices with no measured or fitted energy keep the transfer's (NaN here).
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = ac * aes / af + (ae - aes)
+    return np.where((ac > 0) & (af > 0) & np.isfinite(t), t, np.nan)
+
+
 class Renormaliser:
     """The reciprocal scaling ``T q(theta_i) q(theta_o)`` over one measured sampling (the
     samples' hat positions cached).
@@ -145,14 +197,48 @@ class Renormaliser:
         return res
 
 
+def balance(m: np.ndarray, target: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """q (NODES, 3) with which each incident angle ``theta`` (n,) of a table reflects
+    ``target`` (n, 3; NaN: no constraint) once scaled by ``q(theta_i) q(theta_o)``; ``m``
+    its :func:`node_matrix`, ``E_t = q(theta_t) sum_n m[t, n] q_n``.
+
+    A symmetric (Sinkhorn) balance: each step multiplies ``q`` by the square root of the
+    angles' ``target / E``, interpolated over the nodes along theta (flat beyond the outer
+    angles); the factor stays reciprocal and the energy is exact angle by angle.
+    """
+    theta = np.asarray(theta, np.float64)
+    js, ts = hat_position(np.cos(theta))
+    nodes = np.linspace(0.0, 0.5 * math.pi, NODES)
+    target = np.asarray(target, np.float64)
+    q = np.ones((NODES, 3))
+    for _ in range(BALANCE_ITERATIONS):
+        qi = q[js] * (1.0 - ts)[:, None] + q[js + 1] * ts[:, None]  # (n, 3)
+        e = qi * np.einsum("ctn,nc->tc", m, q)
+        ok = (e > 0) & np.isfinite(target) & (target > 0)
+        lr = np.log(np.where(ok, target, 1.0) / np.where(ok, e, 1.0))
+        if not ok.any() or np.max(np.abs(lr[ok])) < BALANCE_TOLERANCE:
+            break
+        for ch in range(3):
+            k = ok[:, ch]
+            if k.any():
+                q[:, ch] *= np.exp(0.5 * np.interp(nodes, theta[k], lr[k, ch]))
+        q = np.clip(q, Q_MIN, Q_MAX)
+    return np.ascontiguousarray(q)
+
+
 __all__ = [
+    "BALANCE_ITERATIONS",
+    "BALANCE_TOLERANCE",
     "NODES",
     "Q_MAX",
     "Q_MIN",
     "Renormaliser",
+    "balance",
     "energy_factor",
     "factors",
     "hat_position",
     "interpolate",
     "lobe_deviation",
+    "node_matrix",
+    "slice_target",
 ]

@@ -164,10 +164,8 @@ class EditSession:
 
     @property
     def renormalises(self) -> bool:
-        """Whether the edits are renormalised (:mod:`brdf_usd.edit.energy`): the auto transfer
-        on a format whose sample weights integrate (MERL; not RGL, whose samples follow the
-        source's lobe: an RGL lobe edit is carried as the ratio carries it, unrenormalised)."""
-        return self._tkind == AUTO and getattr(self.measured, "integrating_weights", True)
+        """Whether the edits are renormalised (:mod:`brdf_usd.edit.energy`): the auto transfer."""
+        return self._tkind == AUTO
 
     @cached_property
     def _renormaliser(self):
@@ -192,31 +190,88 @@ class EditSession:
     def energy_factors(self, params: Mapping[str, Value]) -> np.ndarray | None:
         """q (NODES, 3) of an edit: the reciprocal factors that keep its energy
         (:mod:`brdf_usd.edit.energy`); None where nothing is renormalised (a transfer other
-        than auto, no edit, or an edit of colours only). The previews multiply by the same
-        factors."""
+        than auto, no edit, or on a format without incident slices an edit of colours only).
+        The previews multiply by the same factors."""
         p = self.edited(params)
-        if not self._lobe_edited(p):
+        if not self._renormalised(p):
             return None
-        return self._factors(p)
+        if self._slices is None:
+            return self._factors(p)
+        return self._factors(p, self._unscaled(p))
 
-    def _lobe_edited(self, p: Params) -> bool:
-        """Whether an edit is renormalised: auto, with a lobe (nonlinear) parameter changed."""
-        return (self.renormalises
-                and shape_params(self.model, self.fit_params, p) != self.fit_params)
+    @cached_property
+    def _slices(self):
+        """The measurement's incident slices (:attr:`MeasuredBrdf.incident_slices`) or None."""
+        return self.measured.incident_slices
 
-    def _factors(self, p: Params) -> np.ndarray:
-        """q of a lobe edit (cached for the last edit): from the strided samples alone."""
+    def _renormalised(self, p: Params) -> bool:
+        """Whether an edit is renormalised: auto, with any parameter changed where the format
+        has incident slices (the energy is kept slice by slice), else with a lobe
+        (nonlinear) parameter changed (the colour-only pass stays one pass)."""
+        if not self.renormalises or p == self.fit_params:
+            return False
+        if self._slices is not None:
+            return True
+        return shape_params(self.model, self.fit_params, p) != self.fit_params
+
+    def _unscaled(self, p: Params) -> np.ndarray:
+        """The transferred coefficients (3, N) before the energy factors and the blend."""
+        a = self.arrays
+        if self._fast is not None:
+            res = self._fast.apply(a, p, self._linear_delta(p), 0.0, self._tkind,
+                                   self.tau_for(p), None, primed=False)
+            if res is not None:
+                return res
+        res, _, _ = self._transferred(p)
+        return np.where(a.valid, res, a.c)
+
+    def _factors(self, p: Params, table: np.ndarray | None = None) -> np.ndarray:
+        """q of an edit (cached for the last edit): on a format with incident slices, the
+        balance of the transferred ``table`` (3, N) to :func:`~.energy.slice_target` slice by
+        slice; otherwise the lobe's deviation on the strided samples alone."""
         hit = self._last_q
         if hit is not None and hit[0] == p:
             return hit[1]
         from .energy import factors, lobe_deviation
 
         shape = shape_params(self.model, self.fit_params, p)
-        wi, wo, c, f, s, valid, w = self._energy_samples
-        es = self._sample_rho(shape, wi, wo) * s
-        q = factors(lobe_deviation(w, s, valid, c, f, es, self.arrays.eps_rho))
+        if self._slices is not None:
+            q = self._slice_factors(p, shape, table)
+        else:
+            wi, wo, c, f, s, valid, w = self._energy_samples
+            es = self._sample_rho(shape, wi, wo) * s
+            q = factors(lobe_deviation(w, s, valid, c, f, es, self.arrays.eps_rho))
         self._last_q = (p, q)
         return q
+
+    @cached_property
+    def _slice_quadrature(self):
+        """(theta (n,), wi, wo, w, A_c (n, 3)): the incident slices' elevations, the
+        hemisphere quadrature at them (:func:`brdf_usd.physics.hemisphere_quadrature`) and the
+        measurement's directional albedo there (through its own reconstruction)."""
+        from ..physics import hemisphere_quadrature
+
+        _, theta = self._slices
+        theta = np.clip(np.asarray(theta, np.float64), 0.0, 0.5 * math.pi)
+        wi, wo, w = hemisphere_quadrature(theta)
+        wi = np.broadcast_to(wi, wo.shape)
+        ac = np.einsum("nm,nmc->nc", w, np.asarray(self.measured.evaluate(wi, wo), np.float64))
+        return theta, wi, wo, w, ac
+
+    def _slice_factors(self, p: Params, shape: Params, table: np.ndarray) -> np.ndarray:
+        """q with which every incident slice of ``table`` (3, N) reflects the energy of
+        :func:`~.energy.slice_target`: the measurement's, the table's and the models'
+        directional albedos by one quadrature (that of the verdict), the table's through its
+        own reconstruction, balanced by :func:`~.energy.balance`."""
+        from ..physics import model_albedo
+        from .energy import balance, node_matrix, slice_target
+
+        theta, wi, wo, w, ac = self._slice_quadrature
+        af, ae, aes = (model_albedo(self.model, x, theta) for x in (self.fit_params, p, shape))
+        target = slice_target(ac, af, ae, aes)
+        unscaled = self.measured.replace(np.array(table.T))
+        m = node_matrix(np.asarray(unscaled.evaluate(wi, wo), np.float64), w, wo[..., 2])
+        return balance(m, target, theta)
 
     def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""
@@ -336,7 +391,7 @@ class EditSession:
         if b == 1.0:
             par = a.s * self.model.evaluate(p, a.wi, a.wo).T
             return np.where(a.valid, par, a.c)
-        renorm = self._lobe_edited(p)
+        renorm = self._renormalised(p)
         res = None
         if self._fast is not None:
             # renormalised: the transfer first, the energy factors, then the blend
@@ -351,7 +406,7 @@ class EditSession:
             if not renorm:
                 return np.where(a.valid, (1.0 - b) * res + b * par, a.c) if b > 0.0 else res
         if renorm:
-            res = self._renormaliser.scale(res, self._factors(p), out=res)
+            res = self._renormaliser.scale(res, self._factors(p, res), out=res)
         if b > 0.0:
             if par is None:
                 par = self._fast.scaled_rho(a, p) if self._fast is not None else None

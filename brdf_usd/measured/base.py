@@ -50,10 +50,6 @@ class MeasuredBrdf(ABC):
     format: ClassVar[str]
     #: File extensions, with the dot, the first being the canonical one.
     extensions: ClassVar[tuple[str, ...]]
-    #: Whether :attr:`weights` integrate any function over the samples (sums of ``w f``
-    #: approximate its integral): true of a regular grid (MERL's bins); the energy
-    #: renormalisation of an edit (:mod:`brdf_usd.edit.energy`) measures energies that way.
-    integrating_weights: ClassVar[bool] = True
 
     #: The file this BRDF was read from, if any.
     path: Path | None = None
@@ -165,6 +161,14 @@ class MeasuredBrdf(ABC):
         with np.errstate(divide="ignore", invalid="ignore"):
             rho = self.coefficients / self.factors
         return np.where(self.valid, rho, np.nan)
+
+    @property
+    def incident_slices(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(slice (N,) int, theta (T,) radians): the incident elevation slice of every sample,
+        where the format measures per incident direction (RGL's ``theta_i`` rows); None where
+        its samples spread over every incident angle (MERL's bins). An edit keeps its energy
+        slice by slice where there are slices (:mod:`brdf_usd.edit.energy`)."""
+        return None
 
     def __len__(self) -> int:
         return self.coefficients.shape[0]

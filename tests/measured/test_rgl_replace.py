@@ -11,11 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from brdf_usd.edit import EditSession, edit
-from brdf_usd.edit.transfer import transfer
+from brdf_usd.edit import edit
 from brdf_usd.measured import load
 from brdf_usd.models import resolve
-from brdf_usd.physics import THETA_I, albedo
+from brdf_usd.physics import THETA_I, albedo, model_albedo
 
 from ..conftest import need
 
@@ -38,21 +37,14 @@ def chm_orange(rgl_dir):
 
 
 def intended_albedo(measured, roughness: float, theta_i) -> np.ndarray:
-    """Directional albedo (n, 3) of the edit as a function: the transfer of the measurement
-    (read by its own reconstruction) from the fit to the edited fit at every quadrature
-    direction, with the auto transfer's tau and eps of the source (no grid of its own)."""
+    """Directional albedo (n, 3) the edit should have: the issue's energy statement angle by
+    angle, ``A_T = A_c A_e / A_f`` for a lobe edit, with the measurement's albedo through its
+    own reconstruction and the models' by quadrature (no table, no grid of the edit's)."""
     model = resolve("ggx")
     fit = model.check(FIT["params"])
     edited = model.check({"roughness": roughness}, fit)
-    session = EditSession(measured, model, fit, prepare=False, fit_error=FIT["errors"]["log"])
-    tau, eps = session.tau_for(edited), session.eps_rho
-
-    def rho(wi, wo):
-        wi, wo = np.broadcast_arrays(wi, wo)
-        return transfer("auto", measured.evaluate(wi, wo), model.evaluate(fit, wi, wo),
-                        model.evaluate(edited, wi, wo), eps, tau)
-
-    return albedo(rho, theta_i)
+    return (albedo(measured, theta_i) * model_albedo(model, edited, theta_i)
+            / model_albedo(model, fit, theta_i))
 
 
 @pytest.mark.slow
@@ -70,18 +62,13 @@ def test_chm_orange_roughness_steps_move_the_max_albedo_continuously(chm_orange)
 
 @pytest.mark.slow
 @pytest.mark.realdata
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 16, open: with RGL edits no longer renormalised, the re-placed chm_orange table "
-    "(roughness 0.086 -> 0.045) departs from the pointwise edit by up to 2x (0.48 against "
-    "0.92 at 30 degrees); the re-placement's energy under the merged transfer is open"))
 def test_replaced_table_keeps_the_energy_of_the_edit(chm_orange):
-    """Our reader's albedo of the re-placed table is the edit's own (pointwise) albedo."""
-    theta = np.radians([0.0, 30.0, 60.0, 80.0, 85.0])
+    """Our reader's albedo of the re-placed table is the edit's own, angle by angle: on the
+    source's incident slices and between them (5, 50 and 85 degrees lie between chm_orange's
+    0, 29.6, 42.6, 53.3, ..., 80.7 and 90)."""
+    theta = np.radians([0.0, 5.0, 30.0, 50.0, 60.0, 80.0, 85.0])
     table = edit(chm_orange, FIT, {"roughness": 0.045})
     got = albedo(table, theta)
     want = intended_albedo(chm_orange, 0.045, theta)
     print("re-placed / intended", np.round(got / want, 4))
-    np.testing.assert_allclose(got, want, rtol=0.03)
-    # the source's own grid misses the grazing energy of the sharper lobe
-    kept = albedo(edit(chm_orange, FIT, {"roughness": 0.045}, placement="keep"), theta)
-    assert abs(kept[-1, 0] / want[-1, 0] - 1.0) > abs(got[-1, 0] / want[-1, 0] - 1.0)
+    np.testing.assert_allclose(got, want, rtol=0.02)

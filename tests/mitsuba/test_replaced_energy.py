@@ -57,10 +57,6 @@ def test_mitsuba_albedo_of_a_replaced_file_is_the_edits(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.realdata
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 16, open: with RGL edits no longer renormalised, the re-placed chm_orange table "
-    "(roughness 0.086 -> 0.045) departs from the pointwise edit by up to 2x (0.48 against "
-    "0.92 at 30 degrees); the re-placement's energy under the merged transfer is open"))
 def test_mitsuba_albedo_of_a_replaced_real_rgl_edit(rgl_dir, tmp_path):
     from brdf_usd.measured import load
 
@@ -77,6 +73,8 @@ def test_mitsuba_albedo_of_a_replaced_real_rgl_edit(rgl_dir, tmp_path):
     want = intended_albedo(source, 0.045, np.radians(theta))
     print("Mitsuba / ours", np.round(got / ours, 4))
     print("Mitsuba / intended", np.round(got / want, 4))
-    np.testing.assert_allclose(got, ours, rtol=0.005, atol=1e-3)  # what our reader reads
+    # what our reader reads (at 85 degrees Mitsuba's 64 x 64 sample estimate is within 1%)
+    np.testing.assert_allclose(got[:-1], ours[:-1], rtol=0.005, atol=1e-3)
+    np.testing.assert_allclose(got[-1], ours[-1], rtol=0.015)
     np.testing.assert_allclose(got[:-1], want[:-1], rtol=TOLERANCE, atol=1e-3)
     np.testing.assert_allclose(got[-1], want[-1], rtol=0.03)  # grazing: the format's limit

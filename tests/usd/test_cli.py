@@ -93,10 +93,6 @@ def test_demo_folder_layout(tmp_path, tables):
 
 
 @pytest.mark.realdata
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 16, open: the demo's hue rotation of chm_orange's specular, under the merged "
-    "auto transfer and the energy-matched fit, carries red's grazing residual into green and "
-    "blue (albedo 1.49 at 85 degrees), and publish refuses it"))
 def test_demo_with_real_rgl_data_publishes_in_the_source_format(rgl_dir, tmp_path):
     from brdf_usd.cli.demo import run_demo
     from brdf_usd.files import sha256_file

@@ -44,11 +44,6 @@ class RglBrdf(MeasuredBrdf):
 
     format = "rgl"
     extensions = (".bsdf",)
-    #: The samples are placed for the source's lobe: their weights integrate what follows it,
-    #: not an edited lobe's energy (chm_orange, roughness 0.088 -> 0.045: the estimate of the
-    #: edit's energy change was off by 2x), so RGL edits are not renormalised.
-    integrating_weights = False
-
     def __init__(self, data: bytes, path: str | os.PathLike | None = None):
         """Parse and check a tensor file's bytes; ``path`` (if any) names it in errors."""
         self.path = Path(path) if path is not None else None
@@ -133,6 +128,12 @@ class RglBrdf(MeasuredBrdf):
         wi = _spherical(ti, np.zeros_like(ti))
         wo = 2.0 * np.sum(wi * h, axis=-1, keepdims=True) * h - wi
         return dict(t=t_idx, x=xx, y=yy, s=s, u=u, pdf=pdf, h=h, wi=wi, wo=wo)
+
+    @property
+    def incident_slices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(slice (N,), theta (T,)): each sample's ``theta_i`` row and the rows' elevations (as
+        the samples are placed: grazing rows a hair above the horizon)."""
+        return self._grid()["t"], np.minimum(self.theta_i, THETA_I_MAX)
 
     def _ndf_at(self, u: np.ndarray) -> np.ndarray:
         return bilinear(self.ndf, u[:, 0], u[:, 1])
