@@ -128,3 +128,77 @@ def test_real_gold_roughness_edit_keeps_its_detail_and_energy(merl_from_nbrdf):
     assert energy(m, edited, "ggx", fit.params, ed.edited(p)) == pytest.approx(1.0, abs=0.05)
     if verdict(m).ok:
         assert verdict(edited, m).ok
+
+
+# -- energy per incident slice (RGL) -----------------------------------------------------------
+
+
+def test_slice_target_is_the_issue_formula_worked_by_hand():
+    from brdf_usd.edit.energy import slice_target
+
+    ac, af = np.array([[0.5, 0.4, 0.3]]), np.array([[0.4, 0.4, 0.6]])
+    # a lobe edit (es = e): A_c A_e / A_f
+    ae = np.array([[0.44, 0.2, 0.3]])
+    assert np.allclose(slice_target(ac, af, ae, ae), [[0.55, 0.2, 0.15]])
+    # a colour edit (es = f): A_c + (A_e - A_f)
+    assert np.allclose(slice_target(ac, af, ae, af), [[0.54, 0.2, 0.0]])
+    # no edit: A_c; no fitted energy: no constraint
+    assert np.allclose(slice_target(ac, af, af, af), ac)
+    assert np.isnan(slice_target(ac, np.zeros((1, 3)), ae, ae)).all()
+
+
+def test_balance_meets_every_angle_with_a_reciprocal_factor():
+    """A node matrix with known energies: the balanced q reproduces each angle's target,
+    q(theta_i) q(theta_o) is symmetric by construction, and a uniform x4 target gives q = 2."""
+    from brdf_usd.edit.energy import balance
+
+    rng = np.random.default_rng(3)
+    theta = np.radians([0.0, 20.0, 45.0, 60.0, 80.0])
+    m = rng.uniform(0.5, 1.5, (3, len(theta), NODES)) / NODES
+    js, ts = hat_position(np.cos(theta))
+
+    def energies(q):
+        qi = q[js] * (1 - ts)[:, None] + q[js + 1] * ts[:, None]
+        return qi * np.einsum("ctn,nc->tc", m, q)
+
+    e1 = energies(np.ones((NODES, 3)))
+    assert np.allclose(balance(m, 4.0 * e1, theta), 2.0, rtol=1e-4)
+    target = e1 * np.linspace(0.6, 1.4, len(theta))[:, None] * np.array([1.0, 0.8, 1.2])
+    q = balance(m, target, theta)
+    np.testing.assert_allclose(energies(q), target, rtol=1e-3)
+    nan = target.copy()
+    nan[2] = np.nan  # an angle without a constraint keeps what its neighbours give it
+    np.testing.assert_allclose(np.delete(energies(balance(m, nan, theta)), 2, 0),
+                               np.delete(target, 2, 0), rtol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def rgl_detailed(detailed):
+    """The detailed synthetic material written as an RGL file (samples per incident slice)."""
+    from brdf_usd.measured.rgl.writer import resample
+
+    return resample(detailed, theta_i=np.radians([0.0, 20.0, 40.0, 55.0, 70.0, 85.0]),
+                    resolution=32)
+
+
+@pytest.mark.parametrize("edit", [{"roughness": 0.2}, {"roughness": 0.7},
+                                  {"specular": (0.2, 0.5, 0.8)}])
+def test_an_rgl_edit_keeps_its_energy_on_every_incident_slice(rgl_detailed, edit):
+    """The edited table's albedo at each of its slices, integrated through its own
+    reconstruction by the verdict's quadrature, is the target (A_c A_e / A_f for a lobe
+    edit, A_c + A_e - A_f for a colour edit), the models' by their own quadrature."""
+    from brdf_usd.physics import albedo, model_albedo
+
+    model = MODELS["ggx"]
+    fit = model.check(TRUTH)
+    p = model.check(edit, fit)
+    session = EditSession(rgl_detailed, model, fit)
+    _, theta = rgl_detailed.incident_slices
+    ac, af, ae = albedo(rgl_detailed, theta), *(model_albedo(model, x, theta) for x in (fit, p))
+    want = ac * ae / af if "roughness" in edit else ac + ae - af
+    got = albedo(session.apply(p), theta)
+    np.testing.assert_allclose(got[:-1], want[:-1], rtol=0.01)
+    # at 85 degrees the reconstruction also reads the unmeasured samples past the horizon,
+    # which an edit leaves as they are
+    np.testing.assert_allclose(got[-1], want[-1], rtol=0.025)
+    assert session.energy_factors(p) is not None  # the previews get the same factors
