@@ -54,7 +54,7 @@ class EditArrays:
         self.kernels = kernels
         c = np.asarray(measured.coefficients, np.float64)
         n = c.shape[0]
-        self._weights = measured.weights
+        self._measured = measured  # its weights are read on first need (RGL's cost seconds)
         self.c = np.ascontiguousarray(c.T)
         self.valid = np.ascontiguousarray(np.broadcast_to(measured.valid, (n, 3)).T)
         s = np.asarray(measured.factors, np.float64)
@@ -83,7 +83,7 @@ class EditArrays:
     def weights(self) -> np.ndarray:
         """W (N,): the projected-solid-angle weights of the clamped fraction."""
         cos = np.clip(self.wi[:, 2], 0.0, None) * np.clip(self.wo[:, 2], 0.0, None)
-        return frozen(np.asarray(self._weights, np.float64) * cos)
+        return frozen(np.asarray(self._measured.weights, np.float64) * cos)
 
     @cached_property
     def energy(self) -> float:
