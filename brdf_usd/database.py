@@ -1,5 +1,7 @@
-"""The material library under its first name: :mod:`brdf_usd.library` (the store, nearest
-materials, large edits and interpolation) and :mod:`brdf_usd.models.space` (distances)."""
+"""The library's names under their first module name: interpolation through the fits and the
+parameter space (:mod:`brdf_usd.library`, :mod:`brdf_usd.models.space`). The material library
+itself is a USD stage (:mod:`brdf_usd.usd.library`, ``usdbrdf db``); the JSON folder this module
+once stored is converted with ``usdbrdf db convert`` (:mod:`brdf_usd.library.convert`)."""
 
 from __future__ import annotations
 

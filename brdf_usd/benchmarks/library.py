@@ -1,7 +1,7 @@
 """Benchmarks of the material library: building it on a process pool and on a Dask cluster, and
 a nearest query.
 
-- ``library: build N MERL, ggx, 2 workers`` (no target): :func:`brdf_usd.usd.library.
+- ``library: build N MERL, ggx, 2 workers`` (no target): :func:`brdf_usd.library.build.
   build_library` from scratch, GGX fits, a 2-process pool; baseline the same build on one
   worker (the ratio is the speed-up). ``extra``: seconds per material, the median fit seconds
   inside the workers (2 and 1), the largest worker's peak RSS and this process's. Each
@@ -85,7 +85,7 @@ _last: dict = {}
 
 
 def _build(folder: Path, **how) -> float:
-    from ..usd.library import build_library
+    from ..library.build import build_library
 
     out_dir = Path(tempfile.mkdtemp(prefix="usdbrdf-bench-lib-"))
     try:

@@ -30,7 +30,8 @@ def read_fit(fit_file: Path, measured_path: Path, model: str | None):
 
 
 def parse_t(t: float, t_params: tuple[str, ...]) -> float | dict[str, float]:
-    """``--t`` and ``--t-param NAME=T`` as the ``t`` of :func:`brdf_usd.database.interpolate`."""
+    """``--t`` and ``--t-param NAME=T`` as the ``t`` of
+    :func:`brdf_usd.library.interpolate.interpolate`."""
     per = parse_assignments(t_params, "--t-param")
     if not per:
         return t
@@ -88,8 +89,8 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     --material twice, --name) the result is a new Material referencing both sources, stored in
     the edits layer; `usdbrdf publish` writes its table like any other.
     """
-    from ..database import interpolate, interpolation_weights
     from ..fit import fit
+    from ..library.interpolate import interpolate, interpolation_weights
     from ..measured import load
     from .common import is_stage, parse_blend
 
@@ -117,9 +118,9 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     if fa and fb and fa.model != fb.model:
         raise ParameterValueError(f"{fit_a} is a {fa.model!r} fit and {fit_b} a {fb.model!r} "
                                   "fit; interpolation needs one model")
-    from ..database import check_t
     from ..library.interpolate import same_sampling
     from ..models import MODELS
+    from ..models.space import check_t
 
     m = MODELS[model]
     check_t(m, t_value)  # bad t before any fitting

@@ -2,7 +2,8 @@
 pool of one-thread workers, or a Dask distributed cluster (its ``Client`` is such an executor).
 
 :func:`fit_file` is the unit of work: a pure top-level function of a path and model names that
-returns plain data (parameters, errors, hash, seconds), so tables never cross the wire.
+returns plain data (parameters, errors, hash, seconds), so tables never cross the wire
+(:func:`fit_measured` is the same fit in the calling process, as ``usdbrdf db add`` makes it).
 """
 
 from __future__ import annotations
@@ -35,7 +36,19 @@ def one_thread() -> None:
 
 
 def fit_file(path: str, models: Sequence[str], metric: str = "log") -> dict:
-    """Fit ``models`` to the measured file ``path``.
+    """Fit ``models`` to the measured file ``path`` in a worker (one thread: :func:`one_thread`).
+
+    Returns
+    -------
+    ``{"path", "sha256", "format", "seconds", "fits": {model: Fit.to_dict()}}``
+    (:func:`fit_measured`).
+    """
+    one_thread()
+    return fit_measured(path, models, metric)
+
+
+def fit_measured(path: str, models: Sequence[str], metric: str = "log") -> dict:
+    """Fit ``models`` to the measured file ``path`` (in this process, as it is set up).
 
     Returns
     -------
@@ -49,7 +62,6 @@ def fit_file(path: str, models: Sequence[str], metric: str = "log") -> dict:
     from ..fit import fit
     from ..measured import detect_format
 
-    one_thread()
     t0 = time.perf_counter()
     sha = sha256_file(path)
     measured = detect_format(path).read(path)

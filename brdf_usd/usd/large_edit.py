@@ -191,3 +191,46 @@ def library_edited_table(measured, model: str, own_edit, params: Mapping,
         del other
     total = sum(weights)
     return blend_tables(tables, [w / total for w in weights])
+
+
+def edit_nearest(library, model: str, target_params: Mapping, k: int = 1,
+                 blend: float | str = 0.0):
+    """A measured file made through the library alone (``usdbrdf db edit``, method 4b without
+    an original): the edit applied to the nearest library material(s) instead of stretching
+    one far from its measurement.
+
+    Parameters
+    ----------
+    library : a :class:`brdf_usd.usd.library.Library`.
+    model : model whose fits are compared and edited.
+    target_params : the edited parameters ``p_e`` (those not given keep each chosen material's
+        fitted values; they are compared at the library median).
+    k : 1 (the nearest material) or 2 (the two nearest, inverse-distance weighted; a material
+        at distance 0 is used alone).
+    blend : large-edit blend of each edit.
+
+    Returns
+    -------
+    ``edit(m_f, fit_f, p_e)`` for the nearest ``f``, or the weighted average of two such edits
+    (same format and sampling required, else :class:`~brdf_usd.errors.FormatError` naming
+    both).
+    """
+    from ..edit import edit
+    from ..errors import ParameterValueError
+    from ..library.interpolate import blend_tables, check_same_sampling
+
+    if k not in (1, 2):
+        raise ParameterValueError(f"k {k!r}: must be 1 or 2")
+    near = library.nearest(model, target_params, k=k)
+    entries = [library.entry(n) for n, _ in near]
+    tables = [e.load() for e in entries]
+    if len(tables) == 2:
+        check_same_sampling(tables[0], tables[1], (f"material {near[0][0]!r}",
+                                                   f"material {near[1][0]!r}"))
+    results = [edit(m, e.fit(model).to_fit(), target_params, blend)
+               for e, m in zip(entries, tables, strict=True)]
+    dists = [d for _, d in near]
+    if len(results) == 1 or dists[0] == 0.0:
+        return results[0]
+    inv = [1.0 / d for d in dists]
+    return blend_tables(results, [w / sum(inv) for w in inv])

@@ -1,5 +1,7 @@
-"""The material library as a USD stage: one Material per measured file, with ``MeasuredBrdfAPI``
-and its fits authored exactly as on any asset, built incrementally on an executor.
+"""The material library: one USD stage, one Material per measured file, with
+``MeasuredBrdfAPI`` and its fits authored exactly as on any asset. This module reads and writes
+that stage; filling it (``usdbrdf db build`` / ``db add`` / ``db convert``) is
+:mod:`brdf_usd.library`.
 
 Layout of ``library.usda``::
 
@@ -7,34 +9,29 @@ Layout of ``library.usda``::
     /Library/<name>               Material, MeasuredBrdfAPI (file relative to the library),
                                   brdf:measured:sha256, BrdfFitAPI:<model> per fitted model
 
-A build (:func:`build_library`) finds measured files under folders by their content (MERL
-``.binary``, RGL ``.bsdf``: the formats' ``sniff``), fits only new or changed files (by
-SHA-256; an unchanged stat spares re-hashing), drops entries whose file is gone, and rewrites
-the library atomically. The whole build holds an exclusive lock
-(:func:`brdf_usd.files.exclusive_lock`) on ``.<library>.lock`` beside it, so two builders at
-once run one after the other: the second finds the first's fits and fits only what is still
-missing. Tables are never held by the library: an entry loads its
-table on demand (:meth:`LibraryEntry.load`), checked against the hash its fits were made on.
+The library references each measured file where it lies (relative to the library), never a
+copy. Every change holds an exclusive lock (:func:`brdf_usd.files.exclusive_lock`) on
+``.<library>.lock`` beside it, re-reads the library under it and rewrites it atomically
+(:func:`write_library`), so concurrent writers lose nothing. Tables are never held by the
+library: an entry loads its table on demand (:meth:`LibraryEntry.load`), checked against the
+hash its fits were made on.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from ..errors import (
-    BrdfUsdError,
     DatabaseError,
     HashMismatchError,
     OutputError,
     StageError,
     choices,
 )
-from ..files import refuse_overwrite
 from . import author as A
 from .stage import MeasuredMaterial, file_stat, find_materials, measured_sha256
 
@@ -42,6 +39,11 @@ from .stage import MeasuredMaterial, file_stat, find_materials, measured_sha256
 LIBRARY_VERSION = 1
 ROOT = "/Library"
 _MARKER = "usdbrdf:library"
+#: What a library file may be named.
+SUFFIXES = (".usda", ".usd", ".usdc")
+#: The index of the JSON material folder of usdbrdf before the library was a stage: such a
+#: folder is converted once (:mod:`brdf_usd.library.convert`, ``usdbrdf db convert``).
+JSON_INDEX = "index.json"
 
 
 def lock_path(library: str | os.PathLike) -> Path:
@@ -52,11 +54,24 @@ def lock_path(library: str | os.PathLike) -> Path:
 
 @contextlib.contextmanager
 def library_lock(library: str | os.PathLike) -> Iterator[None]:
-    """Hold the exclusive lock of a library (blocking until other builders let it go)."""
+    """Hold the exclusive lock of a library (blocking until other writers let it go)."""
     from ..files import exclusive_lock
 
     with exclusive_lock(lock_path(library), what="library lock"):
         yield
+
+
+def check_library_path(path: str | os.PathLike) -> Path:
+    """``path`` as a library to create or update: a USD file name in an existing folder, and a
+    library already when it exists (refused before any work otherwise)."""
+    path = Path(path)
+    if path.suffix.lower() not in SUFFIXES:
+        raise OutputError(f"{path}: the library is a USD stage; name it *.usda")
+    if not path.parent.resolve().is_dir():
+        raise OutputError(f"{path}: folder {path.parent} does not exist")
+    if path.exists():
+        Library.open(path)
+    return path
 
 
 # -- reading -----------------------------------------------------------------------------------
@@ -123,6 +138,9 @@ class Library:
     def open(cls, path: str | os.PathLike) -> Library:
         """Read a library; :class:`DatabaseError` when ``path`` is not one."""
         path = Path(path)
+        if path.is_dir() and (path / JSON_INDEX).is_file():
+            raise DatabaseError(f"{path}: a JSON material folder of an earlier usdbrdf; convert "
+                                f"it once with `usdbrdf db convert {path} -o library.usda`")
         if not path.is_file():
             raise DatabaseError(f"{path}: no such library; build one with `usdbrdf db build`")
         stage = _open_library_stage(path)
@@ -192,61 +210,30 @@ def _open_library_stage(path: Path):
             from None
 
 
-# -- finding measured files ------------------------------------------------------------------
-
-
-def find_measured(folders: Iterable[str | os.PathLike]) -> list[tuple[Path, str]]:
-    """``[(path, format), ...]`` of every regular file under ``folders`` whose content is a
-    measured BRDF (the formats' ``sniff`` of its first bytes), sorted, resolved, unique."""
-    from ..measured import FORMATS
-
-    found: dict[Path, str] = {}
-    for folder in folders:
-        folder = Path(folder)
-        if not folder.is_dir():
-            raise DatabaseError(f"{folder}: not a folder of measured files")
-        for root, dirs, files in os.walk(folder):
-            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-            for name in sorted(files):
-                p = Path(root, name)
-                if name.startswith(".") or not p.is_file():
-                    continue
-                try:
-                    with open(p, "rb") as f:
-                        head = f.read(64)
-                except OSError:
-                    continue
-                fmt = next((n for n, c in FORMATS.items() if c.sniff(head)), None)
-                if fmt is not None:
-                    found.setdefault(p.resolve(), fmt)
-    return sorted(found.items())
-
-
-# -- building ----------------------------------------------------------------------------------
+# -- writing -----------------------------------------------------------------------------------
 
 
 @dataclass
-class BuildReport:
-    """What a build did: materials fitted, kept, dropped; per-material fit seconds."""
+class Update:
+    """A material a write defines or changes: its name, measured file (resolved), format, the
+    hash of the content and the fits (:class:`brdf_usd.fit.Fit`) made on it."""
 
-    library: str
-    fitted: list[str] = field(default_factory=list)
-    reused: list[str] = field(default_factory=list)
-    removed: list[str] = field(default_factory=list)
-    seconds: dict[str, float] = field(default_factory=dict)
-    wall: float = 0.0
-
-    def to_dict(self) -> dict:
-        return {"library": self.library, "fitted": self.fitted, "reused": self.reused,
-                "removed": self.removed, "seconds": self.seconds, "wall": self.wall}
+    name: str
+    file: Path
+    format: str
+    sha256: str
+    fits: list = field(default_factory=list)
 
 
-def _asset(library: Path, file: Path) -> str:
-    rel = os.path.relpath(file, library.resolve().parent)
+def asset_path(library: str | os.PathLike, file: str | os.PathLike) -> str:
+    """The asset path of ``file`` as the library authors it: relative to the library."""
+    rel = os.path.relpath(file, Path(library).resolve().parent)
     return Path(rel).as_posix() if rel.startswith("..") else "./" + Path(rel).as_posix()
 
 
-def _unique_name(stem: str, taken: set[str]) -> str:
+def unique_name(stem: str, taken: set[str]) -> str:
+    """A prim name made from ``stem`` (``gold-paint`` -> ``gold_paint``), not in ``taken``
+    (``_2``, ``_3``, ... appended); added to ``taken``."""
     from pxr import Tf
 
     base = Tf.MakeValidIdentifier(stem)
@@ -257,108 +244,32 @@ def _unique_name(stem: str, taken: set[str]) -> str:
     return name
 
 
-def build_library(folders: Sequence[str | os.PathLike], output: str | os.PathLike,
-                  models: Sequence[str] = ("ggx",), metric: str = "log", *,
-                  workers: int | None = None, dask: str | None = None,
-                  bar: bool | None = None) -> BuildReport:
-    """Build or update the library ``output`` from the measured files under ``folders``.
+def check_name(name: str) -> str:
+    """``name`` when it can name a library material (a USD prim name), else
+    :class:`~brdf_usd.errors.ParameterValueError` saying what can."""
+    from pxr import Sdf
 
-    Parameters
-    ----------
-    folders : folders searched (recursively) for measured files, by content.
-    output : the library stage (``.usda``); created, or updated in place (atomically).
-    models, metric : fits to make (each file gets every model).
-    workers : processes of the default :class:`~concurrent.futures.ProcessPoolExecutor`.
-    dask : address of a Dask distributed scheduler to fit on instead (same file paths there).
-    bar : progress bar on/off (None: :mod:`brdf_usd._progress`'s switch).
+    from ..errors import ParameterValueError
 
-    Returns
-    -------
-    :class:`BuildReport`. Only files that are new, changed (by SHA-256) or lack a model's fit
-    are fitted; entries whose file no longer exists are dropped (``removed``).
-    """
-    from .._progress import progress
-    from ..fit import METRICS
-
-    t0 = time.perf_counter()
-    output = Path(output)
-    models = list(dict.fromkeys(models)) or ["ggx"]
-    A.check_models(models, "--model")
-    if metric not in METRICS:
-        raise DatabaseError(f"unknown metric {metric!r}; valid metrics: {choices(METRICS)}")
-    if output.suffix.lower() not in (".usda", ".usd", ".usdc"):
-        raise OutputError(f"{output}: the library is a USD stage; name it *.usda")
-    if not output.parent.resolve().is_dir():
-        raise OutputError(f"{output}: folder {output.parent} does not exist")
-    if output.exists():
-        Library.open(output)  # not a library: refused before any work
-    files = find_measured(folders)
-    refuse_overwrite(output, [path for path, _ in files])  # (path, format) pairs
-    report = BuildReport(str(output))
-    with library_lock(output):
-        old = Library.open(output) if output.exists() else Library(output, {})
-        by_file = {e.file.resolve(): e for e in old.entries.values()
-                   if e.file is not None and e.file.is_file()}
-        report.removed = sorted(n for n, e in old.entries.items()
-                                if e.file is None or not e.file.is_file())
-        todo: list[tuple[Path, list[str]]] = []
-        for path, _ in files:
-            e = by_file.get(path)
-            if e is None:
-                todo.append((path, models))
-                continue
-            sha = measured_sha256(path, (e.stat, e.sha256) if e.stat else None)
-            want = models if sha == e.sha256 else sorted({*models, *e.fits})
-            missing = [m for m in want if sha != e.sha256 or m not in e.fits
-                       or e.fits[m].metric != metric or e.fits[m].sha256 != sha]
-            if missing:
-                todo.append((path, missing))
-            else:
-                report.reused.append(e.name)
-        results = _fit_all(todo, metric, workers, dask, progress, bar)
-        _write(output, old, by_file, results, report)
-    report.wall = time.perf_counter() - t0
-    return report
+    if not isinstance(name, str) or not Sdf.Path.IsValidIdentifier(name):
+        raise ParameterValueError(f"material name {name!r}: a library material is a USD prim; "
+                                  "use letters, digits and '_' (not a digit first)")
+    return name
 
 
-def _fit_all(todo, metric, workers, dask, progress, bar) -> list[dict]:
-    from concurrent.futures import as_completed
-
-    from ..library.worker import executor, fit_file
-
-    if not todo:
-        return []
-    from concurrent.futures.process import BrokenProcessPool
-
-    out = []
-    with executor(workers=workers, dask=dask) as pool:
-        futures = {pool.submit(fit_file, str(p), list(ms), metric): p for p, ms in todo}
-        for fut in progress(as_completed(futures), total=len(futures), desc="fitting",
-                            enabled=bar):
-            try:
-                out.append(fut.result())
-            except BrokenProcessPool:
-                raise DatabaseError(f"{futures[fut]}: the worker fitting it died (out of "
-                                    "memory?); nothing was written") from None
-            except BrdfUsdError:
-                raise
-            except Exception as exc:  # e.g. a Dask worker without brdf_usd or the file
-                raise DatabaseError(f"{futures[fut]}: fitting failed on the worker "
-                                    f"({type(exc).__name__}: {exc}); nothing was written") \
-                    from None
-    return sorted(out, key=lambda r: r["path"])
-
-
-def _write(output: Path, old: Library, by_file: dict, results: list[dict],
-           report: BuildReport) -> None:
+def write_library(output: str | os.PathLike, removed: Sequence[str] = (),
+                  updates: Sequence[Update] = ()) -> None:
+    """Rewrite the library ``output`` atomically (created when absent): the materials in
+    ``removed`` dropped, each of ``updates`` defined (or pointed at its file, when it names
+    another) with its hash, file stat and fits. Call it holding :func:`library_lock`, with
+    the updates made against the library as it is under that lock."""
     from pxr import Sdf, Usd, UsdGeom
 
     from ..files import atomic_write
-    from ..fit import Fit
+    from . import schema as S
     from .build import define_measured_material
 
-    if not results and not report.removed and output.exists():
-        return  # nothing changed: the file is left as it is
+    output = Path(output)
     layer = Sdf.Layer.CreateAnonymous(".usda")
     if output.exists():
         layer.ImportFromString(output.read_text())
@@ -366,24 +277,19 @@ def _write(output: Path, old: Library, by_file: dict, results: list[dict],
     root = UsdGeom.Scope.Define(stage, ROOT).GetPrim()
     stage.SetDefaultPrim(root)
     root.SetCustomDataByKey(_MARKER, {"version": LIBRARY_VERSION})
-    for name in report.removed:
+    for name in removed:
         stage.RemovePrim(f"{ROOT}/{name}")
-    taken = set(old.entries) - set(report.removed)
-    for r in results:
-        path = Path(r["path"])
-        e = by_file.get(path)
-        if e is None:
-            name = _unique_name(path.name.split(".")[0], taken)
-            prim = define_measured_material(root, name, _asset(output, path),
-                                            r["format"]).GetPrim()
-        else:
-            name = e.name
-            prim = stage.GetPrimAtPath(f"{ROOT}/{name}")
-        A.write_measured_sha(prim, r["sha256"], file_stat(path))
-        for d in r["fits"].values():
-            A.write_fit(prim, Fit.from_dict(d), r["sha256"])
-        report.fitted.append(name)
-        report.seconds[name] = float(r["seconds"])
+    for u in updates:
+        asset = asset_path(output, u.file)
+        prim = stage.GetPrimAtPath(f"{ROOT}/{u.name}")
+        if not prim:
+            prim = define_measured_material(root, u.name, asset, u.format).GetPrim()
+        elif getattr(prim.GetAttribute(S.MEASURED_FILE).Get(), "path", None) != asset:
+            prim.GetAttribute(S.MEASURED_FILE).Set(Sdf.AssetPath(asset))
+            prim.GetAttribute(S.MEASURED_FORMAT).Set(u.format)
+        A.write_measured_sha(prim, u.sha256, file_stat(u.file))
+        for f in u.fits:
+            A.write_fit(prim, f, u.sha256)
     A.stamp_layer(layer)
     text = layer.ExportToString()
     with atomic_write(output) as f:

@@ -185,9 +185,9 @@ def library_asset(tmp_path_factory) -> tuple[Path, Path]:
     materials (glossy, satin, matte) built into a library (the real ``build_library``), a
     stage of satin and glossy fitted by the real solver, and ``mix``, their interpolation at
     :data:`MIX_T` (``interpolate_stage``)."""
+    from brdf_usd.library.build import build_library
     from brdf_usd.usd.build import build_demo_asset
     from brdf_usd.usd.interpolate import interpolate_stage
-    from brdf_usd.usd.library import build_library
     from brdf_usd.usd.ops import fit_stage
     from tests.library.conftest import MATERIALS, write_material
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from brdf_usd.errors import DatabaseError, HashMismatchError
-from brdf_usd.usd.library import Library, build_library
+from brdf_usd.library.build import build_library
+from brdf_usd.usd.library import Library
 from tests.library.conftest import MATERIALS, write_material
 
 #: ``usdbrdf`` as a separate process.

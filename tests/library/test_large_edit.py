@@ -11,7 +11,8 @@ from contextlib import redirect_stderr, redirect_stdout
 import numpy as np
 import pytest
 
-from brdf_usd.usd.library import Library, build_library
+from brdf_usd.library.build import build_library
+from brdf_usd.usd.library import Library
 
 SATIN = "/World/Looks/satin"
 

@@ -7,7 +7,8 @@ import os
 import pytest
 
 from brdf_usd.errors import DatabaseError
-from brdf_usd.usd.library import Library, build_library
+from brdf_usd.library.build import build_library
+from brdf_usd.usd.library import Library
 from tests.usd.assets import ROOT, usdbrdf
 
 

@@ -119,7 +119,7 @@ def _layer_errors(path: Path) -> list:
 def test_every_layer_we_write_validates_on_its_own(published, tmp_path, tmp_path_factory):
     from pxr import Sdf, Usd, UsdGeom
 
-    from brdf_usd.usd.library import build_library
+    from brdf_usd.library.build import build_library
 
     stage_path, version, _ = published
     library = tmp_path / "library.usda"

@@ -1,4 +1,5 @@
-"""Material database, nearest neighbours, large edits through the database, interpolation."""
+"""The parameter space (distances, lerp, t) and interpolation through the fits (method 5); the
+library's own tests are tests/library."""
 
 from __future__ import annotations
 
@@ -9,16 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from brdf_usd.database import (
-    Database,
-    DatabaseError,
-    distance,
-    edit_nearest,
-    interpolate,
-    interpolation_weights,
-    lerp_params,
-)
-from brdf_usd.edit import edit
+from brdf_usd.database import distance, interpolate, interpolation_weights, lerp_params
 from brdf_usd.errors import BrdfUsdError, ParameterValueError, UnknownParameterError
 from brdf_usd.files import sha256_file
 from brdf_usd.fit import fit
@@ -39,15 +31,6 @@ def tables(tmp_path_factory):
         m = load(path)
         out[name] = (path, m, fit(m, "ggx"))
     return out
-
-
-@pytest.fixture(scope="module")
-def db(tables, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("lib") / "lib"
-    database = Database.open(folder, create=True)
-    for path, _, _ in tables.values():
-        database.add(path)
-    return database
 
 
 # -- parameter space ------------------------------------------------------------------------
@@ -100,106 +83,6 @@ def test_t_outside_unit_interval_is_refused(t):
 def test_unknown_parameter_in_t_lists_the_valid_ones():
     with pytest.raises(UnknownParameterError, match="'diffuse', 'specular' or 'roughness'"):
         lerp_params("ggx", {}, {}, {"shine": 0.5})
-
-
-# -- database -------------------------------------------------------------------------------
-
-
-def test_database_round_trip_through_the_index(db, tables):
-    again = Database.open(db.folder)
-    assert again.names == sorted(PRESETS)
-    for name, (path, _, _) in tables.items():
-        rec = again.entry(name)
-        assert rec["sha256"] == sha256_file(path)
-        assert rec["format"] == "merl"
-        assert (again.folder / rec["file"]).read_bytes() == path.read_bytes()
-        f = again.fit(name, "ggx")
-        assert f.to_dict() == db.fit(name, "ggx").to_dict()
-        assert f.measured_sha256 == rec["sha256"]
-    index = json.loads((db.folder / "index.json").read_text())
-    assert index["version"] == 1 and set(index["materials"]) == set(PRESETS)
-
-
-def test_fit_is_reused_while_the_sha_matches_and_redone_when_it_changes(tables, tmp_path):
-    path, m, _ = tables["gold"]
-    database = Database.open(tmp_path / "lib", create=True)
-    database.add(path, name="g")
-    first = database.entry("g")["fits"]["ggx"]
-    database.add(path, name="g")  # same content: the stored fit (same seconds) is kept
-    assert Database.open(tmp_path / "lib").entry("g")["fits"]["ggx"] == first
-    # other content under the same name: refitted against the new hash
-    other = m.replace(m.coefficients * 0.5).save(tmp_path / "gold_dark.binary")
-    database.add(other, name="g")
-    rec = Database.open(tmp_path / "lib").entry("g")
-    assert rec["sha256"] == sha256_file(other) != first["measured_sha256"]
-    assert rec["fits"]["ggx"]["measured_sha256"] == rec["sha256"]
-    database.remove("g")
-    assert Database.open(tmp_path / "lib").names == []
-    assert not (tmp_path / "lib" / "materials" / "g.binary").exists()
-
-
-def test_unknown_material_and_missing_database_name_the_choices(db, tmp_path):
-    with pytest.raises(DatabaseError, match="'blue_satin', 'gold' or 'red_plastic'"):
-        db.fit("copper", "ggx")
-    with pytest.raises(DatabaseError, match=r"no index\.json"):
-        Database.open(tmp_path / "nothing")
-    (tmp_path / "bad").mkdir()
-    (tmp_path / "bad" / "index.json").write_text("{not json")
-    with pytest.raises(DatabaseError, match=r"index\.json"):
-        Database.open(tmp_path / "bad")
-
-
-def test_nearest_picks_the_material_with_the_nearest_fit(db, tables):
-    gold = tables["gold"][2].params
-    near = db.nearest("ggx", gold, k=2)
-    assert near[0] == ("gold", 0.0)
-    assert near[1][1] > 0
-    # by roughness alone: blue satin (true roughness 0.55) is the roughest of the three
-    assert tables["blue_satin"][2].params["roughness"] > 0.45
-    # an edit of blue satin: the parameters not given are its fit's, so only roughness differs
-    satin = tables["blue_satin"][2].params
-    near = db.nearest("ggx", {"roughness": 0.9}, k=3, base=satin)
-    assert near[0][0] == "blue_satin"
-    fitted = satin["roughness"]
-    assert near[0][1] == pytest.approx(math.log(0.9 / fitted) / math.log(100), rel=1e-9)
-    assert near[0][1] < near[1][1] <= near[2][1]
-    # otherwise every parameter is compared, those not given at the library's median
-    from brdf_usd.models.space import distance, median_params
-
-    fits = {n: tables[n][2].params for n in ("gold", "red_plastic", "blue_satin")}
-    query = {**median_params("ggx", fits.values()), "roughness": 0.9}
-    want = sorted((distance("ggx", query, p), n) for n, p in fits.items())
-    got = db.nearest("ggx", {"roughness": 0.9}, k=3)
-    assert [n for n, _ in got] == [n for _, n in want]
-    assert [d for _, d in got] == pytest.approx([d for d, _ in want], rel=1e-9)
-    with pytest.raises(UnknownParameterError, match="valid parameters"):
-        db.nearest("ggx", {"shine": 1.0})
-
-
-# -- method 4b ------------------------------------------------------------------------------
-
-
-def test_edit_nearest_k1_equals_edit_on_the_nearest_material(db, tables):
-    target = dict(tables["blue_satin"][2].params, roughness=0.45)
-    name = db.nearest("ggx", target, k=1)[0][0]
-    assert name == "blue_satin"
-    got = edit_nearest(db, "ggx", target, k=1)
-    _, m, _ = tables[name]
-    want = edit(m, db.fit(name, "ggx"), target)
-    assert got.to_bytes() == want.to_bytes()
-
-
-def test_edit_nearest_k2_lies_between_the_two_edits(db, tables):
-    target = {"roughness": 0.4}
-    (a, da), (b, db_) = db.nearest("ggx", target, k=2)
-    ea = edit(db.load(a), db.fit(a, "ggx"), target).samples
-    eb = edit(db.load(b), db.fit(b, "ggx"), target).samples
-    got = edit_nearest(db, "ggx", target, k=2).samples
-    both = np.isfinite(ea) & np.isfinite(eb)
-    wa = (1 / da) / (1 / da + 1 / db_)
-    assert np.allclose(got[both], wa * ea[both] + (1 - wa) * eb[both], rtol=1e-12, atol=1e-12)
-    with pytest.raises(ParameterValueError, match="1 or 2"):
-        edit_nearest(db, "ggx", target, k=3)
 
 
 # -- method 5 -------------------------------------------------------------------------------
@@ -290,43 +173,9 @@ def _cli(args):
 
 
 def test_cli_help_has_examples():
-    for args in (["interpolate", "--help"], ["db", "--help"], ["db", "edit", "--help"]):
+    for args in (["interpolate", "--help"],):
         code, out, _ = _cli(args)
         assert code == 0 and "Example" in out
-
-
-@pytest.mark.slow  # over 30 s on the shared machine (durations run)
-def test_cli_db_add_list_nearest_edit(tables, tmp_path):
-    lib = tmp_path / "lib"
-    gold, satin = tables["gold"][0], tables["blue_satin"][0]
-    code, out, err = _cli(["db", "add", str(lib), str(gold), str(satin), "--json"])
-    assert code == 0, err
-    assert json.loads(out)["added"] == ["gold", "blue_satin"]
-    code, out, _ = _cli(["db", "list", str(lib), "--json"])
-    mats = json.loads(out)["materials"]
-    assert sorted(mats) == ["blue_satin", "gold"] and "ggx" in mats["gold"]["fits"]
-    code, out, _ = _cli(["db", "nearest", str(lib), "--model", "ggx", "--set", "roughness=0.6",
-                         "--k", "2", "--json"])
-    near = json.loads(out)["nearest"]
-    assert [n["name"] for n in near] == ["blue_satin", "gold"]
-    dest = tmp_path / "edited.binary"
-    code, out, err = _cli(["db", "edit", str(lib), "--set", "roughness=0.5", "-o", str(dest),
-                           "--json"])
-    assert code == 0, err
-    database = Database.open(lib)
-    want = edit(database.load("blue_satin"), database.fit("blue_satin", "ggx"),
-                {"roughness": 0.5})
-    assert dest.read_bytes() == bytes(want.to_bytes())
-    # bad input: one line, exit 2, nothing written
-    bad = tmp_path / "bad.binary"
-    code, _, err = _cli(["db", "edit", str(lib), "--set", "shine=1", "-o", str(bad)])
-    assert code == 2 and "valid parameters" in err and err.count("\n") == 1
-    assert not bad.exists()
-    stored = lib / database.entry("gold")["file"]
-    before = stored.read_bytes()
-    code, _, err = _cli(["db", "edit", str(lib), "--set", "roughness=0.3", "-o", str(stored)])
-    assert code == 2 and "is a file of the database" in err
-    assert stored.read_bytes() == before
 
 
 @pytest.mark.slow  # over 30 s on the shared machine (durations run)
@@ -359,14 +208,10 @@ def test_cli_interpolate_with_fits_and_bad_input(tables, tmp_path):
 def test_main_prints_one_line_and_exits_2_for_bad_input(monkeypatch, capsys, tables, tmp_path):
     from brdf_usd import cli
 
-    monkeypatch.setitem(cli.COMMANDS, "db", "Material database.")
     monkeypatch.setitem(cli.COMMANDS, "interpolate", "Interpolate two materials.")
     a, b = tables["gold"][0], tables["blue_satin"][0]
     out = tmp_path / "x.binary"
     assert cli.main(["interpolate", str(a), str(b), "--t", "-0.5", "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("usdbrdf: error: t -0.5") and err.count("\n") == 1
-    assert cli.main(["db", "list", str(tmp_path / "none")]) == 2
-    err = capsys.readouterr().err
-    assert "not a material database" in err and err.count("\n") == 1
     assert not out.exists()
