@@ -34,7 +34,7 @@ COMMANDS = {
     "convert": "Convert between measured formats (RGL <-> MERL, MERL -> MERL, RGL -> RGL).",
     "render": "Path-trace a measured file on the preview sphere with Mitsuba 3 (reference).",
     "interpolate": "Interpolate two measured materials through their fits (t=0 is A, t=1 is B).",
-    "db": "A library of measured materials and fits: add, list, nearest, large edits.",
+    "db": "The material library (one USD stage): build, add, list, nearest, large edits.",
     "demo": "Build a small asset, fit, edit, publish and preview it: the main job end to end.",
     "env": "Print the variables other processes need to see the usdBrdf schemas and shaders.",
     "bench": "Measure the performance figures (medians, ratios to naive baselines).",
