@@ -1,8 +1,9 @@
 """The interactive editor of ``usdbrdf edit STAGE``: a local web page over a stage's materials.
 
-The domain (materials, states, previews, checks, saves, publishes) is :mod:`.session`; the
-transport (server, access checks, routes) is :mod:`.http`; previews and publishes run in child
-processes (:mod:`.render_worker`, :mod:`.publish_worker`).
+The domain: materials, saves and publishes (:mod:`.session`), on previews and checks
+(:mod:`.previews`) of request states, checked in :mod:`.state`; the transport: access checks and
+routes (:mod:`.http`), served by :mod:`.server`; previews and publishes run in child processes
+(:mod:`.render_worker`, :mod:`.publish_worker`).
 
 >>> from brdf_usd.editor import run_editor                      # doctest: +SKIP
 >>> run_editor("shot.usda", material="/World/Looks/gold")       # doctest: +SKIP
@@ -10,7 +11,7 @@ processes (:mod:`.render_worker`, :mod:`.publish_worker`).
 
 from __future__ import annotations
 
-from .http import EditorServer, run_editor
+from .server import EditorServer, run_editor
 from .session import EditorSession
 
 __all__ = ["EditorServer", "EditorSession", "run_editor"]

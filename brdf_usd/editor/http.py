@@ -1,9 +1,10 @@
-"""The editor's transport: a local web server and JSON API over a :class:`.session.EditorSession`.
+"""The editor's transport: the page and JSON API over a :class:`.session.EditorSession`, its
+access checks and routes (the request handler a :class:`.server.EditorServer` serves).
 
 A stdlib :class:`~http.server.ThreadingHTTPServer` bound to 127.0.0.1 (a free port unless one
-is given) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside this module)
-and a small JSON API; the work behind it is :mod:`.session` (a *state* is described
-there).
+is given, :mod:`.server`) serves the page (``index.html``, ``editor.js``, ``editor.css`` beside
+this module) and a small JSON API; the work behind it is :mod:`.session` (a *state* is
+described in :mod:`.state`).
 
 API (JSON in and out; errors are ``{"error": message}``):
 
@@ -52,7 +53,7 @@ API (JSON in and out; errors are ``{"error": message}``):
     the stored ``library`` choice in the reply); an interpolated material's state with ``"t"``
     re-authors the interpolation (:func:`brdf_usd.usd.interpolate.reinterpolate_stage`).
 ``POST /api/quit``
-    Stops the editor (:func:`run_editor` returns 0).
+    Stops the editor (:func:`.server.run_editor` returns 0).
 
 A bad request (unknown prim, model, parameter or key, a value out of bounds, malformed or too
 deeply nested JSON) answers HTTP 400 with the package's error message (it names the prim or
@@ -60,11 +61,11 @@ parameter and lists the valid choices), a body over :data:`MAX_BODY` 413; an une
 answers 500 with a one-line message; the server keeps running either way.
 
 Access (as Jupyter does): each server makes a random token (:func:`secrets.token_urlsafe`). The
-URL it prints and opens carries it once (``?token=...``; :func:`run_editor` opens it through a
-private 0600 page, so it is not on the browser's command line); a GET with a valid token sets
-it as an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303) to the
-same URL without it (opened from another site, a page that moves on by itself: browsers do not
-send a Strict cookie after a cross-site redirect). Every page and API route then needs the
+URL it prints and opens carries it once (``?token=...``; :func:`.server.run_editor` opens it
+through a private 0600 page, so it is not on the browser's command line); a GET with a valid
+token sets it as an HttpOnly, SameSite=Strict cookie (named after the port) and redirects (303)
+to the same URL without it (opened from another site, a page that moves on by itself: browsers
+do not send a Strict cookie after a cross-site redirect). Every page and API route then needs the
 cookie: none answers 401, a wrong token 403 (compared in constant time). The Host header must
 be this server's (no DNS rebinding), POSTs must be ``application/json`` with an Origin header
 of this server's own origin, and every response forbids framing (``X-Frame-Options: DENY``,
@@ -77,14 +78,11 @@ import contextlib
 import hmac
 import html
 import json
-import secrets
 import sys
-import threading
 import traceback
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, parse_qsl, urlencode, urlsplit
@@ -96,11 +94,10 @@ from ..errors import (
     choices,
 )
 from ..files import jsonable
-from .session import DEFAULT_SIZE, SIZE_RANGE, EditorSession
+from .state import MAX_DEPTH, _depth, _huge_number, _reject_constant
 
-#: Largest request body accepted (bytes), and the deepest JSON nesting.
+#: Largest request body accepted (bytes); the deepest JSON nesting is :data:`.state.MAX_DEPTH`.
 MAX_BODY = 1 << 20
-MAX_DEPTH = 16
 #: Every response: no framing (clickjacking), nothing but the page's own files and data: images,
 #: no referrer (the token URL never leaks).
 SECURITY_HEADERS = {
@@ -139,8 +136,8 @@ class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
     timeout = 60  # seconds a connection may stall (a slow body holds a thread no longer)
 
-    # the EditorServer this handler serves (set on the subclass made per server)
-    editor: EditorServer
+    # the .server.EditorServer this handler serves (set on the subclass made per server)
+    editor: Any
 
     def log_message(self, format: str, *args) -> None:
         if self.editor.verbose:
@@ -375,49 +372,12 @@ class _Handler(BaseHTTPRequestHandler):
         return {"quitting": True}
 
 
-def _reject_constant(name: str):
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
 class PublishBusy(OutputError):
     """A publish asked for while one runs (HTTP 409)."""
 
 
 class _TooLarge(ParameterValueError):
     """A request body over :data:`MAX_BODY` (HTTP 413)."""
-
-
-def _huge_number(data: Any) -> str | None:
-    """The field (``set.roughness``, ``hue.specular``, ``blend``) of the first JSON integer of a
-    parsed body too large for a float (checked before any field converts it), else None."""
-    stack = [(data, "")]
-    while stack:
-        value, where = stack.pop()
-        if isinstance(value, dict):
-            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in value.items())
-        elif isinstance(value, list):
-            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(value))
-        elif isinstance(value, int) and not isinstance(value, bool):
-            try:
-                float(value)
-            except OverflowError:
-                return where or "the body"
-    return None
-
-
-def _depth(data: Any) -> int:
-    """How deeply a parsed JSON value nests (a scalar: 0), without recursion."""
-    deepest, stack = 0, [(data, 0)]
-    while stack:
-        value, level = stack.pop()
-        if isinstance(value, (dict, list)):
-            level += 1
-            deepest = max(deepest, level)
-            if deepest > MAX_DEPTH:
-                break
-            stack.extend((v, level) for v in (value.values() if isinstance(value, dict)
-                                              else value))
-    return deepest
 
 
 ROUTES = {
@@ -429,221 +389,3 @@ ROUTES = {
     "/api/publish": ("POST", _Handler.api_publish),
     "/api/quit": ("POST", _Handler.api_quit),
 }
-
-
-class _HTTPServer(ThreadingHTTPServer):
-    daemon_threads = True
-    allow_reuse_address = False
-
-    def handle_error(self, request, client_address) -> None:
-        """A client that went away is no error; anything else, one line on stderr."""
-        exc = sys.exc_info()[1]
-        if not isinstance(exc, (ConnectionError, TimeoutError)):
-            sys.stderr.write(f"editor: request from {client_address[0]} failed: "
-                             f"{type(exc).__name__}: {exc}\n")
-
-
-class EditorServer:
-    """The editor's web server on one stage (for :func:`run_editor` and tests).
-
-    Parameters
-    ----------
-    stage_path : the stage; a missing stage or one without measured materials is a
-        :class:`~brdf_usd.errors.StageError` here, before anything listens.
-    material : a measured material's prim path the page opens first (checked likewise).
-    port : 0 for a free port.
-    host : the interface (127.0.0.1: only this machine).
-    size : preview size in pixels.
-    verbose : log each request to stderr.
-    library : a library (``usdbrdf db build``) edits may be made through; not a library: a
-        :class:`~brdf_usd.errors.DatabaseError` here, before anything listens.
-
-    >>> with EditorServer("shot.usda") as server:                 # doctest: +SKIP
-    ...     print(server.url)
-    """
-
-    def __init__(self, stage_path: str, material: str | None = None, port: int = 0,
-                 host: str = "127.0.0.1", size: int = DEFAULT_SIZE, verbose: bool = False,
-                 library: str | None = None):
-        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
-            raise ParameterValueError(f"port {port!r} must be 0 (any free port) to 65535")
-        if not SIZE_RANGE[0] <= int(size) <= SIZE_RANGE[1]:
-            raise ParameterValueError(f"preview size {size} must be in [{SIZE_RANGE[0]}, "
-                                      f"{SIZE_RANGE[1]}]")
-        self.session = EditorSession(stage_path, size, library=library)
-        if material is not None:
-            from ..usd.stage import get_material
-
-            get_material(self.session._stage(), material)
-        self.material = material
-        self.host = host
-        self.verbose = verbose
-        self.quit_requested = threading.Event()
-        #: The secret the printed URL carries and the cookie then holds (module docstring).
-        self.token = secrets.token_urlsafe(32)
-        self._want_port = int(port)
-        self._httpd: _HTTPServer | None = None
-        self._port: int | None = None  # kept after stop, for requests still in flight
-        self._thread: threading.Thread | None = None
-        self._work = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-editor")
-        #: Bumped by each preview: a check asked for before it is skipped (superseded).
-        self.generation = 0
-        # the numbers of a check (verdict, slice) on a thread of their own
-        self._checks = ThreadPoolExecutor(max_workers=1, thread_name_prefix="usdbrdf-check")
-        # publishes run in a child process (.publish_worker), one at a time, waited for on
-        # the request's own thread: the work thread goes on answering previews
-        self._publishing = threading.Lock()
-
-    @property
-    def port(self) -> int:
-        if self._port is None:
-            raise OutputError("the editor server is not started")
-        return self._port
-
-    @property
-    def base_url(self) -> str:
-        """The page's address without the token."""
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self.port}/"
-
-    @property
-    def url(self) -> str:
-        """The address to print and open: carries the token (and ``prim=`` when a material was
-        given)."""
-        query = {"token": self.token}
-        if self.material:
-            query["prim"] = self.material
-        return self.base_url + "?" + urlencode(query, safe="/")
-
-    @property
-    def cookie_name(self) -> str:
-        """The token cookie's name (cookies are shared across ports: one per editor)."""
-        return f"usdbrdf-editor-{self.port}"
-
-    def call(self, fn, *args):
-        """Run ``fn(*args)`` on the editor's one work thread (stage and caches are not
-        thread-safe); exceptions pass through."""
-        return self._work.submit(fn, *args).result()
-
-    def check(self, body: Any) -> dict:
-        """``POST /api/check``: the state read on the work thread, the numbers on the check
-        thread (previews go on meanwhile); superseded (skipped, or stopped between its steps)
-        once a later preview arrives."""
-        asked = self.generation
-
-        def superseded() -> bool:
-            return self.generation != asked
-
-        def prepare():
-            return None if superseded() else self.session.prepare_check(body)
-
-        prepared = self.call(prepare)
-        if prepared is None:
-            return {"superseded": True}
-        return self._checks.submit(self.session.run_check, prepared, superseded).result()
-
-    def publish(self) -> dict:
-        """Publish the stage (:meth:`.EditorSession.publish`, in a child process);
-        :class:`PublishBusy` while another publish runs."""
-        if not self._publishing.acquire(blocking=False):
-            raise PublishBusy("a publish of this stage is already running; wait for its report")
-        try:
-            return self.session.publish()
-        finally:
-            self._publishing.release()
-
-    def start(self) -> EditorServer:
-        """Listen and serve on a background thread; returns ``self``."""
-        if self._httpd is not None:
-            return self
-        handler = type("Handler", (_Handler,), {"editor": self})
-        try:
-            self._httpd = _HTTPServer((self.host, self._want_port), handler)
-        except OSError as exc:
-            raise OutputError(
-                f"editor: cannot listen on {self.host}:{self._want_port} ({exc.strerror}); "
-                "give another port, or 0 for a free one") from None
-        self._port = int(self._httpd.server_address[1])
-        self.session.renderer.start()
-        self._work.submit(self.session.warm, self.material)
-        self._thread = threading.Thread(target=self._httpd.serve_forever,
-                                        name="usdbrdf-editor-http", daemon=True)
-        self._thread.start()
-        return self
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Block until ``POST /api/quit`` (True) or ``timeout`` seconds (False)."""
-        return self.quit_requested.wait(timeout)
-
-    def stop(self) -> None:
-        """Stop serving and release the renderer; safe to call twice."""
-        if self._httpd is not None:
-            self._httpd.shutdown()
-            self._httpd.server_close()
-            self._httpd = None
-        if self._thread is not None:
-            self._thread.join(5.0)
-            self._thread = None
-        self._work.shutdown(wait=True)
-        self._checks.shutdown(wait=True)
-        self.session.close()
-
-    def __enter__(self) -> EditorServer:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-
-def run_editor(stage_path: str, material: str | None = None, port: int = 0,
-               open_browser: bool = True, host: str = "127.0.0.1",
-               library: str | None = None) -> int:
-    """Serve the editor of a stage until Ctrl-C or ``POST /api/quit``; returns the exit code.
-
-    Prints the page's URL (and opens it in the default browser with ``open_browser``). A bad
-    stage, material, port or library raises a :class:`~brdf_usd.errors.BrdfUsdError` subclass before
-    anything listens (the CLI prints it as one line, exit 2).
-    """
-    server = EditorServer(stage_path, material, port, host, library=library).start()
-    opened = None
-    try:
-        print(f"usdbrdf editor: {server.url}  (Ctrl-C to stop)", flush=True)
-        if open_browser:
-            with contextlib.suppress(Exception):
-                opened = open_in_browser(server.url)
-        while not server.wait(0.5):
-            pass
-    except KeyboardInterrupt:  # the CLI says "interrupted", exit 130, once all is stopped
-        raise
-    finally:
-        server.stop()
-        if opened is not None:
-            import shutil
-
-            shutil.rmtree(opened, ignore_errors=True)
-    return 0
-
-
-def open_in_browser(url: str) -> Path:
-    """Open ``url`` in the default browser through a private page that redirects to it (mode
-    0600 in a folder of its own, as Jupyter does), so that the token is never on the browser's
-    command line, which every local user can read; returns the folder (remove it after)."""
-    import os
-    import tempfile
-    import webbrowser
-
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    try:  # under the home folder: sandboxed browsers (snap) cannot read another /tmp
-        cache.mkdir(mode=0o700, parents=True, exist_ok=True)
-        folder = Path(tempfile.mkdtemp(prefix="usdbrdf-editor-", dir=cache))
-    except OSError:
-        folder = Path(tempfile.mkdtemp(prefix="usdbrdf-editor-"))
-    page = folder / "open.html"
-    link = html.escape(url, quote=True)
-    fd = os.open(page, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(f'<!doctype html><meta charset="utf-8">'
-                f'<meta http-equiv="refresh" content="0;url={link}">'
-                f'<title>usdbrdf editor</title><a href="{link}">Open the usdbrdf editor</a>\n')
-    webbrowser.open(page.as_uri())
-    return folder

@@ -43,7 +43,7 @@ def _published(stage, prim):
 
 
 def _same_verdict(check: dict, table, source) -> None:
-    from brdf_usd.editor.session import SLICE_THETA_O, incident_plane
+    from brdf_usd.editor.previews import SLICE_THETA_O, incident_plane
     from brdf_usd.physics import verdict
 
     report = verdict(table, source)

@@ -406,7 +406,7 @@ def test_browser_the_private_page_run_editor_opens_lands_on_the_editor(browser, 
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
-    from brdf_usd.editor.http import open_in_browser
+    from brdf_usd.editor.server import open_in_browser
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     opened = []

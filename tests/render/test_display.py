@@ -49,7 +49,7 @@ def test_png_bytes_round_trip_through_openimageio(tmp_path):
 
 
 def test_the_editor_swatch_is_the_display_path():
-    from brdf_usd.editor.session import srgb_hex
+    from brdf_usd.editor.previews import srgb_hex
 
     assert srgb_hex((0.0, 1.0, 0.21404114)) == "#00ff80"
     assert srgb_hex((2.0, -1.0, float("nan"))) == "#ff0000"
