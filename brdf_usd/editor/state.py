@@ -177,9 +177,8 @@ def parse_state(body: Any, find_material, has_library: bool, default_size: int) 
         raise ParameterValueError(f"{mat.path}: {exc}") from None
     if interp is not None:
         return Request(mat, sha, base, m, deltas, edited, blend, size, transfer,
-                        t=ts, weights=weights, sources=sources)
-    return Request(mat, sha, base, m, deltas, edited, blend, size, transfer,
-                    library=library)
+                       t=ts, weights=weights, sources=sources)
+    return Request(mat, sha, base, m, deltas, edited, blend, size, transfer, library=library)
 
 
 def interpolation(mat, m, t: Any, library: bool):
