@@ -103,11 +103,11 @@ def test_one_verdict_on_merl(tmp_path, edit, capsys):
 
 
 @pytest.mark.parametrize("edit, want", [
-    # a little glossier (the fit: 0.086), carried as the ratio carries it (RGL: no energy factor)
+    # a little glossier (the fit: 0.086), its energy kept slice by slice (A_T = A_c A_e / A_f)
     ({"roughness": "0.07"}, True),
     # rougher: the fit is plausible now (F0 and diffuse bounded together), and so is the edit
     ({"roughness": "0.1"}, True),
-    ({"diffuse": "0.3,0.2,0.1"}, False),
+    ({"diffuse": "0.3,0.2,0.1"}, False),  # adds 0.27 to a red albedo of 0.97
 ])
 def test_one_verdict_on_rgl(tmp_path, edit, want, capsys):
     rgl = DATA / "rgl" / "chm_orange_rgb.bsdf"
