@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .merl import RES_PD, RES_TD, RES_TH
+from ._merl_grid import RES_PD, RES_TD, RES_TH
 
 
 @njit(cache=True, nogil=True)

@@ -20,10 +20,10 @@ import numpy as np
 
 from ..errors import FormatError
 from ..files import open_regular
+from ._merl_grid import RES_PD, RES_TD, RES_TH
 from .base import MeasuredBrdf, check_range
 from .coordinates import fold_phi_d, half_diff_from_directions
 
-RES_TH, RES_TD, RES_PD = 90, 90, 180
 SHAPE = (RES_TH, RES_TD, RES_PD)
 N_BINS = RES_TH * RES_TD * RES_PD
 SCALE = np.array([1.0 / 1500.0, 1.15 / 1500.0, 1.66 / 1500.0])
