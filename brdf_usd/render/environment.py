@@ -22,6 +22,7 @@ import numpy as np
 
 from ..colour import REC709_LUMINANCE
 from ..errors import ParameterValueError
+from .latlong import latlong_directions
 
 #: Samples per pixel of an environment preview (each: one BRDF and one environment sample).
 DEFAULT_SAMPLES = 256
@@ -118,7 +119,7 @@ class Environment:
     """A lat-long environment lighting the preview sphere, sampled with MIS by the renderer.
 
     ``image`` (H, W, 3) linear RGB radiance (u = 0.5 is -z, behind the sphere; v = 0 is +y, as
-    :func:`brdf_usd.render.scene.latlong_directions`), ``name`` says where it came from and
+    :func:`brdf_usd.render.latlong.latlong_directions`), ``name`` says where it came from and
     ``samples`` is the sample count per pixel.
     """
 
@@ -198,8 +199,6 @@ def studio_environment(width: int = 512) -> np.ndarray:
     """
     if width < 8:
         raise ParameterValueError(f"studio environment width {width} must be at least 8")
-    from .scene import latlong_directions
-
     h = width // 2
     u = (np.arange(width) + 0.5) / width
     v = (np.arange(h) + 0.5) / h

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import FormatError, ParameterValueError
+from .latlong import latlong_directions
 
 if TYPE_CHECKING:  # pragma: no cover
     from .environment import Environment
@@ -168,17 +169,6 @@ def geometry(camera: Camera, width: int, height: int) -> Geometry:
 # -- environment maps ----------------------------------------------------------------------
 
 ENV_EXTENSIONS = (".exr", ".hdr")
-
-
-def latlong_directions(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """World directions of lat-long image coordinates u, v in [0, 1] (v = 0 at the top, +y).
-
-    u = 0.5 is -z, the part of the map the camera sees behind the sphere.
-    """
-    theta = np.pi * np.asarray(v, np.float64)
-    phi = 2.0 * np.pi * (np.asarray(u, np.float64) - 0.5)
-    st = np.sin(theta)
-    return np.stack([st * np.sin(phi), np.cos(theta), -st * np.cos(phi)], axis=-1)
 
 
 def environment_lights(image: np.ndarray, count: int = 256, seed: int = 0) -> Lights:

@@ -15,8 +15,9 @@ import pytest
 from brdf_usd.errors import ParameterValueError
 from brdf_usd.render import environment as envmod
 from brdf_usd.render.environment import Environment, distribution, studio, studio_environment
+from brdf_usd.render.latlong import latlong_directions
 from brdf_usd.render.previews import Renderer, Shading
-from brdf_usd.render.scene import Scene, environment_lights, latlong_directions
+from brdf_usd.render.scene import Scene, environment_lights
 
 SIZE = 64
 CHROME = Shading("analytic", "ggx", {"diffuse": (0.0,) * 3, "specular": (0.95,) * 3,

@@ -164,7 +164,7 @@ def test_environment_importance_sampling_follows_the_light():
     env = np.zeros((h, w, 3))
     env[20:24, 40:44] = 100.0
     lights = environment_lights(env, 256)
-    from brdf_usd.render.scene import latlong_directions
+    from brdf_usd.render.latlong import latlong_directions
 
     v = (np.arange(h) + 0.5) / h
     solid = (2 * np.pi / w) * (np.pi / h) * np.sin(np.pi * v)

@@ -7,11 +7,11 @@ import pytest
 
 from brdf_usd.errors import FormatError, ParameterValueError
 from brdf_usd.render import images
+from brdf_usd.render.latlong import latlong_directions
 from brdf_usd.render.scene import (
     Camera,
     Lights,
     geometry,
-    latlong_directions,
     onb,
     read_environment,
 )
