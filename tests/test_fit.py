@@ -19,6 +19,7 @@ from .fakes import TableBrdf
 
 F = importlib.import_module("brdf_usd.fit")
 FM = importlib.import_module("brdf_usd.fit.metrics")
+FP = importlib.import_module("brdf_usd.fit.problem")
 FS = importlib.import_module("brdf_usd.fit.sampling")
 FV = importlib.import_module("brdf_usd.fit.solver")
 
@@ -143,7 +144,7 @@ def _random_data(n=3000, seed=3):
     v /= np.linalg.norm(v, axis=-1, keepdims=True)
     wi, wo = v
     m = TableBrdf.from_rho(wi, wo, np.full((n, 3), 0.1), np.ones(n), np.ones((n, 3)))
-    return FM._prepare(m, 90.0)
+    return FP._prepare(m, 90.0)
 
 
 @pytest.mark.parametrize("name", list(TRUTH))
@@ -152,7 +153,7 @@ def test_kernels_match_model_basis_and_finite_differences(name):
     model = MODELS[name]
     p = model.check(TRUTH[name])
     b, o = model.linear_basis(p, *d.directions)
-    prob = FV._Problem(model)
+    prob = FP._Problem(model)
     u = prob.u_of(p)
     kb, ko, kdb, kdo = prob.basis_derivatives(u, d)
     np.testing.assert_allclose(kb, b, rtol=1e-10, atol=1e-14)
@@ -172,7 +173,7 @@ def test_box_lsq_matches_brute_force():
     G = np.einsum("cnk,cnl->ckl", A, A)
     b = np.einsum("cnk,cn->ck", A, y)
     lo, hi = np.zeros((3, 2)), np.full((3, 2), 0.5)
-    x = FV._box_lsq(G, b, lo, hi)
+    x = FP._box_lsq(G, b, lo, hi)
     grid = np.linspace(0, 0.5, 201)
     X0, X1 = np.meshgrid(grid, grid, indexing="ij")
     for c in range(3):
@@ -249,7 +250,7 @@ def test_recovers_known_parameters_with_noise(name, table):
 
 def test_subsample_keeps_the_peak_and_is_unbiased(table):
     m = table("ggx")
-    full = FM._prepare(m, 80.0)
+    full = FP._prepare(m, 80.0)
     theta_h = np.arccos(full.ch)
     peak = theta_h < np.radians(F.PEAK_DEG)
     assert peak.sum() > 1000

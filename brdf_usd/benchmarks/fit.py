@@ -56,9 +56,10 @@ def naive_fit(measured, model_name: str, metric: str, max_nfev: int = BASELINE_N
     from ..models import MODELS
 
     fitmod = import_module("brdf_usd.fit.metrics")
+    problem = import_module("brdf_usd.fit.problem")
 
     model = MODELS[model_name]
-    d = fitmod._prepare(measured, 80.0)
+    d = problem._prepare(measured, 80.0)
     wi, wo = d.directions
     names = [(p.name, p.size, p.bounds) for p in model.parameters]
     x0 = np.concatenate([np.ravel(np.broadcast_to(model.check({})[n], (s,))) for n, s, _ in names])

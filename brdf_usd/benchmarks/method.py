@@ -139,7 +139,7 @@ def log_distance(coefficients: np.ndarray, valid: np.ndarray, factors, target) -
     """The log-metric distance of a table on the target's sampling to the target's measurement
     (the fit's metric: weights and cut-off of :func:`brdf_usd.fit.fit_errors`), over the bins
     measured in both."""
-    from ..fit.metrics import _prepare
+    from ..fit.problem import _prepare
 
     d = _prepare(target, CUTOFF_DEG)
     idx = d.wi.idx

@@ -96,9 +96,9 @@ one line on stderr from the CLI) and the closest plausible fit.
 
 Layout
 ------
-:mod:`.metrics` (the metrics and the samples they run over), :mod:`.sampling` (step 1),
-:mod:`.solver` (steps 2-4), :mod:`.energy` (step 5), :mod:`._kernels` (numba), :mod:`.result`
-(:class:`Fit`). This front
+:mod:`.problem` (the samples and a model's unknowns, which every other module reads),
+:mod:`.metrics` (the metrics), :mod:`.sampling` (step 1), :mod:`.solver` (steps 2-4),
+:mod:`.energy` (step 5), :mod:`._kernels` (numba), :mod:`.result` (:class:`Fit`). This front
 holds :func:`fit`, :func:`thorough_fit` and :func:`error_table` and re-exports the public names,
 loading them on first use.
 

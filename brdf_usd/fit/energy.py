@@ -33,7 +33,7 @@ from ..physics import (
     incidence_quadrature,
     measured_albedo,
 )
-from .metrics import _Data
+from .problem import _box_lsq, _Data
 
 #: The fit's hemispherical albedo lies within this relative distance of the measurement's...
 ENERGY_TOLERANCE = 0.05
@@ -170,8 +170,6 @@ class Budget:
                                                 np.clip(hi, e_min, e_max)), x)
             lost = np.isnan(x).any(axis=1)
         if lost.any():  # no plausible colours at these scalars at all: the box alone
-            from .solver import _box_lsq
-
             x[lost] = _box_lsq(G[lost], b[lost], self.prob.x_lo.T[lost],
                                self.prob.x_hi.T[lost])
         return x.T

@@ -1,4 +1,5 @@
-"""The fit metrics ("log", Löw et al. 2012 E2; "l2", cosine-weighted) and the samples they run over.
+"""The fit metrics ("log", Löw et al. 2012 E2; "l2", cosine-weighted) over the fit's samples
+(:class:`~brdf_usd.fit.problem._Data`).
 
 The formulas are in :mod:`brdf_usd.fit`'s docstring; :func:`fit_errors` evaluates them for any
 model and parameters.
@@ -7,8 +8,6 @@ model and parameters.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,9 +15,7 @@ from ..errors import ParameterValueError, choices
 from ..measured.base import MeasuredBrdf
 from ..models import resolve
 from ..models.base import Model
-
-if TYPE_CHECKING:
-    from .solver import _Problem
+from .problem import _Data, _prepare, _Problem
 
 #: Metric names, in the order :attr:`Fit.errors` reports them.
 METRICS = ("log", "l2")
@@ -27,94 +24,12 @@ METRICS = ("log", "l2")
 PEAK_DEG = 0.02
 
 
-@dataclass
-class _Data:
-    """Samples the metrics run over: directions, their geometry, measured rho, weights."""
-
-    wi: np.ndarray  # (n, 3)
-    wo: np.ndarray  # (n, 3)
-    ci: np.ndarray  # (n,) cos theta_i
-    co: np.ndarray  # (n,) cos theta_o
-    ch: np.ndarray  # (n,) cos theta_h
-    cd: np.ndarray  # (n,) cos theta_d = wi . h
-    y: np.ndarray  # (n, 3) measured rho, clamped at 0, 0 where unmeasured
-    w: np.ndarray  # (n, 3) metric weight w_k / (3 sum_k w_k) where measured, else 0
-
-    def __len__(self) -> int:
-        return self.y.shape[0]
-
-    @property
-    def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.ci, self.co, self.ch, self.cd
-
-    @property
-    def log_measured(self) -> np.ndarray:
-        """ln(1 + cos_i rho_m) (n, 3), computed once."""
-        v = self.__dict__.get("_log_measured")
-        if v is None:
-            v = self.__dict__["_log_measured"] = np.log1p(self.ci[:, None] * self.y)
-        return v
-
-    @property
-    def directions(self) -> tuple[np.ndarray, np.ndarray]:
-        """(wi, wo) (n, 3), gathered once."""
-        v = self.__dict__.get("_directions")
-        if v is None:
-            v = self.__dict__["_directions"] = (np.asarray(self.wi), np.asarray(self.wo))
-        return v
-
-    def take(self, idx: np.ndarray, scale: np.ndarray | None = None) -> _Data:
-        w = self.w[idx] if scale is None else self.w[idx] * scale[:, None]
-        return _Data(self.wi[idx], self.wo[idx], self.ci[idx], self.co[idx], self.ch[idx],
-                     self.cd[idx], self.y[idx], w)
-
-
 def _check_metric(metric: str) -> str:
     if metric not in METRICS:
         raise ParameterValueError(
             f"unknown fit metric {metric!r}; valid metrics: {choices(METRICS)}"
         )
     return metric
-
-
-def _prepare(measured: MeasuredBrdf, cutoff_deg: float) -> _Data:
-    """Every sample inside the cut-off with a measured channel and a positive weight."""
-    try:
-        cutoff = float(cutoff_deg)
-    except (TypeError, ValueError):
-        cutoff = float("nan")
-    if not (0.0 < cutoff <= 90.0):
-        raise ParameterValueError(
-            f"fit cutoff_deg: {cutoff_deg!r} is not an angle in (0, 90] degrees"
-        )
-    from . import _kernels as _fit_kernels
-
-    wi, wo = measured.directions
-    cos_cut = np.cos(np.radians(cutoff)) if cutoff < 90.0 else 0.0
-    weights = np.asarray(measured.weights, np.float64)
-    idx, geo, y, w = _fit_kernels.prepare(
-        wi, wo, weights, measured.valid, measured.coefficients, measured.factors, cos_cut
-    )
-    if idx.size == 0:
-        where = measured.path or "measured BRDF"
-        raise ParameterValueError(
-            f"{where}: no measured samples inside the {cutoff:g} degree cut-off to fit"
-        )
-    w /= 3.0 * np.maximum(w.sum(axis=0, keepdims=True), 1e-300)
-    return _Data(_Lazy(wi, idx), _Lazy(wo, idx), geo[0], geo[1], geo[2], geo[3], y, w)
-
-
-class _Lazy:
-    """``array[idx]``, gathered only when a model without a kernel needs the directions."""
-
-    def __init__(self, array: np.ndarray, idx: np.ndarray):
-        self.array, self.idx = array, idx
-
-    def __getitem__(self, sel):
-        return _Lazy(self.array, self.idx[sel])
-
-    def __array__(self, dtype=None, copy=None):
-        return np.asarray(self.array[self.idx], dtype=dtype)
 
 
 # -- metrics ------------------------------------------------------------------------------

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .metrics import PEAK_DEG, _Data
+from .metrics import PEAK_DEG
+from .problem import _Data
 
 #: Number of non-peak samples the solver aims for.
 TARGET_SAMPLES = 16_000

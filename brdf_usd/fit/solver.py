@@ -6,17 +6,15 @@ The method is in :mod:`brdf_usd.fit`'s docstring; the analytic basis derivatives
 
 from __future__ import annotations
 
-import itertools
 import logging
 import time
-from collections.abc import Callable, Mapping
 
 import numpy as np
 
 from ..models import resolve
-from ..models.base import Model
 from .energy import ENERGY_ERROR, Budget, _Rows
-from .metrics import _check_metric, _Data, _errors, _errors_fused, _prepare, _residuals
+from .metrics import _check_metric, _errors, _errors_fused, _residuals
+from .problem import _box_lsq, _Data, _prepare, _Problem
 from .result import Fit
 from .sampling import TARGET_SAMPLES, _subsample
 
@@ -28,133 +26,7 @@ COARSE_SAMPLES = 3_000
 TR_SOLVER = "exact"
 
 
-# -- parameter plumbing -------------------------------------------------------------------
-
-
-class _Problem:
-    """A model's parameters split into linear unknowns x (K, 3) and transformed scalars u (S,)."""
-
-    def __init__(self, model: Model):
-        self.model = model
-        self.scalars = [model.parameter(n) for n in model.scalar_names]
-        self.log = np.array([p.space == "log" and p.bounds[0] > 0 for p in self.scalars])
-        lo = np.array([p.bounds[0] for p in self.scalars], float)
-        hi = np.array([p.bounds[1] for p in self.scalars], float)
-        self.u_lo = np.where(self.log, np.log(np.where(self.log, lo, 1.0)), lo)
-        self.u_hi = np.where(self.log, np.log(np.where(self.log, hi, 1.0)), hi)
-        self.base = model.check({})
-        x0 = np.asarray(model.to_linear(self.base), float)
-        self.K = x0.shape[0]
-        self.x_lo, self.x_hi = self._linear_bounds()
-        self.kernel = _kernel(model.kernel)
-
-    def _linear_bounds(self):
-        """Box hull of x over the corners of the colour parameters' bounds (per channel).
-
-        For models whose linear unknowns are their colours (GGX, ABC) this is exactly the colour
-        bounds; for Ashikhmin-Shirley (x = [Rd (1 - Rs), Rs]) it is the hull [0, 1]^2, and the
-        colours found are clipped into their bounds by :meth:`params`.
-        """
-        m = self.model
-        names = m.colour_names
-        xs = []
-        for corner in itertools.product((0, 1), repeat=len(names)):
-            p = dict(self.base)
-            for n, c in zip(names, corner, strict=True):
-                p[n] = (float(m.parameter(n).bounds[c]),) * 3
-            xs.append(np.asarray(m.to_linear(p), float))
-        xs = np.array(xs)
-        return xs.min(axis=0), xs.max(axis=0)
-
-    def theta(self, u: np.ndarray) -> np.ndarray:
-        return np.where(self.log, np.exp(u), u)
-
-    def dtheta_du(self, u: np.ndarray) -> np.ndarray:
-        return np.where(self.log, np.exp(u), 1.0)
-
-    def scalar_params(self, u: np.ndarray) -> dict:
-        t = np.clip(self.theta(np.clip(u, self.u_lo, self.u_hi)),
-                    [p.bounds[0] for p in self.scalars], [p.bounds[1] for p in self.scalars])
-        return {**self.base, **{p.name: float(v) for p, v in zip(self.scalars, t, strict=True)}}
-
-    def u_of(self, params: Mapping) -> np.ndarray:
-        t = np.array([float(params[p.name]) for p in self.scalars])
-        return np.where(self.log, np.log(np.where(self.log, t, 1.0)), t)
-
-    def basis(self, u: np.ndarray, d: _Data):
-        """basis (n, K), offset (n, 3)."""
-        if self.kernel is not None:
-            b, o = self.kernel(self.scalar_params(u), d.geometry, False)[:2]
-        else:
-            b, o = self.model.linear_basis(self.scalar_params(u), *d.directions)
-        o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
-        return b, o
-
-    def basis_derivatives(self, u: np.ndarray, d: _Data):
-        """basis (n,K), offset (n,3), d basis / du (n,K,S), d offset / du (n,3,S)."""
-        p = self.scalar_params(u)
-        if self.kernel is not None:
-            b, o, db, do = self.kernel(p, d.geometry, True)
-            o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
-            do = np.broadcast_to(do[:, None, :] if do.ndim == 2 else do, (len(d), 3, len(u)))
-        else:
-            # No analytic derivative for this model: central differences of the basis in u.
-            b, o = self.basis(u, d)
-            db = np.empty((*b.shape, len(u)))
-            do = np.empty((*o.shape, len(u)))
-            for j in range(len(u)):
-                h = 1e-5 * max(1.0, abs(u[j]))
-                up, dn = u.copy(), u.copy()
-                up[j] = min(u[j] + h, self.u_hi[j])
-                dn[j] = max(u[j] - h, self.u_lo[j])
-                bp, op = self.basis(up, d)
-                bm, om = self.basis(dn, d)
-                step = up[j] - dn[j]
-                db[..., j] = (bp - bm) / step
-                do[..., j] = (op - om) / step
-            return b, o, db, do
-        return b, o, db * self.dtheta_du(u), do * self.dtheta_du(u)
-
-    def params(self, x: np.ndarray, u: np.ndarray) -> dict:
-        p = self.model.from_linear(self.scalar_params(u), x)
-        out = {}
-        for name, value in p.items():
-            spec = self.model.parameter(name)
-            arr = np.clip(np.asarray(value, float), *spec.bounds)
-            out[name] = tuple(float(v) for v in arr) if spec.kind == "colour" else float(arr)
-        return self.model.check(out)
-
-
 # -- variable projection ------------------------------------------------------------------
-
-
-def _box_lsq(G: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """argmin_x x'Gx - 2 b'x over lo <= x <= hi, per channel; G (3,K,K), b/lo/hi (3,K).
-
-    Exact for the small K of BRDF models: enumerate every active set (each unknown free, at its
-    lower or at its upper bound), solve the free unknowns, keep the best feasible candidate.
-    """
-    C, K = b.shape
-    best = np.clip(np.zeros((C, K)), lo, hi)
-    best_f = np.einsum("ck,ckl,cl->c", best, G, best) - 2 * np.einsum("ck,ck->c", b, best)
-    scale = np.maximum(np.einsum("ckk->ck", G).max(axis=1), 1e-300)
-    for states in itertools.product((0, 1, 2), repeat=K):
-        st = np.array(states)
-        free = st == 0
-        x = np.where(st == 1, lo, np.where(st == 2, hi, 0.0))
-        if np.any(~np.isfinite(x[:, ~free])):
-            continue
-        if free.any():
-            Gf = G[:, free][:, :, free] + 1e-12 * scale[:, None, None] * np.eye(int(free.sum()))
-            rhs = b[:, free] - np.einsum("ckl,cl->ck", G[:, free][:, :, ~free], x[:, ~free])
-            x[:, free] = np.linalg.solve(Gf, rhs[..., None])[..., 0]
-        ok = np.all((x >= lo - 1e-12) & (x <= hi + 1e-12), axis=1)
-        x = np.clip(x, lo, hi)
-        f = np.einsum("ck,ckl,cl->c", x, G, x) - 2 * np.einsum("ck,ck->c", b, x)
-        better = ok & (f < best_f)
-        best = np.where(better[:, None], x, best)
-        best_f = np.where(better, f, best_f)
-    return best
 
 
 class _Projection:
@@ -450,10 +322,3 @@ def _one_blas_thread():
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(1, user_api="blas")
-
-
-def _kernel(name: str | None) -> Callable | None:
-    """The analytic basis/derivative kernel of a model, if :mod:`._kernels` has one."""
-    from . import _kernels as _fit_kernels
-
-    return _fit_kernels.KERNELS.get(name)
