@@ -213,7 +213,7 @@ def model_albedo(model, params: Mapping | None, theta_i) -> np.ndarray:
 
 def _kernel_rho(m, p, theta_i) -> np.ndarray | None:
     try:
-        from .edit._lobe_kernels import model_rho
+        from .models._kernels import model_rho
     except ImportError:  # numba missing
         return None
     wi, wo = _flat_nodes(np.asarray(theta_i, np.float64).reshape(-1).tobytes())

@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ._numba import PAR_MIN
+from ..models._numba import PAR_MIN
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -13,6 +13,17 @@ from functools import cached_property
 
 import numpy as np
 
+from ..models._kernels import (
+    _kind,
+    _lobe_apply_par,
+    _lobe_apply_range,
+    _lobe_removed_par,
+    _lobe_removed_range,
+    lobe_params,
+    lobe_rho,
+    shared_geometry,
+)
+from ..models._numba import PAR_MIN
 from ._linear_kernels import (
     _lin_apply_par,
     _lin_apply_range,
@@ -25,17 +36,6 @@ from ._linear_kernels import (
     measured_runs,
     run_groups,
 )
-from ._lobe_kernels import (
-    _kind,
-    _lobe_apply_par,
-    _lobe_apply_range,
-    _lobe_removed_par,
-    _lobe_removed_range,
-    lobe_params,
-    lobe_rho,
-    shared_geometry,
-)
-from ._numba import PAR_MIN
 from .transfer import ADDITIVE
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked, over
-from ._numba import BLOCK, CHUNK, FAST
+from ..models._numba import BLOCK, CHUNK, FAST
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 from .transfer import ADDITIVE, RATIO
 

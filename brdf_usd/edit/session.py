@@ -221,7 +221,7 @@ class EditSession:
     def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""
         if self._fast is not None:
-            from ._lobe_kernels import model_rho
+            from ..models._kernels import model_rho
 
             rho = model_rho(self.model, p, wi, wo)
             if rho is not None:

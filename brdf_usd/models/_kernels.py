@@ -15,9 +15,15 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
+from ..edit._linear_kernels import (  # per-channel steps
+    _finish,
+    _finish_t,
+    _lost_t,
+    _removed,
+    _scale,
+)
+from ..edit.transfer import ADDITIVE
 from ._numba import BLOCK, FAST, INV_PI, PAR_MIN
-from .transfer import ADDITIVE
 
 # -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
 #
@@ -305,7 +311,7 @@ def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
     and the Schlick weight, all 0 (ln: the most negative double) below the horizon."""
-    from ..models.ashikhmin_shirley import DIFFUSE_NORM
+    from .ashikhmin_shirley import DIFFUSE_NORM
 
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
@@ -354,7 +360,7 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
 
     The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
     """
-    from .arrays import frozen
+    from ..edit.arrays import frozen
 
     zeros = frozen(np.zeros(valid.shape))  # calloc: costs nothing until read
     s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
