@@ -78,8 +78,9 @@ Layout
 :mod:`.session` (:class:`EditSession`, the numeric edit with its caches), :mod:`.arrays`
 (:class:`EditArrays`, the channel-major arrays both its paths read), :mod:`.deltas` (edit
 requests, deltas and the blend), :mod:`.transfer` (the residual transfers); numba:
-:mod:`._kernels` (the fast path), :mod:`._linear_kernels`, :mod:`._lobe_kernels`,
-:mod:`._transfer_kernels` and :mod:`._numba` (their shared settings). This front holds
+:mod:`._kernels` (the fast path), :mod:`._linear_kernels`, :mod:`._lobe_kernels` (on the
+models' kernels, :mod:`brdf_usd.models._kernels`, and their shared settings,
+:mod:`brdf_usd.models._numba`) and :mod:`._transfer_kernels`. This front holds
 :func:`edit` and re-exports the public names, loading them on first use.
 
 ``brdf_usd.edit`` is the function :func:`edit`, whether or not this package was imported:

@@ -13,16 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..models._kernels import (
-    _kind,
-    _lobe_apply_par,
-    _lobe_apply_range,
-    _lobe_removed_par,
-    _lobe_removed_range,
-    lobe_params,
-    lobe_rho,
-    shared_geometry,
-)
+from ..models._kernels import _kind, lobe_params, lobe_rho, shared_geometry
 from ..models._numba import PAR_MIN
 from ._linear_kernels import (
     _lin_apply_par,
@@ -35,6 +26,12 @@ from ._linear_kernels import (
     _lin_runs_t_range,
     measured_runs,
     run_groups,
+)
+from ._lobe_kernels import (
+    _lobe_apply_par,
+    _lobe_apply_range,
+    _lobe_removed_par,
+    _lobe_removed_range,
 )
 from .transfer import ADDITIVE
 

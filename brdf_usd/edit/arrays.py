@@ -19,6 +19,7 @@ from functools import cached_property
 import numpy as np
 
 from ..measured.base import MeasuredBrdf
+from ..models._numba import frozen
 from ..models.base import Model, Value
 from .transfer import eps_for
 
@@ -128,14 +129,3 @@ class EditArrays:
 
 
 __all__ = ["EditArrays"]
-
-
-def frozen(a: np.ndarray) -> np.ndarray:
-    """``a`` as a C-contiguous, read-only array (a view where it already is contiguous).
-
-    The kernels get every input read-only: numba compiles a separate specialisation for each
-    mix of writeable and read-only arrays (each costs the full compile of a kernel), and the
-    sources differ (a file's table, a synthetic one, the cached geometry)."""
-    out = np.ascontiguousarray(a).view()
-    out.flags.writeable = False
-    return out

@@ -1,10 +1,13 @@
-"""numba kernels of full edits of the lobe models (GGX, Ashikhmin-Shirley, ABC).
+"""numba kernels of the lobe models (GGX, Ashikhmin-Shirley, ABC): their per-sample geometry and
+their evaluation, the models' fast path.
 
-They evaluate the model at the edited parameters from cached per-sample geometry and apply
-``u = (c - s rho_fit) + s rho_edit`` in one pass, with the formulas of the numpy path (the tests
-check every registered model's kernels against ``Model.evaluate``). A model names its kernel in
-its spec (``Model.kernel``); any other model uses the numpy path for edits of its nonlinear
-parameters. A GGX edit costs about three copies of the table.
+A model names its kernel in its spec (``Model.kernel``). :func:`model_rho` evaluates a model at
+direction pairs from the geometry rows (cached by the direction arrays' identity), as the albedo
+quadrature of :mod:`brdf_usd.physics` needs; :func:`lobe_rho` is the same pass on a measured
+table's samples (factors, validity). The edit's full-edit passes
+(:mod:`brdf_usd.edit._lobe_kernels`) inline the per-block terms (:func:`_terms`,
+:func:`_lobe_rho`). The formulas are the numpy ones of the models (the tests check every
+registered model's kernels against ``Model.evaluate``).
 """
 
 from __future__ import annotations
@@ -15,17 +18,9 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ..edit._linear_kernels import (  # per-channel steps
-    _finish,
-    _finish_t,
-    _lost_t,
-    _removed,
-    _scale,
-)
-from ..edit.transfer import ADDITIVE
-from ._numba import BLOCK, FAST, INV_PI, PAR_MIN
+from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, frozen
 
-# -- full edits of lobe models (GGX, Ashikhmin-Shirley, ABC) -----------------------------------
+# -- the lobe models' terms (GGX, Ashikhmin-Shirley, ABC) --------------------------------------
 #
 # Both models are, per channel, rho = dif kd + t1 f0 + t2 with per-sample shapes: ``dif`` the
 # diffuse shape (geo row 0, independent of the parameters), and t1 = k (1 - w), t2 = k w from the
@@ -108,81 +103,28 @@ def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _lobe_apply_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out,
-                      tkind, eps, tau, kd_fit, f0_fit):
+def _rho_range(start, stop, kind, geo, kd, f0, q, s, valid, out):
+    """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples [start, stop)."""
     per_channel = s.shape[1] == 1
     t1 = np.empty(BLOCK)
     t2 = np.empty(BLOCK)
     par = np.empty(BLOCK)
-    fit = np.empty(BLOCK)
-    shp = np.empty(BLOCK)
     for lo in range(start, stop, BLOCK):
         hi = min(stop, lo + BLOCK)
         m = hi - lo
         _terms(kind, lo, hi, geo, q, t1, t2)
         dif = geo[0, lo:hi]
         for ch in range(3):
-            cc, vv, rr, oo = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi], out[ch, lo:hi]
-            ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
+            vv, oo = valid[ch, lo:hi], out[ch, lo:hi]
             _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-            _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
-            if tkind == ADDITIVE:
-                # resid holds c where unmeasured, so the common case need not read c at all
-                _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b,
-                        oo)
-            else:
+            if per_channel:
+                s0 = s[ch, 0]
                 for i in range(m):
-                    fit[i] = cc[i] - rr[i]
-                _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
-                _scale(shp, ss, per_channel, m)
-                _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel, eps[ch], tau,
-                          b, oo)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _lobe_removed_range(start, stop, kind, geo, kd, f0, q, c, s, valid, resid, neg, W,
-                        tkind, eps, tau, kd_fit, f0_fit):
-    per_channel = s.shape[1] == 1
-    t1 = np.empty(BLOCK)
-    t2 = np.empty(BLOCK)
-    par = np.empty(BLOCK)
-    fit = np.empty(BLOCK)
-    shp = np.empty(BLOCK)
-    tot = 0.0
-    for lo in range(start, stop, BLOCK):
-        hi = min(stop, lo + BLOCK)
-        m = hi - lo
-        _terms(kind, lo, hi, geo, q, t1, t2)
-        dif = geo[0, lo:hi]
-        for ch in range(3):
-            cc, vv, rr = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi]
-            ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
-            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-            _scale(par, ss, per_channel, m)
-            if tkind == ADDITIVE:
-                tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
+                    oo[i] = max(par[i] * s0, 0.0) if vv[i] else 0.0
             else:
+                ss = s[ch, lo:hi]
                 for i in range(m):
-                    fit[i] = cc[i] - rr[i]
-                _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)
-                _scale(shp, ss, per_channel, m)
-                tot += _lost_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel, eps[ch],
-                               tau, W[lo:hi])
-    return tot
-
-
-def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau,
-                    kd_fit, f0_fit):
-    """:func:`_lobe_apply_range` over every sample, in chunks on the thread pool."""
-    chunked(_lobe_apply_range, c.shape[1], kind, geo, kd, f0, q, c, s, valid, resid, neg, b,
-            out, tkind, eps, tau, kd_fit, f0_fit)
-
-
-def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau,
-                      kd_fit, f0_fit):
-    """:func:`_lobe_removed_range` over every sample, in chunks on the thread pool."""
-    return sum(chunked(_lobe_removed_range, c.shape[1], kind, geo, kd, f0, q, c, s, valid,
-                       resid, neg, W, tkind, eps, tau, kd_fit, f0_fit))
+                    oo[i] = max(par[i] * ss[i], 0.0) if vv[i] else 0.0
 
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
@@ -194,7 +136,6 @@ def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, e
 # bit); non-finite values become 0 as the kernels expect, except where a row says otherwise.
 
 _DBL_MAX = np.finfo(np.float64).max
-_NO_EPS = np.zeros(3)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -356,22 +297,15 @@ def lobe_params(kind: int, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
              parallel: bool) -> np.ndarray:
-    """s rho(p) (3, N) where ``valid`` (3, N), 0 elsewhere (and below the horizon).
-
-    The full-edit kernel with c = resid = 0 and no blend computes exactly max(0, s rho(p)).
-    """
-    from ..edit.arrays import frozen
-
-    zeros = frozen(np.zeros(valid.shape))  # calloc: costs nothing until read
+    """s rho(p) (3, N) where ``valid`` (3, N), 0 elsewhere (and below the horizon), floored at 0
+    as the full-edit kernels floor it."""
     s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
     if parallel:
-        _lobe_apply_par(kind, geo, kd, f0, q, zeros, s, valid, zeros, False, 0.0, out,
-                        ADDITIVE, _NO_EPS, 0.0, kd, f0)
+        chunked(_rho_range, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
     else:
-        _lobe_apply_range(0, zeros.shape[1], kind, geo, kd, f0, q, zeros, s, valid, zeros,
-                          False, 0.0, out, ADDITIVE, _NO_EPS, 0.0, kd, f0)
+        _rho_range(0, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
     return out
 
 

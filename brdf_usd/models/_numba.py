@@ -1,4 +1,5 @@
-"""numba settings shared by the edit kernels: task and block sizes, fastmath flags.
+"""numba settings shared by the models' and the edit's kernels: task and block sizes, fastmath
+flags, and their inputs' layout (:func:`frozen`).
 
 Parallel drivers split the samples into tasks of ``CHUNK`` on the package's thread pool
 (:func:`brdf_usd._parallel.chunked`; tables under ``PAR_MIN`` run serially: waking the threads
@@ -11,8 +12,21 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 CHUNK = 1 << 15
 PAR_MIN = 4 * CHUNK
 BLOCK = 1024
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 INV_PI = 1.0 / math.pi
+
+
+def frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous, read-only array (a view where it already is contiguous).
+
+    The kernels get every input read-only: numba compiles a separate specialisation for each
+    mix of writeable and read-only arrays (each costs the full compile of a kernel), and the
+    sources differ (a file's table, a synthetic one, the cached geometry)."""
+    out = np.ascontiguousarray(a).view()
+    out.flags.writeable = False
+    return out
