@@ -33,7 +33,7 @@ from ._lobe_kernels import (
     _lobe_removed_par,
     _lobe_removed_range,
 )
-from .transfer import ADDITIVE
+from ._transfer_codes import ADDITIVE
 
 
 class FastPath:

@@ -19,8 +19,8 @@ from numba import njit
 
 from .._parallel import chunked, over
 from ..models._numba import BLOCK, CHUNK, FAST
+from ._transfer_codes import ADDITIVE, RATIO
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
-from .transfer import ADDITIVE, RATIO
 
 # -- linear (colour-only) edits ---------------------------------------------------------------
 #

@@ -17,7 +17,7 @@ from .._parallel import chunked
 from ..models._kernels import _lobe_rho, _terms
 from ..models._numba import BLOCK
 from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
-from .transfer import ADDITIVE
+from ._transfer_codes import ADDITIVE
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from numba import njit, vectorize
 
-from .transfer import ADDITIVE, RATIO
+from ._transfer_codes import ADDITIVE, RATIO
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy", inline="always")
 

@@ -84,10 +84,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..errors import ParameterValueError, choices
+from ._transfer_codes import ADDITIVE, AUTO, RATIO, TRANSFERS
 
-#: The transfers, in the order of their numeric codes in the kernels and shaders.
-TRANSFERS = ("additive", "ratio", "auto")
-ADDITIVE, RATIO, AUTO = 0, 1, 2
 DEFAULT_TRANSFER = "auto"
 #: eps_rho per channel, relative to the fit's Lambertian-equivalent level albedo / pi.
 EPS_REL = 1e-4
