@@ -174,7 +174,7 @@ def edit(
         :data:`~brdf_usd.edit.transfer.EPS_REL`).
     placement : ``"auto"`` (default): an RGL source whose edit changes the lobe (a non-colour
         parameter) gets its samples re-placed for the edited lobe, the measurement interpolated
-        in its own parameterisation (:func:`brdf_usd.measured.rgl.writer.replace_edited`);
+        in its own parameterisation (:func:`brdf_usd.edit.replace.replace_edited`);
         colour-only edits, where the old grid is exact, and other formats keep their sampling.
         ``"keep"``: always the source's sampling.
 
@@ -204,7 +204,7 @@ def edit(
         raise ParameterValueError(f"placement {placement!r}: expected one of "
                                   f"{', '.join(map(repr, PLACEMENTS))}")
     if placement == "auto" and getattr(measured, "format", None) == "rgl":
-        from ..measured.rgl.writer import replace_edited
+        from .replace import replace_edited
 
         return replace_edited(measured, fit, params, blend=blend, transfer=transfer, eps=eps)
     errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)

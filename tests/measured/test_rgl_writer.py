@@ -9,12 +9,12 @@ import pytest
 
 from brdf_usd.cli import main
 from brdf_usd.edit import edit
+from brdf_usd.edit.replace import replace_edited
 from brdf_usd.measured import load
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.measured.rgl import REQUIRED, RglBrdf, tensor_file
 from brdf_usd.measured.rgl.writer import (
     projected_area,
-    replace_edited,
     resample,
     retro_ndf,
 )

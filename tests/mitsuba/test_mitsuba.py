@@ -20,8 +20,9 @@ mi = pytest.importorskip("mitsuba", reason="Mitsuba 3 is not installed (pip inst
 
 from brdf_usd.cli import main  # noqa: E402
 from brdf_usd.edit import edit  # noqa: E402
+from brdf_usd.edit.replace import replace_edited  # noqa: E402
 from brdf_usd.measured.rgl import RglBrdf  # noqa: E402
-from brdf_usd.measured.rgl.writer import replace_edited, resample  # noqa: E402
+from brdf_usd.measured.rgl.writer import resample  # noqa: E402
 from brdf_usd.measured.synthetic import synthetic_merl  # noqa: E402
 from brdf_usd.render import mitsuba as mr  # noqa: E402
 

@@ -11,7 +11,7 @@ mi = pytest.importorskip("mitsuba", reason="Mitsuba 3 is not installed (pip inst
                                            "brdf_usd[mitsuba])")
 
 from brdf_usd.edit import edit  # noqa: E402
-from brdf_usd.measured.rgl.writer import replace_edited  # noqa: E402
+from brdf_usd.edit.replace import replace_edited  # noqa: E402
 from brdf_usd.measured.synthetic import synthetic_merl  # noqa: E402
 from brdf_usd.physics import albedo  # noqa: E402
 from brdf_usd.render import mitsuba as mr  # noqa: E402
