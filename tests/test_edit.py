@@ -327,6 +327,21 @@ def test_real_rgl_file_with_negative_noise(rgl_dir):
         assert np.allclose(got, slow, rtol=2e-7, atol=1e-12)
 
 
+
+@pytest.mark.realdata
+def test_an_rgl_lobe_edit_with_the_auto_blend_takes_the_default_eps(rgl_dir):
+    # the front re-places an RGL lobe edit; the auto blend is resolved on a session that was
+    # handed the front's default eps unresolved (a placeholder), which it refused
+    from brdf_usd.edit.transfer import EPS_REL
+    from brdf_usd.measured import load
+
+    m = load(rgl_dir / "chm_mint_rgb.bsdf")
+    fit = {"model": "ggx", "params": {"diffuse": (0.2, 0.5, 0.4),
+                                      "specular": (0.05, 0.05, 0.05), "roughness": 0.2}}
+    out = edit(m, fit, {"roughness": 0.3}, blend="auto")
+    assert out.to_bytes() == edit(m, fit, {"roughness": 0.3}, blend="auto",
+                                  eps=EPS_REL).to_bytes()
+
 # -- bad input --------------------------------------------------------------------------------
 
 

@@ -77,7 +77,9 @@ Layout
 ------
 :mod:`.session` (:class:`EditSession`, the numeric edit with its caches), :mod:`.arrays`
 (:class:`EditArrays`, the channel-major arrays both its paths read), :mod:`.deltas` (edit
-requests, deltas and the blend), :mod:`.transfer` (the residual transfers); numba:
+requests, deltas and the blend), :mod:`.transfer` (the residual transfers), :mod:`.apply` (an
+edit on the table's own samples) and :mod:`.replace` (an RGL lobe edit on re-placed samples,
+on the RGL writer); numba:
 :mod:`._kernels` (the fast path), :mod:`._linear_kernels`, :mod:`._lobe_kernels` (on the
 models' kernels, :mod:`brdf_usd.models._kernels`, and their shared settings,
 :mod:`brdf_usd.models._numba`) and :mod:`._transfer_kernels`. This front holds
@@ -182,36 +184,22 @@ def edit(
     -------
     A new measured BRDF of the same format; ``measured`` is not modified.
     """
-    from collections.abc import Mapping
-
     from ..errors import ParameterValueError
+    from .apply import apply_kept, fit_parts
     from .deltas import check_blend
-    from .session import EditSession
     from .transfer import EPS_REL
 
-    try:
-        if isinstance(fit, Mapping):  # Fit.to_dict(), e.g. read back from JSON
-            model, fit_params = fit["model"], fit["params"]
-        else:
-            model, fit_params = fit.model, fit.params
-    except (AttributeError, KeyError, TypeError):
-        raise ParameterValueError(
-            f"fit {fit!r}: expected a Fit (with .model and .params, e.g. from brdf_usd.fit()) "
-            "or its to_dict()"
-        ) from None
+    fit_parts(fit)  # not a fit: one error naming it, before anything else
     check_blend(blend)
     if placement not in PLACEMENTS:
         raise ParameterValueError(f"placement {placement!r}: expected one of "
                                   f"{', '.join(map(repr, PLACEMENTS))}")
+    eps = EPS_REL if eps is _EPS_REL else eps
     if placement == "auto" and getattr(measured, "format", None) == "rgl":
         from .replace import replace_edited
 
         return replace_edited(measured, fit, params, blend=blend, transfer=transfer, eps=eps)
-    errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
-    log_error = errors.get("log") if isinstance(errors, Mapping) else None
-    eps = EPS_REL if eps is _EPS_REL else eps
-    return EditSession(measured, model, fit_params, prepare=False, transfer=transfer, eps=eps,
-                       fit_error=log_error).apply(params, blend)
+    return apply_kept(measured, fit, params, blend, transfer, eps)
 
 
 __getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)

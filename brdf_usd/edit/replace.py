@@ -45,20 +45,20 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     ``edit_options`` go to :func:`brdf_usd.edit` (e.g. ``eps``).
     """
     from ..models import resolve
-    from . import auto_blend, check_blend, edit
+    from .apply import apply_kept
+    from .deltas import auto_blend, check_blend
 
     model_name = fit["model"] if isinstance(fit, Mapping) else fit.model
     fit_params = fit["params"] if isinstance(fit, Mapping) else fit.params
     model = resolve(model_name)
     changed = _changed(model, fit_params, params)
     if isinstance(measured, RglBrdf) and changed <= set(model.colour_names):
-        return edit(measured, fit, params, blend=blend, transfer=transfer, placement="keep",
-                    **edit_options)
+        return apply_kept(measured, fit, params, blend=blend, transfer=transfer, **edit_options)
     grid_theta, grid_resolution = replacement_grid(measured)
     theta_i = grid_theta if theta_i is None else theta_i
     resolution = resolution or grid_resolution
     if check_blend(blend) == "auto":
-        from . import EditSession
+        from .session import EditSession
 
         errors = fit.get("errors") if isinstance(fit, Mapping) else getattr(fit, "errors", None)
         tau_error = errors.get("log") if isinstance(errors, Mapping) else None
@@ -71,8 +71,7 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
                   else retro_ndf(measured.evaluate))
     ndf = placement_ndf(source_ndf, retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo)))
     placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
-    return edit(placed, fit, params, blend=blend, transfer=transfer, placement="keep",
-                **edit_options)
+    return apply_kept(placed, fit, params, blend=blend, transfer=transfer, **edit_options)
 
 
 __all__ = ["replace_edited"]
