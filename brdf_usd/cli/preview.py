@@ -144,7 +144,7 @@ def _stage_rows(path: Path, material: str | None, model: str | None, inputs: lis
     from ..errors import StageError
     from ..measured import load
     from ..render.sheet import SheetRow
-    from ..usd.ops import current_fit, log_error, resolve_edit
+    from ..usd.read import current_fit, log_error, resolve_edit
     from ..usd.stage import open_stage, select_materials
 
     stage = open_stage(path)

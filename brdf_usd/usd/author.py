@@ -454,6 +454,33 @@ def write_edit(prim, edit: StageEdit, base_params: Mapping | None = None) -> Non
     })
 
 
+
+def remove_edit(prim, layer) -> None:
+    """Take ``prim``'s edit (its ``brdf:edit:*`` attributes, ``BrdfEditAPI`` and the edit's
+    provenance) out of ``layer``, the edits layer and current edit target, leaving no
+    ``delete`` entry behind."""
+    for name in prim.GetAuthoredPropertyNames():
+        if name.startswith("brdf:edit:"):
+            prim.RemoveProperty(name)
+    _drop_api(layer, prim, S.EDIT_API)
+    prim.ClearCustomDataByKey("usdbrdf:edit")
+
+
+def _drop_api(layer, prim, api: str) -> None:
+    """Take ``api`` out of ``prim``'s apiSchemas in ``layer`` (the edits layer), leaving no
+    ``delete`` entry behind; :meth:`RemoveAPI` only where a weaker layer applies it too."""
+    spec = layer.GetPrimAtPath(prim.GetPath())
+    if spec is not None and spec.HasInfo("apiSchemas"):
+        op = spec.GetInfo("apiSchemas")
+        fields = ("explicitItems",) if op.isExplicit else ("prependedItems", "appendedItems")
+        for name in fields:
+            items = list(getattr(op, name))
+            if api in items:
+                setattr(op, name, [i for i in items if i != api])
+        spec.SetInfo("apiSchemas", op)
+    if prim.HasAPI(api):
+        prim.RemoveAPI(api)
+
 def check_models(names, where: str) -> None:
     """Raise UnknownModelError for a name not in MODELS, listing the valid ones."""
     from ..models import MODELS

@@ -89,7 +89,7 @@ class SourceChoice:
 def read_sources(material, model: str) -> SourceChoice | None:
     """The interpolation stored on a material, checked against B's current fit (None when the
     material is not an interpolation)."""
-    from .ops import current_fit
+    from .read import current_fit
     from .stage import get_material
 
     prim = material.prim
@@ -137,15 +137,6 @@ def interpolate_stage(stage_path: str | os.PathLike, a: str, b: str,
                       blend: float | str = 0.0) -> InterpolateRecord:
     """Add the Material ``name`` beside ``a``: the interpolation of ``a`` and ``b`` at ``t``
     (module docstring), in the edits layer, under the stage's publish lock."""
-    from .lock import stage_lock
-    from .stage import open_stage
-
-    open_stage(stage_path)
-    with stage_lock(stage_path):
-        return _interpolate(stage_path, a, b, t, name, model, blend)
-
-
-def _interpolate(stage_path, a, b, t, name, model, blend):
     from pxr import Tf
 
     from ..edit import check_blend
@@ -156,66 +147,70 @@ def _interpolate(stage_path, a, b, t, name, model, blend):
     from ..models.space import check_t
     from . import author as A
     from .build import define_measured_material
-    from .ops import current_fit
-    from .stage import file_stat, get_material, measured_sha256, open_stage
+    from .lock import stage_lock
+    from .read import current_fit
+    from .stage import check_stage_file, file_stat, get_material, measured_sha256, open_stage
 
-    stage = open_stage(stage_path)
-    ma, mb = get_material(stage, a), get_material(stage, b)
-    if ma.path == mb.path:
-        raise ParameterValueError(f"interpolate {a} with itself: give two materials")
-    A.check_models([model], "--model")
-    m = MODELS[model]
-    check_t(m, t)
-    blend_v = check_blend(blend)
-    if not name or Tf.MakeValidIdentifier(name) != name:
-        raise ParameterValueError(f"--name {name!r}: not a valid prim name (letters, digits, _)")
-    parent = ma.prim.GetParent()
-    new_path = parent.GetPath().AppendChild(name)
-    if stage.GetPrimAtPath(new_path):
-        raise ParameterValueError(f"{new_path}: already exists; choose another --name")
-    fa, fb = current_fit(ma, model), current_fit(mb, model)
-    p_i, w1, w2 = interpolation_weights(m, fa.params, fb.params, t)
-    A.check_writable(stage)
-    layer_path = A.edits_layer_path(stage)
-    # a MERL A keeps its table (B is resampled at publish); an RGL A sampled unlike B is
-    # resampled on the MERL grid now
-    resampled = False
-    if ma.format != "merl":
-        ta, tb = load(ma.require_file()), load(mb.require_file())
-        resampled = not same_sampling(ta, tb)
-        del tb
-    if resampled:
-        from ..files import sha256_bytes
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
+    with stage_lock(stage_path):
+        stage = open_stage(stage_path)
+        ma, mb = get_material(stage, a), get_material(stage, b)
+        if ma.path == mb.path:
+            raise ParameterValueError(f"interpolate {a} with itself: give two materials")
+        A.check_models([model], "--model")
+        m = MODELS[model]
+        check_t(m, t)
+        blend_v = check_blend(blend)
+        if not name or Tf.MakeValidIdentifier(name) != name:
+            raise ParameterValueError(
+                f"--name {name!r}: not a valid prim name (letters, digits, _)")
+        parent = ma.prim.GetParent()
+        new_path = parent.GetPath().AppendChild(name)
+        if stage.GetPrimAtPath(new_path):
+            raise ParameterValueError(f"{new_path}: already exists; choose another --name")
+        fa, fb = current_fit(ma, model), current_fit(mb, model)
+        p_i, w1, w2 = interpolation_weights(m, fa.params, fb.params, t)
+        A.check_writable(stage)
+        layer_path = A.edits_layer_path(stage)
+        # a MERL A keeps its table (B is resampled at publish); an RGL A sampled unlike B is
+        # resampled on the MERL grid now
+        resampled = False
+        if ma.format != "merl":
+            ta, tb = load(ma.require_file()), load(mb.require_file())
+            resampled = not same_sampling(ta, tb)
+            del tb
+        if resampled:
+            from ..files import sha256_bytes
 
-        data = to_merl(ta).to_bytes()
-        sha = sha256_bytes(data)
-        folder = layer_path.with_name(f"{layer_path.stem}.tables")
-        folder.mkdir(exist_ok=True)
-        file = folder / f"{name}.{sha[:12]}.binary"
-        if not file.is_file():
-            from ..files import atomic_write
+            data = to_merl(ta).to_bytes()
+            sha = sha256_bytes(data)
+            folder = layer_path.with_name(f"{layer_path.stem}.tables")
+            folder.mkdir(exist_ok=True)
+            file = folder / f"{name}.{sha[:12]}.binary"
+            if not file.is_file():
+                from ..files import atomic_write
 
-            with atomic_write(file) as f:
-                f.write(data)
-        del ta, data
-        from dataclasses import replace
+                with atomic_write(file) as f:
+                    f.write(data)
+            del ta, data
+            from dataclasses import replace
 
-        from ..fit import fit
+            from ..fit import fit
 
-        own_fit = replace(fit(load(file), model=model, metric=fa.metric), measured_sha256=sha)
-        fmt = "merl"
-    else:
-        file, sha, fmt = ma.require_file(), fa.sha256, ma.format
-        own_fit = fa.to_fit()
-    with A.editing(stage) as layer:
-        prim = define_measured_material(parent, name, A.anchored(layer, file), fmt).GetPrim()
-        A.write_measured_sha(prim, measured_sha256(file), file_stat(file))
-        A.write_fit(prim, own_fit, sha)
-        prim.CreateRelationship(SOURCES).SetTargets([ma.prim.GetPath(), mb.prim.GetPath()])
-        _author_interpolation(prim, m, own_fit.params, own_fit.metric, sha, fa, fb, t,
-                              blend_v, None)
-    return InterpolateRecord(str(new_path), (ma.path, mb.path), m.name, p_i, (w1, w2),
-                             resampled)
+            own_fit = replace(fit(load(file), model=model, metric=fa.metric), measured_sha256=sha)
+            fmt = "merl"
+        else:
+            file, sha, fmt = ma.require_file(), fa.sha256, ma.format
+            own_fit = fa.to_fit()
+        with A.editing(stage) as layer:
+            prim = define_measured_material(parent, name, A.anchored(layer, file), fmt).GetPrim()
+            A.write_measured_sha(prim, measured_sha256(file), file_stat(file))
+            A.write_fit(prim, own_fit, sha)
+            prim.CreateRelationship(SOURCES).SetTargets([ma.prim.GetPath(), mb.prim.GetPath()])
+            _author_interpolation(prim, m, own_fit.params, own_fit.metric, sha, fa, fb, t,
+                                  blend_v, None)
+        return InterpolateRecord(str(new_path), (ma.path, mb.path), m.name, p_i, (w1, w2),
+                                 resampled)
 
 
 def _author_interpolation(prim, m, base: Mapping, base_metric: str, base_sha: str, fa, fb,
@@ -284,7 +279,7 @@ def t_of(model, pa: Mapping, pb: Mapping, pi: Mapping, default: float) -> dict[s
 def stored_t(material, model: str) -> dict[str, float] | None:
     """The per-parameter ``t`` of an interpolated material's stored edit (:func:`t_of` between
     A's and B's current fits; None for a material that is not an interpolation)."""
-    from .ops import current_fit, resolve_edit
+    from .read import current_fit, resolve_edit
     from .stage import get_material
 
     paths = source_paths(material)
@@ -312,11 +307,12 @@ def reinterpolate_stage(stage_path: str | os.PathLike, material: str,
     from ..models import MODELS
     from ..models.space import check_t
     from . import author as A
+    from .large_edit import write_choice
     from .lock import stage_lock
-    from .ops import current_fit
-    from .stage import get_material, open_stage
+    from .read import current_fit
+    from .stage import check_stage_file, get_material, open_stage
 
-    open_stage(stage_path)
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path):
         stage = open_stage(stage_path)
         mat = get_material(stage, material)
@@ -340,8 +336,6 @@ def reinterpolate_stage(stage_path: str | os.PathLike, material: str,
         with A.editing(stage) as layer:
             p_i, w1, w2 = _author_interpolation(mat.prim, m, base.params, base.metric,
                                                 base.sha256, fa, fb, t, blend_v, transfer)
-            from .large_edit import write_choice
-
             write_choice(mat.prim, None, layer)
         return InterpolateRecord(mat.path, (ma.path, mb.path), m.name, p_i, (w1, w2),
                                  base.sha256 != fa.sha256)

@@ -5,8 +5,13 @@
   ``force``).
 - :func:`edit_stage`: store an edit as deltas against the current fit in ``BrdfEditAPI``
   (edited parameters = fit + delta, so a refit after a re-measurement keeps the intent).
-- :func:`resolve_edit`: the edited parameters of a material from its current fit and deltas.
-- :func:`describe_stage` / :func:`validate_stage`: what ``inspect`` and ``validate`` report.
+- :func:`reset_edit`: remove an edit, or some of its deltas.
+- :func:`describe_stage` / :func:`validate_stage` / :func:`material_verdict`: what ``inspect``
+  and ``validate`` report and the publish gate judges.
+
+Each operation opens the stage once (under its publish lock when it writes), reads the
+materials through :mod:`.stage`, :mod:`.read` (the current fit, the resolved edit) and
+:mod:`.author`, and writes the edits layer once; nothing below calls back into this module.
 """
 
 from __future__ import annotations
@@ -16,30 +21,21 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..edit.transfer import DEFAULT_TRANSFER, TRANSFERS, check_transfer
-from ..errors import (
-    AttributeTypeError,
-    BrdfUsdError,
-    HashMismatchError,
-    ParameterValueError,
-    StageError,
-    choices,
-)
+from ..errors import AttributeTypeError, BrdfUsdError, ParameterValueError, StageError, choices
 from ..models.base import Value
 from . import author as A
 from . import schema as S
 from .lock import stage_lock
+from .read import DEFAULT_MODEL, current_fit, log_error, resolve_edit
 from .stage import (
     MeasuredMaterial,
     attr_value,
     authoring_layer,
+    check_stage_file,
     file_stat,
     open_stage,
     select_materials,
 )
-
-DEFAULT_MODEL = "ggx"
-#: The tokens of ``brdf:edit:blendMode`` (schemas/schema.usda).
-BLEND_MODES = ("fixed", "auto")
 
 
 def format_problem(material: MeasuredMaterial) -> str | None:
@@ -93,45 +89,6 @@ def _load(material: MeasuredMaterial):
 # -- fit -------------------------------------------------------------------------------------
 
 
-def current_fit(material: MeasuredMaterial, model: str | None = None,
-                sha256: str | None = None) -> A.StageFit:
-    """The fit of ``model`` (default: the edit's model, else ggx, else the first fit) that
-    matches the measured file; :class:`HashMismatchError` when it is stale, :class:`StageError`
-    when there is none."""
-    prim = material.prim
-    fits = A.read_fits(prim)
-    if model is None:
-        edit = A.read_edit(prim)
-        if edit is not None:
-            model = edit.model
-        elif DEFAULT_MODEL in fits:
-            model = DEFAULT_MODEL
-        elif fits:
-            model = next(iter(fits))
-        else:
-            raise StageError(
-                f"{material.path}: has no fit; run `usdbrdf fit {_root(prim)}` first"
-            )
-    f = fits.get(model)
-    if f is None:
-        raise StageError(
-            f"{material.path}: has no {model!r} fit (fits: {choices(fits)}); run "
-            f"`usdbrdf fit {_root(prim)} --model {model}`"
-        )
-    sha = sha256 or material.sha256()
-    if f.sha256 != sha:
-        raise HashMismatchError(
-            f"{material.path}: measured file {material.file} changed since its {model!r} fit "
-            f"(sha256 {sha[:12]}, fit made on {f.sha256[:12] or 'unknown'}); refit with "
-            f"`usdbrdf fit {_root(prim)} --model {model}`"
-        )
-    return f
-
-
-def _root(prim) -> str:
-    return prim.GetStage().GetRootLayer().realPath
-
-
 @dataclass
 class FitRecord:
     material: str
@@ -151,99 +108,59 @@ def fit_stage(stage_path: str | os.PathLike, models: list[str] | tuple[str, ...]
 
     Runs under the stage's publish lock, so a concurrent publish or edit never loses it.
     """
-    from ..fit import METRICS
+    from dataclasses import replace
+
+    from .._progress import progress
+    from ..fit import METRICS, fit
 
     models = list(models) or [DEFAULT_MODEL]
     A.check_models(models, str(stage_path))
     if metric not in METRICS:
         raise ParameterValueError(f"unknown metric {metric!r}; valid metrics: {choices(METRICS)}")
-    open_stage(stage_path)  # a missing stage is a StageError before any lock file is made
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path):  # no publish or edit of this stage meanwhile
-        return _fit_stage(stage_path, models, metric, force, material)
-
-
-def _fit_stage(stage_path, models, metric, force, material) -> list[FitRecord]:
-    from dataclasses import replace
-
-    from .._progress import progress
-    from ..fit import fit
-
-    stage = open_stage(stage_path)
-    materials = select_materials(stage, material)
-    records = []
-    todo = []
-    for m in materials:
-        sha = m.sha256()
-        fits = A.read_fits(m.prim)
-        for model in models:
-            f = fits.get(model)
-            if (not force and f is not None and f.sha256 == sha and f.metric == metric
-                    and m.recorded_sha256 == sha):
-                records.append(FitRecord(m.path, model, True, f))
-            else:
-                todo.append((m, sha, model))
-    if todo:
-        # Everything that can fail on bad input (an unwritable edits layer, a malformed
-        # measured file) fails before the root layer gains its edits sublayer.
-        A.check_writable(stage)
-        # One table at a time: each is loaded, fitted with every model it needs and let go
-        # before the next, so memory stays at one table whatever the stage holds.
-        results = []
-        by_material: dict[str, list] = {}
-        for m, sha, model in todo:
-            by_material.setdefault(m.path, []).append((m, sha, model))
-        for jobs in progress(list(by_material.values()), desc="fitting materials"):
-            measured = _load(jobs[0][0])
-            for m, sha, model in jobs:
-                results.append((m, sha, model, replace(fit(measured, model=model,
-                                                           metric=metric),
-                                                       measured_sha256=sha)))
-            del measured
-        with A.editing(stage):
-            for m, sha, model, result in results:
-                A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
-                A.write_fit(m.prim, result, sha)
-                records.append(FitRecord(m.path, model, False, A.read_fit(m.prim, model)))
+        stage = open_stage(stage_path)
+        materials = select_materials(stage, material)
+        records = []
+        todo = []
+        for m in materials:
+            sha = m.sha256()
+            fits = A.read_fits(m.prim)
+            for model in models:
+                f = fits.get(model)
+                if (not force and f is not None and f.sha256 == sha and f.metric == metric
+                        and m.recorded_sha256 == sha):
+                    records.append(FitRecord(m.path, model, True, f))
+                else:
+                    todo.append((m, sha, model))
+        if todo:
+            # Everything that can fail on bad input (an unwritable edits layer, a malformed
+            # measured file) fails before the root layer gains its edits sublayer.
+            A.check_writable(stage)
+            # One table at a time: each is loaded, fitted with every model it needs and let go
+            # before the next, so memory stays at one table whatever the stage holds.
+            results = []
+            by_material: dict[str, list] = {}
+            for m, sha, model in todo:
+                by_material.setdefault(m.path, []).append((m, sha, model))
+            for jobs in progress(list(by_material.values()), desc="fitting materials"):
+                measured = _load(jobs[0][0])
+                for m, sha, model in jobs:
+                    results.append((m, sha, model, replace(fit(measured, model=model,
+                                                               metric=metric),
+                                                           measured_sha256=sha)))
+                del measured
+            with A.editing(stage):
+                for m, sha, model, result in results:
+                    A.write_measured_sha(m.prim, sha, file_stat(m.require_file()))
+                    A.write_fit(m.prim, result, sha)
+                    records.append(FitRecord(m.path, model, False, A.read_fit(m.prim, model)))
     order = {m.path: i for i, m in enumerate(materials)}
     records.sort(key=lambda r: (order[r.material], models.index(r.model)))
     return records
 
 
 # -- edit ------------------------------------------------------------------------------------
-
-
-def resolve_edit(material: MeasuredMaterial, sha256: str | None = None):
-    """(base fit, edit, edited parameters) of a material; edit and params None if unedited.
-
-    The edited parameters are the current fit plus the stored deltas, checked against the
-    model's bounds (:class:`ParameterValueError` names the prim and parameter otherwise).
-    """
-    from ..edit import apply_deltas
-    from ..models import MODELS
-
-    edit = A.read_edit(material.prim)
-    base = current_fit(material, edit.model if edit else None, sha256)
-    if edit is None:
-        return base, None, None
-    model = MODELS[edit.model]
-    try:
-        params = model.check(apply_deltas(model, base.params, edit.deltas))
-    except BrdfUsdError as exc:
-        raise ParameterValueError(f"{material.path}: edit out of bounds: {exc}") from None
-    if edit.blend_mode not in BLEND_MODES:
-        raise ParameterValueError(
-            f"{material.path}: {S.EDIT_BLEND_MODE} = {edit.blend_mode!r} (authored in "
-            f"{authoring_layer(material.prim.GetAttribute(S.EDIT_BLEND_MODE))}) is not one of "
-            f"{choices(BLEND_MODES)}")
-    if edit.blend_mode == "fixed" and not 0.0 <= edit.blend <= 1.0:
-        raise ParameterValueError(
-            f"{material.path}: {S.EDIT_BLEND} = {edit.blend:g} is outside [0, 1]")
-    if edit.transfer not in TRANSFERS:
-        raise ParameterValueError(
-            f"{material.path}: {S.EDIT_TRANSFER} = {edit.transfer!r} (authored in "
-            f"{authoring_layer(material.prim.GetAttribute(S.EDIT_TRANSFER))}) is not one of "
-            f"{choices(TRANSFERS)}")
-    return base, edit, params
 
 
 def edit_choice(material: MeasuredMaterial, model: str):
@@ -327,11 +244,6 @@ def material_verdict(stage_path: str | os.PathLike, material: str, blend=None):
                         edit_choice(mat, edit.model))[1]
 
 
-def log_error(fit) -> float | None:
-    """A stored fit's log-metric error (None for another metric): the auto transfer's tau."""
-    return fit.error if fit.metric == "log" else None
-
-
 @dataclass
 class EditRecord:
     material: str
@@ -372,92 +284,67 @@ def edit_stage(stage_path: str | os.PathLike, material: str | None = None,
     and that choice stored); without it, an edit is applied to its material alone (a stored
     choice is cleared). Runs under the stage's publish lock.
     """
-    open_stage(stage_path)
+    from ..edit import apply_deltas, check_blend, edit_request
+    from ..models import MODELS
+    from .interpolate import SOURCES
+    from .large_edit import choose, read_choice, write_choice
+
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     lib = None
     if library is not None:
         from .library import Library
 
         lib = Library.open(library)  # not a library: refused before the stage is touched
     with stage_lock(stage_path):  # no publish or fit of this stage meanwhile
-        return _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend,
-                           transfer, lib)
-
-
-def _stored_choice(prim):
-    from .large_edit import read_choice
-
-    try:
-        return read_choice(prim)
-    except BrdfUsdError:  # a broken stored choice is replaced
-        return False
-
-
-def _edit_stage(stage_path, material, model, sets, hue, saturation, lightness, blend, transfer,
-                lib=None):
-    from ..edit import apply_deltas, check_blend, edit_request
-    from ..models import MODELS
-
-    stage = open_stage(stage_path)
-    mats = select_materials(stage, material)
-    if material is None and len(mats) > 1:
-        raise StageError(
-            f"{stage_path}: give --material; measured materials: {choices(m.path for m in mats)}"
-        )
-    mat = mats[0]
-    old = A.read_edit(mat.prim)
-    if model is not None:
-        A.check_models([model], mat.path)
-    base = current_fit(mat, model or (old.model if old else None))
-    m = MODELS[base.model]
-    deltas = edit_request(
-        m, base.params, set=sets, hue=hue, saturation=saturation, lightness=lightness,
-        old_deltas=old.deltas if old is not None and old.model == base.model else None)
-    blend_mode, blend_v = (old.blend_mode, old.blend) if old else ("fixed", 0.0)
-    if blend is not None:
-        blend_v = check_blend(blend)
-        blend_mode, blend_v = ("auto", 0.0) if blend_v == "auto" else ("fixed", blend_v)
-    try:
-        edited = m.check(apply_deltas(m, base.params, deltas))
-    except BrdfUsdError as exc:
-        raise ParameterValueError(f"{mat.path}: {exc}") from None
-    transfer = check_transfer(transfer) if transfer is not None else (
-        old.transfer if old is not None and old.transfer in TRANSFERS else DEFAULT_TRANSFER)
-    new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
-                      base_metric=base.metric, base_sha256=base.sha256, transfer=transfer)
-    from .large_edit import choose, write_choice
-
-    choice = None
-    if lib is not None:
-        from .interpolate import SOURCES
-
-        if mat.prim.GetRelationship(SOURCES):
-            raise StageError(f"{mat.path}: an interpolated material cannot be edited through "
-                             "a library; edit it without --library")
-        choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
-    stored = _stored_choice(mat.prim)
-    if new != old or choice != stored:
-        with A.editing(stage) as layer:
-            A.write_edit(mat.prim, new, base.params)
-            write_choice(mat.prim, choice, layer)
+        stage = open_stage(stage_path)
+        mat = _one_material(stage, stage_path, material)
+        old = A.read_edit(mat.prim)
+        if model is not None:
+            A.check_models([model], mat.path)
+        base = current_fit(mat, model or (old.model if old else None))
+        m = MODELS[base.model]
+        deltas = edit_request(
+            m, base.params, set=sets, hue=hue, saturation=saturation, lightness=lightness,
+            old_deltas=old.deltas if old is not None and old.model == base.model else None)
+        blend_mode, blend_v = (old.blend_mode, old.blend) if old else ("fixed", 0.0)
+        if blend is not None:
+            blend_v = check_blend(blend)
+            blend_mode, blend_v = ("auto", 0.0) if blend_v == "auto" else ("fixed", blend_v)
+        try:
+            edited = m.check(apply_deltas(m, base.params, deltas))
+        except BrdfUsdError as exc:
+            raise ParameterValueError(f"{mat.path}: {exc}") from None
+        transfer = check_transfer(transfer) if transfer is not None else (
+            old.transfer if old is not None and old.transfer in TRANSFERS else DEFAULT_TRANSFER)
+        new = A.StageEdit(model=m.name, deltas=deltas, blend=blend_v, blend_mode=blend_mode,
+                          base_metric=base.metric, base_sha256=base.sha256, transfer=transfer)
+        choice = None
+        if lib is not None:
+            if mat.prim.GetRelationship(SOURCES):
+                raise StageError(f"{mat.path}: an interpolated material cannot be edited "
+                                 "through a library; edit it without --library")
+            choice = choose(lib, m.name, edited, base.params, mat.format, base.sha256)
+        try:
+            stored = read_choice(mat.prim)
+        except BrdfUsdError:  # a broken stored choice is replaced
+            stored = False
+        if new != old or choice != stored:
+            with A.editing(stage) as layer:
+                A.write_edit(mat.prim, new, base.params)
+                write_choice(mat.prim, choice, layer)
     extra = {"library": choice.to_dict() if choice is not None else None} if lib else {}
     return EditRecord(mat.path, m.name, deltas, base.params, edited, new.blend_value, transfer,
                       extra)
 
 
-def _drop_api(layer, prim, api: str) -> None:
-    """Take ``api`` out of ``prim``'s apiSchemas in ``layer`` (the edits layer), leaving no
-    ``delete`` entry behind; :meth:`RemoveAPI` only where a weaker layer applies it too."""
-    spec = layer.GetPrimAtPath(prim.GetPath())
-    if spec is not None and spec.HasInfo("apiSchemas"):
-        op = spec.GetInfo("apiSchemas")
-        fields = ("explicitItems",) if op.isExplicit else ("prependedItems", "appendedItems")
-        for name in fields:
-            items = list(getattr(op, name))
-            if api in items:
-                setattr(op, name, [i for i in items if i != api])
-        spec.SetInfo("apiSchemas", op)
-    if prim.HasAPI(api):
-        prim.RemoveAPI(api)
+def _one_material(stage, stage_path, material: str | None) -> MeasuredMaterial:
+    """The material an edit or reset names; without ``material``, the stage's only one."""
+    mats = select_materials(stage, material)
+    if material is None and len(mats) > 1:
+        raise StageError(
+            f"{stage_path}: give --material; measured materials: {choices(m.path for m in mats)}"
+        )
+    return mats[0]
 
 
 def reset_edit(stage_path: str | os.PathLike, material: str | None = None,
@@ -468,18 +355,16 @@ def reset_edit(stage_path: str | os.PathLike, material: str | None = None,
     applies to the material alone, as an edit without ``library``). An interpolated
     material's edit is its interpolation and is refused. Runs under the stage's publish lock;
     the asset's own layers are never written."""
+    from ..edit import apply_deltas
     from ..errors import UnknownParameterError
+    from ..models import MODELS
     from .interpolate import SOURCES
     from .large_edit import write_choice
 
-    open_stage(stage_path)
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path):
         stage = open_stage(stage_path)
-        mats = select_materials(stage, material)
-        if material is None and len(mats) > 1:
-            raise StageError(f"{stage_path}: give --material; measured materials: "
-                             f"{choices(m.path for m in mats)}")
-        mat = mats[0]
+        mat = _one_material(stage, stage_path, material)
         old = A.read_edit(mat.prim)
         if old is None:
             raise StageError(f"{mat.path}: has no edit to reset")
@@ -499,20 +384,13 @@ def reset_edit(stage_path: str | os.PathLike, material: str | None = None,
                 A.write_edit(mat.prim, A.StageEdit(**{**vars(old), "deltas": keep}),
                              base.params)
             else:
-                for name in mat.prim.GetAuthoredPropertyNames():
-                    if name.startswith("brdf:edit:"):
-                        mat.prim.RemoveProperty(name)
-                _drop_api(layer, mat.prim, S.EDIT_API)
-                mat.prim.ClearCustomDataByKey("usdbrdf:edit")
+                A.remove_edit(mat.prim, layer)
         if A.read_edit(mat.prim) is not None and not keep:
             raise StageError(f"{mat.path}: its edit is also authored outside the edits layer "
                              f"({authoring_layer(mat.prim.GetAttribute(S.EDIT_MODEL))}); "
                              "remove it there")
     if not keep:
         return None
-    from ..edit import apply_deltas
-    from ..models import MODELS
-
     m = MODELS[old.model]
     return EditRecord(mat.path, m.name, keep, base.params, apply_deltas(m, base.params, keep),
                       old.blend_value, old.transfer)

@@ -95,6 +95,15 @@ def check_layer_file(path: str | os.PathLike, what: str) -> None:
                          f"({MAX_LAYER_BYTES} bytes)")
 
 
+def check_stage_file(path: str | os.PathLike) -> None:
+    """Raise :class:`StageError` unless ``path`` is a stage's root layer that can be read (it
+    exists, is a regular file, not too large): what an operation checks before it takes the
+    stage's lock (no lock file beside a stage that is not there), then opening it once."""
+    if not os.path.exists(path):
+        raise StageError(f"{path}: stage does not exist")
+    check_layer_file(path, f"{path}: stage")
+
+
 def _open_layers(path: Path) -> list:
     """Check and open, one by one, the root layer and every layer it brings in (sublayers,
     references and payloads, recursively) before the stage is composed; return the opened
@@ -102,9 +111,7 @@ def _open_layers(path: Path) -> list:
     warns; a missing edits layer is made anew)."""
     from pxr import Sdf, Tf
 
-    if not os.path.exists(path):
-        raise StageError(f"{path}: stage does not exist")
-    check_layer_file(path, f"{path}: stage")
+    check_stage_file(path)
     held, seen = [], set()
     todo = [(str(path), None, "")]
     while todo:

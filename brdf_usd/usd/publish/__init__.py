@@ -44,7 +44,7 @@ import time
 from pathlib import Path
 
 from ..lock import DEFAULT_WAIT, stage_lock
-from ..stage import open_stage
+from ..stage import check_stage_file
 from .collect import (
     EMIT_FORMATS,
     Context,
@@ -110,7 +110,7 @@ def publish(stage_path: str | os.PathLike, out: str | os.PathLike | None = None,
     """
     t0 = time.perf_counter()
     stage_path = Path(stage_path)
-    open_stage(stage_path)  # a missing stage is a StageError before any lock file is made
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path, wait):
         ctx = collect(stage_path, out, with_previews=with_previews, emit=emit)
         validate(ctx)

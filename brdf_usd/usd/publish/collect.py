@@ -164,7 +164,8 @@ def _recipe(item: Item) -> str:
 
 def collect_item(material: MeasuredMaterial) -> Item:
     """An :class:`Item` for one material; problems are recorded, not raised."""
-    from ..ops import edit_choice, format_problem, log_error, resolve_edit
+    from ..ops import edit_choice, format_problem
+    from ..read import log_error, resolve_edit
 
     item = Item(material)
     try:

@@ -9,7 +9,7 @@ from ...errors import OutputError, ParameterValueError
 from .. import author as A
 from .. import versions as V
 from ..lock import DEFAULT_WAIT, stage_lock
-from ..stage import open_stage
+from ..stage import check_stage_file, open_stage
 from .collect import default_out
 
 # -- versions of a stage -------------------------------------------------------------------
@@ -61,7 +61,7 @@ def prune(stage_path: str | os.PathLike, keep: int, out: str | os.PathLike | Non
                                   "whole number >= 1")
     stage_path = Path(stage_path)
     out = Path(out).resolve() if out is not None else default_out(stage_path)
-    open_stage(stage_path)
+    check_stage_file(stage_path)  # a missing stage is a StageError before any lock file is made
     with stage_lock(stage_path, wait):
         found = V.list_versions(out)
         if not found:
