@@ -1,14 +1,17 @@
 """The package layout of docs/architecture.md, enforced: every import of every
 module under brdf_usd/ (absolute ``brdf_usd.x`` and relative ``..x``, at module level or inside
-functions, ``importlib.import_module("brdf_usd.x")`` too) goes down the layers, never up.
+functions, under ``TYPE_CHECKING`` too, ``importlib.import_module("brdf_usd.x")`` too) goes down
+the layers, never up, and no two modules import each other, directly or through others (no
+import circle, inside a package as between packages).
 
-Rules are written against top-level package names (``brdf_usd.<name>``), so that modules may
-move inside a package without touching this test.
+Layer rules are written against top-level package names (``brdf_usd.<name>``), so that modules
+may move inside a package without touching this test; circles are found between modules.
 """
 
 from __future__ import annotations
 
 import ast
+import itertools
 from pathlib import Path
 
 import pytest
@@ -61,11 +64,8 @@ def _imported(tree, package: list[str]):
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ""
-            if module == "brdf_usd":  # from brdf_usd import x / from .. import x: maybe a module
-                for alias in node.names:
-                    yield node.lineno, f"brdf_usd.{alias.name}"
-            else:
-                yield node.lineno, module
+            for alias in node.names:  # from pkg import x: x may be a module of pkg
+                yield node.lineno, f"{module}.{alias.name}"
         elif (isinstance(node, ast.Call) and node.args
               and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
               and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"):
@@ -114,6 +114,135 @@ def _scan():
             if why:
                 found.append((module, line, dotted, why))
     return found
+
+
+def _module_files() -> dict[str, Path]:
+    """Dotted name -> file of every module of brdf_usd (a package by its ``__init__``)."""
+    return {".".join(parts): path for path, parts, _ in _modules()}
+
+
+def _target(dotted: str, modules) -> str | None:
+    """The brdf_usd module that importing ``dotted`` loads: its longest prefix that is a module
+    (``brdf_usd.fit.Fit`` -> ``brdf_usd.fit``); None outside the package."""
+    parts = dotted.split(".")
+    while len(parts) > 1:
+        name = ".".join(parts)
+        if name in modules:
+            return name
+        parts.pop()
+    return None
+
+
+def _graph() -> dict[str, dict[str, int]]:
+    """{module: {module it imports: line of the first such import}} of every brdf_usd module.
+
+    Importing ``brdf_usd.edit.replace`` from outside ``brdf_usd.edit`` runs the package's front
+    (``brdf_usd/edit/__init__.py``) first, so it imports the front too; a module's own
+    packages' fronts do not count (they are running already: a front that imports its own
+    modules is no circle), nor does the package root ``brdf_usd``.
+    """
+    modules = _module_files()
+    graph: dict[str, dict[str, int]] = {m: {} for m in modules}
+    for path, parts, package in _modules():
+        src = ".".join(parts)
+        for line, dotted in _imported(ast.parse(path.read_text(), str(path)), package):
+            dst = _target(dotted, modules)
+            if dst is None or dst == src:
+                continue
+            graph[src].setdefault(dst, line)
+            names = dst.split(".")
+            for k in range(2, len(names)):
+                front = ".".join(names[:k])
+                if front in modules and not (src + ".").startswith(front + "."):
+                    graph[src].setdefault(front, line)
+    return graph
+
+
+def _reach(graph, start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for nxt in graph.get(todo.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                todo.append(nxt)
+    return seen
+
+
+def _circles(graph) -> list[tuple[list[str], list[str]]]:
+    """(one shortest circle ``[a, b, ..., a]`` from its first module, the group's modules) of
+    each group of modules that import each other (a strongly connected component of more than
+    one module)."""
+    reach = {m: _reach(graph, m) for m in graph}
+    done: set[str] = set()
+    out = []
+    for m in sorted(graph):
+        if m in done or m not in reach[m]:
+            continue
+        group = {n for n in reach[m] if m in reach[n]}
+        done |= group
+        back = {m: None}  # breadth first from m, back to m, inside the group
+        todo = [m]
+        while todo:
+            cur = todo.pop(0)
+            if m in graph[cur]:
+                path = [m]
+                while cur is not None:
+                    path.append(cur)
+                    cur = back[cur]
+                out.append((path[::-1], sorted(group)))
+                break
+            for nxt in sorted(graph[cur]):
+                if nxt in group and nxt not in back:
+                    back[nxt] = cur
+                    todo.append(nxt)
+    return out
+
+
+def test_no_import_circles():
+    graph = _graph()
+    found = []
+    for circle, group in _circles(graph):
+        found.append(" -> ".join(f"{a} (line {graph[a][b]})" for a, b in itertools.pairwise(circle))
+                     + f" -> {circle[-1]}")
+        if len(group) > len(circle) - 1:
+            found.append(f"  (one of the circles among {', '.join(group)})")
+    assert not found, "import circles (move the shared piece down):\n" + "\n".join(found)
+
+
+def test_no_import_circles_between_packages():
+    # the top-level packages import each other one way too (the order of docs/architecture.md)
+    packages: dict[str, dict[str, str]] = {}
+    for src, targets in _graph().items():
+        for dst, line in targets.items():
+            a, b = _top(src), _top(dst)
+            if a and b and a != b:
+                packages.setdefault(a, {}).setdefault(b, f"{src}:{line} imports {dst}")
+                packages.setdefault(b, {})
+    found = [" -> ".join(circle) + ": " + "; ".join(packages[a][b] for a, b in
+                                                   itertools.pairwise(circle))
+             for circle, _ in _circles(packages)]
+    assert not found, "packages that import each other:\n" + "\n".join(found)
+
+
+def test_the_circle_finder_finds_circles_and_only_them():
+    graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3, "d": 4}, "d": {}, "e": {"a": 5},
+             "f": {"g": 6}, "g": {"f": 7}}
+    assert _circles(graph) == [(["a", "b", "c", "a"], ["a", "b", "c"]),
+                               (["f", "g", "f"], ["f", "g"])]
+    assert _circles({"a": {"b": 1}, "b": {}}) == []
+
+
+def test_the_graph_resolves_modules_and_package_fronts():
+    graph = _graph()
+    # a module of a package imported by name (from . import x) is that module
+    assert "brdf_usd.fit.metrics" in graph["brdf_usd.fit.solver"]
+    # an imported name defined in a module is that module
+    assert "brdf_usd.edit.session" in graph["brdf_usd.edit.apply"]
+    # importing a module from outside its package runs the package's front too
+    assert "brdf_usd.models" in graph["brdf_usd.physics"]
+    assert "brdf_usd.models._kernels" in graph["brdf_usd.physics"]
+    # a module's own package front is not an import of it
+    assert "brdf_usd.edit" not in graph["brdf_usd.edit.session"]
 
 
 def test_no_module_imports_against_the_arrows():
