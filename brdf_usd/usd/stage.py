@@ -97,8 +97,12 @@ def check_layer_file(path: str | os.PathLike, what: str) -> None:
 
 def check_stage_file(path: str | os.PathLike) -> None:
     """Raise :class:`StageError` unless ``path`` is a stage's root layer that can be read (it
-    exists, is a regular file, not too large): what an operation checks before it takes the
-    stage's lock (no lock file beside a stage that is not there), then opening it once."""
+    exists, is a regular file, not too large) and USD is installed (else the import error
+    that names the ``usd`` extra): what an operation checks before it takes the stage's lock,
+    so that no lock file is made beside a stage that is not there or without USD, then
+    opening the stage once under the lock."""
+    from pxr import Usd  # noqa: F401 (no USD: the missing extra, before any lock file)
+
     if not os.path.exists(path):
         raise StageError(f"{path}: stage does not exist")
     check_layer_file(path, f"{path}: stage")
