@@ -13,6 +13,8 @@ from functools import cached_property
 
 import numpy as np
 
+from ..models._kernels import _kind, lobe_params, lobe_rho, shared_geometry
+from ..models._numba import PAR_MIN
 from ._linear_kernels import (
     _lin_apply_par,
     _lin_apply_range,
@@ -26,17 +28,12 @@ from ._linear_kernels import (
     run_groups,
 )
 from ._lobe_kernels import (
-    _kind,
     _lobe_apply_par,
     _lobe_apply_range,
     _lobe_removed_par,
     _lobe_removed_range,
-    lobe_params,
-    lobe_rho,
-    shared_geometry,
 )
-from ._numba import PAR_MIN
-from .transfer import ADDITIVE
+from ._transfer_codes import ADDITIVE
 
 
 class FastPath:
