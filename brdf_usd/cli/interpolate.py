@@ -31,7 +31,7 @@ def read_fit(fit_file: Path, measured_path: Path, model: str | None):
 
 def parse_t(t: float, t_params: tuple[str, ...]) -> float | dict[str, float]:
     """``--t`` and ``--t-param NAME=T`` as the ``t`` of
-    :func:`brdf_usd.library.interpolate.interpolate`."""
+    :func:`brdf_usd.edit.interpolate.interpolate`."""
     per = parse_assignments(t_params, "--t-param")
     if not per:
         return t
@@ -89,8 +89,8 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     --material twice, --name) the result is a new Material referencing both sources, stored in
     the edits layer; `usdbrdf publish` writes its table like any other.
     """
+    from ..edit.interpolate import interpolate, interpolation_weights
     from ..fit import fit
-    from ..library.interpolate import interpolate, interpolation_weights
     from ..measured import load
     from .common import is_stage, parse_blend
 
@@ -118,7 +118,7 @@ def command(path_a, path_b, t, t_params, model, metric, fit_a, fit_b, blend, out
     if fa and fb and fa.model != fb.model:
         raise ParameterValueError(f"{fit_a} is a {fa.model!r} fit and {fit_b} a {fb.model!r} "
                                   "fit; interpolation needs one model")
-    from ..library.interpolate import same_sampling
+    from ..edit.interpolate import same_sampling
     from ..models import MODELS
     from ..models.space import check_t
 

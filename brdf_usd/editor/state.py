@@ -184,7 +184,7 @@ def parse_state(body: Any, find_material, has_library: bool, default_size: int) 
 def interpolation(mat, m, t: Any, library: bool):
     """(t, p_I, (w_A, w_B), (A, B)) of a state's ``t`` on an interpolated material (None
     without ``t``)."""
-    from ..library.interpolate import interpolation_weights
+    from ..edit.interpolate import interpolation_weights
     from ..models.space import check_t
     from ..usd import interpolate as I
     from ..usd.ops import current_fit

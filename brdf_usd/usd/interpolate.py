@@ -11,7 +11,7 @@ sources and stores the interpolation:
 - ``brdf:interpolate:t`` (double): the mean ``t`` (per-parameter ``t`` is in the deltas:
   :func:`stored_t` reads it back, :func:`reinterpolate_stage` re-authors it);
 - ``brdf:interpolate:weights`` (double[2]): ``w_A, w_B``
-  (:func:`brdf_usd.library.interpolate.interpolation_weights`);
+  (:func:`brdf_usd.edit.interpolate.interpolation_weights`);
 - ``brdf:interpolate:sha256`` (string[2]): the files A's and B's fits were made on.
 
 Publish regenerates ``w_A edit(m_A, p_A, p_I) + w_B edit(m_B, p_B, p_I)`` (B resampled on the
@@ -140,7 +140,7 @@ def interpolate_stage(stage_path: str | os.PathLike, a: str, b: str,
     from pxr import Tf
 
     from ..edit import check_blend
-    from ..library.interpolate import interpolation_weights, same_sampling
+    from ..edit.interpolate import interpolation_weights, same_sampling
     from ..measured import load
     from ..measured.convert import to_merl
     from ..models import MODELS
@@ -221,8 +221,8 @@ def _author_interpolation(prim, m, base: Mapping, base_metric: str, base_sha: st
     from pxr import Sdf, Vt
 
     from ..edit import edit_request
+    from ..edit.interpolate import interpolation_weights
     from ..edit.transfer import DEFAULT_TRANSFER
-    from ..library.interpolate import interpolation_weights
     from ..models.space import check_t
     from . import author as A
 

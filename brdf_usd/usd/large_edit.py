@@ -168,7 +168,7 @@ def library_edited_table(measured, model: str, own_edit, params: Mapping,
     SourceChoice`): tables loaded one at a time; an RGL entry of a MERL original resampled on
     the MERL grid."""
     from ..edit import EditSession
-    from ..library.interpolate import blend_tables, check_same_sampling
+    from ..edit.interpolate import blend_tables, check_same_sampling
     from ..measured.convert import to_merl
 
     tables, weights = [], []
@@ -216,8 +216,8 @@ def edit_nearest(library, model: str, target_params: Mapping, k: int = 1,
     both).
     """
     from ..edit import edit
+    from ..edit.interpolate import blend_tables, check_same_sampling
     from ..errors import ParameterValueError
-    from ..library.interpolate import blend_tables, check_same_sampling
 
     if k not in (1, 2):
         raise ParameterValueError(f"k {k!r}: must be 1 or 2")

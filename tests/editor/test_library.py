@@ -133,7 +133,7 @@ def test_not_a_library_is_one_line_and_exit_2_before_the_server_starts(library_c
 
 def test_interpolated_material_gets_per_parameter_t_and_save_reauthors_it(
         lib_server, library_asset, tmp_path):
-    from brdf_usd.library.interpolate import interpolation_weights
+    from brdf_usd.edit.interpolate import interpolation_weights
     from brdf_usd.models.space import distance
     from brdf_usd.usd import author as A
     from brdf_usd.usd.interpolate import interpolate_stage

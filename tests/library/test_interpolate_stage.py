@@ -35,7 +35,7 @@ def _published(stage, prim):
 
 @pytest.mark.slow  # over 30 s on the shared machine (durations run)
 def test_interpolated_material_publishes_the_weighted_edits_of_both(stage):
-    from brdf_usd.library.interpolate import interpolation_weights
+    from brdf_usd.edit.interpolate import interpolation_weights
     from brdf_usd.usd import author as A
     from brdf_usd.usd.stage import get_material, open_stage
 

@@ -1,5 +1,6 @@
-"""Interpolation of two measured materials through their fits (method 5), and the blend of
-measured tables it and the library's large edits share.
+"""Interpolation of two measured materials through their fits (method 5): an edit of each
+toward the interpolated parameters, and the blend of measured tables it and the library's large
+edits share.
 
 :func:`interpolate` edits both materials to ``p_I = p1 + t (p2 - p1)`` (:func:`brdf_usd.models.
 space.lerp_params`) and averages the two results with weights ``w1 = d(p_I, p2) / (d(p_I, p1) +
