@@ -224,6 +224,18 @@ def test_no_import_circles_between_packages():
     assert not found, "packages that import each other:\n" + "\n".join(found)
 
 
+#: Packages of one layer that docs/architecture.md says import neither way: the fit and the edit
+#: are two uses of the models (an edit takes a fit as data, never the fitting code).
+APART = [("fit", "edit")]
+
+
+@pytest.mark.parametrize("a, b", APART)
+def test_packages_kept_apart_import_neither_way(a, b):
+    found = [f"{src}:{line} imports {dst}" for src, targets in _graph().items()
+             for dst, line in targets.items() if {_top(src), _top(dst)} == {a, b}]
+    assert not found, f"{a} and {b} import neither way:\n" + "\n".join(found)
+
+
 def test_the_circle_finder_finds_circles_and_only_them():
     graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3, "d": 4}, "d": {}, "e": {"a": 5},
              "f": {"g": 6}, "g": {"f": 7}}

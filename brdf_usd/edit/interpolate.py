@@ -11,11 +11,11 @@ returns material 1 and ``t = 1`` material 2 bit-exactly.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from ..errors import FormatError, ParameterValueError
-from ..fit import Fit
 from ..measured.base import MeasuredBrdf
 from ..models import resolve
 from ..models.base import Model, Params, Value
@@ -116,9 +116,9 @@ def interpolation_weights(
 
 def interpolate(
     m1: MeasuredBrdf,
-    f1: Fit,
+    f1: Any,
     m2: MeasuredBrdf,
-    f2: Fit,
+    f2: Any,
     t: float | Mapping[str, float],
     blend: float | str = 0.0,
 ) -> MeasuredBrdf:
@@ -128,7 +128,8 @@ def interpolate(
     ----------
     m1, m2 : the measured materials; of another format or sampling, both are resampled on
         the MERL grid first (:func:`common_grid`) and the result is a MERL table.
-    f1, f2 : their fits, of the same model.
+    f1, f2 : their fits, of the same model: a :class:`~brdf_usd.fit.Fit` or its ``to_dict()``,
+        as :func:`brdf_usd.edit.edit` takes them.
     t : in [0, 1], a float or a dict by parameter name (``"*"`` for the rest).
     blend : large-edit blend of each edit (:func:`brdf_usd.edit.edit`).
 
@@ -137,15 +138,17 @@ def interpolate(
     ``w1 edit(m1, f1, p_I) + w2 edit(m2, f2, p_I)`` with ``p_I = p1 + t (p2 - p1)`` and
     ``w1 = d(p_I, p2) / (d(p_I, p1) + d(p_I, p2))``; ``t = 0`` gives ``m1``, ``t = 1`` ``m2``.
     """
-    from ..edit import edit
+    from . import edit
+    from .apply import fit_parts
 
-    if f1.model != f2.model:
+    (model1, params1, _), (model2, params2, _) = fit_parts(f1), fit_parts(f2)
+    if model1 != model2:
         raise ParameterValueError(
-            f"interpolation needs two fits of the same model, got {f1.model!r} and {f2.model!r}"
+            f"interpolation needs two fits of the same model, got {model1!r} and {model2!r}"
         )
     m1, m2 = common_grid(m1, m2)
-    m = resolve(f1.model)
-    p1, p2 = m.check(f1.params), m.check(f2.params)
+    m = resolve(model1)
+    p1, p2 = m.check(params1), m.check(params2)
     pi, w1, w2 = interpolation_weights(m, p1, p2, t)
     if w1 == 1.0:
         return edit(m1, f1, pi, blend) if pi != p1 else m1
