@@ -232,11 +232,10 @@ class MerlBrdf(MeasuredBrdf):
         wo = np.broadcast_to(wo, shape).reshape(-1, 3)
         theta_h, _, theta_d, phi_d = half_diff_from_directions(wi, wo)
         phi_d = fold_phi_d(phi_d)
-        values = self._values()
         if interpolation == "nearest":
-            out = values[flat_index(*_bins(theta_h, theta_d, phi_d)), :3]  # 0 where unmeasured
+            out = self._rows(flat_index(*_bins(theta_h, theta_d, phi_d)))[:, :3]  # 0: unmeasured
         elif interpolation == "linear":
-            out = self._trilinear(values, theta_h, theta_d, phi_d)
+            out = self._trilinear(theta_h, theta_d, phi_d)
         else:
             raise ValueError(f"interpolation must be 'linear' or 'nearest', got {interpolation!r}")
         above = (wi[:, 2] > 0) & (wo[:, 2] > 0)
@@ -257,7 +256,21 @@ class MerlBrdf(MeasuredBrdf):
             self._values_cache = v
         return v
 
-    def _trilinear(self, values, theta_h, theta_d, phi_d):
+    def _rows(self, idx: np.ndarray) -> np.ndarray:
+        """Rows ``idx`` of :meth:`_values`, gathered from the raw table when the whole of it is
+        not built: a lookup of a few hundred directions (a preview's sampling lobe, a slice)
+        costs the gather, not a pass over all 1.46 million bins."""
+        v = getattr(self, "_values_cache", None)
+        if v is not None:
+            return v[idx]
+        raw = self.raw[:, idx]
+        ok = raw[0] >= 0.0
+        out = np.empty((idx.size, 4))
+        out[:, :3] = np.where(raw >= 0.0, raw * SCALE[:, None], 0.0).T
+        out[:, 3] = ok
+        return out
+
+    def _trilinear(self, theta_h, theta_d, phi_d):
         with np.errstate(invalid="ignore"):
             x = np.sqrt(np.clip(theta_h, 0.0, None) / HALF_PI) * RES_TH - 0.5
             y = theta_d / HALF_PI * RES_TD - 0.5
@@ -270,7 +283,7 @@ class MerlBrdf(MeasuredBrdf):
             from ._merl_kernels import trilinear
 
             out = np.empty((theta_h.shape[0], 3))
-            chunked(trilinear, theta_h.shape[0], values, x, y, z, out)
+            chunked(trilinear, theta_h.shape[0], self._values(), x, y, z, out)
             return out
         x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
         y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)
@@ -286,7 +299,7 @@ class MerlBrdf(MeasuredBrdf):
                 for dz in (0, 1):
                     wz = fz if dz else 1.0 - fz
                     idx = flat_index(x0 + dx, y0 + dy, np.mod(z0 + dz, RES_PD))
-                    acc += (wx * wy * wz)[:, None] * values[idx]
+                    acc += (wx * wy * wz)[:, None] * self._rows(idx)
         wsum = acc[:, 3:]
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(wsum > 0, acc[:, :3] / wsum, 0.0)
