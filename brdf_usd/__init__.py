@@ -32,7 +32,7 @@ True
 Importing the package registers the ``usdBrdf`` codeless USD schemas with USD's plugin registry
 (before anything builds the schema registry) when USD is there: at once where ``pxr`` is loaded,
 else when it first is. Heavy modules load lazily; the
-numeric core needs numpy, scipy, numba and colour-science only, and USD, the previews, the editor
+numeric core needs numpy, scipy and numba only, and USD, the previews, the editor
 and Pyblish come with extras (:mod:`brdf_usd._extras` names the missing one). Diagnostics go to
 the ``brdf_usd`` logger (a ``NullHandler`` here: the application decides where they go).
 """

@@ -1,8 +1,8 @@
 """Optional extras: which ``pip install 'brdf_usd[EXTRA]'`` provides each optional module, and the
 one error that names it.
 
-The numeric core (measured files, models, fits, edits, plausibility) needs numpy, scipy, numba
-and colour-science only; USD, the GLSL previews, the editor and Pyblish come with extras, or from
+The numeric core (measured files, models, fits, edits, plausibility) needs numpy, scipy and numba
+only; USD, the GLSL previews, the editor and Pyblish come with extras, or from
 the DCC the package runs in (which ships its own ``pxr``, ``OpenImageIO`` and ``MaterialX``).
 """
 

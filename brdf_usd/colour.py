@@ -1,9 +1,13 @@
 """Perceptual colour edits of colour parameters: hue, saturation and lightness offsets.
 
 Colour parameters are linear Rec.709/sRGB floats. Edits happen in **OkLCh** (Ottosson's Oklab in
-polar form) through colour-science: linear sRGB -> CIE XYZ (D65, matrices derived from the
-primaries, so the round trip is exact to ~1e-15) -> Oklab -> (L, C, h). Rotating h keeps L
-exactly, which is what an artist expects of "change the hue of the specular lobe".
+polar form), the conversion colour-science defines: linear sRGB -> CIE XYZ (D65, the matrix
+derived from the primaries, so the round trip is exact to ~1e-15) -> Oklab -> (L, C, h).
+Rotating h keeps L exactly, which is what an artist expects of "change the hue of the specular
+lobe". The conversion is three 3x3 matrices and a cube root, written here with colour-science's
+constants (Ottosson's matrices, the sRGB primaries and D65) rather than imported from it:
+importing colour-science costs 0.9 s of every process that edits a colour (a publish, an edit
+on a stage); tests/test_colour.py checks this path against colour-science's to 1e-12.
 
 Neutral axis. colour-science's sRGB white (D65 as xy 0.3127, 0.3290) lands at a tiny but non-zero
 Oklab chroma (~1.2e-4), because Oklab's matrices were built from a slightly different D65. Greys
@@ -33,12 +37,10 @@ by ``gamut``:
   as :func:`brdf_usd.edit.apply_deltas`, use this).
 
 All functions broadcast over leading dimensions ((..., 3) in, (..., 3) out); NaN propagates.
-colour-science is imported on first use, not when this module is imported.
 """
 
 from __future__ import annotations
 
-import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -54,17 +56,46 @@ _MAP_STEPS = 34
 _INSIDE_TOL = 1e-12
 
 
+#: sRGB primaries and white (D65) as CIE xy (IEC 61966-2-1; colour-science's ``sRGB``).
+SRGB_PRIMARIES = ((0.64, 0.33), (0.30, 0.60), (0.15, 0.06))
+D65 = (0.3127, 0.3290)
+#: Oklab (Ottosson 2020, as colour-science's ``colour.models.oklab`` holds them): CIE XYZ (D65)
+#: -> LMS, and cube-rooted LMS -> Lab.
+OKLAB_XYZ_TO_LMS = np.array([[0.8189330101, 0.3618667424, -0.1288597137],
+                             [0.0329845436, 0.9293118715, 0.0361456387],
+                             [0.0482003018, 0.2643662691, 0.6338517070]])
+OKLAB_LMS_TO_LAB = np.array([[0.2104542553, 0.7936177850, -0.0040720468],
+                             [1.9779984951, -2.4285922050, 0.4505937099],
+                             [0.0259040371, 0.7827717662, -0.8086757660]])
+
+
+def normalised_primary_matrix(primaries, white) -> np.ndarray:
+    """RGB -> CIE XYZ (3, 3) of an RGB space from its primaries' and white's xy (SMPTE RP 177:
+    the primaries' xyz scaled so that RGB (1, 1, 1) is the white with Y = 1)."""
+    xyz = np.array([[x, y, 1.0 - x - y] for x, y in primaries]).T
+    wx, wy = white
+    w = np.array([wx / wy, 1.0, (1.0 - wx - wy) / wy])
+    return xyz @ np.diag(np.linalg.inv(xyz) @ w)
+
+
 @lru_cache(maxsize=1)
 def _space():
-    """(colour module, sRGB colourspace with derived matrices, neutral shear (a_w, b_w) / L_w)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # colour-science warns about optional plotting deps
-        import colour
-    cs = colour.RGB_COLOURSPACES["sRGB"].copy()
-    cs.use_derived_transformation_matrices(True)
-    white = colour.XYZ_to_Oklab(colour.RGB_to_XYZ(np.ones(3), cs, apply_cctf_decoding=False))
-    shear = np.asarray(white[1:] / white[0], np.float64)
-    return colour, cs, shear
+    """(linear sRGB -> XYZ, XYZ -> linear sRGB, Oklab's two matrices and their inverses, the
+    neutral shear (a_w, b_w) / L_w)."""
+    to_xyz = normalised_primary_matrix(SRGB_PRIMARIES, D65)
+    mats = (to_xyz, np.linalg.inv(to_xyz), OKLAB_XYZ_TO_LMS, np.linalg.inv(OKLAB_XYZ_TO_LMS),
+            OKLAB_LMS_TO_LAB, np.linalg.inv(OKLAB_LMS_TO_LAB))
+    white = _oklab(np.ones(3), mats)
+    return (*mats, np.asarray(white[1:] / white[0], np.float64))
+
+
+def _dot(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", m, v)
+
+
+def _oklab(rgb: np.ndarray, mats) -> np.ndarray:
+    to_xyz, _, to_lms, _, to_lab, _ = mats
+    return _dot(to_lab, np.cbrt(_dot(to_lms, _dot(to_xyz, rgb))))
 
 
 #: Luminance Y of linear Rec.709 RGB (ITU-R BT.709-6, item 3.2; colour-science's sRGB
@@ -80,10 +111,9 @@ def luminance(rgb) -> np.ndarray:
 
 def rgb_to_lch(rgb) -> np.ndarray:
     """Linear sRGB (..., 3) -> neutral-aligned OkLCh (..., 3): L, C, h in degrees [0, 360)."""
-    colour, cs, shear = _space()
+    *mats, shear = _space()
     rgb = np.asarray(rgb, np.float64)
-    lab = np.array(colour.XYZ_to_Oklab(colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False)))
-    lab = lab.reshape(rgb.shape)
+    lab = _oklab(rgb, mats)
     lab[..., 1:] -= lab[..., :1] * shear
     L, a, b = lab[..., 0], lab[..., 1], lab[..., 2]
     C = np.hypot(a, b)
@@ -94,13 +124,13 @@ def rgb_to_lch(rgb) -> np.ndarray:
 
 def lch_to_rgb(lch) -> np.ndarray:
     """Neutral-aligned OkLCh (..., 3) (h in degrees) -> linear sRGB (..., 3), unclipped."""
-    colour, cs, shear = _space()
+    _, from_xyz, _, from_lms, _, from_lab, shear = _space()
     lch = np.asarray(lch, np.float64)
     L, C, h = lch[..., 0], lch[..., 1], np.radians(lch[..., 2])
     lab = np.stack([L, C * np.cos(h), C * np.sin(h)], axis=-1)
     lab[..., 1:] += lab[..., :1] * shear
-    rgb = colour.XYZ_to_RGB(colour.Oklab_to_XYZ(lab), cs, apply_cctf_encoding=False)
-    return np.asarray(rgb, np.float64).reshape(lch.shape)
+    lms = _dot(from_lab, lab) ** 3
+    return _dot(from_xyz, _dot(from_lms, lms))
 
 
 def _check_gamut(gamut: str, bounds) -> tuple[float, float]:

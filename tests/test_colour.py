@@ -1,4 +1,4 @@
-"""Perceptual colour edits (brdf_usd.colour): OkLCh through colour-science."""
+"""Perceptual colour edits (brdf_usd.colour): OkLCh as colour-science defines it."""
 
 from __future__ import annotations
 
@@ -27,6 +27,51 @@ def oklab_reference(rgb):
         [0.0259040371, 0.7827717662, -0.8086757660],
     ])
     return np.cbrt(np.asarray(rgb) @ m1.T) @ m2.T
+
+
+def colour_science_srgb():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # colour-science warns about optional plotting deps
+        import colour
+    cs = colour.RGB_COLOURSPACES["sRGB"].copy()
+    cs.use_derived_transformation_matrices(True)
+    return colour, cs
+
+
+def test_the_conversion_is_colour_sciences():
+    # our matrices are colour-science's, and so is the whole path, both ways (to rounding)
+    colour, cs = colour_science_srgb()
+    assert np.array_equal(C.OKLAB_XYZ_TO_LMS, colour.models.oklab.MATRIX_1_XYZ_TO_LMS)
+    assert np.array_equal(C.OKLAB_LMS_TO_LAB, colour.models.oklab.MATRIX_2_LMS_TO_LAB)
+    npm = C.normalised_primary_matrix(C.SRGB_PRIMARIES, C.D65)
+    assert np.allclose(npm, cs.matrix_RGB_to_XYZ, rtol=0, atol=1e-15)
+    rng = np.random.default_rng(7)
+    rgb = rng.uniform(-0.2, 1.5, (500, 3))  # out of gamut and negative too
+    lab = np.asarray(colour.XYZ_to_Oklab(colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False)))
+    *_, shear = C._space()
+    lab[:, 1:] -= lab[:, :1] * shear
+    ours = C.rgb_to_lch(rgb)
+    assert np.allclose(ours[:, 0], lab[:, 0], rtol=0, atol=1e-12)
+    assert np.allclose(ours[:, 1], np.hypot(lab[:, 1], lab[:, 2]), rtol=0, atol=1e-12)
+    lch = np.stack([rng.uniform(0, 1, 500), rng.uniform(0, 0.3, 500), rng.uniform(0, 360, 500)], -1)
+    h = np.radians(lch[:, 2])
+    back = np.stack([lch[:, 0], lch[:, 1] * np.cos(h), lch[:, 1] * np.sin(h)], -1)
+    back[:, 1:] += back[:, :1] * shear
+    ref = colour.XYZ_to_RGB(colour.Oklab_to_XYZ(back), cs, apply_cctf_encoding=False)
+    assert np.allclose(C.lch_to_rgb(lch), ref, rtol=0, atol=1e-12)
+
+
+def test_a_colour_edit_does_not_import_colour_science():
+    # importing colour-science costs most of a second in every process that edits a colour
+    import subprocess
+    import sys
+
+    code = ("import sys; from brdf_usd import colour as C; C.adjust([0.9, 0.6, 0.2], hue=60.0); "
+            "C.lightness_range(); print('colour' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_lightness_and_hue_agree_with_ottossons_oklab():

@@ -173,8 +173,8 @@ def test_a_fresh_venv_with_the_core_alone(tmp_path, merl):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     pip = [python, "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     steps = [[*pip, "--no-deps", "-e", str(ROOT)],
-             [*pip, *_pins("numpy", "scipy", "numba", "llvmlite", "colour-science", "click",
-                           "tqdm", "threadpoolctl", "filelock")]]
+             [*pip, *_pins("numpy", "scipy", "numba", "llvmlite", "click", "tqdm",
+                           "threadpoolctl", "filelock")]]
     for step in steps:
         done = subprocess.run(step, capture_output=True, text=True, timeout=600, env=env)
         if done.returncode and any(s in done.stderr for s in (
@@ -201,8 +201,7 @@ print(json.dumps({"file": brdf_usd.__file__, "missing": missing, "core": core}))
     assert Path(data["file"]).parent == ROOT / "brdf_usd"
     assert data["missing"] == ["pxr", "OpenImageIO", "moderngl", "MaterialX", "pyblish"]
     names = {r.split(">")[0].split("=")[0].split("<")[0].strip().lower() for r in data["core"]}
-    assert names == {"numpy", "scipy", "numba", "colour-science", "threadpoolctl", "tqdm",
-                     "click", "filelock"}
+    assert names == {"numpy", "scipy", "numba", "threadpoolctl", "tqdm", "click", "filelock"}
 
     usdbrdf = str(env_dir / "bin" / "usdbrdf")
     preview = subprocess.run([usdbrdf, "preview", str(merl), "-o", str(tmp_path / "p.png")],
@@ -211,3 +210,8 @@ print(json.dumps({"file": brdf_usd.__file__, "missing": missing, "core": core}))
     inspected = subprocess.run([usdbrdf, "inspect", str(merl)], capture_output=True, text=True,
                                timeout=300, env=env)
     assert inspected.returncode == 0 and "merl measured BRDF" in inspected.stdout
+    # a colour edit needs no colour-science (OkLCh is written out in brdf_usd.colour)
+    hue = subprocess.run([usdbrdf, "edit", str(merl), "--model", "ggx", "--hue", "specular=+60",
+                          "-o", str(tmp_path / "hue.binary")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert hue.returncode in (0, 1) and (tmp_path / "hue.binary").exists(), hue.stderr

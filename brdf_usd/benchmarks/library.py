@@ -168,7 +168,7 @@ def _nearest(repeats: int) -> list[Result]:
         return out
 
     sets = [(f"m{i}", draw()) for i in range(100)]
-    ParameterIndex(m, sets[:2])  # first use: colour-science's import and set-up
+    ParameterIndex(m, sets[:2])  # first use: the index's set-up
     t0 = time.perf_counter()
     index = ParameterIndex(m, sets)
     build = time.perf_counter() - t0

@@ -18,7 +18,7 @@ Every material carries an edit (specular hue +30 degrees, roughness x 0.8).
   :class:`~brdf_usd.edit.EditSession` per table (two model evaluations over 1.46 M bins) dominates.
 - ``usd: usdbrdf publish, fresh process, with previews`` (no target of its own): what a user
   waits for, ``usdbrdf publish --json`` in a new interpreter: start-up, imports, the first-use
-  set-up (numba's, colour-science's import, the MERL bin directions) and the previews hook,
+  set-up (numba's, the MERL bin directions) and the previews hook,
   on top of the publish above; ``extra`` has the report's seconds.
 - ``usd: republish 50 materials with previews, unchanged`` (target 1 s): ``publish`` of a
   50-material stage (10 edited, 40 unedited; fits cached) after a first publish with previews:
@@ -145,7 +145,7 @@ def _publish(repeats: int) -> list[Result]:
                extra={f"{k}_ms": round(v * 1e3, 1) for k, v in parts.items()}),
         Result("usd: usdbrdf publish, fresh process, with previews", fresh_s, None,
                repeats=2, note="the CLI as a user runs it: interpreter, imports, first-use set-up"
-               " (numba, colour-science), 10 tables and 10 previews",
+               " (numba), 10 tables and 10 previews",
                extra={f"{k}_ms": round(v * 1e3, 1) for k, v in fresh_parts.items()}),
     ]
 
