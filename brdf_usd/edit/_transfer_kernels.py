@@ -4,6 +4,8 @@ first use)."""
 
 from __future__ import annotations
 
+from functools import cache
+
 from numba import njit, vectorize
 
 from ._transfer_codes import ADDITIVE, RATIO
@@ -56,6 +58,14 @@ def transfer_one(kind, c, f, e, es, eps, tau):
     return auto_one(c, f, e, es, eps, tau * tau)
 
 
-@vectorize(["float64(int64, float64, float64, float64, float64, float64, float64)"], cache=True)
-def transfer_ufunc(kind, c, f, e, es, eps, tau):
+def _transfer(kind, c, f, e, es, eps, tau):
     return transfer_one(kind, c, f, e, es, eps, tau)
+
+
+@cache
+def transfer_ufunc():
+    """:func:`transfer_one` as a numpy ufunc, built on first use: numba builds a ufunc with a
+    signature when it is declared (0.15 s, even from its cache), which every process that
+    imports the kernels for an edit paid for the numpy path it does not use."""
+    return vectorize(["float64(int64, float64, float64, float64, float64, float64, float64)"],
+                     cache=True)(_transfer)

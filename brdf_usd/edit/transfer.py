@@ -170,9 +170,9 @@ def transfer(kind: str | int, c, f, e, eps, tau: float = TAU, shape=None) -> np.
     f = np.asarray(f, np.float64)
     es = f if shape is None else np.asarray(shape, np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return transfer_ufunc(np.int64(k), np.asarray(c, np.float64), f,
-                               np.asarray(e, np.float64), es, np.asarray(eps, np.float64),
-                               np.float64(tau))
+        return transfer_ufunc()(np.int64(k), np.asarray(c, np.float64), f,
+                                 np.asarray(e, np.float64), es, np.asarray(eps, np.float64),
+                                 np.float64(tau))
 
 
 __all__ = [
