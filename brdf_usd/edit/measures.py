@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-#: Rec.709 luminance weights.
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+from ..colour import luminance
+
 #: Incident angles of the hemispherical albedo (midpoints of 18 bands of 5 degrees).
 THETA_I = np.radians(np.arange(2.5, 90.0, 5.0))
 
@@ -51,10 +51,10 @@ def energy(source, edited, model, fit_params, edited_params) -> float:
     interpolation), the model by its quadrature (:mod:`brdf_usd.physics`)."""
     from ..physics import measured_albedo, model_albedo
 
-    lum = [float(LUMINANCE @ hemispherical(a)) for a in (
+    lum = [float(luminance(hemispherical(a))) for a in (
         measured_albedo(edited, THETA_I), measured_albedo(source, THETA_I),
         model_albedo(model, edited_params, THETA_I), model_albedo(model, fit_params, THETA_I))]
     return (lum[0] / lum[1]) / (lum[2] / lum[3])
 
 
-__all__ = ["LUMINANCE", "THETA_I", "energy", "hemispherical", "retention"]
+__all__ = ["THETA_I", "energy", "hemispherical", "retention"]
