@@ -32,7 +32,8 @@ def main(out: str = "docs/edit_transfers.png") -> None:
             print(f"{name}: roughness {f.params['roughness']:.3f} -> {edited['roughness']:.3f}")
             rows += [SheetRow(name, m, "ggx", f.params, edited, transfer=t,
                               fit_error=f.errors.get("log")) for t in TRANSFERS]
-        png, _ = write_contact_sheet(Path(out), rows, size=TILE)
+        png, exr = write_contact_sheet(Path(out), rows, size=TILE)
+        exr.unlink()  # the page shows the PNG; the 5 MB float master stays out of the repository
         print(png)
     finally:
         lib.close()
