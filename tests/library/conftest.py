@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import io
+from contextlib import redirect_stderr, redirect_stdout
+
 import pytest
 
 #: (name, roughness, specular) of the synthetic materials (GGX over a Burley diffuse, with 2%
@@ -13,6 +16,16 @@ MATERIALS = [
     ("satin", 0.3, (0.5, 0.5, 0.5)),
     ("matte", 0.6, (0.04, 0.04, 0.04)),
 ]
+
+
+def cli(*args) -> tuple[int, str, str]:
+    """``usdbrdf ARGS`` in this process: (exit code, stdout, stderr)."""
+    from brdf_usd.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue()
 
 
 def write_material(path, seed: int, roughness: float, specular) -> None:

@@ -4,12 +4,10 @@ large edits through it, and bad input as one line, exit 2, nothing written."""
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import shutil
 import struct
-from contextlib import redirect_stderr, redirect_stdout
 
 import numpy as np
 import pytest
@@ -18,18 +16,9 @@ from brdf_usd.errors import ParameterValueError
 from brdf_usd.files import sha256_file
 from brdf_usd.library.build import add_files
 from brdf_usd.usd.library import Library, lock_path
-from tests.library.conftest import MATERIALS, write_material
+from tests.library.conftest import MATERIALS, cli, write_material
 
 NAMES = sorted(n for n, _, _ in MATERIALS)
-
-
-def cli(*args):
-    from brdf_usd.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with redirect_stdout(out), redirect_stderr(err):
-        code = main([str(a) for a in args])
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

@@ -3,27 +3,17 @@ a missing or changed library material stops publish with one line."""
 
 from __future__ import annotations
 
-import io
 import json
 import os
-from contextlib import redirect_stderr, redirect_stdout
 
 import numpy as np
 import pytest
 
 from brdf_usd.library.build import build_library
 from brdf_usd.usd.library import Library
+from tests.library.conftest import cli
 
 SATIN = "/World/Looks/satin"
-
-
-def cli(*args):
-    from brdf_usd.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with redirect_stdout(out), redirect_stderr(err):
-        code = main([str(a) for a in args])
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
