@@ -123,7 +123,7 @@ def factors(deviation: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(q, (NODES, 3)))
 
 
-#: Iterations (at most) of the per-slice balance (:meth:`Renormaliser.balance`) and the
+#: Iterations (at most) of the per-slice balance (:func:`balance`) and the
 #: largest ``|ln(target / energy)|`` of a slice at which it stops.
 BALANCE_ITERATIONS = 60
 BALANCE_TOLERANCE = 1e-4
@@ -212,7 +212,7 @@ def balance(m: np.ndarray, target: np.ndarray, theta: np.ndarray) -> np.ndarray:
     target = np.asarray(target, np.float64)
     q = np.ones((NODES, 3))
     for _ in range(BALANCE_ITERATIONS):
-        qi = q[js] * (1.0 - ts)[:, None] + q[js + 1] * ts[:, None]  # (n, 3)
+        qi = interpolate(q, js, ts).T  # q(theta_t) (n, 3)
         e = qi * np.einsum("ctn,nc->tc", m, q)
         ok = (e > 0) & np.isfinite(target) & (target > 0)
         lr = np.log(np.where(ok, target, 1.0) / np.where(ok, e, 1.0))

@@ -249,14 +249,12 @@ class EditSession:
         """(theta (n,), wi, wo, w, A_c (n, 3)): the incident slices' elevations, the
         hemisphere quadrature at them (:func:`brdf_usd.physics.hemisphere_quadrature`) and the
         measurement's directional albedo there (through its own reconstruction)."""
-        from ..physics import hemisphere_quadrature
+        from ..physics import hemisphere_quadrature, measured_albedo
 
         _, theta = self._slices
         theta = np.clip(np.asarray(theta, np.float64), 0.0, 0.5 * math.pi)
         wi, wo, w = hemisphere_quadrature(theta)
-        wi = np.broadcast_to(wi, wo.shape)
-        ac = np.einsum("nm,nmc->nc", w, np.asarray(self.measured.evaluate(wi, wo), np.float64))
-        return theta, wi, wo, w, ac
+        return theta, np.broadcast_to(wi, wo.shape), wo, w, measured_albedo(self.measured, theta)
 
     def _slice_factors(self, p: Params, shape: Params, table: np.ndarray) -> np.ndarray:
         """q with which every incident slice of ``table`` (3, N) reflects the energy of
