@@ -193,7 +193,7 @@ def test_an_rgl_edit_keeps_its_energy_on_every_incident_slice(rgl_detailed, edit
     fit = model.check(TRUTH)
     p = model.check(edit, fit)
     session = EditSession(rgl_detailed, model, fit)
-    _, theta = rgl_detailed.incident_slices
+    theta = rgl_detailed.incident_slices
     ac, af, ae = albedo(rgl_detailed, theta), *(model_albedo(model, x, theta) for x in (fit, p))
     want = ac * ae / af if "roughness" in edit else ac + ae - af
     got = albedo(session.apply(p), theta)

@@ -201,7 +201,8 @@ class EditSession:
 
     @cached_property
     def _slices(self):
-        """The measurement's incident slices (:attr:`MeasuredBrdf.incident_slices`) or None."""
+        """The elevations of the measurement's incident slices
+        (:attr:`MeasuredBrdf.incident_slices`) or None."""
         return self.measured.incident_slices
 
     def _renormalised(self, p: Params) -> bool:
@@ -251,8 +252,7 @@ class EditSession:
         measurement's directional albedo there (through its own reconstruction)."""
         from ..physics import hemisphere_quadrature, measured_albedo
 
-        _, theta = self._slices
-        theta = np.clip(np.asarray(theta, np.float64), 0.0, 0.5 * math.pi)
+        theta = np.clip(np.asarray(self._slices, np.float64), 0.0, 0.5 * math.pi)
         wi, wo, w = hemisphere_quadrature(theta)
         return theta, np.broadcast_to(wi, wo.shape), wo, w, measured_albedo(self.measured, theta)
 

@@ -163,11 +163,11 @@ class MeasuredBrdf(ABC):
         return np.where(self.valid, rho, np.nan)
 
     @property
-    def incident_slices(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(slice (N,) int, theta (T,) radians): the incident elevation slice of every sample,
-        where the format measures per incident direction (RGL's ``theta_i`` rows); None where
-        its samples spread over every incident angle (MERL's bins). An edit keeps its energy
-        slice by slice where there are slices (:mod:`brdf_usd.edit.energy`)."""
+    def incident_slices(self) -> np.ndarray | None:
+        """Elevations (T,) in radians of the incident slices, where the format measures per
+        incident direction (RGL's ``theta_i`` rows); None where its samples spread over every
+        incident angle (MERL's bins). An edit keeps its energy slice by slice where there are
+        slices (:mod:`brdf_usd.edit.energy`)."""
         return None
 
     def __len__(self) -> int:

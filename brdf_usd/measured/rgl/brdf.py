@@ -130,10 +130,10 @@ class RglBrdf(MeasuredBrdf):
         return dict(t=t_idx, x=xx, y=yy, s=s, u=u, pdf=pdf, h=h, wi=wi, wo=wo)
 
     @property
-    def incident_slices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(slice (N,), theta (T,)): each sample's ``theta_i`` row and the rows' elevations (as
-        the samples are placed: grazing rows a hair above the horizon)."""
-        return self._grid()["t"], np.minimum(self.theta_i, THETA_I_MAX)
+    def incident_slices(self) -> np.ndarray:
+        """The ``theta_i`` rows' elevations (T,), as the samples are placed (grazing rows a
+        hair above the horizon)."""
+        return np.minimum(self.theta_i, THETA_I_MAX)
 
     def _ndf_at(self, u: np.ndarray) -> np.ndarray:
         return bilinear(self.ndf, u[:, 0], u[:, 1])
