@@ -11,7 +11,7 @@ import numpy as np
 
 from ..measured.base import MeasuredBrdf
 from ..measured.rgl.brdf import RglBrdf
-from ..measured.rgl.writer import placement_ndf, replacement_grid, resample, retro_ndf
+from ..measured.rgl.writer import placement_ndf, refill, replacement_grid, resample, retro_ndf
 
 
 def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
@@ -19,6 +19,24 @@ def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
     edited = model.check(params, base)
     return {n for n in model.names if not np.array_equal(np.asarray(base[n]),
                                                          np.asarray(edited[n]))}
+
+
+def _slice_energy(placed: RglBrdf, source: MeasuredBrdf) -> RglBrdf:
+    """``placed`` scaled reciprocally, ``q(theta_i) q(theta_o)``, so that each of its incident
+    slices reflects the source's directional albedo at that elevation (both through their own
+    reconstruction, by the verdict's quadrature; :func:`~.energy.balance`): a reciprocal
+    resampling takes each pair's value from both orders, which moves energy between the
+    slices of a measurement that is not reciprocal (chm_orange: +9% at normal incidence)."""
+    from ..physics import hemisphere_quadrature, measured_albedo
+    from .energy import balance, energy_factor, node_matrix
+
+    theta = np.clip(np.asarray(placed.incident_slices, np.float64), 0.0, 0.5 * np.pi)
+    wi, wo, w = hemisphere_quadrature(theta)
+    m = node_matrix(np.asarray(placed.evaluate(np.broadcast_to(wi, wo.shape), wo), np.float64),
+                    w, wo[..., 2])
+    q = balance(m, measured_albedo(source, theta), theta)
+    swi, swo = placed.directions
+    return refill(placed.replace(placed.coefficients * energy_factor(q, swi, swo)))
 
 
 def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,
@@ -36,7 +54,10 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
       source's features;
     - the grid is :func:`replacement_grid` (``theta_i``/``resolution`` override it): denser
       than the source's, since the source is resampled between its own samples;
-    - the source is resampled there (:func:`resample`) and the edit (measured + transfer,
+    - the source is resampled there (:func:`resample`; an RGL source by its reciprocal part,
+      ``reciprocal=True``, each slice then scaled back to the source's directional albedo,
+      :func:`_slice_energy`: the measurement's asymmetry would otherwise follow the edit to
+      the pairs it brightens, and fail the verdict's reciprocity) and the edit (measured + transfer,
       :func:`brdf_usd.edit` with ``placement="keep"``) applied to it, with ``blend="auto"``
       resolved on the source (:meth:`~brdf_usd.edit.EditSession.clamped_fraction`), so that
       the blend does not depend on where the samples fall.
@@ -70,7 +91,11 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     source_ndf = (measured.ndf[0] if isinstance(measured, RglBrdf)
                   else retro_ndf(measured.evaluate))
     ndf = placement_ndf(source_ndf, retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo)))
-    placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
+    if isinstance(measured, RglBrdf):  # measured slice by slice, not reciprocal
+        placed = _slice_energy(resample(measured, ndf=ndf, theta_i=theta_i,
+                                        resolution=resolution, reciprocal=True), measured)
+    else:  # MERL and the like are reciprocal by construction
+        placed = resample(measured, ndf=ndf, theta_i=theta_i, resolution=resolution)
     return apply_kept(placed, fit, params, blend=blend, transfer=transfer, **edit_options)
 
 

@@ -72,3 +72,22 @@ def test_replaced_table_keeps_the_energy_of_the_edit(chm_orange):
     want = intended_albedo(chm_orange, 0.045, theta)
     print("re-placed / intended", np.round(got / want, 4))
     np.testing.assert_allclose(got, want, rtol=0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", ["vch_silk_blue_rgb", "cm_military_green_rgb"])
+def test_a_rougher_lobe_does_not_carry_the_measurements_asymmetry(rgl_dir, name):
+    # roughness x2 brightens the pairs one of whose orders the gonioreflectometer did not
+    # measure (11% of the verdict's pairs on vch_silk_blue): the re-placed table was 0.24 /
+    # 0.10 non-reciprocal (the sources 0.02 / 0.03) and the verdict refused it
+    from brdf_usd.fit import fit
+    from brdf_usd.physics import reciprocity_error, verdict
+
+    source = load(need(rgl_dir / f"{name}.bsdf"))
+    f = fit(source, model="ggx", metric="log")
+    table = edit(source, f, {"roughness": min(1.0, 2.0 * f.params["roughness"])})
+    report = verdict(table, source)
+    print(name, "reciprocity", report.reciprocity_error, "source", reciprocity_error(source))
+    assert report.ok, report.messages
+    assert report.reciprocity_error < 1.6 * reciprocity_error(source)

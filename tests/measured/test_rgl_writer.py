@@ -181,3 +181,24 @@ def test_lobe_edit_replaces_the_samples_and_evaluates_to_the_edit(gold, gold_rgl
     assert rel_new < 0.03 and rel_new < rel_old
     # brdf_usd.edit re-places an RGL lobe edit by default: the same file
     assert edit(gold_rgl, FIT, params, transfer="ratio").to_bytes() == out.to_bytes()
+
+
+def test_reciprocal_resampling_takes_the_cosine_weighted_mean_of_both_orders(gold):
+    from brdf_usd.physics import reciprocity_error
+
+    def lopsided(wi, wo):  # a measurement brighter one way than the other
+        return gold.evaluate(wi, wo) * (1.0 + 0.5 * (wi[..., 2:] - wo[..., 2:]))
+
+    plain = resample(gold, evaluate=lopsided, theta_i=np.linspace(0, np.pi / 2, 19),
+                     resolution=32)
+    both = resample(gold, evaluate=lopsided, theta_i=np.linspace(0, np.pi / 2, 19),
+                    resolution=32, reciprocal=True)
+    assert reciprocity_error(plain) > 0.05
+    assert reciprocity_error(both) < 0.2 * reciprocity_error(plain)
+    # at its own samples: (cos_o rho(wi, wo) + cos_i rho(wo, wi)) / (cos_i + cos_o)
+    wi, wo = both.directions
+    ok = both.valid[:, 0] & (wi[:, 2] > 0.2) & (wo[:, 2] > 0.2)
+    zi, zo = wi[ok, 2:], wo[ok, 2:]
+    want = (zo * lopsided(wi[ok], wo[ok]) + zi * lopsided(wo[ok], wi[ok])) / (zi + zo)
+    got = both.coefficients[ok] / both.factors[ok]
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * float(want.max()))

@@ -24,7 +24,7 @@ THETA_DEG = (0.0, 30.0, 60.0, 80.0)
 TOLERANCE = 0.02
 
 
-def mitsuba_albedo(path, theta_deg, n: int = 64) -> np.ndarray:
+def mitsuba_albedo(path, theta_deg, n: int = 192) -> np.ndarray:
     """Directional albedo (len(theta_deg), 3) of a tensor file by Mitsuba's ``sample``: the
     mean of its sample weights (BRDF cos / pdf) over an n x n stratified grid."""
     mr.import_mitsuba()
@@ -73,7 +73,7 @@ def test_mitsuba_albedo_of_a_replaced_real_rgl_edit(rgl_dir, tmp_path):
     want = intended_albedo(source, 0.045, np.radians(theta))
     print("Mitsuba / ours", np.round(got / ours, 4))
     print("Mitsuba / intended", np.round(got / want, 4))
-    # what our reader reads (at 85 degrees Mitsuba's 64 x 64 sample estimate is within 1%)
+    # what our reader reads (at 85 degrees Mitsuba's 192 x 192 sample estimate is within 1.5%)
     np.testing.assert_allclose(got[:-1], ours[:-1], rtol=0.005, atol=1e-3)
     np.testing.assert_allclose(got[-1], ours[-1], rtol=0.015)
     np.testing.assert_allclose(got[:-1], want[:-1], rtol=TOLERANCE, atol=1e-3)

@@ -257,9 +257,14 @@ class RglBrdf(MeasuredBrdf):
         rgb = np.moveaxis(new.reshape((*self.shape, 3)), -1, 1)[None]
         lum = self.luminance.reshape(-1).copy()
         lum[changed] = (new[changed].astype(np.float64) @ LUMINANCE_WEIGHTS).astype(np.float32)
+        return self.with_samples(rgb, lum.reshape(self.luminance.shape))
+
+    def with_samples(self, rgb: np.ndarray, luminance: np.ndarray) -> RglBrdf:
+        """A new file of the same sampling with the ``rgb`` and ``luminance`` fields replaced
+        (their stored shapes, float32), measured or not; the geometry is shared."""
         buf = bytearray(self._data)
-        write_field(buf, self._fields["rgb"], rgb)
-        write_field(buf, self._fields["luminance"], lum.reshape(self.luminance.shape))
+        write_field(buf, self._fields["rgb"], np.asarray(rgb, np.float32))
+        write_field(buf, self._fields["luminance"], np.asarray(luminance, np.float32))
         out = RglBrdf(bytes(buf), path=None)
         # same sampling: share the geometry (warp, directions, factors, mask, weights)
         for name in _GEOMETRY:

@@ -128,6 +128,32 @@ def vndf_density(ndf: np.ndarray, theta_i: np.ndarray,
     return dots * (d * ux * np.sin(tm))[None]
 
 
+#: The reciprocal order of a resampled pair (``resample(reciprocal=True)``) counts where its
+#: outgoing direction is at most 85 degrees from the normal.
+COS_RECIPROCAL = float(np.cos(np.radians(85.0)))
+
+
+def _measured_values(source: MeasuredBrdf, evaluate: Evaluate, wi: np.ndarray,
+                     wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rho (M, 3), measured (M,)) of pairs: ``evaluate`` where ``source`` measures them and the
+    value is finite."""
+    rho = np.asarray(evaluate(wi, wo), np.float64)
+    return rho, measured_at(source, wi, wo) & np.isfinite(rho).all(axis=1)
+
+
+def refill(brdf: RglBrdf) -> RglBrdf:
+    """``brdf`` with every unmeasured sample holding the nearest measured one of its slice
+    (:func:`_fill`) and the luminance recomputed from the colours: what a renderer, which
+    reads every sample, sees at the edge of the measured domain follows the measurement (an
+    edit changes measured samples only)."""
+    c = np.moveaxis(np.asarray(brdf.rgb[0], np.float64), 1, -1)  # (T, R, R, 3)
+    c = _fill(c, brdf.valid[:, 0].reshape(brdf.shape))
+    lum = np.maximum(c @ LUMINANCE_WEIGHTS, 0.0)
+    lum = lum + 1e-6 * max(float(lum.max()), 1e-30)  # never an all-zero sampling density
+    return brdf.with_samples(np.moveaxis(c, -1, 1)[None].astype(np.float32),
+                             lum[None].astype(np.float32))
+
+
 def _fill(c: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Unmeasured samples (T, R, R, 3) take the nearest measured one of their slice (or the
     previous slice's value where a slice has none)."""
@@ -181,7 +207,7 @@ def parameterisation(ndf: np.ndarray, theta_i: np.ndarray, resolution: int,
 def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
              theta_i: np.ndarray | None = None, resolution: int | None = None,
              description: str | None = None,
-             evaluate: Evaluate | None = None) -> RglBrdf:
+             evaluate: Evaluate | None = None, reciprocal: bool = False) -> RglBrdf:
     """The RGL tensor file of a measured BRDF (in memory; ``.save(path)`` writes it).
 
     Parameters
@@ -197,6 +223,16 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
     description : the file's description (default: names the source).
     evaluate : rho(wi, wo) to sample instead of ``source.evaluate`` (an edited BRDF);
         ``source`` then only says where the data is measured.
+    reciprocal : sample the reciprocal part of the measurement: each pair (wi, wo) holds the
+        mean of what is measured at (wi, wo) and at (wo, wi), each weighted by its outgoing
+        cosine (the value of an order is measured times cos theta_o and divided by it, so
+        near the horizon it is noise; the other order only up to :data:`COS_RECIPROCAL`),
+        and counts as measured where either is (a measurement
+        of one order is one of the other, physically). An RGL
+        gonioreflectometer measures each incident slice over its own outgoing domain, so the
+        two orders differ where one lies outside it (vch_silk_blue: 11% of the verdict's
+        pairs), and a table re-placed for an edit would carry the measurement's asymmetry
+        at the pairs the edit brightens.
     """
     if getattr(source, "isotropic", True) is False:
         raise OutputError("cannot write an anisotropic BRDF as an RGL tensor file (this writer "
@@ -218,20 +254,26 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
     geometry = RglBrdf(tensor_file(fields))
     wi, wo = geometry.directions
     s = geometry.factors[:, 0]
-    ok = measured_at(source, wi, wo) & (s > 0)
-    rho = np.asarray(evaluate(wi, wo), np.float64)
-    ok &= np.isfinite(rho).all(axis=1)
+    rho, ok = _measured_values(source, evaluate, wi, wo)
+    if reciprocal:
+        rho_b, ok_b = _measured_values(source, evaluate, wo, wi)
+        # each order weighted by its outgoing cosine, by which its value was divided
+        wa = np.where(ok, wo[:, 2], 0.0)[:, None]
+        wb = np.where(ok_b & (wi[:, 2] >= COS_RECIPROCAL), wi[:, 2], 0.0)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = (wa * np.where(ok[:, None], rho, 0.0)
+                    + wb * np.where(ok_b[:, None], rho_b, 0.0)) / (wa + wb)
+        ok = (ok | ok_b) & ((wa + wb)[:, 0] > 0)
+        rho = np.where(ok[:, None], mean, rho)
+    ok &= s > 0
     c = np.where(ok[:, None], np.maximum(rho, 0.0) * s[:, None], 0.0)
-    shape = geometry.shape
-    c = _fill(c.reshape((*shape, 3)), ok.reshape(shape))
-    lum = np.maximum(c @ LUMINANCE_WEIGHTS, 0.0)
-    lum = lum + 1e-6 * max(float(lum.max()), 1e-30)  # never an all-zero sampling density
-    fields["rgb"] = np.moveaxis(c, -1, 1)[None].astype(np.float32)
-    fields["luminance"] = lum[None].astype(np.float32)
+    fields["rgb"] = np.moveaxis(c.reshape((*geometry.shape, 3)), -1, 1)[None].astype(np.float32)
+    fields["luminance"] = np.zeros((1, *geometry.shape), np.float32)
     fields["valid"] = np.packbits(ok)
-    out = RglBrdf(tensor_file(fields))
+    raw = RglBrdf(tensor_file(fields))
     for name in ("vndf", "_geometry", "factors", "directions"):  # same placement
-        out.__dict__[name] = geometry.__dict__[name]
+        raw.__dict__[name] = geometry.__dict__[name]
+    out = refill(raw)
     out.source = source.source or source.path
     return out
 
