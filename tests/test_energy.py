@@ -9,7 +9,17 @@ import numpy as np
 import pytest
 
 from brdf_usd.edit import EditSession
-from brdf_usd.edit.energy import NODES, Renormaliser, energy_factor, hat_position
+from brdf_usd.edit.energy import (
+    NODES,
+    P_MAX,
+    Renormaliser,
+    compose,
+    energy_factor,
+    half_cos,
+    hat_position,
+    node_energies,
+    peak_factors,
+)
 from brdf_usd.edit.measures import energy, retention
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.models import MODELS
@@ -40,11 +50,46 @@ def test_hat_positions_interpolate_the_nodes():
     r = Renormaliser(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]), np.ones((3, 1)))
     for kernels in (True, False):
         r.kernels = kernels
-        assert np.allclose(r.scale(np.full((3, 1), 2.0), q), 2.0)  # q(0)^2 = 1
-    q = np.arange(NODES * 3, dtype=float).reshape(NODES, 3)
-    k = energy_factor(q, np.stack([np.sin(theta), 0 * theta, np.cos(theta)], -1),
-                      np.array([0.0, 0.0, 1.0]))
-    assert np.allclose(k, q * q[0], rtol=1e-9)  # at the nodes: q(theta_i) q(0)
+        assert np.allclose(r.scale(np.full((3, 1), 2.0), compose(q)), 2.0)  # q(0)^2 p(0) = 1
+        assert np.allclose(r.scale(np.full((3, 1), 2.0), compose(p=q)), 2.0)
+    q = np.arange(NODES * 3, dtype=float).reshape(NODES, 3) + 1.0
+    d = np.stack([np.sin(theta), 0 * theta, np.cos(theta)], -1)
+    up = np.array([0.0, 0.0, 1.0])
+    # at the nodes: q(theta_i) q(0); p of the half vector, theta / 2 from the normal
+    assert np.allclose(energy_factor(compose(q), d, up), q * q[0], rtol=1e-9)
+    mirror = d * [-1.0, -1.0, 1.0]
+    assert np.allclose(energy_factor(compose(p=q), d, mirror), q[0], rtol=1e-9)  # theta_h = 0
+    assert np.allclose(half_cos(d, up), np.cos(theta / 2))
+
+
+def test_peak_factors_meet_the_target_where_the_energy_is():
+    rng = np.random.default_rng(3)
+    n = 4000
+    cos_h = rng.uniform(0.0, 1.0, n)
+    weights = rng.uniform(0.5, 1.5, n)
+    lobe = np.exp(-((1.0 - cos_h) / 0.02))  # a specular peak at theta_h = 0
+    energy = weights[:, None] * (0.05 + lobe[:, None] * [1.0, 2.0, 0.5])
+    total = energy.sum(axis=0)
+    target = total * [0.9, 1.2, 1.0]
+    p = peak_factors(energy, weights, cos_h, target)
+    j, t = hat_position(cos_h)
+    got = (energy * (p[j] * (1 - t)[:, None] + p[j + 1] * t[:, None])).sum(axis=0)
+    np.testing.assert_allclose(got, target, rtol=1e-9)  # exact
+    assert np.allclose(p[:, 2], 1.0)  # no change asked: none made
+    assert p[0, 0] < 0.9 and p[0, 1] > 1.2  # the peak carries the change ...
+    # ... and off the lobe, where the energy per solid angle is 5% of the peak's, 5% as much
+    assert np.all(np.abs(np.log(p[-1, :2])) < 0.1 * np.abs(np.log(p[0, :2])))
+    assert np.all(np.diff(p[:, 0]) >= 0) and np.all(np.diff(p[:, 1]) <= 0)
+    # ln p proportional to the energy per solid angle, mu >= -1: brighter stays brighter
+    r = node_energies(energy, cos_h)[:, 0] / node_energies(weights, cos_h)
+    order = np.argsort(r)
+    assert np.all(np.diff((r * p[:, 0])[order]) >= -1e-12 * r.max())
+    # past the bounds the rest is uniform: still exact
+    for scale in (0.05, 20.0):
+        p = peak_factors(energy, weights, cos_h, total * scale)
+        got = (energy * (p[j] * (1 - t)[:, None] + p[j + 1] * t[:, None])).sum(axis=0)
+        np.testing.assert_allclose(got, total * scale, rtol=1e-9)
+    assert P_MAX > 1.0
 
 
 @pytest.mark.slow

@@ -12,24 +12,28 @@ from ..models._numba import PAR_MIN
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _scale_range(lo, hi, ji, ti, jo, to, q, valid, x, out):
-    """out = x q(theta_i) q(theta_o) where valid and x > 0, x elsewhere, over [lo, hi)."""
-    for k in range(lo, hi):
-        a, b, u, t = ji[k], jo[k], ti[k], to[k]
+def _scale_range(lo, hi, ji, ti, jo, to, jh, th, k, valid, x, out):
+    """out = x q(theta_i) q(theta_o) p(theta_h) where valid and x > 0, x elsewhere, over
+    [lo, hi); ``k`` the factor table, q its first half, p its second."""
+    n = k.shape[0] // 2
+    for i in range(lo, hi):
+        a, b, c = ji[i], jo[i], jh[i]
+        u, t, v = ti[i], to[i], th[i]
         for ch in range(3):
-            v = x[ch, k]
-            if valid[ch, k] and v > 0.0:  # noise below zero keeps its value
-                qi = q[a, ch] + u * (q[a + 1, ch] - q[a, ch])
-                qo = q[b, ch] + t * (q[b + 1, ch] - q[b, ch])
-                v = v * (qi * qo)
-            out[ch, k] = v
+            y = x[ch, i]
+            if valid[ch, i] and y > 0.0:  # noise below zero keeps its value
+                qi = k[a, ch] + u * (k[a + 1, ch] - k[a, ch])
+                qo = k[b, ch] + t * (k[b + 1, ch] - k[b, ch])
+                ph = k[n + c, ch] + v * (k[n + c + 1, ch] - k[n + c, ch])
+                y = y * (qi * qo * ph)
+            out[ch, i] = y
 
 
-def scale(ji, ti, jo, to, q, valid, x, out, parallel: bool) -> np.ndarray:
-    """``x q(theta_i) q(theta_o)`` where valid into ``out`` (may be ``x`` itself)."""
-    q = np.ascontiguousarray(q, np.float64)
+def scale(ji, ti, jo, to, jh, th, k, valid, x, out, parallel: bool) -> np.ndarray:
+    """``x q(theta_i) q(theta_o) p(theta_h)`` where valid into ``out`` (may be ``x`` itself)."""
+    k = np.ascontiguousarray(k, np.float64)
     if parallel and x.shape[1] >= PAR_MIN:
-        chunked(_scale_range, x.shape[1], ji, ti, jo, to, q, valid, x, out)
+        chunked(_scale_range, x.shape[1], ji, ti, jo, to, jh, th, k, valid, x, out)
     else:
-        _scale_range(0, x.shape[1], ji, ti, jo, to, q, valid, x, out)
+        _scale_range(0, x.shape[1], ji, ti, jo, to, jh, th, k, valid, x, out)
     return out

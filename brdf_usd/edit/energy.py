@@ -10,23 +10,29 @@ so a lobe edit never brightens or darkens the material, and a plausible source u
 edited model stays plausible. The ratio transfer that carries a lobe edit (``c g``, see
 :mod:`brdf_usd.edit.transfer`) does not keep it by itself: where the measurement is brighter than
 the fit and the edit raises the lobe there, it adds energy (gold-metallic-paint, roughness x0.5:
-+52%). The deviation ``D = (A_{c g_s} / A_c) / (A_es / A_f)`` of the lobe change alone is
-measured on a strided subset of the measured samples (:func:`lobe_deviation`: sums of
-projected-solid-angle energies over the same samples, so the sampling's own error cancels), and
-the transferred table is divided by it, reciprocally::
++52%). That surplus (or deficit) is the lobe's, so it is taken where the lobe is: the
+transferred table is multiplied, reciprocally, by a factor of the half vector's angle::
 
-    T_k = T0_k q(theta_i,k) q(theta_o,k),     q = 1 / sqrt(D)
+    T_k = T0_k q(theta_i,k) q(theta_o,k) p(theta_h,k)
 
-(``T(wi, wo) = T(wo, wi)`` wherever ``T0`` is reciprocal). What a colour change adds is the
-artist's and is kept: an edit of colours only is not renormalised (``q = 1``, and the colour-only
-pass stays one pass), and in a mixed edit only the lobe's deviation is removed.
+with ``ln p`` proportional to the table's energy per solid angle at each half-vector angle
+(:func:`peak_factors`: of all factors that meet the energy, the one that changes ``ln T`` least
+over the solid angle, so the measured detail off the lobe stays as it was). A uniform factor
+(the earlier form) shifted ``ln T`` everywhere, which against the small residual of a
+well-fitted material counted as changed detail (two-layer-gold, roughness x0.5: retention
+3.23). On the formats without incident slices (MERL) ``q = 1`` and ``p`` meets the lobe
+change's energy, ``(A_{c g_s} / A_c) = (A_es / A_f)`` per channel, summed over a strided subset
+of the measured samples (:func:`lobe_peak`: sums of projected-solid-angle energies over the
+same samples, so the sampling's own error cancels). What a colour change adds is the
+artist's and is kept: an edit of colours only is not renormalised (the colour-only pass stays
+one pass), and in a mixed edit only the lobe's energy is brought back.
 
-``q`` is a table of :data:`NODES` values per channel over theta in [0, 90] degrees, interpolated
-linearly (:func:`energy_factor`), which the previews read as uniforms (``render/glsl/
-transfer.glsl``). How it is found depends on how the format measures:
+``q`` and ``p`` are tables of :data:`NODES` values per channel over theta in [0, 90] degrees,
+interpolated linearly, held as one table of :data:`ROWS` rows (:func:`compose`,
+:func:`energy_factor`), which the previews read as uniforms (``render/glsl/transfer.glsl``).
+How they are found depends on how the format measures:
 
-- Bins that spread over every incident angle (MERL): every node holds the same value, the
-  lobe's deviation above, from sums over a strided subset of the samples. A factor per
+- Bins that spread over every incident angle (MERL): ``q = 1``, ``p`` as above. A factor per
   incident angle was measured there too and lost on the real siblings (blue-acrylic ->
   white-acrylic 1.96 -> 0.84: where the fit's angular distribution differs from the
   measurement's it moves energy between angles), so colour changes stay the artist's and the
@@ -39,8 +45,9 @@ transfer.glsl``). How it is found depends on how the format measures:
   with the directional albedos of the measurement and of the unscaled table through their own
   reconstruction and the models' by the verdict's quadrature
   (:func:`brdf_usd.physics.hemisphere_quadrature`), so what is balanced is what the verdict
-  and a renderer integrate. :func:`balance` finds the reciprocal ``q`` that meets every
-  slice (a symmetric Sinkhorn iteration on :func:`node_matrix`). The ratio that carries a
+  and a renderer integrate. ``p`` takes the change of the slices' total energy where the
+  table's energy is, then :func:`balance` finds the reciprocal ``q`` that meets every slice
+  (a symmetric Sinkhorn iteration on :func:`node_matrix`). The ratio that carries a
   lobe edit moves energy between incident angles where the measured peak leaves the mirror
   direction at oblique incidence (chm_orange, roughness 0.088 -> 0.045: 0.92 of the intended
   energy at normal incidence, 0.53 at 30 degrees; chm_mint, roughness x1.5: 2.5x at 81
@@ -56,10 +63,16 @@ import math
 
 import numpy as np
 
-#: Nodes of q over theta in [0, pi/2] (evenly spaced).
+#: Nodes of q and of p over theta in [0, pi/2] (evenly spaced).
 NODES = 24
+#: Rows of an energy factor table: q at the nodes, then p at the nodes (:func:`compose`).
+ROWS = 2 * NODES
 #: Bounds of a factor q (a measurement with no energy at an angle gets none from the edit).
 Q_MIN, Q_MAX = 1e-3, 1e3
+#: Bounds of the peak factor p before its uniform remainder, ``[1 / P_MAX^2, P_MAX]``, and its
+#: rounds (:func:`peak_factors`).
+P_MAX = 4.0
+PEAK_ROUNDS = 6
 
 
 def hat_position(cos_theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,29 +89,110 @@ def interpolate(q: np.ndarray, j: np.ndarray, t: np.ndarray) -> np.ndarray:
     return (q[j] * (1.0 - t)[:, None] + q[j + 1] * t[:, None]).T
 
 
-def energy_factor(q: np.ndarray, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """``q(theta_i) q(theta_o)`` (..., 3) at directions ``wi, wo`` (..., 3): the factor of the
-    renormalisation, as the previews apply it (render/glsl/edit.glsl)."""
+def half_cos(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """cos theta_h (...) of the half vector of ``wi, wo`` (..., 3); 1 where they cancel."""
+    h = np.asarray(wi, np.float64) + np.asarray(wo, np.float64)
+    n = np.sqrt(np.sum(h * h, axis=-1))
+    return np.where(n > 0.0, h[..., 2] / np.where(n > 0.0, n, 1.0), 1.0)
+
+
+def compose(q: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
+    """The energy factor table (ROWS, 3): ``q`` (NODES, 3) over theta_i and theta_o, then ``p``
+    (NODES, 3) over theta_h; ones where None."""
+    out = np.ones((ROWS, 3))
+    if q is not None:
+        out[:NODES] = q
+    if p is not None:
+        out[NODES:] = p
+    return out
+
+
+def energy_factor(k: np.ndarray, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
+    """``q(theta_i) q(theta_o) p(theta_h)`` (..., 3) of a factor table ``k`` (:func:`compose`)
+    at directions ``wi, wo`` (..., 3): the factor of the renormalisation, as the previews
+    apply it (render/glsl/transfer.glsl)."""
     wi = np.asarray(wi, np.float64)
     wo = np.asarray(wo, np.float64)
     shape = np.broadcast_shapes(wi.shape, wo.shape)[:-1]
-    ji, ti = hat_position(np.broadcast_to(wi[..., 2], shape).reshape(-1))
-    jo, to = hat_position(np.broadcast_to(wo[..., 2], shape).reshape(-1))
-    q = np.asarray(q, np.float64)
-    k = interpolate(q, ji, ti) * interpolate(q, jo, to)
-    return k.T.reshape(*shape, 3)
+    wi = np.broadcast_to(wi, (*shape, 3)).reshape(-1, 3)
+    wo = np.broadcast_to(wo, (*shape, 3)).reshape(-1, 3)
+    k = np.asarray(k, np.float64)
+    q, p = k[:NODES], k[NODES:]
+    out = (interpolate(q, *hat_position(wi[:, 2])) * interpolate(q, *hat_position(wo[:, 2]))
+           * interpolate(p, *hat_position(half_cos(wi, wo))))
+    return out.T.reshape(*shape, 3)
 
 
-def lobe_deviation(weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
-    """D (3,): how far the transfer of the edit's lobe change alone departs from the model's
-    energy change, ``(A_T_shape / A_c) / (A_es / A_f)`` per channel, on samples with weights
-    (n,), factors ``s``, validity, measured ``c``, fitted ``f`` and shape-edited ``es`` (3, n);
-    1 where a channel has no energy.
+def node_energies(x: np.ndarray, cos_h: np.ndarray) -> np.ndarray:
+    """(NODES, ...) : ``x`` (n, ...) summed onto the nodes of theta_h (hat weights of
+    ``cos_h`` (n,))."""
+    j, t = hat_position(cos_h)
+    x = np.asarray(x, np.float64)
+    flat = x.reshape(len(j), -1)
+    out = np.empty((NODES, flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = (np.bincount(j, flat[:, c] * (1.0 - t), NODES)
+                     + np.bincount(j + 1, flat[:, c] * t, NODES))
+    return out.reshape(NODES, *x.shape[1:])
+
+
+def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
+                 target: np.ndarray) -> np.ndarray:
+    """p (NODES, 3) over theta_h with which ``sum_k energy_k p(theta_h,k) = target`` per
+    channel, changing the table where its energy is: ``energy`` (n, 3) the samples' energies,
+    ``weights`` (n,) their solid angles, ``cos_h`` (n,) their half vectors.
+
+    Of all factors that meet the target, ``ln p`` proportional to the table's energy per
+    solid angle at each half-vector angle, ``r_n = E_n / W_n`` (scaled to a largest value
+    of 1), is the one that changes ``ln T`` the least over the solid angle (to first order: the
+    Lagrange condition of ``min sum_n W_n (ln p_n)^2`` with ``sum_n E_n p_n`` fixed), so the
+    measured detail off the lobe stays as it is and the energy the edit's lobe gains or loses
+    is taken where the lobe is. Each round multiplies ``p`` by ``exp(mu r_n)`` of the energies
+    as scaled so far, ``mu`` in ``[-1, ln 2]``: ``mu >= -1`` keeps ``r exp(mu r)`` increasing
+    in ``r``, so a brighter angle never ends darker than a dimmer one (no dark ring in a
+    highlight), and so does every composition of such rounds. After :data:`PEAK_ROUNDS`
+    rounds ``p`` is bounded to ``[1 / P_MAX^2, P_MAX]`` and what is left is taken uniformly,
+    so the target is met exactly. Channels with no energy or no target get 1.
+    """
+    e_n = node_energies(energy, cos_h)
+    w_n = node_energies(weights, cos_h)
+    w_n = np.maximum(w_n, 1e-12 * max(float(w_n.max()), 1e-300))
+    target = np.asarray(target, np.float64)
+    p = np.ones((NODES, 3))
+    for ch in range(3):
+        e0, want = e_n[:, ch], float(target[ch])
+        if not (float(e0.sum()) > 0.0 and math.isfinite(want) and want > 0.0):
+            continue
+        pc = np.ones(NODES)
+        for _ in range(PEAK_ROUNDS):
+            e = e0 * pc
+            if abs(float(e.sum()) / want - 1.0) < 1e-9:
+                break
+            r = e / w_n
+            r = r / r.max()
+            lo, hi = -1.0, math.log(2.0)
+            for _ in range(50):  # bisection: sum_n e_n exp(mu r_n) is increasing in mu
+                mu = 0.5 * (lo + hi)
+                if float(np.dot(e, np.exp(mu * r))) < want:
+                    lo = mu
+                else:
+                    hi = mu
+            pc = pc * np.exp(0.5 * (lo + hi) * r)
+        pc = np.clip(pc, P_MAX ** -2, P_MAX)
+        p[:, ch] = pc * (want / float(np.dot(e0, pc)))  # exact, uniform past the bounds
+    return np.clip(p, Q_MIN, Q_MAX)
+
+
+def lobe_peak(wi, wo, weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
+    """The factor table (ROWS, 3) that gives the transfer of the edit's lobe change alone the
+    model's energy change, ``A_T / A_c = A_es / A_f`` per channel, by :func:`peak_factors`
+    (q = 1), on samples with directions ``wi, wo`` (n, 3), weights (n,), factors ``s``,
+    validity, measured ``c``, fitted ``f`` and shape-edited ``es`` (3, n).
 
     The lobe change alone is carried by the ratio (``w = 1``, :mod:`brdf_usd.edit.transfer`), so
     ``T_shape = c (es + eps) / (f + eps)``. Every albedo is a sum of projected-solid-angle
     energies over the same samples, so the sampling's own error cancels: where the measurement
-    equals the fit, ``D = 1`` (to the order of eps) however coarse the sampling.
+    equals the fit, the factors are 1 (to the order of eps) however coarse the sampling.
     """
     from .transfer import RATIO, transfer
 
@@ -107,20 +201,15 @@ def lobe_deviation(weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         ws = np.where(valid & (s > 0), np.asarray(weights)[None, :] / s, 0.0)
 
-        def total(x):
+        def each(x):
             e = np.where(ws > 0, ws * x, 0.0)
-            return np.where(np.isfinite(e), e, 0.0).sum(axis=1)
+            return np.where(np.isfinite(e), e, 0.0)
 
-        ac, af = total(c), total(f)
-        d = (total(t) / ac) / (total(es) / af)
-    return np.where(np.isfinite(d) & (d > 0) & (ac > 0) & (af > 0), d, 1.0)
-
-
-def factors(deviation: np.ndarray) -> np.ndarray:
-    """q (NODES, 3) that undo a deviation D (3,): ``q(theta_i) q(theta_o) = 1 / D``, the same
-    at every angle, bounded to [Q_MIN, Q_MAX]."""
-    q = np.clip(1.0 / np.sqrt(np.asarray(deviation, np.float64)), Q_MIN, Q_MAX)
-    return np.ascontiguousarray(np.broadcast_to(q, (NODES, 3)))
+        ac, af, aes = (each(x).sum(axis=1) for x in (c, f, es))
+        target = ac * aes / af
+    target = np.where((ac > 0) & (af > 0) & np.isfinite(target), target, np.nan)
+    p = peak_factors(each(t).T, np.asarray(weights, np.float64), half_cos(wi, wo), target)
+    return compose(p=p)
 
 
 #: Iterations (at most) of the per-slice balance (:func:`balance`) and the
@@ -162,8 +251,8 @@ def slice_target(ac: np.ndarray, af: np.ndarray, ae: np.ndarray,
 
 
 class Renormaliser:
-    """The reciprocal scaling ``T q(theta_i) q(theta_o)`` over one measured sampling (the
-    samples' hat positions cached).
+    """The reciprocal scaling ``T q(theta_i) q(theta_o) p(theta_h)`` over one measured sampling
+    (the samples' hat positions cached).
 
     Parameters
     ----------
@@ -176,20 +265,24 @@ class Renormaliser:
     def __init__(self, wi, wo, valid, kernels: bool = True, parallel: bool = True):
         self.ji, self.ti = hat_position(np.asarray(wi)[:, 2])
         self.jo, self.to = hat_position(np.asarray(wo)[:, 2])
+        self.jh, self.th = hat_position(half_cos(wi, wo))
         self.valid = np.ascontiguousarray(valid, bool)
         self.kernels = bool(kernels)
         self.parallel = bool(parallel)
 
-    def scale(self, t0: np.ndarray, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``t0 q(theta_i) q(theta_o)`` where measured and positive, ``t0`` elsewhere (noise below
-        zero keeps its value; into ``out``, which may be ``t0``; a new array when None)."""
+    def scale(self, t0: np.ndarray, k: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``t0 q(theta_i) q(theta_o) p(theta_h)`` of a factor table ``k`` (:func:`compose`)
+        where measured and positive, ``t0`` elsewhere (noise below zero keeps its value; into
+        ``out``, which may be ``t0``; a new array when None)."""
         if self.kernels:
             from ._energy_kernels import scale
 
             dst = np.empty_like(t0) if out is None else out
-            return scale(self.ji, self.ti, self.jo, self.to, q, self.valid, t0, dst,
-                         self.parallel)
-        k = interpolate(q, self.ji, self.ti) * interpolate(q, self.jo, self.to)
+            return scale(self.ji, self.ti, self.jo, self.to, self.jh, self.th, k, self.valid,
+                         t0, dst, self.parallel)
+        q, p = k[:NODES], k[NODES:]
+        k = (interpolate(q, self.ji, self.ti) * interpolate(q, self.jo, self.to)
+             * interpolate(p, self.jh, self.th))
         res = np.where(self.valid & (t0 > 0), t0 * k, t0)
         if out is not None:
             out[...] = res
@@ -230,15 +323,21 @@ __all__ = [
     "BALANCE_ITERATIONS",
     "BALANCE_TOLERANCE",
     "NODES",
+    "PEAK_ROUNDS",
+    "P_MAX",
     "Q_MAX",
     "Q_MIN",
+    "ROWS",
     "Renormaliser",
     "balance",
+    "compose",
     "energy_factor",
-    "factors",
+    "half_cos",
     "hat_position",
     "interpolate",
-    "lobe_deviation",
+    "lobe_peak",
+    "node_energies",
     "node_matrix",
+    "peak_factors",
     "slice_target",
 ]

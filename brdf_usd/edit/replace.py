@@ -28,7 +28,7 @@ def _slice_energy(placed: RglBrdf, source: MeasuredBrdf) -> RglBrdf:
     resampling takes each pair's value from both orders, which moves energy between the
     slices of a measurement that is not reciprocal (chm_orange: +9% at normal incidence)."""
     from ..physics import hemisphere_quadrature, measured_albedo
-    from .energy import balance, energy_factor, node_matrix
+    from .energy import balance, compose, energy_factor, node_matrix
 
     theta = np.clip(np.asarray(placed.incident_slices, np.float64), 0.0, 0.5 * np.pi)
     wi, wo, w = hemisphere_quadrature(theta)
@@ -36,7 +36,7 @@ def _slice_energy(placed: RglBrdf, source: MeasuredBrdf) -> RglBrdf:
                     w, wo[..., 2])
     q = balance(m, measured_albedo(source, theta), theta)
     swi, swo = placed.directions
-    return refill(placed.replace(placed.coefficients * energy_factor(q, swi, swo)))
+    return refill(placed.replace(placed.coefficients * energy_factor(compose(q), swi, swo)))
 
 
 def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | str = 0.0,

@@ -188,7 +188,8 @@ class EditSession:
         return wi, wo, c, f, np.ascontiguousarray(a.s[:, idx]), a.valid[:, idx], a.weights[idx]
 
     def energy_factors(self, params: Mapping[str, Value]) -> np.ndarray | None:
-        """q (NODES, 3) of an edit: the reciprocal factors that keep its energy
+        """The energy factor table (ROWS, 3) of an edit, q then p
+        (:func:`brdf_usd.edit.energy.compose`): the reciprocal factors that keep its energy
         (:mod:`brdf_usd.edit.energy`); None where nothing is renormalised (a transfer other
         than auto, no edit, or on a format without incident slices an edit of colours only).
         The previews multiply by the same factors."""
@@ -227,23 +228,24 @@ class EditSession:
         return np.where(a.valid, res, a.c)
 
     def _factors(self, p: Params, table: np.ndarray | None = None) -> np.ndarray:
-        """q of an edit (cached for the last edit): on a format with incident slices, the
-        balance of the transferred ``table`` (3, N) to :func:`~.energy.slice_target` slice by
-        slice; otherwise the lobe's deviation on the strided samples alone."""
+        """The energy factor table (:func:`~.energy.compose`) of an edit (cached for the last
+        edit): on a format with incident slices, the transferred ``table`` (3, N) brought to
+        :func:`~.energy.slice_target` slice by slice; otherwise the lobe change's energy,
+        :func:`~.energy.lobe_peak` on the strided samples alone."""
         hit = self._last_q
         if hit is not None and hit[0] == p:
             return hit[1]
-        from .energy import factors, lobe_deviation
+        from .energy import lobe_peak
 
         shape = shape_params(self.model, self.fit_params, p)
         if self._slices is not None:
-            q = self._slice_factors(p, shape, table)
+            k = self._slice_factors(p, shape, table)
         else:
             wi, wo, c, f, s, valid, w = self._energy_samples
             es = self._sample_rho(shape, wi, wo) * s
-            q = factors(lobe_deviation(w, s, valid, c, f, es, self.arrays.eps_rho))
-        self._last_q = (p, q)
-        return q
+            k = lobe_peak(wi, wo, w, s, valid, c, f, es, self.arrays.eps_rho)
+        self._last_q = (p, k)
+        return k
 
     @cached_property
     def _slice_quadrature(self):
@@ -257,19 +259,42 @@ class EditSession:
         return theta, np.broadcast_to(wi, wo.shape), wo, w, measured_albedo(self.measured, theta)
 
     def _slice_factors(self, p: Params, shape: Params, table: np.ndarray) -> np.ndarray:
-        """q with which every incident slice of ``table`` (3, N) reflects the energy of
-        :func:`~.energy.slice_target`: the measurement's, the table's and the models'
-        directional albedos by one quadrature (that of the verdict), the table's through its
-        own reconstruction, balanced by :func:`~.energy.balance`."""
+        """The factor table with which every incident slice of ``table`` (3, N) reflects the
+        energy of :func:`~.energy.slice_target`: the measurement's, the table's and the
+        models' directional albedos by one quadrature (that of the verdict), the table's
+        through its own reconstruction. The energy the edit gains or loses over all slices
+        is taken where the table's energy is (:func:`~.energy.peak_factors`), what each slice
+        still departs from its target by :func:`~.energy.balance`."""
         from ..physics import model_albedo
-        from .energy import balance, node_matrix, slice_target
+        from .energy import (
+            NODES,
+            balance,
+            compose,
+            half_cos,
+            node_matrix,
+            peak_factors,
+            slice_target,
+        )
 
         theta, wi, wo, w, ac = self._slice_quadrature
         af, ae, aes = (model_albedo(self.model, x, theta) for x in (self.fit_params, p, shape))
         target = slice_target(ac, af, ae, aes)
         unscaled = self.measured.replace(np.array(table.T))
-        m = node_matrix(np.asarray(unscaled.evaluate(wi, wo), np.float64), w, wo[..., 2])
-        return balance(m, target, theta)
+        have = (np.clip(np.nan_to_num(np.asarray(unscaled.evaluate(wi, wo), np.float64)), 0.0,
+                        None) * w[..., None]).sum(axis=1)  # (n, 3): each slice as transferred
+        change = np.where(np.isfinite(target), target, have).sum(axis=0) / have.sum(axis=0)
+        # p on the samples' own energies (projected-solid-angle weights, as lobe_peak)
+        a = self.arrays
+        with np.errstate(invalid="ignore", divide="ignore"):
+            e = np.where(a.valid & (a.s > 0), a.weights[None, :] / a.s * table, 0.0)
+        e = np.where(np.isfinite(e) & (e > 0), e, 0.0)
+        pk = compose(p=peak_factors(e.T, a.weights, half_cos(a.wi, a.wo),
+                                    e.sum(axis=1) * change))
+        # the balance reads the table as scaled sample by sample and reconstructed, since p
+        # varies within the reconstruction's cells near a sharp peak
+        scaled = self.measured.replace(self._renormaliser.scale(table, pk).T)
+        m = node_matrix(np.asarray(scaled.evaluate(wi, wo), np.float64), w, wo[..., 2])
+        return compose(balance(m, target, theta), pk[NODES:])
 
     def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""

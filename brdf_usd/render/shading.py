@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..edit.energy import NODES, energy_factor
+from ..edit.energy import ROWS, energy_factor
 from ..edit.transfer import DEFAULT_TRANSFER, TAU, check_transfer, eps_for, shape_params, transfer
 from ..errors import ParameterValueError, UnknownModelError, choices
 from .tables import adapter
@@ -65,9 +65,9 @@ class Shading:
     coefficients; 0 for MERL). :meth:`for_editor` takes all three from an
     :class:`~brdf_usd.edit.EditSession`, as the table edit uses them.
     ``interpolation`` is the measured lookup's (``"linear"`` or ``"nearest"``), as
-    :meth:`MeasuredBrdf.evaluate`. ``energy`` holds the edit's energy factors q (NODES rows of 3,
-    :mod:`brdf_usd.edit.energy`; None: all 1), by which the transferred value is multiplied,
-    ``q(theta_i) q(theta_o)``, before the blend.
+    :meth:`MeasuredBrdf.evaluate`. ``energy`` holds the edit's energy factor table (ROWS rows
+    of 3, q then p, :func:`brdf_usd.edit.energy.compose`; None: all 1), by which the
+    transferred value is multiplied, ``q(theta_i) q(theta_o) p(theta_h)``, before the blend.
     """
 
     shade: str = "analytic"
@@ -97,10 +97,10 @@ class Shading:
 
     @property
     def energy_table(self) -> np.ndarray:
-        """q (NODES, 3) as the shaders read it (ones when ``energy`` is None)."""
+        """The factor table (ROWS, 3) as the shaders read it (ones when ``energy`` is None)."""
         if self.energy is None:
-            return np.ones((NODES, 3))
-        return np.asarray(self.energy, np.float64).reshape(NODES, 3)
+            return np.ones((ROWS, 3))
+        return np.asarray(self.energy, np.float64).reshape(ROWS, 3)
 
     @property
     def eps_rho(self) -> np.ndarray:
@@ -127,8 +127,8 @@ class Shading:
         get_model(self.model)
         if self.energy is not None:
             q = np.asarray(self.energy, np.float64)
-            if q.size != NODES * 3 or not np.all(np.isfinite(q) & (q > 0)):
-                raise ParameterValueError(f"energy factors: expected {NODES} x 3 finite "
+            if q.size != ROWS * 3 or not np.all(np.isfinite(q) & (q > 0)):
+                raise ParameterValueError(f"energy factors: expected {ROWS} x 3 finite "
                                           "numbers > 0")
 
     @property
@@ -184,7 +184,7 @@ class Shading:
         """The edited BRDF from the looked-up measurement ``m`` (and where it is ``measured``),
         the model at the fit (``rf``), at the edit (``re``) and at the edited lobe with the
         fit's colours (``rs``, default ``rf``), and the energy factor ``k = q(theta_i)
-        q(theta_o)``: what edit.glsl computes."""
+        q(theta_o) p(theta_h)``: what edit.glsl computes."""
         t = transfer(self.transfer, m, rf, re, self.eps_rho, self.tau, rs)
         t = np.where(t >= 0.0, t * k, t)  # noise below zero keeps its value
         e = (1.0 - self.blend) * t + self.blend * re
