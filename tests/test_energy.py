@@ -11,7 +11,7 @@ import pytest
 from brdf_usd.edit import EditSession
 from brdf_usd.edit.energy import (
     NODES,
-    P_MAX,
+    P_MIN,
     Renormaliser,
     compose,
     energy_factor,
@@ -73,23 +73,27 @@ def test_peak_factors_meet_the_target_where_the_energy_is():
     target = total * [0.9, 1.2, 1.0]
     p = peak_factors(energy, weights, cos_h, target)
     j, t = hat_position(cos_h)
-    got = (energy * (p[j] * (1 - t)[:, None] + p[j + 1] * t[:, None])).sum(axis=0)
-    np.testing.assert_allclose(got, target, rtol=1e-9)  # exact
+
+    def scaled(p):
+        return (energy * (p[j] * (1 - t)[:, None] + p[j + 1] * t[:, None])).sum(axis=0)
+
+    np.testing.assert_allclose(scaled(p), target, rtol=1e-9)  # exact
     assert np.allclose(p[:, 2], 1.0)  # no change asked: none made
-    assert p[0, 0] < 0.9 and p[0, 1] > 1.2  # the peak carries the change ...
+    np.testing.assert_allclose(p[:, 1], 1.2, rtol=1e-9)  # energy short of it: uniform
+    assert p[0, 0] < 0.9  # energy above it: the peak carries the change ...
     # ... and off the lobe, where the energy per solid angle is 5% of the peak's, 5% as much
-    assert np.all(np.abs(np.log(p[-1, :2])) < 0.1 * np.abs(np.log(p[0, :2])))
-    assert np.all(np.diff(p[:, 0]) >= 0) and np.all(np.diff(p[:, 1]) <= 0)
-    # ln p proportional to the energy per solid angle, mu >= -1: brighter stays brighter
+    assert abs(np.log(p[-1, 0])) < 0.1 * abs(np.log(p[0, 0]))
+    assert np.all(np.diff(p[:, 0]) >= 0)
+    # mu >= -1 per round: a brighter half-vector angle stays brighter
     r = node_energies(energy, cos_h)[:, 0] / node_energies(weights, cos_h)
     order = np.argsort(r)
     assert np.all(np.diff((r * p[:, 0])[order]) >= -1e-12 * r.max())
-    # past the bounds the rest is uniform: still exact
-    for scale in (0.05, 20.0):
+    # far past one round's reach: more rounds, then uniform past P_MIN; still exact
+    for scale in (0.3, 0.01):
         p = peak_factors(energy, weights, cos_h, total * scale)
-        got = (energy * (p[j] * (1 - t)[:, None] + p[j + 1] * t[:, None])).sum(axis=0)
-        np.testing.assert_allclose(got, total * scale, rtol=1e-9)
-    assert P_MAX > 1.0
+        np.testing.assert_allclose(scaled(p), total * scale, rtol=1e-9)
+        assert np.all(np.diff((r * p[:, 0])[order]) >= -1e-12 * r.max())
+    assert P_MIN < 1.0
 
 
 @pytest.mark.slow

@@ -17,11 +17,13 @@ transferred table is multiplied, reciprocally, by a factor of the half vector's 
 
 with ``ln p`` proportional to the table's energy per solid angle at each half-vector angle
 (:func:`peak_factors`: of all factors that meet the energy, the one that changes ``ln T`` least
-over the solid angle, so the measured detail off the lobe stays as it was). A uniform factor
+over the solid angle, so the measured detail off the lobe stays as it was; energy the ratio
+falls short of is given uniformly, since raising the peak would overrule the measurement
+where it is dimmer than the fit). A uniform factor
 (the earlier form) shifted ``ln T`` everywhere, which against the small residual of a
 well-fitted material counted as changed detail (two-layer-gold, roughness x0.5: retention
 3.23). On the formats without incident slices (MERL) ``q = 1`` and ``p`` meets the lobe
-change's energy, ``(A_{c g_s} / A_c) = (A_es / A_f)`` per channel, summed over a strided subset
+change's energy, ``A_T / A_c = A_es / A_f`` per channel, summed over a strided subset
 of the measured samples (:func:`lobe_peak`: sums of projected-solid-angle energies over the
 same samples, so the sampling's own error cancels). What a colour change adds is the
 artist's and is kept: an edit of colours only is not renormalised (the colour-only pass stays
@@ -69,9 +71,8 @@ NODES = 24
 ROWS = 2 * NODES
 #: Bounds of a factor q (a measurement with no energy at an angle gets none from the edit).
 Q_MIN, Q_MAX = 1e-3, 1e3
-#: Bounds of the peak factor p before its uniform remainder, ``[1 / P_MAX^2, P_MAX]``, and its
-#: rounds (:func:`peak_factors`).
-P_MAX = 4.0
+#: The least peak factor p before its uniform remainder, and its rounds (:func:`peak_factors`).
+P_MIN = 1.0 / 16.0
 PEAK_ROUNDS = 6
 
 
@@ -139,20 +140,25 @@ def node_energies(x: np.ndarray, cos_h: np.ndarray) -> np.ndarray:
 def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
                  target: np.ndarray) -> np.ndarray:
     """p (NODES, 3) over theta_h with which ``sum_k energy_k p(theta_h,k) = target`` per
-    channel, changing the table where its energy is: ``energy`` (n, 3) the samples' energies,
-    ``weights`` (n,) their solid angles, ``cos_h`` (n,) their half vectors.
+    channel: ``energy`` (n, 3) the samples' energies, ``weights`` (n,) their solid angles,
+    ``cos_h`` (n,) their half vectors.
 
-    Of all factors that meet the target, ``ln p`` proportional to the table's energy per
-    solid angle at each half-vector angle, ``r_n = E_n / W_n`` (scaled to a largest value
-    of 1), is the one that changes ``ln T`` the least over the solid angle (to first order: the
-    Lagrange condition of ``min sum_n W_n (ln p_n)^2`` with ``sum_n E_n p_n`` fixed), so the
-    measured detail off the lobe stays as it is and the energy the edit's lobe gains or loses
-    is taken where the lobe is. Each round multiplies ``p`` by ``exp(mu r_n)`` of the energies
-    as scaled so far, ``mu`` in ``[-1, ln 2]``: ``mu >= -1`` keeps ``r exp(mu r)`` increasing
-    in ``r``, so a brighter angle never ends darker than a dimmer one (no dark ring in a
+    Energy above the target is taken where the table's energy is: of all factors that meet
+    it, ``ln p`` proportional to the table's energy per solid angle at each half-vector angle,
+    ``r_n = E_n / W_n`` (scaled to a largest value of 1), is the one that changes ``ln T`` the
+    least over the solid angle (to first order: the Lagrange condition of
+    ``min sum_n W_n (ln p_n)^2`` with ``sum_n E_n p_n`` fixed), so the measured detail off the
+    lobe stays as it is. Each round multiplies ``p`` by ``exp(mu r_n)`` of the energies as
+    scaled so far, ``mu`` in ``[-1, 0]``: ``mu >= -1`` keeps ``r exp(mu r)`` increasing in
+    ``r``, so a brighter angle never ends darker than a dimmer one (no dark ring in a
     highlight), and so does every composition of such rounds. After :data:`PEAK_ROUNDS`
-    rounds ``p`` is bounded to ``[1 / P_MAX^2, P_MAX]`` and what is left is taken uniformly,
-    so the target is met exactly. Channels with no energy or no target get 1.
+    rounds ``p`` is bounded below by :data:`P_MIN` and what is left is taken uniformly, so the
+    target is met exactly.
+
+    Energy below the target is given uniformly: the ratio falls short where the measurement
+    is dimmer than the fit under the edited lobe, and raising the peak there would overrule
+    the measurement (blue-metallic-paint -> blue-metallic-paint2, ABC: 0.63 -> 0.20 when the
+    peak was raised). Channels with no energy or no target get 1.
     """
     e_n = node_energies(energy, cos_h)
     w_n = node_energies(weights, cos_h)
@@ -166,11 +172,11 @@ def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
         pc = np.ones(NODES)
         for _ in range(PEAK_ROUNDS):
             e = e0 * pc
-            if abs(float(e.sum()) / want - 1.0) < 1e-9:
+            if float(e.sum()) <= want * (1.0 + 1e-9):
                 break
             r = e / w_n
             r = r / r.max()
-            lo, hi = -1.0, math.log(2.0)
+            lo, hi = -1.0, 0.0
             for _ in range(50):  # bisection: sum_n e_n exp(mu r_n) is increasing in mu
                 mu = 0.5 * (lo + hi)
                 if float(np.dot(e, np.exp(mu * r))) < want:
@@ -178,8 +184,8 @@ def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
                 else:
                     hi = mu
             pc = pc * np.exp(0.5 * (lo + hi) * r)
-        pc = np.clip(pc, P_MAX ** -2, P_MAX)
-        p[:, ch] = pc * (want / float(np.dot(e0, pc)))  # exact, uniform past the bounds
+        pc = np.maximum(pc, P_MIN)
+        p[:, ch] = pc * (want / float(np.dot(e0, pc)))  # exact, uniform past the bound
     return np.clip(p, Q_MIN, Q_MAX)
 
 
@@ -324,7 +330,7 @@ __all__ = [
     "BALANCE_TOLERANCE",
     "NODES",
     "PEAK_ROUNDS",
-    "P_MAX",
+    "P_MIN",
     "Q_MAX",
     "Q_MIN",
     "ROWS",

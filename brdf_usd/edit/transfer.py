@@ -25,7 +25,7 @@ factor; then renormalised so that the edit keeps the measurement's energy
     h = (e + eps) / (es + eps)                        # the colour change alone
     w = 1 / (1 + (h - 1)^2 / (h tau^2))              # 1 where the colours do not change
     T = e + w (u - e)                                 # computed with one division
-    T <- T q(theta_i) q(theta_o)                      # energy kept (brdf_usd.edit.energy)
+    T <- T q(theta_i) q(theta_o) p(theta_h)           # energy kept (brdf_usd.edit.energy)
 
 with ``es = s rho(p_shape)``, the model at the edit's nonlinear (lobe) parameters with the fit's
 colours (:func:`shape_params`; ``es = f`` for a colour-only edit, ``es = e`` for a lobe-only
