@@ -251,3 +251,35 @@ def test_an_rgl_edit_keeps_its_energy_on_every_incident_slice(rgl_detailed, edit
     # which an edit leaves as they are
     np.testing.assert_allclose(got[-1], want[-1], rtol=0.025)
     assert session.energy_factors(p) is not None  # the previews get the same factors
+
+
+@pytest.mark.slow
+def test_an_angle_never_reflects_far_more_than_its_share_under_a_widened_lobe():
+    """A residual that is large at grazing incidence (as a measurement's noisy grazing samples
+    are), multiplied by the gain of a widened lobe there, is capped angle by angle at
+    ANGLE_TOLERANCE above that angle's share of the edit's energy, and the table stays
+    plausible; the total still changes exactly as the model's."""
+    from brdf_usd.edit.energy import NODES
+    from brdf_usd.physics import albedo, model_albedo, verdict
+
+    m0 = MerlBrdf(np.zeros((3, N_BINS)))
+    wi, wo = m0.directions
+    # reciprocal, where both directions graze, and off the sharp lobe
+    grazing = 0.05 * ((1.0 - wi[:, 2]) * (1.0 - wo[:, 2]))[:, None] ** 2
+    sharp = {**TRUTH, "diffuse": (0.0, 0.0, 0.0), "roughness": 0.1}  # a metal
+    rho = MODELS["ggx"].evaluate(sharp, wi, wo) + grazing
+    valid = (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    m = MerlBrdf.from_values(np.clip(rho, 0, None), valid)
+    model = MODELS["ggx"]
+    fit = model.check(sharp)
+    p = model.check({"roughness": 0.25}, fit)
+    session = EditSession(m, model, fit, fit_error=0.05)
+    table = session.apply(p)
+    theta = np.radians(np.arange(0.0, 86.0, 5.0))
+    share = albedo(m, theta) * model_albedo(model, p, theta) / model_albedo(model, fit, theta)
+    got = albedo(table, theta)
+    assert np.all(got <= 1.3 * share), np.round(got / share, 3)  # tolerance 0.25, estimate 5%
+    k = session.energy_factors(p)
+    assert k[:NODES].min() < 0.99 and k[:NODES].max() <= 1.0  # capped, never raised
+    assert verdict(table, m).ok
+    assert energy(m, table, "ggx", fit, p) == pytest.approx(1.0, abs=0.03)

@@ -22,7 +22,7 @@ falls short of is given uniformly, since raising the peak would overrule the mea
 where it is dimmer than the fit). A uniform factor
 (the earlier form) shifted ``ln T`` everywhere, which against the small residual of a
 well-fitted material counted as changed detail (two-layer-gold, roughness x0.5: retention
-3.23). On the formats without incident slices (MERL) ``q = 1`` and ``p`` meets the lobe
+3.23). On the formats without incident slices (MERL) ``p`` meets the lobe
 change's energy, ``A_T / A_c = A_es / A_f`` per channel, summed over a strided subset
 of the measured samples (:func:`lobe_peak`: sums of projected-solid-angle energies over the
 same samples, so the sampling's own error cancels). What a colour change adds is the
@@ -34,11 +34,14 @@ interpolated linearly, held as one table of :data:`ROWS` rows (:func:`compose`,
 :func:`energy_factor`), which the previews read as uniforms (``render/glsl/transfer.glsl``).
 How they are found depends on how the format measures:
 
-- Bins that spread over every incident angle (MERL): ``q = 1``, ``p`` as above. A factor per
-  incident angle was measured there too and lost on the real siblings (blue-acrylic ->
-  white-acrylic 1.96 -> 0.84: where the fit's angular distribution differs from the
-  measurement's it moves energy between angles), so colour changes stay the artist's and the
-  colour-only pass stays one pass.
+- Bins that spread over every incident angle (MERL): ``p`` as above, and ``q <= 1`` only
+  where an incident angle would reflect more than :data:`ANGLE_TOLERANCE` above its own share
+  (:func:`lobe_peak`). Holding every angle to its share lost on the real siblings
+  (blue-acrylic -> white-acrylic 1.96 -> 0.84, gold-metallic-paint -> gold-metallic-paint3
+  1.25 -> 0.96: where the fit's angular distribution differs from the measurement's it moves
+  energy between angles), so only the excess that would make a material reflect more than
+  it receives is capped; colour changes stay the artist's and the colour-only pass stays one
+  pass.
 - Incident slices (RGL, :attr:`~brdf_usd.measured.base.MeasuredBrdf.incident_slices`): every
   edit, colour or lobe, keeps its energy slice by slice, :func:`slice_target`::
 
@@ -74,6 +77,10 @@ Q_MIN, Q_MAX = 1e-3, 1e3
 #: The least peak factor p before its uniform remainder, and its rounds (:func:`peak_factors`).
 P_MIN = 1.0 / 16.0
 PEAK_ROUNDS = 6
+#: How far above its own share of the edit's energy an incident angle may reflect before it is
+#: capped on a format without incident slices, and the rounds of the cap (:func:`lobe_peak`).
+ANGLE_TOLERANCE = 0.25
+ANGLE_ROUNDS = 8
 
 
 def hat_position(cos_theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,14 +198,25 @@ def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
 
 def lobe_peak(wi, wo, weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
     """The factor table (ROWS, 3) that gives the transfer of the edit's lobe change alone the
-    model's energy change, ``A_T / A_c = A_es / A_f`` per channel, by :func:`peak_factors`
-    (q = 1), on samples with directions ``wi, wo`` (n, 3), weights (n,), factors ``s``,
-    validity, measured ``c``, fitted ``f`` and shape-edited ``es`` (3, n).
+    model's energy change, ``A_T / A_c = A_es / A_f`` per channel, on samples with directions
+    ``wi, wo`` (n, 3), weights (n,), factors ``s``, validity, measured ``c``, fitted ``f`` and
+    shape-edited ``es`` (3, n): ``p`` by :func:`peak_factors`, and ``q <= 1`` where an incident
+    angle would reflect more than :data:`ANGLE_TOLERANCE` above its own share,
+    ``A_T(theta) <= (1 + tol) A_c(theta) A_es(theta) / A_f(theta)``.
 
     The lobe change alone is carried by the ratio (``w = 1``, :mod:`brdf_usd.edit.transfer`), so
     ``T_shape = c (es + eps) / (f + eps)``. Every albedo is a sum of projected-solid-angle
     energies over the same samples, so the sampling's own error cancels: where the measurement
     equals the fit, the factors are 1 (to the order of eps) however coarse the sampling.
+
+    The ratio moves energy between incident angles as the measurement's residual does, and
+    real siblings confirm it: holding every angle to its share lost them (gold-metallic-paint
+    -> gold-metallic-paint3 1.25 -> 0.96, GGX). But a residual that is large where the edited
+    lobe gains most, a measurement's noisy grazing samples under a widened lobe, would make
+    an angle reflect more than it receives (chm_orange on the MERL grid, roughness x1.8:
+    albedo 1.88 at 80 degrees for a share of 0.72): that excess is capped, and ``p`` then
+    meets the total. Incident energies count both orders of each pair, half each (the table
+    is reciprocal, the factor too).
     """
     from .transfer import RATIO, transfer
 
@@ -207,15 +225,38 @@ def lobe_peak(wi, wo, weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         ws = np.where(valid & (s > 0), np.asarray(weights)[None, :] / s, 0.0)
 
-        def each(x):
+    def each(x):
+        with np.errstate(invalid="ignore"):
             e = np.where(ws > 0, ws * x, 0.0)
-            return np.where(np.isfinite(e), e, 0.0)
+        return np.where(np.isfinite(e), e, 0.0)
 
-        ac, af, aes = (each(x).sum(axis=1) for x in (c, f, es))
+    ec, ef, ees, x = (each(v) for v in (c, f, es, t))
+    ac, af, aes = ec.sum(axis=1), ef.sum(axis=1), ees.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
         target = ac * aes / af
     target = np.where((ac > 0) & (af > 0) & np.isfinite(target), target, np.nan)
-    p = peak_factors(each(t).T, np.asarray(weights, np.float64), half_cos(wi, wo), target)
-    return compose(p=p)
+    weights = np.asarray(weights, np.float64)
+    cos_h = half_cos(wi, wo)
+    hi, ho, hh = hat_position(wi[:, 2]), hat_position(wo[:, 2]), hat_position(cos_h)
+    both = np.concatenate([wi[:, 2], wo[:, 2]])
+
+    def by_angle(y):  # (NODES, 3): the energy at each incident angle, both orders half each
+        return node_energies(0.5 * np.concatenate([y, y], axis=1).T, both)
+
+    bc, bf = by_angle(ec), by_angle(ef)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cap = (1.0 + ANGLE_TOLERANCE) * bc * by_angle(ees) / bf
+    ok = np.isfinite(cap) & (bf > 0) & (bc > 1e-4 * bc.max(axis=0))
+    q = np.ones((NODES, 3))
+    for _ in range(ANGLE_ROUNDS):
+        y = x * interpolate(q, *hi) * interpolate(q, *ho)
+        p = peak_factors(y.T, weights, cos_h, target)
+        have = by_angle(y * interpolate(p, *hh))
+        r = np.where(ok & (have > 0), cap / np.where(have > 0, have, 1.0), 1.0)
+        if r.min() >= 1.0 - 1e-3:
+            break
+        q = np.clip(q * np.sqrt(np.minimum(r, 1.0)), P_MIN, 1.0)
+    return compose(q, p)
 
 
 #: Iterations (at most) of the per-slice balance (:func:`balance`) and the
@@ -326,6 +367,8 @@ def balance(m: np.ndarray, target: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 __all__ = [
+    "ANGLE_ROUNDS",
+    "ANGLE_TOLERANCE",
     "BALANCE_ITERATIONS",
     "BALANCE_TOLERANCE",
     "NODES",

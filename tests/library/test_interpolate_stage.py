@@ -70,11 +70,6 @@ def test_interpolated_material_publishes_the_weighted_edits_of_both(stage):
 
 @pytest.mark.slow
 @pytest.mark.realdata
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 16, open: the auto transfer's energy factor is one per channel over the hemisphere, "
-    "so chm_orange's grazing residual, carried through the interpolation's 1.8x lobe widening, "
-    "reaches albedo 1.22 at 80 degrees where the edited model has 0.86, and publish refuses "
-    "the mix; per-angle energy (A_T/A_c = A_e/A_f at each theta_i) would keep it plausible"))
 def test_merl_with_rgl_goes_through_the_merl_grid(measured_dir, rgl_dir, tmp_path):
     from brdf_usd.measured import load
     from brdf_usd.measured.convert import to_merl
