@@ -71,7 +71,8 @@ def test_peak_factors_meet_the_target_where_the_energy_is():
     energy = weights[:, None] * (0.05 + lobe[:, None] * [1.0, 2.0, 0.5])
     total = energy.sum(axis=0)
     target = total * [0.9, 1.2, 1.0]
-    p = peak_factors(energy, weights, cos_h, target)
+    e_n, w_n = node_energies(energy, cos_h), node_energies(weights, cos_h)
+    p = peak_factors(e_n, w_n, target)
     j, t = hat_position(cos_h)
 
     def scaled(p):
@@ -90,7 +91,7 @@ def test_peak_factors_meet_the_target_where_the_energy_is():
     assert np.all(np.diff((r * p[:, 0])[order]) >= -1e-12 * r.max())
     # far past one round's reach: more rounds, then uniform past P_MIN; still exact
     for scale in (0.3, 0.01):
-        p = peak_factors(energy, weights, cos_h, total * scale)
+        p = peak_factors(e_n, w_n, total * scale)
         np.testing.assert_allclose(scaled(p), total * scale, rtol=1e-9)
         assert np.all(np.diff((r * p[:, 0])[order]) >= -1e-12 * r.max())
     assert P_MIN < 1.0

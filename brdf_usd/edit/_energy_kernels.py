@@ -37,3 +37,20 @@ def scale(ji, ti, jo, to, jh, th, k, valid, x, out, parallel: bool) -> np.ndarra
     else:
         _scale_range(0, x.shape[1], ji, ti, jo, to, jh, th, k, valid, x, out)
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def node_sums(ji, ti, jo, to, jh, th, x, out):
+    """out[ch, a, b, c] += x[ch, k] times the hat weights of sample k's theta_i, theta_o and
+    theta_h nodes (:func:`brdf_usd.edit.energy.node_tensor`), one pass."""
+    for k in range(x.shape[1]):
+        a, b, c = ji[k], jo[k], jh[k]
+        u, v, w = ti[k], to[k], th[k]
+        for da in range(2):
+            wa = u if da else 1.0 - u
+            for db in range(2):
+                wb = wa * (v if db else 1.0 - v)
+                for dc in range(2):
+                    wc = wb * (w if dc else 1.0 - w)
+                    for ch in range(3):
+                        out[ch, a + da, b + db, c + dc] += x[ch, k] * wc

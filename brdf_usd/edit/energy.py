@@ -24,7 +24,7 @@ where it is dimmer than the fit). A uniform factor
 well-fitted material counted as changed detail (two-layer-gold, roughness x0.5: retention
 3.23). On the formats without incident slices (MERL) ``p`` meets the lobe
 change's energy, ``A_T / A_c = A_es / A_f`` per channel, summed over a strided subset
-of the measured samples (:func:`lobe_peak`: sums of projected-solid-angle energies over the
+of the measured samples (:class:`LobeEnergy`: sums of projected-solid-angle energies over the
 same samples, so the sampling's own error cancels). What a colour change adds is the
 artist's and is kept: an edit of colours only is not renormalised (the colour-only pass stays
 one pass), and in a mixed edit only the lobe's energy is brought back.
@@ -36,7 +36,7 @@ How they are found depends on how the format measures:
 
 - Bins that spread over every incident angle (MERL): ``p`` as above, and ``q <= 1`` only
   where an incident angle would reflect more than :data:`ANGLE_TOLERANCE` above its own share
-  (:func:`lobe_peak`). Holding every angle to its share lost on the real siblings
+  (:class:`LobeEnergy`). Holding every angle to its share lost on the real siblings
   (blue-acrylic -> white-acrylic 1.96 -> 0.84, gold-metallic-paint -> gold-metallic-paint3
   1.25 -> 0.96: where the fit's angular distribution differs from the measurement's it moves
   energy between angles), so only the excess that would make a material reflect more than
@@ -78,7 +78,7 @@ Q_MIN, Q_MAX = 1e-3, 1e3
 P_MIN = 1.0 / 16.0
 PEAK_ROUNDS = 6
 #: How far above its own share of the edit's energy an incident angle may reflect before it is
-#: capped on a format without incident slices, and the rounds of the cap (:func:`lobe_peak`).
+#: capped on a format without incident slices, and the rounds of the cap (:class:`LobeEnergy`).
 ANGLE_TOLERANCE = 0.25
 ANGLE_ROUNDS = 8
 
@@ -131,10 +131,10 @@ def energy_factor(k: np.ndarray, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return out.T.reshape(*shape, 3)
 
 
-def node_energies(x: np.ndarray, cos_h: np.ndarray) -> np.ndarray:
-    """(NODES, ...) : ``x`` (n, ...) summed onto the nodes of theta_h (hat weights of
-    ``cos_h`` (n,))."""
-    j, t = hat_position(cos_h)
+def node_energies(x: np.ndarray, cos_h: np.ndarray | tuple) -> np.ndarray:
+    """(NODES, ...) : ``x`` (n, ...) summed onto the nodes of theta (hat weights of ``cos_h``
+    (n,), or its :func:`hat_position` already computed)."""
+    j, t = cos_h if isinstance(cos_h, tuple) else hat_position(cos_h)
     x = np.asarray(x, np.float64)
     flat = x.reshape(len(j), -1)
     out = np.empty((NODES, flat.shape[1]))
@@ -144,17 +144,51 @@ def node_energies(x: np.ndarray, cos_h: np.ndarray) -> np.ndarray:
     return out.reshape(NODES, *x.shape[1:])
 
 
-def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
-                 target: np.ndarray) -> np.ndarray:
-    """p (NODES, 3) over theta_h with which ``sum_k energy_k p(theta_h,k) = target`` per
-    channel: ``energy`` (n, 3) the samples' energies, ``weights`` (n,) their solid angles,
-    ``cos_h`` (n,) their half vectors.
+def sample_nodes(wi: np.ndarray, wo: np.ndarray) -> tuple:
+    """The hat positions (:func:`hat_position`) of theta_i, theta_o and theta_h of sample
+    pairs (n, 3): what :func:`node_tensor` and :class:`LobeEnergy` read, computed once per
+    sampling."""
+    return (hat_position(np.asarray(wi)[:, 2]), hat_position(np.asarray(wo)[:, 2]),
+            hat_position(half_cos(wi, wo)))
+
+
+def node_tensor(x: np.ndarray, nodes: tuple, kernels: bool = False) -> np.ndarray:
+    """H (3, NODES, NODES, NODES): the energies ``x`` (3, n) on the nodes of (theta_i,
+    theta_o, theta_h) by their hat weights (``nodes``: :func:`sample_nodes`), so that
+    ``sum_k x_k q(theta_i,k) q(theta_o,k) p(theta_h,k) = sum_abc H[a, b, c] q_a q_b p_c``
+    exactly (the factor is multilinear in the hat weights): every energy of a factor table is
+    then a contraction of ``H``. ``kernels``: the numba pass (the same sums, one pass)."""
+    (ji, ti), (jo, to), (jh, th) = nodes
+    x = np.asarray(x, np.float64)
+    if kernels:
+        from ._energy_kernels import node_sums
+
+        out = np.zeros((3, NODES, NODES, NODES))
+        node_sums(ji, ti, jo, to, jh, th, np.ascontiguousarray(x), out)
+        return out
+    n3 = NODES ** 3
+    out = np.zeros(3 * n3)
+    chan = (np.arange(3) * n3)[:, None]
+    for wi_, di in ((1.0 - ti, 0), (ti, 1)):
+        for wo_, do in ((1.0 - to, 0), (to, 1)):
+            wio = wi_ * wo_
+            base = ((ji + di) * NODES + (jo + do)) * NODES
+            for wh_, dh in ((1.0 - th, 0), (th, 1)):
+                idx = (chan + (base + jh + dh)[None, :]).ravel()
+                out += np.bincount(idx, (x * (wio * wh_)[None, :]).ravel(), 3 * n3)
+    return out.reshape(3, NODES, NODES, NODES)
+
+
+def peak_factors(e_n: np.ndarray, w_n: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """p (NODES, 3) over theta_h with which ``sum_n e_n p_n = target`` per channel: ``e_n``
+    (NODES, 3) the table's energy on the nodes of theta_h (:func:`node_energies`), ``w_n``
+    (NODES,) the solid angle there.
 
     Energy above the target is taken where the table's energy is: of all factors that meet
     it, ``ln p`` proportional to the table's energy per solid angle at each half-vector angle,
-    ``r_n = E_n / W_n`` (scaled to a largest value of 1), is the one that changes ``ln T`` the
+    ``r_n = e_n / w_n`` (scaled to a largest value of 1), is the one that changes ``ln T`` the
     least over the solid angle (to first order: the Lagrange condition of
-    ``min sum_n W_n (ln p_n)^2`` with ``sum_n E_n p_n`` fixed), so the measured detail off the
+    ``min sum_n w_n (ln p_n)^2`` with ``sum_n e_n p_n`` fixed), so the measured detail off the
     lobe stays as it is. Each round multiplies ``p`` by ``exp(mu r_n)`` of the energies as
     scaled so far, ``mu`` in ``[-1, 0]``: ``mu >= -1`` keeps ``r exp(mu r)`` increasing in
     ``r``, so a brighter angle never ends darker than a dimmer one (no dark ring in a
@@ -167,47 +201,48 @@ def peak_factors(energy: np.ndarray, weights: np.ndarray, cos_h: np.ndarray,
     the measurement (blue-metallic-paint -> blue-metallic-paint2, ABC: 0.63 -> 0.20 when the
     peak was raised). Channels with no energy or no target get 1.
     """
-    e_n = node_energies(energy, cos_h)
-    w_n = node_energies(weights, cos_h)
-    w_n = np.maximum(w_n, 1e-12 * max(float(w_n.max()), 1e-300))
-    target = np.asarray(target, np.float64)
+    e0 = np.asarray(e_n, np.float64)
+    w = np.asarray(w_n, np.float64)
+    w = np.maximum(w, 1e-12 * max(float(w.max()), 1e-300))[:, None]
+    want = np.asarray(target, np.float64)
+    live = (e0.sum(axis=0) > 0.0) & np.isfinite(want) & (want > 0.0)
+    want = np.where(live, want, 1.0)
+    e0 = np.where(live, e0, 1.0)
     p = np.ones((NODES, 3))
-    for ch in range(3):
-        e0, want = e_n[:, ch], float(target[ch])
-        if not (float(e0.sum()) > 0.0 and math.isfinite(want) and want > 0.0):
-            continue
-        pc = np.ones(NODES)
-        for _ in range(PEAK_ROUNDS):
-            e = e0 * pc
-            if float(e.sum()) <= want * (1.0 + 1e-9):
+    for _ in range(PEAK_ROUNDS):
+        e = e0 * p
+        over = e.sum(axis=0) > want * (1.0 + 1e-9)
+        if not over.any():
+            break
+        r = e / w
+        r = r / r.max(axis=0)
+        mu = np.zeros(3)
+        for _ in range(30):  # Newton from mu = 0: sum_n e_n exp(mu r_n) is increasing and
+            er = e * np.exp(mu * r)  # convex in mu, so the steps approach the root from above
+            g = er.sum(axis=0) - want
+            step = g / np.maximum((er * r).sum(axis=0), 1e-300)
+            mu = np.maximum(mu - np.where(over, step, 0.0), -1.0)
+            if np.all(np.abs(step) < 1e-12) or np.all((mu <= -1.0) | ~over | (g <= 0)):
                 break
-            r = e / w_n
-            r = r / r.max()
-            lo, hi = -1.0, 0.0
-            for _ in range(50):  # bisection: sum_n e_n exp(mu r_n) is increasing in mu
-                mu = 0.5 * (lo + hi)
-                if float(np.dot(e, np.exp(mu * r))) < want:
-                    lo = mu
-                else:
-                    hi = mu
-            pc = pc * np.exp(0.5 * (lo + hi) * r)
-        pc = np.maximum(pc, P_MIN)
-        p[:, ch] = pc * (want / float(np.dot(e0, pc)))  # exact, uniform past the bound
-    return np.clip(p, Q_MIN, Q_MAX)
+        p = p * np.exp(np.where(over, mu, 0.0) * r)
+    p = np.maximum(p, P_MIN)
+    p = p * (want / (e0 * p).sum(axis=0))  # exact, uniform past the bound
+    return np.clip(np.where(live, p, 1.0), Q_MIN, Q_MAX)
 
 
-def lobe_peak(wi, wo, weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
-    """The factor table (ROWS, 3) that gives the transfer of the edit's lobe change alone the
-    model's energy change, ``A_T / A_c = A_es / A_f`` per channel, on samples with directions
-    ``wi, wo`` (n, 3), weights (n,), factors ``s``, validity, measured ``c``, fitted ``f`` and
-    shape-edited ``es`` (3, n): ``p`` by :func:`peak_factors`, and ``q <= 1`` where an incident
-    angle would reflect more than :data:`ANGLE_TOLERANCE` above its own share,
-    ``A_T(theta) <= (1 + tol) A_c(theta) A_es(theta) / A_f(theta)``.
+class LobeEnergy:
+    """The factor table (ROWS, 3) that gives the transfer of an edit's lobe change alone the
+    model's energy change, ``A_T / A_c = A_es / A_f`` per channel, on a sampling without
+    incident slices: ``p`` by :func:`peak_factors`, and ``q <= 1`` where an incident angle
+    would reflect more than :data:`ANGLE_TOLERANCE` above its own share,
+    ``A_T(theta) <= (1 + tol) A_c(theta) A_es(theta) / A_f(theta)`` (:meth:`factors`).
 
     The lobe change alone is carried by the ratio (``w = 1``, :mod:`brdf_usd.edit.transfer`), so
     ``T_shape = c (es + eps) / (f + eps)``. Every albedo is a sum of projected-solid-angle
     energies over the same samples, so the sampling's own error cancels: where the measurement
-    equals the fit, the factors are 1 (to the order of eps) however coarse the sampling.
+    equals the fit, the factors are 1 (to the order of eps) however coarse the sampling. The
+    samples are summed once per edit onto the nodes (:func:`node_tensor`), and every round
+    works there; what does not depend on the edit is summed once, here.
 
     The ratio moves energy between incident angles as the measurement's residual does, and
     real siblings confirm it: holding every angle to its share lost them (gold-metallic-paint
@@ -217,46 +252,61 @@ def lobe_peak(wi, wo, weights, s, valid, c, f, es, eps_rho) -> np.ndarray:
     albedo 1.88 at 80 degrees for a share of 0.72): that excess is capped, and ``p`` then
     meets the total. Incident energies count both orders of each pair, half each (the table
     is reciprocal, the factor too).
+
+    Parameters
+    ----------
+    wi, wo : (n, 3) sample directions.
+    weights : (n,) their solid angles; ``s``, ``valid``, ``c``, ``f`` (3, n): their factors,
+        validity, measured and fitted coefficients.
+    kernels : sum onto the nodes with the numba pass (default); ``False``: numpy.
     """
-    from .transfer import RATIO, transfer
 
-    eps = np.asarray(s) * np.asarray(eps_rho, np.float64)[:, None]
-    t = transfer(RATIO, c, f, es, eps)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ws = np.where(valid & (s > 0), np.asarray(weights)[None, :] / s, 0.0)
+    def __init__(self, wi, wo, weights, s, valid, c, f, kernels: bool = True):
+        self.nodes = sample_nodes(wi, wo)
+        self.s = np.asarray(s, np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.ws = np.where(valid & (self.s > 0), np.asarray(weights)[None, :] / self.s, 0.0)
+        self.c = np.asarray(c, np.float64)
+        self.f = np.asarray(f, np.float64)
+        self.kernels = bool(kernels)
+        ec, ef = self._energy(self.c), self._energy(self.f)
+        self.ac, self.af = ec.sum(axis=1), ef.sum(axis=1)
+        self.bc, self.bf = self._by_angle(ec), self._by_angle(ef)
+        self.w_n = node_energies(np.asarray(weights, np.float64), self.nodes[2])
 
-    def each(x):
+    def _energy(self, x: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
-            e = np.where(ws > 0, ws * x, 0.0)
+            e = np.where(self.ws > 0, self.ws * x, 0.0)
         return np.where(np.isfinite(e), e, 0.0)
 
-    ec, ef, ees, x = (each(v) for v in (c, f, es, t))
-    ac, af, aes = ec.sum(axis=1), ef.sum(axis=1), ees.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        target = ac * aes / af
-    target = np.where((ac > 0) & (af > 0) & np.isfinite(target), target, np.nan)
-    weights = np.asarray(weights, np.float64)
-    cos_h = half_cos(wi, wo)
-    hi, ho, hh = hat_position(wi[:, 2]), hat_position(wo[:, 2]), hat_position(cos_h)
-    both = np.concatenate([wi[:, 2], wo[:, 2]])
+    def _by_angle(self, e: np.ndarray) -> np.ndarray:
+        """(NODES, 3): the energy at each incident angle, both orders half each."""
+        return 0.5 * (node_energies(e.T, self.nodes[0]) + node_energies(e.T, self.nodes[1]))
 
-    def by_angle(y):  # (NODES, 3): the energy at each incident angle, both orders half each
-        return node_energies(0.5 * np.concatenate([y, y], axis=1).T, both)
+    def factors(self, es: np.ndarray, eps_rho) -> np.ndarray:
+        """The factor table of an edit whose lobe-changed model is ``es`` (3, n)."""
+        from .transfer import RATIO, transfer
 
-    bc, bf = by_angle(ec), by_angle(ef)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cap = (1.0 + ANGLE_TOLERANCE) * bc * by_angle(ees) / bf
-    ok = np.isfinite(cap) & (bf > 0) & (bc > 1e-4 * bc.max(axis=0))
-    q = np.ones((NODES, 3))
-    for _ in range(ANGLE_ROUNDS):
-        y = x * interpolate(q, *hi) * interpolate(q, *ho)
-        p = peak_factors(y.T, weights, cos_h, target)
-        have = by_angle(y * interpolate(p, *hh))
-        r = np.where(ok & (have > 0), cap / np.where(have > 0, have, 1.0), 1.0)
-        if r.min() >= 1.0 - 1e-3:
-            break
-        q = np.clip(q * np.sqrt(np.minimum(r, 1.0)), P_MIN, 1.0)
-    return compose(q, p)
+        es = np.asarray(es, np.float64)
+        t = transfer(RATIO, self.c, self.f, es, self.s * np.asarray(eps_rho)[:, None])
+        ees = self._energy(es)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            target = self.ac * ees.sum(axis=1) / self.af
+            cap = (1.0 + ANGLE_TOLERANCE) * self.bc * self._by_angle(ees) / self.bf
+        target = np.where((self.ac > 0) & (self.af > 0) & np.isfinite(target), target, np.nan)
+        ok = np.isfinite(cap) & (self.bf > 0) & (self.bc > 1e-4 * self.bc.max(axis=0))
+        h = node_tensor(self._energy(t), self.nodes, self.kernels)  # (3, a, b, c)
+        q = np.ones((NODES, 3))
+        for _ in range(ANGLE_ROUNDS):
+            hq = h * q.T[:, :, None, None] * q.T[:, None, :, None]
+            p = peak_factors(hq.sum(axis=(1, 2)).T, self.w_n, target)
+            hp = hq * p.T[:, None, None, :]
+            have = 0.5 * (hp.sum(axis=(2, 3)) + hp.sum(axis=(1, 3))).T  # (NODES, 3)
+            r = np.where(ok & (have > 0), cap / np.where(have > 0, have, 1.0), 1.0)
+            if r.min() >= 1.0 - 1e-3:
+                break
+            q = np.clip(q * np.sqrt(np.minimum(r, 1.0)), P_MIN, 1.0)
+        return compose(q, p)
 
 
 #: Iterations (at most) of the per-slice balance (:func:`balance`) and the
@@ -377,6 +427,7 @@ __all__ = [
     "Q_MAX",
     "Q_MIN",
     "ROWS",
+    "LobeEnergy",
     "Renormaliser",
     "balance",
     "compose",
@@ -384,9 +435,10 @@ __all__ = [
     "half_cos",
     "hat_position",
     "interpolate",
-    "lobe_peak",
     "node_energies",
     "node_matrix",
+    "node_tensor",
     "peak_factors",
+    "sample_nodes",
     "slice_target",
 ]

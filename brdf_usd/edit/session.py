@@ -177,15 +177,18 @@ class EditSession:
 
     @cached_property
     def _energy_samples(self):
-        """The strided samples of :func:`brdf_usd.edit.energy.lobe_deviation`: (wi, wo, c, f,
-        s, valid, W) with channel-major (3, n) values."""
+        """The strided samples of the lobe's energy: (wi, wo, s (3, n), their
+        :class:`~brdf_usd.edit.energy.LobeEnergy`)."""
+        from .energy import LobeEnergy
+
         a = self.arrays
         idx = self._strided
         wi = np.ascontiguousarray(a.wi[idx])
         wo = np.ascontiguousarray(a.wo[idx])
         c = np.ascontiguousarray(a.c[:, idx])
-        f = c - a.residual[:, idx]
-        return wi, wo, c, f, np.ascontiguousarray(a.s[:, idx]), a.valid[:, idx], a.weights[idx]
+        s = np.ascontiguousarray(a.s[:, idx])
+        return wi, wo, s, LobeEnergy(wi, wo, a.weights[idx], s, a.valid[:, idx], c,
+                                     c - a.residual[:, idx], kernels=self._fast is not None)
 
     def energy_factors(self, params: Mapping[str, Value]) -> np.ndarray | None:
         """The energy factor table (ROWS, 3) of an edit, q then p
@@ -231,19 +234,16 @@ class EditSession:
         """The energy factor table (:func:`~.energy.compose`) of an edit (cached for the last
         edit): on a format with incident slices, the transferred ``table`` (3, N) brought to
         :func:`~.energy.slice_target` slice by slice; otherwise the lobe change's energy,
-        :func:`~.energy.lobe_peak` on the strided samples alone."""
+        :class:`~.energy.LobeEnergy` on the strided samples alone."""
         hit = self._last_q
         if hit is not None and hit[0] == p:
             return hit[1]
-        from .energy import lobe_peak
-
         shape = shape_params(self.model, self.fit_params, p)
         if self._slices is not None:
             k = self._slice_factors(p, shape, table)
         else:
-            wi, wo, c, f, s, valid, w = self._energy_samples
-            es = self._sample_rho(shape, wi, wo) * s
-            k = lobe_peak(wi, wo, w, s, valid, c, f, es, self.arrays.eps_rho)
+            wi, wo, s, lobe = self._energy_samples
+            k = lobe.factors(self._sample_rho(shape, wi, wo) * s, self.arrays.eps_rho)
         self._last_q = (p, k)
         return k
 
@@ -271,6 +271,7 @@ class EditSession:
             balance,
             compose,
             half_cos,
+            node_energies,
             node_matrix,
             peak_factors,
             slice_target,
@@ -283,12 +284,13 @@ class EditSession:
         have = (np.clip(np.nan_to_num(np.asarray(unscaled.evaluate(wi, wo), np.float64)), 0.0,
                         None) * w[..., None]).sum(axis=1)  # (n, 3): each slice as transferred
         change = np.where(np.isfinite(target), target, have).sum(axis=0) / have.sum(axis=0)
-        # p on the samples' own energies (projected-solid-angle weights, as lobe_peak)
+        # p on the samples' own energies (projected-solid-angle weights, as LobeEnergy)
         a = self.arrays
         with np.errstate(invalid="ignore", divide="ignore"):
             e = np.where(a.valid & (a.s > 0), a.weights[None, :] / a.s * table, 0.0)
         e = np.where(np.isfinite(e) & (e > 0), e, 0.0)
-        pk = compose(p=peak_factors(e.T, a.weights, half_cos(a.wi, a.wo),
+        cos_h = half_cos(a.wi, a.wo)
+        pk = compose(p=peak_factors(node_energies(e.T, cos_h), node_energies(a.weights, cos_h),
                                     e.sum(axis=1) * change))
         # the balance reads the table as scaled sample by sample and reconstructed, since p
         # varies within the reconstruction's cells near a sharp peak
