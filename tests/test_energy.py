@@ -284,3 +284,29 @@ def test_an_angle_never_reflects_far_more_than_its_share_under_a_widened_lobe():
     assert k[:NODES].min() < 0.99 and k[:NODES].max() <= 1.0  # capped, never raised
     assert verdict(table, m).ok
     assert energy(m, table, "ggx", fit, p) == pytest.approx(1.0, abs=0.03)
+
+
+def test_node_tensor_contracts_to_the_scaled_energy():
+    """sum_k x_k q(theta_i) q(theta_o) p(theta_h) is a contraction of the node tensor, exactly
+    (the factor is multilinear in the hat weights), by the numba pass as by numpy."""
+    from brdf_usd.edit.energy import interpolate, node_tensor, sample_nodes
+
+    rng = np.random.default_rng(8)
+    wi, wo = (np.array(_hemisphere(rng, 500)) for _ in range(2))
+    x = rng.uniform(0.0, 1.0, (3, 500))
+    q, p = rng.uniform(0.5, 1.5, (2, NODES, 3))
+    nodes = sample_nodes(wi, wo)
+    (ji, ti), (jo, to), (jh, th) = nodes
+    want = (x * interpolate(q, ji, ti) * interpolate(q, jo, to)
+            * interpolate(p, jh, th)).sum(axis=1)
+    for kernels in (False, True):
+        h = node_tensor(x, nodes, kernels)
+        got = np.einsum("cabn,ac,bc,nc->c", h, q, q, p)
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def _hemisphere(rng, n):
+    z = rng.uniform(0.0, 1.0, n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
