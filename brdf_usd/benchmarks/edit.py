@@ -10,7 +10,8 @@ the fit's log error given as a fit from ``brdf_usd.fit`` carries it).
 Figures (``Result.extra`` holds the parts):
 
 - ``edit: full MERL edit`` (roughness and colours changed; target 30 ms): ``EditSession.apply``,
-  which returns a new :class:`MerlBrdf`. ``coefficients_ms`` is the edit's own pass
+  which returns a new :class:`MerlBrdf`, each run a new edit (its energy factors found, not
+  recalled from the last run). ``coefficients_ms`` is the edit's own pass
   (``EditSession.coefficients``), ``replace_ms`` the format's ``replace`` (a ``np.where`` over the
   raw table) that any edit pays to build the result.
 - ``edit: colour-only MERL edit`` (target 5 ms): the same, editing colours only
@@ -100,8 +101,13 @@ def _edit_results(repeats: int, params: dict, label: str, target: float) -> list
     results = []
     for parallel, suffix in ((True, ""), (False, " (one core)")):
         ed = EditSession(m, model, FIT, parallel=parallel, fit_error=fit_error())
-        t = median_time(lambda: ed.apply(params), repeats, warmup=2)  # noqa: B023
-        coeffs = median_time(lambda: ed.coefficients(params), repeats)  # noqa: B023
+
+        def fresh(run, ed=ed):  # a new edit: its energy factors are found too, not recalled
+            ed._last_q = None
+            return run(params)
+
+        t = median_time(lambda: fresh(ed.apply), repeats, warmup=2)  # noqa: B023
+        coeffs = median_time(lambda: fresh(ed.coefficients), repeats)  # noqa: B023
         c = ed.coefficients(params)
         rep = median_time(lambda: m.replace(c), repeats)  # noqa: B023
         mc = _memcpy_ms(m)
