@@ -99,9 +99,11 @@ def interpolate(q: np.ndarray, j: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def half_cos(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """cos theta_h (...) of the half vector of ``wi, wo`` (..., 3); 1 where they cancel."""
-    h = np.asarray(wi, np.float64) + np.asarray(wo, np.float64)
-    n = np.sqrt(np.sum(h * h, axis=-1))
-    return np.where(n > 0.0, h[..., 2] / np.where(n > 0.0, n, 1.0), 1.0)
+    h = np.add(np.asarray(wi, np.float64), np.asarray(wo, np.float64))
+    n2 = np.einsum("...i,...i->...", h, h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = h[..., 2] / np.sqrt(n2)
+    return np.where(n2 > 0.0, c, 1.0)
 
 
 def compose(q: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
@@ -360,9 +362,13 @@ class Renormaliser:
     """
 
     def __init__(self, wi, wo, valid, kernels: bool = True, parallel: bool = True):
-        self.ji, self.ti = hat_position(np.asarray(wi)[:, 2])
-        self.jo, self.to = hat_position(np.asarray(wo)[:, 2])
-        self.jh, self.th = hat_position(half_cos(wi, wo))
+        if kernels:
+            from ._energy_kernels import hats
+
+            nodes = hats(wi, wo, NODES, parallel)
+        else:
+            nodes = sample_nodes(wi, wo)
+        (self.ji, self.ti), (self.jo, self.to), (self.jh, self.th) = nodes
         self.valid = np.ascontiguousarray(valid, bool)
         self.kernels = bool(kernels)
         self.parallel = bool(parallel)
