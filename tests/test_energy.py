@@ -310,3 +310,16 @@ def _hemisphere(rng, n):
     phi = rng.uniform(0.0, 2 * np.pi, n)
     r = np.sqrt(1.0 - z * z)
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
+def test_the_renormalisers_node_pass_is_the_numpy_one():
+    from brdf_usd.edit._energy_kernels import hats
+    from brdf_usd.edit.energy import sample_nodes
+
+    rng = np.random.default_rng(9)
+    wi, wo = _hemisphere(rng, 3000), _hemisphere(rng, 3000)
+    wi[:5], wo[:5] = [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]  # on a node: theta = 0
+    ours = hats(wi, wo, NODES, False)
+    for (ja, ta), (jb, tb) in zip(sample_nodes(wi, wo), ours, strict=True):
+        np.testing.assert_array_equal(ja, jb)
+        np.testing.assert_allclose(ta, tb, atol=1e-12)

@@ -393,6 +393,18 @@ class Renormaliser:
         return res
 
 
+def slice_balance(brdf, theta: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """q (NODES, 3) with which each incident angle ``theta`` (n,) of a measured ``brdf``,
+    through its own reconstruction and by the verdict's quadrature
+    (:func:`brdf_usd.physics.hemisphere_quadrature`), reflects ``target`` (n, 3) once scaled
+    by ``q(theta_i) q(theta_o)``: :func:`balance` of its :func:`node_matrix`."""
+    from ..physics import hemisphere_quadrature
+
+    wi, wo, w = hemisphere_quadrature(theta)
+    rho = np.asarray(brdf.evaluate(np.broadcast_to(wi, wo.shape), wo), np.float64)
+    return balance(node_matrix(rho, w, wo[..., 2]), target, theta)
+
+
 def balance(m: np.ndarray, target: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """q (NODES, 3) with which each incident angle ``theta`` (n,) of a table reflects
     ``target`` (n, 3; NaN: no constraint) once scaled by ``q(theta_i) q(theta_o)``; ``m``
@@ -446,5 +458,6 @@ __all__ = [
     "node_tensor",
     "peak_factors",
     "sample_nodes",
+    "slice_balance",
     "slice_target",
 ]

@@ -24,17 +24,14 @@ def _changed(model, fit_params: Mapping, params: Mapping) -> set[str]:
 def _slice_energy(placed: RglBrdf, source: MeasuredBrdf) -> RglBrdf:
     """``placed`` scaled reciprocally, ``q(theta_i) q(theta_o)``, so that each of its incident
     slices reflects the source's directional albedo at that elevation (both through their own
-    reconstruction, by the verdict's quadrature; :func:`~.energy.balance`): a reciprocal
+    reconstruction, by the verdict's quadrature; :func:`~.energy.slice_balance`): a reciprocal
     resampling takes each pair's value from both orders, which moves energy between the
     slices of a measurement that is not reciprocal (chm_orange: +9% at normal incidence)."""
-    from ..physics import hemisphere_quadrature, measured_albedo
-    from .energy import balance, compose, energy_factor, node_matrix
+    from ..physics import measured_albedo
+    from .energy import compose, energy_factor, slice_balance
 
     theta = np.clip(np.asarray(placed.incident_slices, np.float64), 0.0, 0.5 * np.pi)
-    wi, wo, w = hemisphere_quadrature(theta)
-    m = node_matrix(np.asarray(placed.evaluate(np.broadcast_to(wi, wo.shape), wo), np.float64),
-                    w, wo[..., 2])
-    q = balance(m, measured_albedo(source, theta), theta)
+    q = slice_balance(placed, theta, measured_albedo(source, theta))
     swi, swo = placed.directions
     return refill(placed.replace(placed.coefficients * energy_factor(compose(q), swi, swo)))
 

@@ -268,12 +268,10 @@ class EditSession:
         from ..physics import model_albedo
         from .energy import (
             NODES,
-            balance,
             compose,
-            half_cos,
             node_energies,
-            node_matrix,
             peak_factors,
+            slice_balance,
             slice_target,
         )
 
@@ -289,14 +287,14 @@ class EditSession:
         with np.errstate(invalid="ignore", divide="ignore"):
             e = np.where(a.valid & (a.s > 0), a.weights[None, :] / a.s * table, 0.0)
         e = np.where(np.isfinite(e) & (e > 0), e, 0.0)
-        cos_h = half_cos(a.wi, a.wo)
-        pk = compose(p=peak_factors(node_energies(e.T, cos_h), node_energies(a.weights, cos_h),
+        r = self._renormaliser
+        hh = (r.jh, r.th)  # the samples' theta_h nodes, cached with the renormaliser
+        pk = compose(p=peak_factors(node_energies(e.T, hh), node_energies(a.weights, hh),
                                     e.sum(axis=1) * change))
         # the balance reads the table as scaled sample by sample and reconstructed, since p
         # varies within the reconstruction's cells near a sharp peak
-        scaled = self.measured.replace(self._renormaliser.scale(table, pk).T)
-        m = node_matrix(np.asarray(scaled.evaluate(wi, wo), np.float64), w, wo[..., 2])
-        return compose(balance(m, target, theta), pk[NODES:])
+        scaled = self.measured.replace(r.scale(table, pk).T)
+        return compose(slice_balance(scaled, theta, target), pk[NODES:])
 
     def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""

@@ -137,8 +137,14 @@ def _measured_values(source: MeasuredBrdf, evaluate: Evaluate, wi: np.ndarray,
                      wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(rho (M, 3), measured (M,)) of pairs: ``evaluate`` where ``source`` measures them and the
     value is finite."""
-    rho = np.asarray(evaluate(wi, wo), np.float64)
-    return rho, measured_at(source, wi, wo) & np.isfinite(rho).all(axis=1)
+    if isinstance(source, RglBrdf) and evaluate == source.evaluate:  # one lookup, both
+        rho, ok = source.evaluate_measured(wi, wo)
+        rho = np.asarray(rho, np.float64)
+        ok = ok & (wi[:, 2] > 0) & (wo[:, 2] > 0)
+    else:
+        rho = np.asarray(evaluate(wi, wo), np.float64)
+        ok = measured_at(source, wi, wo)
+    return rho, ok & np.isfinite(rho).all(axis=1)
 
 
 def refill(brdf: RglBrdf) -> RglBrdf:
