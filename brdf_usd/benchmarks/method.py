@@ -10,6 +10,12 @@ edited measurement is closer to the real sibling than the analytic model with th
 parameters. ``PAIRS`` are the pairs the benchmark was specified with; ``HELD_OUT`` played no
 part in choosing the transfer's constants (:mod:`brdf_usd.edit.transfer`).
 
+The ceiling per pair: the best score any uniform scale ``k`` of the default's measured detail
+reaches, ``T_k = e (T / e)^k`` with ``k`` in :data:`CEILING_SCALES` chosen *knowing B* (``k = 0``
+is the edited analytic model, ``k = 1`` the default). A transfer decides how much of the detail
+to keep from A alone, so no such choice beats this figure: it bounds what tuning the residual's
+trust can win on each pair.
+
 The blackout figure: the share of measured non-zero coefficients an edit sets to zero (or
 below), for GGX roughness x0.5 / x1.5 and ABC B x2 / x0.5, on MERL and RGL materials.
 
@@ -73,6 +79,8 @@ KEEP_RGL = ("chm_mint_rgb", "vch_silk_blue_rgb", "cc_nothern_aurora_rgb", "auror
 #: Roughness factors of the retention and energy columns.
 ROUGHNESS_FACTORS = (0.5, 0.7, 1.5, 2.0)
 #: The five ordinary edits of the plausibility count (GGX).
+#: The scales of the measured detail (in log space) that the ceiling tries.
+CEILING_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 ORDINARY_EDITS = ("roughness x0.5", "roughness x2", "specular x0.5", "specular hue +120",
                   "diffuse x1.3")
 
@@ -161,6 +169,7 @@ class PairResult:
     unedited: float
     edited: dict  # transfer -> distance
     edited_auto_blend: float
+    ceiling: float = math.nan  # the best d(fit of B) / d(T_k) over CEILING_SCALES
 
     def score(self, transfer: str) -> float:
         """d(fit of B) / d(edited A)."""
@@ -170,7 +179,17 @@ class PairResult:
         return {"a": self.pair[0], "b": self.pair[1], "model": self.model,
                 "fit_b": self.fit_b, "unedited_a": self.unedited, "edited_a": self.edited,
                 "score": {t: self.score(t) for t in self.edited},
-                "score_auto_blend_auto": self.fit_b / self.edited_auto_blend}
+                "score_auto_blend_auto": self.fit_b / self.edited_auto_blend,
+                "ceiling": self.ceiling}
+
+
+def scaled_detail(table: np.ndarray, model: np.ndarray, k: float) -> np.ndarray:
+    """``model (table / model)^k`` where both are positive, ``table`` elsewhere: the detail an
+    edited table carries over its edited model, scaled by ``k`` in log space."""
+    both = (table > 0) & (model > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(both, model * np.exp(k * np.log(np.where(both, table / model, 1.0))),
+                        table)
 
 
 def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
@@ -186,14 +205,17 @@ def run_pair(lib: Library, a: str, b: str, model: str) -> PairResult:
     fit_b = log_distance(rho_b, mb.valid, 1.0, mb)
     unedited = log_distance(ma.coefficients, ma.valid, ma.factors, mb)
     edited = {}
-    auto_blend = math.nan
+    auto_blend = ceiling = math.nan
     for t in TRANSFERS:
         ed = EditSession(ma, model, fa.params, transfer=t, fit_error=fa.errors.get("log"))
         edited[t] = log_distance(ed.coefficients(fb.params), ma.valid, ma.factors, mb)
         if t == "auto":
             auto_blend = log_distance(ed.coefficients(fb.params, "auto"), ma.valid, ma.factors,
                                       mb)
-    return PairResult((a, b), model, fit_b, unedited, edited, auto_blend)
+            table, analytic = ed.coefficients(fb.params), ed.coefficients(fb.params, 1.0)
+            ceiling = max(fit_b / log_distance(scaled_detail(table, analytic, k), ma.valid,
+                                               ma.factors, mb) for k in CEILING_SCALES)
+    return PairResult((a, b), model, fit_b, unedited, edited, auto_blend, ceiling)
 
 
 def blackout(lib: Library, name: str, model: str, param: str, factor: float) -> dict:
@@ -309,6 +331,8 @@ def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BL
                 summary[t] = {"worst": min(s), "geomean": geomean(s)}
             s = [r.fit_b / r.edited_auto_blend for r in rows]
             summary["auto+blend auto"] = {"worst": min(s), "geomean": geomean(s)}
+            s = [r.ceiling for r in rows]
+            summary["ceiling"] = {"worst": min(s), "geomean": geomean(s)}
             out["sets"][label] = {"rows": [r.to_dict() for r in rows], "summary": summary}
         black = []
         for name in (*blackout_merl, *blackout_rgl):
@@ -364,16 +388,18 @@ def markdown(report: dict) -> str:
     for label, data in report["sets"].items():
         lines += [f"**{label}** (d(fit of B) / d(edited A); above 1: the edited measurement is "
                   "closer to B's real measurement than the edited analytic model)", "",
-                  "| A -> B | model | " + " | ".join(TRANSFERS) + " | auto, blend auto |",
-                  "|---|---|" + "---:|" * (len(TRANSFERS) + 1)]
+                  "| A -> B | model | " + " | ".join(TRANSFERS)
+                  + " | auto, blend auto | ceiling (knowing B) |",
+                  "|---|---|" + "---:|" * (len(TRANSFERS) + 2)]
         for r in data["rows"]:
             cells = " | ".join(f"{r['score'][t]:.2f}" for t in TRANSFERS)
             lines.append(f"| {r['a']} -> {r['b']} | {r['model']} | {cells} | "
-                         f"{r['score_auto_blend_auto']:.2f} |")
+                         f"{r['score_auto_blend_auto']:.2f} | {r['ceiling']:.2f} |")
         s = data["summary"]
         for key in ("worst", "geomean"):
             cells = " | ".join(f"**{s[t][key]:.2f}**" for t in TRANSFERS)
-            lines.append(f"| {key} | | {cells} | **{s['auto+blend auto'][key]:.2f}** |")
+            lines.append(f"| {key} | | {cells} | **{s['auto+blend auto'][key]:.2f}** | "
+                         f"**{s['ceiling'][key]:.2f}** |")
         lines.append("")
     if "keeps" in report:
         lines += keeps_markdown(report["keeps"]), ""
