@@ -155,8 +155,13 @@ def test_blend_endpoints_and_midpoint(kernels):
     s = np.broadcast_to(m.factors, m.coefficients.shape)
     parametric = np.where(m.valid, s * GGX.evaluate({**fitp, **p}, *m.directions),
                           m.coefficients)
-    one = ed.apply(p, 1.0)
-    assert one.to_bytes() == m.replace(parametric).to_bytes()  # exactly the parametric table
+    one = ed.apply(p, 1.0).coefficients
+    # the parametric table: the kernels' pass agrees with numpy to rounding, numpy's bit for bit
+    if kernels:
+        np.testing.assert_allclose(one, parametric, rtol=1e-12, atol=0.0)
+    else:
+        assert one.tobytes() == parametric.tobytes()
+    assert np.array_equal(one[~m.valid], m.coefficients[~m.valid])
     d = ed.coefficients(p, 0.0)
     half = ed.coefficients(p, 0.25)
     assert np.allclose(half[m.valid], (0.75 * d + 0.25 * parametric)[m.valid], rtol=1e-12)

@@ -412,7 +412,9 @@ class EditSession:
         if p == self.fit_params and b == 0.0:
             return a.c
         if b == 1.0:
-            par = a.s * self.model.evaluate(p, a.wi, a.wo).T
+            par = self._fast.scaled_rho(a, p) if self._fast is not None else None
+            if par is None:
+                par = a.s * self.model.evaluate(p, a.wi, a.wo).T
             return np.where(a.valid, par, a.c)
         renorm = self._renormalised(p)
         res = None
