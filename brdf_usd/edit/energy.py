@@ -232,6 +232,22 @@ def peak_factors(e_n: np.ndarray, w_n: np.ndarray, target: np.ndarray) -> np.nda
     return np.clip(np.where(live, p, 1.0), Q_MIN, Q_MAX)
 
 
+def energy_weights(weights, s, valid) -> np.ndarray:
+    """(3, n): each sample's projected solid angle per unit coefficient, ``weights / s`` where
+    measured (``s > 0``), 0 elsewhere (``weights`` (n,), ``s`` and ``valid`` (3, n))."""
+    s = np.asarray(s, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(valid & (s > 0), np.asarray(weights, np.float64)[None, :] / s, 0.0)
+
+
+def sample_energies(ws: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(3, n): the energy each sample of the coefficients ``x`` reflects, ``ws x`` with the
+    weights of :func:`energy_weights`; 0 where unmeasured or not finite."""
+    with np.errstate(invalid="ignore"):
+        e = np.where(ws > 0, ws * x, 0.0)
+    return np.where(np.isfinite(e), e, 0.0)
+
+
 class LobeEnergy:
     """The factor table (ROWS, 3) that gives the transfer of an edit's lobe change alone the
     model's energy change, ``A_T / A_c = A_es / A_f`` per channel, on a sampling without
@@ -266,8 +282,7 @@ class LobeEnergy:
     def __init__(self, wi, wo, weights, s, valid, c, f, kernels: bool = True):
         self.nodes = sample_nodes(wi, wo)
         self.s = np.asarray(s, np.float64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.ws = np.where(valid & (self.s > 0), np.asarray(weights)[None, :] / self.s, 0.0)
+        self.ws = energy_weights(weights, self.s, valid)
         self.c = np.asarray(c, np.float64)
         self.f = np.asarray(f, np.float64)
         self.kernels = bool(kernels)
@@ -277,9 +292,7 @@ class LobeEnergy:
         self.w_n = node_energies(np.asarray(weights, np.float64), self.nodes[2])
 
     def _energy(self, x: np.ndarray) -> np.ndarray:
-        with np.errstate(invalid="ignore"):
-            e = np.where(self.ws > 0, self.ws * x, 0.0)
-        return np.where(np.isfinite(e), e, 0.0)
+        return sample_energies(self.ws, x)
 
     def _by_angle(self, e: np.ndarray) -> np.ndarray:
         """(NODES, 3): the energy at each incident angle, both orders half each."""
@@ -450,6 +463,7 @@ __all__ = [
     "balance",
     "compose",
     "energy_factor",
+    "energy_weights",
     "half_cos",
     "hat_position",
     "interpolate",
@@ -457,6 +471,7 @@ __all__ = [
     "node_matrix",
     "node_tensor",
     "peak_factors",
+    "sample_energies",
     "sample_nodes",
     "slice_balance",
     "slice_target",

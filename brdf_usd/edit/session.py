@@ -269,8 +269,10 @@ class EditSession:
         from .energy import (
             NODES,
             compose,
+            energy_weights,
             node_energies,
             peak_factors,
+            sample_energies,
             slice_balance,
             slice_target,
         )
@@ -284,9 +286,7 @@ class EditSession:
         change = np.where(np.isfinite(target), target, have).sum(axis=0) / have.sum(axis=0)
         # p on the samples' own energies (projected-solid-angle weights, as LobeEnergy)
         a = self.arrays
-        with np.errstate(invalid="ignore", divide="ignore"):
-            e = np.where(a.valid & (a.s > 0), a.weights[None, :] / a.s * table, 0.0)
-        e = np.where(np.isfinite(e) & (e > 0), e, 0.0)
+        e = np.maximum(sample_energies(energy_weights(a.weights, a.s, a.valid), table), 0.0)
         r = self._renormaliser
         hh = (r.jh, r.th)  # the samples' theta_h nodes, cached with the renormaliser
         pk = compose(p=peak_factors(node_energies(e.T, hh), node_energies(a.weights, hh),
