@@ -307,6 +307,15 @@ def geomean(values) -> float:
     return float(np.exp(np.mean(np.log(v))))
 
 
+def pair_summary(rows: list[PairResult]) -> dict:
+    """Worst and geomean score per transfer, of ``auto`` with ``blend="auto"`` and of the
+    ceiling, over ``rows`` (one model's)."""
+    columns = {t: [r.score(t) for r in rows] for t in TRANSFERS}
+    columns["auto+blend auto"] = [r.fit_b / r.edited_auto_blend for r in rows]
+    columns["ceiling"] = [r.ceiling for r in rows]
+    return {k: {"worst": min(v), "geomean": geomean(v)} for k, v in columns.items()}
+
+
 def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BLACKOUT_MERL,
         blackout_rgl=BLACKOUT_RGL, progress=None, keep=(*KEEP_MERL, *KEEP_RGL)) -> dict:
     """Every figure of the method benchmark as a JSON-ready dict."""
@@ -325,14 +334,8 @@ def run(pairs=PAIRS, held_out=HELD_OUT, models=MODELS_COMPARED, blackout_merl=BL
                     rows.append(run_pair(lib, a, b, model))
                     if progress:
                         progress(f"{label}: {a} -> {b} ({model})")
-            summary = {}
-            for t in TRANSFERS:
-                s = [r.score(t) for r in rows]
-                summary[t] = {"worst": min(s), "geomean": geomean(s)}
-            s = [r.fit_b / r.edited_auto_blend for r in rows]
-            summary["auto+blend auto"] = {"worst": min(s), "geomean": geomean(s)}
-            s = [r.ceiling for r in rows]
-            summary["ceiling"] = {"worst": min(s), "geomean": geomean(s)}
+            summary = {model: pair_summary([r for r in rows if r.model == model])
+                       for model in models}
             out["sets"][label] = {"rows": [r.to_dict() for r in rows], "summary": summary}
         black = []
         for name in (*blackout_merl, *blackout_rgl):
@@ -395,11 +398,11 @@ def markdown(report: dict) -> str:
             cells = " | ".join(f"{r['score'][t]:.2f}" for t in TRANSFERS)
             lines.append(f"| {r['a']} -> {r['b']} | {r['model']} | {cells} | "
                          f"{r['score_auto_blend_auto']:.2f} | {r['ceiling']:.2f} |")
-        s = data["summary"]
-        for key in ("worst", "geomean"):
-            cells = " | ".join(f"**{s[t][key]:.2f}**" for t in TRANSFERS)
-            lines.append(f"| {key} | | {cells} | **{s['auto+blend auto'][key]:.2f}** | "
-                         f"**{s['ceiling'][key]:.2f}** |")
+        for model, s in data["summary"].items():
+            for key in ("worst", "geomean"):
+                cells = " | ".join(f"**{s[t][key]:.2f}**"
+                                   for t in (*TRANSFERS, "auto+blend auto", "ceiling"))
+                lines.append(f"| {key}, {model} | | {cells} |")
         lines.append("")
     if "keeps" in report:
         lines += keeps_markdown(report["keeps"]), ""
