@@ -87,7 +87,8 @@ def replace_edited(measured: MeasuredBrdf, fit, params: Mapping, blend: float | 
     edited = model.check(params, base)
     source_ndf = (measured.ndf[0] if isinstance(measured, RglBrdf)
                   else retro_ndf(measured.evaluate))
-    ndf = placement_ndf(source_ndf, retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo)))
+    ndf = placement_ndf(source_ndf, retro_ndf(lambda wi, wo: model.evaluate(edited, wi, wo),
+                                              resolution=len(source_ndf)))
     if isinstance(measured, RglBrdf):  # measured slice by slice, not reciprocal
         placed = _slice_energy(resample(measured, ndf=ndf, theta_i=theta_i,
                                         resolution=resolution, reciprocal=True), measured)

@@ -14,6 +14,7 @@ from brdf_usd.measured import load
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.measured.rgl import REQUIRED, RglBrdf, tensor_file
 from brdf_usd.measured.rgl.writer import (
+    MERL_NDF_RESOLUTION,
     projected_area,
     resample,
     retro_ndf,
@@ -88,7 +89,8 @@ def test_written_file_has_every_field_mitsuba_reads(gold_rgl, tmp_path):
     assert set(REQUIRED) <= set(back._fields)
     assert back._fields["rgb"].shape == (1, 24, 3, 96, 96)
     assert back._fields["vndf"].shape == (1, 24, 128, 128)
-    assert back._fields["ndf"].shape == back._fields["sigma"].shape == (2, 128)
+    # a MERL source's NDF has a node at each of its theta_h bin centres
+    assert back._fields["ndf"].shape == back._fields["sigma"].shape == (2, MERL_NDF_RESOLUTION)
     assert back.jacobian and back.sigma[0, 0] == pytest.approx(1.0, rel=1e-5)
     # valid: measured and above the horizon; luminance is the Y of rgb (clamped, floored)
     above = back.directions[1][:, 2] > 1e-6

@@ -15,9 +15,12 @@ NDF D_wi(h) = <wi, h> D(h) / sigma(wi) tabulated over the half-vector square (de
 D_wi(h) 2 pi^2 u_x sin(theta_h) per unit u); the ``rgb`` samples sit at the forward warp of a
 regular R x R grid of the sample square and hold c = rho(wi, wo) cos(theta_o) 4 sigma(wi) / D(h)
 (the reconstruction multiplies by D / (4 sigma)); ``luminance`` (their Y) drives the renderer's
-importance sampling. Samples the source does not measure (below the horizon, holes, grazing
-incidence) are filled with the nearest measured sample of their slice (then of the previous
-slice), so that interpolation next to them reads measured values, and are left out of ``valid``.
+importance sampling. For a sharp lobe the visible NDF that places the samples is not D's alone:
+:data:`LOBE_SHARE` of them go to the lobe's window (:func:`lobe_window`), where c changes fastest
+(the format stores the placement, ``vndf``, apart from the D it multiplies by, ``ndf``).
+Samples the source does not measure (below the horizon, holes, grazing incidence) are filled
+with the nearest measured sample of their slice (then of the previous slice), so that
+interpolation next to them reads measured values, and are left out of ``valid``.
 """
 
 from __future__ import annotations
@@ -32,8 +35,15 @@ from .brdf import LUMINANCE_WEIGHTS, RglBrdf
 from .tensor import tensor_file
 from .warp import HALF_PI, u2phi, u2theta
 
-#: Nodes of the ``ndf`` and ``sigma`` tables along theta (as in the RGL database).
+#: Nodes of the ``ndf`` and ``sigma`` tables along theta (as in the RGL database; the edit's
+#: re-placement keeps it).
 NDF_RESOLUTION = 128
+#: Nodes of the NDF of a converted table (:func:`resample` of a source other than RGL):
+#: u_j = j / 180 holds every MERL theta_h bin centre, (i + 1/2) / 90 in the same u (MERL's
+#: sqrt(theta_h) axis), so the NDF is piecewise linear exactly where MERL's lookup is. A spike
+#: a few bins wide (synthetic coat roughness 0.04) resampled onto 128 nodes is off by 25% between
+#: them, near the mirror direction at any incidence; here by 1-2%.
+MERL_NDF_RESOLUTION = 181
 #: Nodes of each VNDF slice along each axis (as in the RGL database).
 VNDF_RESOLUTION = 128
 #: Default incident elevations (uniform in theta over [0, pi/2]) and sample-grid resolution.
@@ -48,6 +58,17 @@ NDF_FLOOR = 1e-5
 #: error on random pairs from 1.1% to 0.5-0.7% (synthetic) and 6.8% to ~3.7%
 #: (gold-metallic-paint) and leaves near-specular pairs unchanged (5% -> 20% all similar).
 UNIFORM_MIX = 0.1
+#: Share of a converted file's samples placed over its lobe's window (:func:`lobe_window`): the
+#: visible NDF of each slice is (1 - share) D_wi + share (D w)_wi, each normalised, with the
+#: window w(theta) = exp(-(theta / window)^2). A share of 0.5 / 0.65 / 0.75 / 0.85 gave
+#: blue-acrylic a p95 near the mirror (MERL bin centres with theta_h < 4.4 deg, theta_i and
+#: theta_o < 80 deg) of 11.4 / 10.9 / 10.7 / 10.4% and on random pairs 1.0 / 1.2 / 1.6 / 2.4%
+#: (the broad remainder gets fewer samples).
+LOBE_SHARE = 0.75
+#: The window's width in half widths of the lobe (:func:`lobe_window`): 50 / 100 / 200 gave
+#: blue-acrylic 11.2 / 11.4 / 14.0% near the mirror and 13.7 / 8.3 / 10.3% on the tests'
+#: near-specular pairs (at a share of 0.5).
+LOBE_WIDTHS = 100.0
 
 Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -111,11 +132,15 @@ def retro_ndf(evaluate: Evaluate, resolution: int = NDF_RESOLUTION,
 
 
 def vndf_density(ndf: np.ndarray, theta_i: np.ndarray,
-                 resolution: int = VNDF_RESOLUTION) -> np.ndarray:
+                 resolution: int = VNDF_RESOLUTION, window: float | None = None,
+                 share: float = 0.0) -> np.ndarray:
     """(T, resolution, resolution) visible-NDF densities over the half-vector square.
 
     Rows: u_y (phi_h - phi_i), columns: u_x (theta_h); D_wi(h) times the Jacobian of the
-    square (up to a constant per slice, which the warp normalises away).
+    square (up to a constant per slice, which the warp normalises away). With a ``window``
+    (radians, :func:`lobe_window`) and a ``share`` > 0, each slice is the mixture
+    (1 - share) D_wi + share (D w)_wi of the two densities normalised over the slice,
+    w = exp(-(theta_h / window)^2): that share of the samples lies within about the window.
     """
     u = np.linspace(0.0, 1.0, resolution)
     ux, uy = np.meshgrid(u, u)  # (y, x)
@@ -125,7 +150,48 @@ def vndf_density(ndf: np.ndarray, theta_i: np.ndarray,
     ti = np.minimum(np.asarray(theta_i, np.float64), HALF_PI - 1e-6)
     wi = _spherical(ti, np.zeros_like(ti))
     dots = np.maximum(np.einsum("tc,yxc->tyx", wi, h), 0.0)
-    return dots * (d * ux * np.sin(tm))[None]
+    density = dots * (d * ux * np.sin(tm))[None]
+    if window is None or share <= 0.0:
+        return density
+    lobe = density * np.exp(-((tm / window) ** 2))[None]
+
+    def unit(a: np.ndarray) -> np.ndarray:
+        return a / np.maximum(a.sum(axis=(1, 2), keepdims=True), 1e-300)
+
+    return (1.0 - share) * unit(density) + share * unit(lobe)
+
+
+def lobe_width(ndf: np.ndarray) -> float:
+    """The half width at half maximum (radians) of an isotropic NDF table (n,) over u
+    (:func:`retro_ndf`'s layout), the crossing interpolated linearly in u; pi/2 where the NDF
+    never falls to half its value at the normal."""
+    d = np.asarray(ndf, np.float64)
+    u = np.linspace(0.0, 1.0, len(d))
+    below = np.flatnonzero(d < 0.5 * d[0])
+    if below.size == 0 or below[0] == 0:
+        return HALF_PI
+    j = int(below[0])
+    f = (d[j - 1] - 0.5 * d[0]) / (d[j - 1] - d[j])
+    return float(u2theta(u[j - 1] + f * (u[j] - u[j - 1])))
+
+
+def lobe_window(ndf: np.ndarray, widths: float = LOBE_WIDTHS) -> float:
+    """The angular window (radians) that gets :data:`LOBE_SHARE` of a converted file's samples:
+    ``widths`` (:data:`LOBE_WIDTHS`) half widths of the lobe (:func:`lobe_width`).
+
+    Why: the stored samples are c = rho cos(theta_o) 4 sigma / D, interpolated between
+    samples. Where rho follows D (one microfacet lobe) c is smooth and placing by D is right,
+    but a sharp lobe over a broad base (a clear coat: blue-acrylic, the phenolics) brings its
+    own Fresnel, so c steps from the lobe's F(theta_d) / F(0) to the base's ~1 over a few
+    degrees. Placed by D, that step got 4-6% of the samples (blue-acrylic: 87% sat beyond 10
+    degrees, on its diffuse base) and the p95 near the mirror was 29% (specular-white-phenolic
+    72%); a finer grid does not help within the reader's 2^18 samples (blue-acrylic at
+    24 x 104^2: 26.5%, 16 x 128^2: 23.4%; even 48 x 256^2, 12 times that, left 13.7%). The
+    window follows the lobe: 8-9 degrees for the spikes of the MERL set (half widths of
+    0.08-0.09 degrees), 155 degrees for nickel and more for broader lobes, where it covers
+    the hemisphere and the placement is D's own.
+    """
+    return widths * lobe_width(ndf)
 
 
 #: The reciprocal order of a resampled pair (``resample(reciprocal=True)``) counts where its
@@ -189,12 +255,13 @@ def measured_at(source: MeasuredBrdf, wi: np.ndarray, wo: np.ndarray) -> np.ndar
 
 
 def parameterisation(ndf: np.ndarray, theta_i: np.ndarray, resolution: int,
-                     description: str = "") -> dict:
-    """The tensor-file fields of a parameterisation, the ``rgb``/``luminance`` placeholders."""
+                     description: str = "", vndf: np.ndarray | None = None) -> dict:
+    """The tensor-file fields of a parameterisation, the ``rgb``/``luminance`` placeholders;
+    ``vndf`` (T, H, W): the placement (default: D's own, :func:`vndf_density`)."""
     n_t = len(theta_i)
     u = np.linspace(0.0, 1.0, len(ndf))
     sigma = projected_area(ndf, u2theta(u))
-    vndf = vndf_density(ndf, theta_i)
+    vndf = vndf_density(ndf, theta_i) if vndf is None else vndf
     return {
         "version": np.array([1, 0], np.uint32),
         "description": description,
@@ -213,14 +280,16 @@ def parameterisation(ndf: np.ndarray, theta_i: np.ndarray, resolution: int,
 def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
              theta_i: np.ndarray | None = None, resolution: int | None = None,
              description: str | None = None,
-             evaluate: Evaluate | None = None, reciprocal: bool = False) -> RglBrdf:
+             evaluate: Evaluate | None = None, reciprocal: bool = False,
+             lobe_share: float | None = None) -> RglBrdf:
     """The RGL tensor file of a measured BRDF (in memory; ``.save(path)`` writes it).
 
     Parameters
     ----------
     source : an isotropic measured BRDF (MERL, RGL, ...).
     ndf : the isotropic NDF table to place the samples with (see :func:`retro_ndf`); default:
-        an RGL source's own, else the retro-reflection NDF of the source's data.
+        an RGL source's own, else the retro-reflection NDF of the source's data at
+        :data:`MERL_NDF_RESOLUTION` nodes.
     theta_i : incident elevations (increasing, within [0, pi/2]); default: an RGL source's
         own, else :data:`THETA_COUNT` uniform ones.
     resolution : R of the R x R sample grid per elevation (default: an RGL source's own, else
@@ -239,24 +308,35 @@ def resample(source: MeasuredBrdf, ndf: np.ndarray | None = None,
         two orders differ where one lies outside it (vch_silk_blue: 11% of the verdict's
         pairs), and a table re-placed for an edit would carry the measurement's asymmetry
         at the pairs the edit brightens.
+    lobe_share : share, in [0, 1), of the samples placed over the lobe's window
+        (:func:`lobe_window` of the NDF, :func:`vndf_density`); default :data:`LOBE_SHARE`
+        where the writer builds the NDF itself, 0 (D's own placement) where ``ndf`` is
+        given. An RGL source with its own NDF and elevations keeps its own placement (its
+        ``vndf``).
     """
     if getattr(source, "isotropic", True) is False:
         raise OutputError("cannot write an anisotropic BRDF as an RGL tensor file (this writer "
                           "makes isotropic files, phi_i with one entry)")
     evaluate = evaluate or source.evaluate
+    vndf = None
     if isinstance(source, RglBrdf):
+        if ndf is None and theta_i is None and not lobe_share:
+            vndf = np.asarray(source._vndf_raw[0], np.float64)  # its own placement
         ndf = source.ndf[0] if ndf is None else ndf
         theta_i = source.theta_i if theta_i is None else theta_i
         resolution = resolution or source.resolution
     if ndf is None:
-        ndf = retro_ndf(evaluate)
+        ndf = retro_ndf(evaluate, resolution=MERL_NDF_RESOLUTION)
+        lobe_share = LOBE_SHARE if lobe_share is None else lobe_share
     theta_i = (np.linspace(0.0, HALF_PI, THETA_COUNT) if theta_i is None
                else np.asarray(theta_i, np.float64))
     resolution = resolution or RESOLUTION
     if description is None:
         where = f" {source.path.name}" if source.path is not None else ""
         description = f"resampled from {source.format}{where} by brdf_usd"
-    fields = parameterisation(ndf, theta_i, resolution, description)
+    if lobe_share:
+        vndf = vndf_density(ndf, theta_i, window=lobe_window(ndf), share=lobe_share)
+    fields = parameterisation(ndf, theta_i, resolution, description, vndf=vndf)
     geometry = RglBrdf(tensor_file(fields))
     wi, wo = geometry.directions
     s = geometry.factors[:, 0]
@@ -348,6 +428,7 @@ def replacement_grid(measured: MeasuredBrdf) -> tuple[np.ndarray, int]:
     return theta, min(max(r, min(REPLACE_SCALE * r, RESOLUTION)), budget)
 
 
-__all__ = ["EDITED_SHARE", "NDF_RESOLUTION", "RESOLUTION", "THETA_COUNT", "UNIFORM_MIX",
-           "VNDF_RESOLUTION", "measured_at", "parameterisation", "placement_ndf",
-           "projected_area", "replacement_grid", "resample", "retro_ndf", "vndf_density"]
+__all__ = ["EDITED_SHARE", "LOBE_SHARE", "LOBE_WIDTHS", "MERL_NDF_RESOLUTION", "NDF_RESOLUTION",
+           "RESOLUTION", "THETA_COUNT", "UNIFORM_MIX", "VNDF_RESOLUTION", "lobe_width",
+           "lobe_window", "measured_at", "parameterisation", "placement_ndf", "projected_area",
+           "replacement_grid", "resample", "retro_ndf", "vndf_density"]
