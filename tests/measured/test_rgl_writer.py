@@ -14,7 +14,10 @@ from brdf_usd.measured import load
 from brdf_usd.measured.merl import N_BINS, MerlBrdf
 from brdf_usd.measured.rgl import REQUIRED, RglBrdf, tensor_file
 from brdf_usd.measured.rgl.writer import (
+    LOBE_SHARE,
     MERL_NDF_RESOLUTION,
+    lobe_width,
+    lobe_window,
     projected_area,
     resample,
     retro_ndf,
@@ -127,6 +130,61 @@ def test_rgl_source_resamples_through_the_writer(gold_rgl):
     ref, out = gold_rgl.evaluate(wi, wo), again.evaluate(wi, wo)
     ok = (ref > 0).all(axis=1)
     assert np.percentile((np.abs(out - ref) / ref)[ok], 95) < 0.03
+
+
+def _ggx_half_width(alpha: float) -> float:
+    # D(theta) / D(0) = 1 / (cos^4 (1 + tan^2 / alpha^2)^2) = 1/2, by bisection
+    from scipy.optimize import brentq
+
+    return brentq(lambda t: np.cos(t) ** -4 * (1 + np.tan(t) ** 2 / alpha**2) ** -2 - 0.5,
+                  0.0, np.pi / 2 - 1e-9)
+
+
+@pytest.mark.parametrize("alpha", [0.002, 0.05, 0.3])
+def test_lobe_width_is_the_ggx_half_width(alpha):
+    assert lobe_width(_table(alpha, MERL_NDF_RESOLUTION)) == pytest.approx(
+        _ggx_half_width(alpha), rel=0.03)
+    assert lobe_width(np.ones(16)) == np.pi / 2  # no lobe: the whole hemisphere
+
+
+@pytest.fixture(scope="module")
+def coat():
+    # a clear coat as sharp as blue-acrylic's (GGX roughness 0.04) over a blue diffuse base
+    return synthetic_merl(diffuse=(0.05, 0.1, 0.4), specular=(0.04, 0.04, 0.04),
+                          roughness=0.5, coat=1.0, coat_roughness=0.04, retro=False,
+                          noise=0.0, holes=0.0)[0]
+
+
+def _half_angles(rgl) -> np.ndarray:
+    wi, wo = rgl.directions
+    h = wi + wo
+    return np.arccos(np.clip(h[:, 2] / np.linalg.norm(h, axis=1), -1.0, 1.0))
+
+
+def test_a_sharp_lobe_gets_the_window_and_a_broad_one_keeps_the_ndf(coat, gold, gold_rgl):
+    """The placement follows the lobe: a sharp coat's window (a few degrees) holds the
+    :data:`LOBE_SHARE` of the samples there that placement by its NDF gave its diffuse base;
+    a broad lobe's window covers the hemisphere, and its samples stay within about a degree
+    of where D puts them (gold, roughness 0.4: a window of 10 radians)."""
+    sharp = resample(coat)
+    window = lobe_window(sharp.ndf[0])
+    assert np.radians(2.0) < window < np.radians(15.0)
+    by_ndf = resample(coat, lobe_share=0.0)
+    inside, before = np.mean(_half_angles(sharp) < window), np.mean(_half_angles(by_ndf) < window)
+    assert before < 0.25 and inside > before + 0.6 * LOBE_SHARE, (inside, before)
+    assert sharp.shape == by_ndf.shape and len(sharp.to_bytes()) == len(by_ndf.to_bytes())
+    assert lobe_window(gold_rgl.ndf[0]) > np.pi
+    plain = resample(gold, lobe_share=0.0)
+    np.testing.assert_allclose(_half_angles(gold_rgl), _half_angles(plain), atol=np.radians(1.5))
+
+
+def test_a_converted_file_resamples_onto_its_own_placement(coat):
+    # an RGL source with its own NDF and elevations keeps its vndf (a placement this writer
+    # made by the lobe window, not by the NDF alone): the samples land on its own
+    first = resample(coat)
+    again = resample(first)
+    np.testing.assert_array_equal(again._vndf_raw, first._vndf_raw)
+    np.testing.assert_allclose(again.rgb, first.rgb, rtol=1e-4, atol=1e-6 * first.rgb.max())
 
 
 def test_cli_convert_merl_to_rgl_and_refuses_spectral(gold, tmp_path, capsys):

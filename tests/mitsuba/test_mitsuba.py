@@ -39,6 +39,32 @@ P95_EDITED = P95
 #: gold-metallic-paint (1.8% near-specular); the table itself varies by p95 5.5% from bin to
 #: bin (nearest against trilinear lookup), detail a 221k-sample file cannot follow.
 P95_REAL = 0.045
+#: A synthetic clear coat as sharp as blue-acrylic's (GGX roughness 0.04, half width 0.06 deg)
+#: over a blue diffuse base: the sharp-lobe case without real data.
+COAT = {"diffuse": (0.05, 0.1, 0.4), "specular": (0.04, 0.04, 0.04), "roughness": 0.5,
+        "coat": 1.0, "coat_roughness": 0.04, "retro": False, "noise": 0.0, "holes": 0.0}
+#: Goal near the mirror (:func:`mirror_bins`): p95 of the relative error.
+P95_MIRROR = 0.10
+#: Real MERL tables near the mirror, theta_i and theta_o < 60 deg (measured p95: blue-acrylic
+#: 8.4%, 19.5% before the lobe window; gold-metallic-paint 2.0%, nickel 3.6%, as before).
+#: Out to 80 deg blue-acrylic is at 10.3% (28.7% before): its table disagrees with itself at
+#: the pole, where the phi_d bins of theta_h < 0.1 deg are one pair of directions (p95 spread
+#: 18%), and an isotropic file exact everywhere else would score 8.5% there.
+P95_MIRROR_REAL = {"blue-acrylic": P95_MIRROR, "gold-metallic-paint": 0.04, "nickel": 0.05}
+
+
+def mirror_bins(source, n: int = 1500, max_deg: float = 80.0, bins: int = 20, seed: int = 5):
+    """(wi, wo) at ``n`` random MERL bin centres near the mirror direction: the first ``bins``
+    theta_h bins (20: theta_h < 4.4 deg), theta_i and theta_o below ``max_deg``, measured in
+    ``source``."""
+    from brdf_usd.measured.merl import RES_PD, RES_TD, bin_directions
+
+    wi, wo = bin_directions()
+    cos_max = np.cos(np.radians(max_deg))
+    near = np.arange(bins * RES_TD * RES_PD)  # theta_h is the slowest index
+    near = near[(wi[near, 2] > cos_max) & (wo[near, 2] > cos_max) & source.valid[near, 0]]
+    pick = np.random.default_rng(seed).choice(near, min(n, near.size), replace=False)
+    return wi[pick], wo[pick]
 
 
 def _directions(rng, n, max_deg=80.0):
@@ -252,6 +278,51 @@ def test_cli_render_without_mitsuba_names_the_extra(tmp_path):
     assert proc.stderr.count("\n") == 1 and "'mitsuba' extra" in proc.stderr
     assert "brdf_usd[mitsuba]" in proc.stderr
     assert not (tmp_path / "a.exr").exists()
+
+
+def test_a_sharp_coat_resolves_near_the_mirror(tmp_path):
+    """The writer's lobe window (:func:`~brdf_usd.measured.rgl.writer.lobe_window`) resolves a
+    clear coat as sharp as blue-acrylic's in Mitsuba: measured p95 8.1% near the mirror, 1.8%
+    on random pairs; placed by the NDF alone (``lobe_share=0``) 52% near the mirror."""
+    source = synthetic_merl(**COAT)[0]
+    wi, wo = mirror_bins(source)
+    ref = source.evaluate(wi, wo)
+    bsdfs, errors = {}, {}
+    for share in (None, 0.0):
+        rgl = resample(source, lobe_share=share)
+        assert rgl.shape == (24, 96, 96)  # the grid, and so the file size, of a broad lobe
+        bsdfs[share] = mr.load_measured(rgl.save(tmp_path / f"coat_{share}.bsdf"))
+        errors[share] = relative_error(mr.eval_rho(bsdfs[share], wi, wo), ref, wo)[1]
+    print(f"coat near the mirror: p95 {errors[None]:.4f} (by the NDF alone {errors[0.0]:.4f})")
+    assert errors[None] < P95_MIRROR < 0.3 < errors[0.0]
+    wi, wo = pairs(6, 800)["random"]
+    median, p95 = relative_error(mr.eval_rho(bsdfs[None], wi, wo), source.evaluate(wi, wo), wo)
+    print(f"coat random pairs: median {median:.4f} p95 {p95:.4f}")
+    assert p95 < 0.03
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", list(P95_MIRROR_REAL))
+def test_real_sharp_lobes_convert_within_the_goal_near_the_mirror(merl_from_nbrdf, tmp_path,
+                                                                 capsys, name):
+    """``usdbrdf convert X.binary X.bsdf`` (the default grid and placement) evaluates in
+    Mitsuba within :data:`P95_MIRROR_REAL` of the MERL table near the mirror."""
+    from brdf_usd.measured import load
+
+    src = merl_from_nbrdf(name)
+    out = tmp_path / f"{name}.bsdf"
+    assert main(["convert", str(src), str(out)]) == 0
+    capsys.readouterr()
+    source = load(src)
+    assert RglBrdf.read(out).shape == (24, 96, 96)  # 5.14 MB, inside the reader's budget
+    wi, wo = mirror_bins(source, max_deg=60.0)
+    median, p95 = relative_error(mr.eval_rho(mr.load_measured(out), wi, wo),
+                                 source.evaluate(wi, wo), wo)
+    print(f"{name} near the mirror: median {median:.4f} p95 {p95:.4f}")
+    assert p95 < P95_MIRROR_REAL[name]
+    # Mitsuba samples the lobe-window placement consistently with its pdf (a synthetic coat
+    # this sharp is past the chi-square test's own resolution, 61^2 cells, with either placement)
+    assert _chi2(out, 30.0)
 
 
 @pytest.mark.slow
