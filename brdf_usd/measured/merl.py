@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import struct
+import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -49,9 +50,16 @@ def _bins(theta_h, theta_d, phi_d):
     return ih, jd, kp
 
 
-#: Direction pairs from which a linear lookup runs the numba kernel (``_merl_kernels``)
-#: rather than numpy (whose eight gathers cost more than compiling for a few pairs).
+#: Direction pairs from which a linear lookup runs the numba kernel (``_merl_kernels``), in a
+#: process that has loaded numba (an edit, the editor); numpy otherwise, with the same values
+#: bit for bit (:meth:`MerlBrdf._trilinear`): loading numba for a lookup would cost a one-shot
+#: ``usdbrdf fit`` or ``validate`` most of its time.
 KERNEL_MIN = 4096
+#: The eight corners of a lookup's cell in the kernel's order (dx, dy, dz): their offsets in
+#: theta_h and theta_d of the flat index, and in phi_d (which wraps, so it is added apart).
+_CORNER_XY = np.array([RES_PD * (dy + RES_TD * dx)
+                       for dx in (0, 1) for dy in (0, 1) for _ in (0, 1)], np.intp)[:, None]
+_CORNER_Z = np.array([dz for _ in range(4) for dz in (0, 1)], np.intp)[:, None]
 
 def flat_index(ih: np.ndarray, jd: np.ndarray, kp: np.ndarray) -> np.ndarray:
     """Index into one channel's block: phi_d + 180 theta_d + 16200 theta_h."""
@@ -278,28 +286,52 @@ class MerlBrdf(MeasuredBrdf):
         x = np.clip(np.nan_to_num(x), 0.0, RES_TH - 1.0)
         y = np.clip(np.nan_to_num(y), 0.0, RES_TD - 1.0)
         z = np.nan_to_num(z)
-        if theta_h.shape[0] >= KERNEL_MIN:
+        if theta_h.shape[0] >= KERNEL_MIN and "numba" in sys.modules:
             from .._parallel import chunked
             from ._merl_kernels import trilinear
 
             out = np.empty((theta_h.shape[0], 3))
             chunked(trilinear, theta_h.shape[0], self._values(), x, y, z, out)
             return out
-        x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
-        y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)
-        z0 = np.floor(z).astype(np.intp)
-        fx, fy, fz = x - x0, y - y0, z - z0
-        # acc[:, :3] the weighted values, acc[:, 3] the weight of the measured neighbours
-        # (values are 0 where unmeasured, so the weights need no mask)
-        acc = np.zeros((theta_h.shape[0], 4))
-        for dx in (0, 1):
-            wx = fx if dx else 1.0 - fx
-            for dy in (0, 1):
-                wy = fy if dy else 1.0 - fy
-                for dz in (0, 1):
-                    wz = fz if dz else 1.0 - fz
-                    idx = flat_index(x0 + dx, y0 + dy, np.mod(z0 + dz, RES_PD))
-                    acc += (wx * wy * wz)[:, None] * self._rows(idx)
-        wsum = acc[:, 3:]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(wsum > 0, acc[:, :3] / wsum, 0.0)
+        return _trilinear_numpy(self.raw, self._values_cache if hasattr(self, "_values_cache")
+                                else None, x, y, z)
+
+
+def _trilinear_numpy(raw: np.ndarray, values: np.ndarray | None, x: np.ndarray, y: np.ndarray,
+                     z: np.ndarray) -> np.ndarray:
+    """The lookup of :func:`._merl_kernels.trilinear` in numpy, with the same operations in the
+    same order (the same values bit for bit): per corner (dx, dy, dz) the weight
+    ``(wx wy) wz``, the values ``raw * scale`` (0 where unmeasured) and the measured flag of
+    channel R, summed over the corners in order and divided. The corners are gathered from
+    ``raw`` (or from the table of :meth:`MerlBrdf._values` where it is built): a lookup of a
+    few hundred directions costs its gathers, not a pass over all 1.46 million bins."""
+    n = x.shape[0]
+    x0 = np.minimum(np.floor(x).astype(np.intp), RES_TH - 2)
+    y0 = np.minimum(np.floor(y).astype(np.intp), RES_TD - 2)
+    z0 = np.floor(z).astype(np.intp)
+    fx, fy, fz = x - x0, y - y0, z - z0
+    # (8, n) flat indices and weights of the corners, in the kernel's order
+    idx = np.mod(z0 + _CORNER_Z, RES_PD)
+    idx += _CORNER_XY
+    idx += RES_PD * (y0 + RES_TD * x0)
+    wx, wy, wz = (np.stack([1.0 - f, f]) for f in (fx, fy, fz))
+    w = (wx[:, None, :] * wy[None, :, :]).reshape(4, 1, n) * wz[None, :, :]
+    w = w.reshape(8, n)
+    acc = np.empty((4, n))
+    for c in range(3):
+        if values is not None:
+            v, flag = np.take(values[:, c], idx), (np.take(values[:, 3], idx) if c == 0 else None)
+        else:
+            r = np.take(raw[c], idx)
+            ok = r >= 0.0
+            v, flag = np.where(ok, r * SCALE[c], 0.0), (ok.astype(np.float64) if c == 0 else None)
+        for row, vals in ((c, v), (3, flag)):
+            if vals is None:
+                continue
+            p = w * vals
+            total = p[0] + p[1]
+            for k in range(2, 8):
+                total += p[k]
+            acc[row] = total
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(acc[3] > 0.0, acc[:3] / acc[3], 0.0).T

@@ -177,15 +177,18 @@ def test_unknown_content_lists_the_valid_extensions(tmp_path):
         brdf_usd.load(tmp_path / "missing.binary")
 
 
-def test_the_lookup_kernel_equals_the_numpy_lookup(monkeypatch):
-    """Above KERNEL_MIN pairs the linear lookup runs a numba kernel: the same values, unmeasured
-    bins and all, as the numpy formula it replaces."""
+def test_the_lookup_kernel_equals_the_numpy_lookup_bit_for_bit(monkeypatch):
+    """Above KERNEL_MIN pairs, a process that has loaded numba runs the lookup's numba kernel;
+    one that has not (a one-shot fit or validate) runs numpy: the same values to the last bit,
+    unmeasured bins and all, with or without the table of values built."""
+    import numba  # noqa: F401 - loaded: the kernel runs
+
     from brdf_usd.measured import merl
 
     rng = np.random.default_rng(5)
     raw = rng.uniform(0.0, 2000.0, (3, merl.N_BINS))
     raw[:, rng.random(merl.N_BINS) < 0.3] = -1.0  # holes: unmeasured neighbours drop out
-    table = merl.MerlBrdf(raw)
+    raw[1, rng.random(merl.N_BINS) < 0.1] = -1.0  # and channels measured apart
     n = 2 * merl.KERNEL_MIN
     wi = rng.normal(size=(n, 3))
     wo = rng.normal(size=(n, 3))
@@ -193,8 +196,12 @@ def test_the_lookup_kernel_equals_the_numpy_lookup(monkeypatch):
     wi[:5] = [0.0, 0.0, 1.0]  # normal incidence, retro- and mirror pairs, grazing
     wo[:3] = [[0.0, 0.0, 1.0], [1.0, 0.0, 1e-9], [0.0, 1.0, 0.0]]
     wi[7] = np.nan
-    fast = table.evaluate(wi, wo)
+    fast = merl.MerlBrdf(raw).evaluate(wi, wo)
     monkeypatch.setattr(merl, "KERNEL_MIN", 10**9)
-    slow = table.evaluate(wi, wo)
-    np.testing.assert_array_equal(np.isnan(fast), np.isnan(slow))
-    np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=0.0)
+    slow = merl.MerlBrdf(raw).evaluate(wi, wo)  # from the raw table
+    built = merl.MerlBrdf(raw)
+    built._values()
+    from_values = built.evaluate(wi, wo)  # from the table of values
+    for other in (slow, from_values):
+        np.testing.assert_array_equal(fast, other)
+        assert np.array_equal(np.signbit(fast), np.signbit(other))
