@@ -31,21 +31,32 @@ def table(tmp_path_factory):
 
 
 def test_a_corrupt_kernel_cache_is_rebuilt_with_one_warning(table, tmp_path):
+    # an edit runs numba kernels (a fit or a validate no longer loads numba at all)
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    first = run(["validate", str(table), "--json"], env)
-    assert first.returncode == 0, first.stderr
+
+    def edit(k):
+        out = tmp_path / f"edited{k}.binary"
+        r = run(["edit", str(table), "--set", "roughness=0.2", "-o", str(out), "--json"], env)
+        assert r.returncode == 0, r.stderr
+        return r, out.read_bytes()
+
+    first, table1 = edit(1)
     entries = [p for p in (tmp_path / "cache").rglob("*") if p.suffix in (".nbi", ".nbc")]
     assert entries  # the kernels were cached there
     for p in entries:  # torn writes: garbage where the pickles were
         p.write_bytes(os.urandom(40))
-    again = run(["validate", str(table), "--json"], env)
-    assert again.returncode == 0, again.stderr
-    assert again.stdout == first.stdout  # the same verdict, to the last digit
+    again, table2 = edit(2)
+    def strip(text: str) -> str:  # the output's own name
+        return text.replace("edited1", "X").replace("edited2", "X").replace("edited3", "X")
+
+    assert strip(again.stdout) == strip(first.stdout)  # the same result, to the last digit
+    assert table2 == table1
     warnings = [line for line in again.stderr.splitlines() if line.strip()]
     assert len(warnings) == 1 and warnings[0].startswith("usdbrdf: warning: kernel cache")
     assert "Traceback" not in again.stderr
-    third = run(["validate", str(table), "--json"], env)  # rewritten: clean again
-    assert third.returncode == 0 and third.stderr == "" and third.stdout == first.stdout
+    third, table3 = edit(3)  # rewritten: clean again
+    assert third.stderr == "" and strip(third.stdout) == strip(first.stdout)
+    assert table3 == table1
 
 
 def test_no_writable_cache_location_compiles_in_memory_with_one_warning():

@@ -46,8 +46,9 @@ Solver
    projected solution. The best distinct starts (for one scalar, the grid's local minima) are
    refined on the coarse level (step 4), and the winner is refined again on the full subsample.
 4. **Joint refinement.** Every parameter (colours and scalars, scalars in their own space) is
-   refined by :func:`scipy.optimize.least_squares` under the chosen metric, with bounds and an
-   analytic Jacobian: through the linear structure for the colours and through analytic
+   refined by SciPy's Trust Region Reflective least squares (:mod:`._trf`: the code path of
+   :func:`scipy.optimize.least_squares` that the fit uses, without importing scipy.optimize)
+   under the chosen metric, with bounds and an analytic Jacobian: through the linear structure for the colours and through analytic
    derivatives of the basis for the scalars (:mod:`brdf_usd.fit._kernels` for GGX,
    Ashikhmin-Shirley and ABC; a model without a kernel falls back to central differences of its
    basis, the only finite differences used). It stops at a relative cost change of 1e-6: on the
@@ -98,7 +99,9 @@ Layout
 ------
 :mod:`.problem` (the samples and a model's unknowns, which every other module reads),
 :mod:`.metrics` (the metrics), :mod:`.sampling` (step 1), :mod:`.solver` (steps 2-4),
-:mod:`.energy` (step 5), :mod:`._kernels` (numba), :mod:`.result` (:class:`Fit`). This front
+:mod:`.energy` (step 5), :mod:`._kernels` (numpy), :mod:`._trf` (the least-squares solver),
+:mod:`.result` (:class:`Fit`). The fit loads neither numba nor scipy.optimize (a one-shot
+``usdbrdf fit`` of a MERL table would spend most of its time importing them). This front
 holds :func:`fit`, :func:`thorough_fit` and :func:`error_table` and re-exports the public names,
 loading them on first use.
 

@@ -116,87 +116,119 @@ def abc(p, geometry, deriv: bool = False):
 KERNELS: dict[str, Callable] = {"ggx": ggx, "ashikhmin_shirley": ashikhmin_shirley, "abc": abc}
 
 
-# -- fused one-pass kernels over full tables (numba, compiled on first use) ----------------
+# -- one pass over a table, and the errors over it (numpy) --------------------------------
+#
+# The fit path loads no numba: a one-shot ``usdbrdf fit`` would pay numba's import and the set-up
+# of its CPU target (about 0.9 s) for two passes that numpy does as fast (the error sums faster:
+# its log1p is vectorised). The geometry of a sampling is computed once per process and shared
+# by every table with the same direction arrays (every MERL table), as the edit kernels' is.
 
-_JIT: dict = {}
+_GEOMETRY: dict = {}  # (id(wi), id(wo), id(weights), cos_cut) -> (wi, wo, weights, idx, geo)
+_GEOMETRY_SIZE = 2
 
 
-def _jit():
-    """Compile (or load from numba's cache) the fused kernels; numba is imported only here."""
-    if _JIT:
-        return _JIT
-    import numba
+def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` along the first axis, gathered along the layout's contiguous axis (a
+    channel-major table's (N, 3) view gathers 3x faster by channel)."""
+    if a.ndim == 2 and not a.flags.c_contiguous and a.T.flags.c_contiguous:
+        return np.take(a.T, idx, axis=1).T
+    return np.take(a, idx, axis=0)
 
-    @numba.njit(cache=True, nogil=True)
-    def prepare(wi, wo, weights, valid, coefficients, factors, cos_cut):
-        n = wi.shape[0]
-        keep = np.zeros(n, np.bool_)
-        count = 0
-        for k in range(n):
-            zi, zo = wi[k, 2], wo[k, 2]
-            if zi >= cos_cut and zo >= cos_cut and zi > 0.0 and zo > 0.0 and weights[k] > 0.0:
-                if valid[k, 0] or valid[k, 1] or valid[k, 2]:
-                    keep[k] = True
-                    count += 1
-        idx = np.empty(count, np.int64)
-        geo = np.empty((4, count))
-        y = np.zeros((count, 3))
-        w = np.zeros((count, 3))
-        j = 0
-        for k in range(n):
-            if not keep[k]:
-                continue
-            idx[j] = k
-            ci, co = wi[k, 2], wo[k, 2]
-            dot = wi[k, 0] * wo[k, 0] + wi[k, 1] * wo[k, 1] + wi[k, 2] * wo[k, 2]
-            cd = np.sqrt(max(0.5 * (1.0 + dot), 1e-300))
-            ch = min(max((ci + co) / (2.0 * cd), -1.0), 1.0)
-            geo[0, j], geo[1, j], geo[2, j], geo[3, j] = ci, co, ch, min(cd, 1.0)
-            for c in range(3):
-                if valid[k, c]:
-                    v = coefficients[k, c] / factors[k, c]
-                    if np.isfinite(v):
-                        y[j, c] = max(v, 0.0)
-                        w[j, c] = weights[k]
-            j += 1
-        return idx, geo, y, w
 
-    @numba.njit(cache=True, nogil=True)
-    def error_sums(basis, offset, x, y, w, ci, co):
-        n, kk = basis.shape
-        log_sum = 0.0
-        l2_sum = 0.0
-        for j in range(n):
-            for c in range(3):
-                wc = w[j, c]
-                if wc == 0.0:
-                    continue
-                rho = offset[j, c]
-                for k in range(kk):
-                    rho += basis[j, k] * x[k, c]
-                d = rho - y[j, c]
-                l2_sum += wc * ci[j] * co[j] * d * d
-                r = np.log1p(ci[j] * rho) - np.log1p(ci[j] * y[j, c])
-                log_sum += wc * r * r
-        return log_sum, l2_sum
-
-    _JIT.update(prepare=prepare, error_sums=error_sums)
-    return _JIT
+def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: float):
+    """(idx, geo (4, n)): the samples inside the cut-off with a positive weight and their
+    geometry (cos_i, cos_o, cos_h, cos_d), cached by the arrays' identity (read-only)."""
+    key = (id(wi), id(wo), id(weights), cos_cut)
+    hit = _GEOMETRY.get(key)
+    if hit is not None and hit[0] is wi and hit[1] is wo and hit[2] is weights:
+        return hit[3], hit[4]
+    low = np.minimum(wi[:, 2], wo[:, 2])  # both cosines >= the cut-off and > 0 (NaN: out)
+    idx = np.flatnonzero((low >= cos_cut) & (low > 0.0) & (weights > 0.0))
+    a, b = _rows(wi, idx), _rows(wo, idx)
+    geo = np.empty((4, idx.size))
+    ci, co = geo[0], geo[1]
+    ci[:], co[:] = a[:, 2], b[:, 2]
+    dot = a[:, 0] * b[:, 0]
+    dot += a[:, 1] * b[:, 1]
+    dot += ci * co
+    cd = np.sqrt(np.maximum(0.5 * (1.0 + dot), 1e-300))
+    np.clip((ci + co) / (2.0 * cd), -1.0, 1.0, out=geo[2])
+    np.minimum(cd, 1.0, out=geo[3])
+    idx.flags.writeable = False
+    geo.flags.writeable = False
+    while len(_GEOMETRY) >= _GEOMETRY_SIZE:
+        _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
+    _GEOMETRY[key] = (wi, wo, weights, idx, geo)
+    return idx, geo
 
 
 def prepare(wi, wo, weights, valid, coefficients, factors, cos_cut):
     """One pass over a table: indices inside the cut-off with a measured channel and positive
     weight, their geometry (cos_i, cos_o, cos_h, cos_d) (4, n), rho_m clamped at 0 (n, 3) and
-    the raw weight where each channel is measured (n, 3)."""
+    the raw weight where each channel is measured (n, 3).
+
+    ``cos_d = sqrt(max((1 + wi.wo) / 2, 1e-300))`` clipped to 1 and ``cos_h = (cos_i + cos_o)
+    / (2 cos_d)`` clipped to [-1, 1]; a channel counts where it is ``valid`` and ``c / s`` is
+    finite. The geometry (and ``idx`` where every such sample is measured) is shared,
+    read-only, by every table of the same sampling."""
     n = wi.shape[0]
+    weights = np.asarray(weights, np.float64)
+    gidx, ggeo = _sampling(wi, wo, weights, float(cos_cut))
     valid = np.broadcast_to(np.asarray(valid, np.bool_), (n, 3))
-    factors = np.broadcast_to(np.asarray(factors, np.float64), (n, 3))
-    return _jit()["prepare"](wi, wo, weights, valid, np.asarray(coefficients, np.float64),
-                             factors, float(cos_cut))
+    measured = (valid[:, 0] | valid[:, 1] | valid[:, 2])[gidx]
+    if measured.all():
+        idx, geo = gidx, ggeo
+    else:
+        idx, geo = gidx[measured], ggeo[:, measured]
+    c = _rows(np.asarray(coefficients, np.float64), idx)
+    f = np.asarray(factors, np.float64)
+    if f.ndim == 2 and f.shape[0] == n and n != 1:
+        f = _rows(np.broadcast_to(f, (n, f.shape[1])), idx)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        y = c / f
+    ok = _rows(valid, idx)
+    ok &= np.isfinite(y)
+    np.maximum(y, 0.0, out=y)
+    if not ok.all():
+        np.copyto(y, 0.0, where=~ok)
+    w = np.multiply(ok, weights[idx][:, None])
+    return idx, geo, y, w
+
+
+#: Rows per block of :func:`error_sums`: its temporaries stay in cache and are reused (a
+#: full-size temporary is a fresh allocation of tens of MB per operation).
+ERROR_BLOCK = 32768
 
 
 def error_sums(basis, offset, x, y, w, ci, co):
     """(sum w (ln(1 + ci rho) - ln(1 + ci y))^2, sum w ci co (rho - y)^2) with
-    rho = basis @ x + offset, fused in one pass."""
-    offset = np.broadcast_to(offset[:, None] if offset.ndim == 1 else offset, y.shape)
-    return _jit()["error_sums"](basis, offset, np.ascontiguousarray(x, np.float64), y, w, ci, co)
+    rho = basis @ x + offset, in blocks of :data:`ERROR_BLOCK` samples."""
+    n = y.shape[0]
+    x = np.asarray(x, np.float64)
+    offset = offset[:, None] if offset.ndim == 1 else offset
+    cc = ci * co
+    size = min(n, ERROR_BLOCK)
+    rho, t, d = np.empty((size, 3)), np.empty((size, 3)), np.empty((size, 3))
+    log_sum = l2_sum = 0.0
+    for lo in range(0, n, ERROR_BLOCK):
+        hi = min(n, lo + ERROR_BLOCK)
+        if hi - lo < size:
+            rho, t, d = rho[: hi - lo], t[: hi - lo], d[: hi - lo]
+        yb, wb, cb = y[lo:hi], w[lo:hi], ci[lo:hi, None]
+        b = basis[lo:hi]
+        np.add(offset[lo:hi], b[:, :1] * x[0], out=rho)  # (no BLAS call: K is 1 to 3)
+        for k in range(1, x.shape[0]):
+            rho += b[:, k : k + 1] * x[k]
+        np.subtract(rho, yb, out=d)
+        np.multiply(d, d, out=t)
+        t *= wb
+        l2_sum += float(cc[lo:hi] @ t.sum(axis=1))
+        rho *= cb
+        np.log1p(rho, out=rho)
+        np.multiply(cb, yb, out=d)
+        np.log1p(d, out=d)
+        rho -= d
+        np.multiply(rho, rho, out=t)
+        t *= wb
+        log_sum += float(t.sum())
+    return log_sum, l2_sum

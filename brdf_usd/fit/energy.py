@@ -22,6 +22,7 @@ the scalars feel the constraints through penalty residuals of the refinement (:c
 from __future__ import annotations
 
 import itertools
+import weakref
 from functools import lru_cache
 
 import numpy as np
@@ -93,11 +94,37 @@ def _judged(n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=1)
+def _dense_rows() -> _Rows:
+    """The rows of :data:`~brdf_usd.physics.DENSE_THETA_I` at the physics module's resolution,
+    on which the final colours are checked (built once per process)."""
+    return _Rows(DENSE_THETA_I, None)
+
+
+@lru_cache(maxsize=1)
 def _solver_rows() -> tuple[_Rows, _Rows]:
     """The solver's angles (the hemispherical quadrature plus both ends of the dense grid) at
     its own resolution and at the physics module's."""
     theta = np.concatenate([incidence_quadrature()[0], [DENSE_THETA_I[0], DENSE_THETA_I[-1]]])
     return _Rows(theta, SOLVER_RESOLUTION), _Rows(theta, None)
+
+
+_MEASURED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _measured_albedo(measured, theta: np.ndarray) -> np.ndarray:
+    """:func:`~brdf_usd.physics.measured_albedo` at ``theta``, remembered per measured BRDF
+    (a table is read-only): fitting several models or metrics to one measurement, as
+    ``usdbrdf fit --model ggx --model abc`` and a library build do, looks it up once."""
+    key = np.asarray(theta, np.float64).tobytes()
+    try:
+        known = _MEASURED.setdefault(measured, {})
+    except TypeError:  # not weakly referenceable or not hashable: no memory
+        known = {}
+    if key not in known:
+        a = measured_albedo(measured, theta)
+        a.flags.writeable = False
+        known[key] = a
+    return known[key]
 
 
 class Budget:
@@ -107,7 +134,7 @@ class Budget:
         self.prob = prob
         theta_h, self.v_h = incidence_quadrature()
         try:
-            self.measured = measured_albedo(measured, theta_h)  # (J, 3)
+            self.measured = _measured_albedo(measured, theta_h)  # (J, 3)
         except NotImplementedError:  # samples that cannot be evaluated elsewhere: no energy
             self.measured = None
         else:

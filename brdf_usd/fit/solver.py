@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from ..models import resolve
-from .energy import ENERGY_ERROR, Budget, _Rows
+from .energy import ENERGY_ERROR, Budget, _dense_rows, _Rows
 from .metrics import _check_metric, _errors, _errors_fused, _residuals
 from .problem import _box_lsq, _Data, _prepare, _Problem
 from .result import Fit
@@ -22,7 +22,8 @@ log = logging.getLogger("brdf_usd.fit")
 
 #: Samples of the coarse level that ranks and refines the starts before the final refinement.
 COARSE_SAMPLES = 3_000
-#: Trust-region solver of the refinement (``"lsmr"`` avoids an SVD of the tall Jacobian).
+#: Trust-region subproblem solver of the refinement: one SVD of the Jacobian per iteration
+#: (:mod:`._trf`, SciPy's ``tr_solver="exact"``).
 TR_SOLVER = "exact"
 
 
@@ -112,10 +113,9 @@ def _pick(starts: np.ndarray, values: np.ndarray, k: int) -> list[int]:
     return order[: max(k, 1)]
 
 
-def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarray,
-            max_nfev: int, tol: float = 1e-9, budget: Budget | None = None
-            ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Refine colours and scalars together under ``metric`` with bounded least squares.
+def _objective(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarray,
+               budget: Budget | None = None):
+    """(fun, jac, z0, lo, hi) of the joint refinement over z = (x flattened, u).
 
     Residuals over (sample, channel): ``sqrt(w cos_i cos_o) (rho_f - rho_m)`` for "l2",
     ``sqrt(w) (ln(1 + cos_i rho_f) - ln(1 + cos_i rho_m))`` for "log". Jacobian, analytic:
@@ -124,8 +124,6 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
     ``sqrt(w) cos_i / (1 + cos_i rho_f)``. With a ``budget``, its penalty residuals
     (:meth:`Budget.penalties`) follow: the scalars move toward where the constraints hold.
     """
-    from scipy.optimize import least_squares
-
     K, S, n = prob.K, len(u0), len(d)
     lo = np.concatenate([prob.x_lo.ravel(), prob.u_lo])
     hi = np.concatenate([prob.x_hi.ravel(), prob.u_hi])
@@ -178,10 +176,21 @@ def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarra
             return J
         return np.concatenate([J, t["pen"][1]])
 
-    res = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-                        tr_solver=TR_SOLVER, max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
-    z = res.x
-    return float(np.sum(res.fun**2)), z[: K * 3].reshape(K, 3), z[K * 3:]
+    return fun, jac, z0, lo, hi
+
+
+def _refine(prob: _Problem, d: _Data, metric: str, x0: np.ndarray, u0: np.ndarray,
+            max_nfev: int, tol: float = 1e-9, budget: Budget | None = None
+            ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Refine colours and scalars together under ``metric`` with bounded least squares
+    (:func:`._trf.least_squares`, SciPy's Trust Region Reflective solver, on
+    :func:`_objective`); (cost, x, u)."""
+    from ._trf import least_squares
+
+    fun, jac, z0, lo, hi = _objective(prob, d, metric, x0, u0, budget)
+    z, r = least_squares(fun, z0, jac, lo, hi, max_nfev=max_nfev, ftol=tol, xtol=tol, gtol=tol)
+    K = prob.K
+    return float(np.sum(r**2)), z[: K * 3].reshape(K, 3), z[K * 3:]
 
 
 def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
@@ -193,8 +202,9 @@ def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
     colours x_p, and with the energy band x_e. Per channel, x_e is kept where its error is at
     most ``1 + energy_error`` times x_p's; elsewhere the band's target moves from x_p's energy
     toward x_e's as far as that error allows (bisection). The result is checked on the dense
-    grid of incident angles; any angle found above 1 joins the rows, and the colours are
-    solved again.
+    grid of incident angles (:data:`~brdf_usd.physics.DENSE_THETA_I`, by the physics module's
+    quadrature: the albedo rows of the model's basis at ``u``, which does not change here); any
+    angle found above 1 joins the rows, and the colours are solved again.
     """
     from ..physics import DENSE_THETA_I, model_albedo
 
@@ -241,13 +251,21 @@ def _settle(prob: _Problem, d: _Data, metric: str, x: np.ndarray, u: np.ndarray,
             good, bad = np.where(ok, t, good), np.where(ok, bad, t)
         return best
 
+    dense = _dense_rows().albedo_basis(prob, u) if prob.kernel is not None else None
     for _ in range(3):
         x = settle(x)
-        a = model_albedo(prob.model, prob.params(x, u), DENSE_THETA_I)
-        theta = DENSE_THETA_I[a.max(axis=1) > 1.0]
-        if theta.size == 0:
+        if dense is not None:
+            a = dense[0] @ x + dense[1]
+        else:
+            a = model_albedo(prob.model, prob.params(x, u), DENSE_THETA_I)
+        over = a.max(axis=1) > 1.0
+        if not over.any():
             break
-        extra = _Rows(theta, None).albedo_basis(prob, u)
+        theta = DENSE_THETA_I[over]
+        if dense is not None:
+            extra = dense[0][over], dense[1][over]
+        else:
+            extra = _Rows(theta, None).albedo_basis(prob, u)
         alpha, alpha_o, v = proj.albedo
         proj.albedo = (np.concatenate([alpha, extra[0]]), np.concatenate([alpha_o, extra[1]]),
                        np.concatenate([v, np.zeros(theta.size)]))
