@@ -174,9 +174,18 @@ def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
         kp = np.broadcast_to(k, b_max.shape)[part][:, None]
         beta[part], w_beta[part] = _azimuth_nodes(b_max[part][:, None], kp, n_azimuth)
     cb, sb = np.cos(beta), np.sin(beta)
-    ca, sa = np.cos(alpha)[..., None, None], np.sin(alpha)[..., None, None]
+    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
     y = np.array([0.0, 1.0, 0.0])
-    wo = ca * r[:, None, None, :] + sa * (cb[..., None] * t1[:, None, None, :] + sb[..., None] * y)
+    # wo = ca r + sa (cb t1 + sb y), component by component with one temporary (the same
+    # operations: a one-shot process pays for every fresh page it touches)
+    wo = np.empty((*beta.shape, 3))
+    tmp = np.empty(beta.shape)
+    for j in range(3):
+        o = wo[..., j]
+        np.multiply(cb, t1[:, j, None, None], out=o)
+        o += np.multiply(sb, y[j], out=tmp)
+        o *= sa
+        o += np.multiply(ca, r[:, j, None, None], out=tmp[:, :, :1])
     wo = wo.reshape(theta.size, -1, 3)
     cos_o = np.clip(wo[..., 2], 0.0, None)
     w = (w_alpha[..., None] * w_beta).reshape(theta.size, -1) * cos_o

@@ -48,13 +48,14 @@ Solver
 4. **Joint refinement.** Every parameter (colours and scalars, scalars in their own space) is
    refined by SciPy's Trust Region Reflective least squares (:mod:`._trf`: the code path of
    :func:`scipy.optimize.least_squares` that the fit uses, without importing scipy.optimize)
-   under the chosen metric, with bounds and an analytic Jacobian: through the linear structure for the colours and through analytic
-   derivatives of the basis for the scalars (:mod:`brdf_usd.fit._kernels` for GGX,
-   Ashikhmin-Shirley and ABC; a model without a kernel falls back to central differences of its
-   basis, the only finite differences used). It stops at a relative cost change of 1e-6: on the
-   large residuals of the log metric Gauss-Newton converges linearly, and the last digits do not
-   change the error. :func:`thorough_fit` is the slow reference: every sample, every start
-   refined, tight tolerances.
+   under the chosen metric, with bounds and an analytic Jacobian: through the linear
+   structure for the colours and through analytic derivatives of the basis for the scalars
+   (:mod:`brdf_usd.fit._kernels` for GGX, Ashikhmin-Shirley and ABC; a model without a
+   kernel falls back to central differences of its basis, the only finite differences used).
+   It stops at a relative cost change of 1e-6: on the large residuals of the log metric
+   Gauss-Newton converges linearly, and the last digits do not change the error.
+   :func:`thorough_fit` is the slow reference: every sample, every start refined, tight
+   tolerances.
 
 5. **Plausible, and the measurement's energy.** The fitted model is energy-conserving at every
    incident angle and close to the measurement's hemispherical albedo (:mod:`.energy`; below).

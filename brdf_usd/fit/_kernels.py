@@ -142,18 +142,32 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
     hit = _GEOMETRY.get(key)
     if hit is not None and hit[0] is wi and hit[1] is wo and hit[2] is weights:
         return hit[3], hit[4]
-    low = np.minimum(wi[:, 2], wo[:, 2])  # both cosines >= the cut-off and > 0 (NaN: out)
-    idx = np.flatnonzero((low >= cos_cut) & (low > 0.0) & (weights > 0.0))
-    a, b = _rows(wi, idx), _rows(wo, idx)
+    zi, zo = wi[:, 2], wo[:, 2]
+    keep = zi >= cos_cut  # (NaN: out)
+    keep &= zo >= cos_cut
+    keep &= zi > 0.0
+    keep &= zo > 0.0
+    keep &= weights > 0.0
+    idx = np.flatnonzero(keep)
+    # cos_d = sqrt(max((1 + wi.wo) / 2, 1e-300)), cos_h = (cos_i + cos_o) / (2 cos_d), gathered
+    # column by column into the rows of geo with one temporary: a one-shot process pays for
+    # every fresh page it touches
     geo = np.empty((4, idx.size))
-    ci, co = geo[0], geo[1]
-    ci[:], co[:] = a[:, 2], b[:, 2]
-    dot = a[:, 0] * b[:, 0]
-    dot += a[:, 1] * b[:, 1]
-    dot += ci * co
-    cd = np.sqrt(np.maximum(0.5 * (1.0 + dot), 1e-300))
-    np.clip((ci + co) / (2.0 * cd), -1.0, 1.0, out=geo[2])
-    np.minimum(cd, 1.0, out=geo[3])
+    ci, co, ch, cd = geo
+    tmp = np.empty(idx.size)
+    np.take(zi, idx, out=ci, mode="clip")
+    np.take(zo, idx, out=co, mode="clip")
+    np.multiply(np.take(wi[:, 0], idx, out=cd, mode="clip"),
+                np.take(wo[:, 0], idx, out=tmp, mode="clip"), out=cd)
+    cd += np.multiply(np.take(wi[:, 1], idx, out=ch, mode="clip"),
+                      np.take(wo[:, 1], idx, out=tmp, mode="clip"), out=ch)
+    cd += np.multiply(ci, co, out=ch)
+    cd += 1.0
+    cd *= 0.5
+    np.sqrt(np.maximum(cd, 1e-300, out=cd), out=cd)
+    np.divide(np.add(ci, co, out=ch), np.multiply(cd, 2.0, out=tmp), out=ch)
+    np.clip(ch, -1.0, 1.0, out=ch)
+    np.minimum(cd, 1.0, out=cd)
     idx.flags.writeable = False
     geo.flags.writeable = False
     while len(_GEOMETRY) >= _GEOMETRY_SIZE:
@@ -185,7 +199,7 @@ def prepare(wi, wo, weights, valid, coefficients, factors, cos_cut):
     if f.ndim == 2 and f.shape[0] == n and n != 1:
         f = _rows(np.broadcast_to(f, (n, f.shape[1])), idx)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        y = c / f
+        y = np.divide(c, f, out=c)
     ok = _rows(valid, idx)
     ok &= np.isfinite(y)
     np.maximum(y, 0.0, out=y)

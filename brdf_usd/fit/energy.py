@@ -34,7 +34,7 @@ from ..physics import (
     incidence_quadrature,
     measured_albedo,
 )
-from .problem import _box_lsq, _Data
+from .problem import _box_lsq, _Data, _Lazy
 
 #: The fit's hemispherical albedo lies within this relative distance of the measurement's...
 ENERGY_TOLERANCE = 0.05
@@ -58,31 +58,70 @@ class _Rows:
     def __init__(self, theta: np.ndarray, resolution: tuple[int, int] | None):
         theta = np.asarray(theta, np.float64)
         wi, wo, w = hemisphere_quadrature(theta, *(resolution or ()))
-        wi = np.broadcast_to(wi, wo.shape)
         keep = (w > 0) & (wo[..., 2] > 1e-9)
-        t_idx = np.nonzero(keep)[0]
-        wi, wo, w = wi[keep], wo[keep], w[keep]
-        ci, co = wi[:, 2], wo[:, 2]
-        cd = np.sqrt(np.maximum(0.5 * (1.0 + np.sum(wi * wo, axis=-1)), 1e-300))
-        ch = np.clip((ci + co) / (2.0 * cd), -1.0, 1.0)
-        zeros = np.zeros((len(w), 3))
-        self.nodes = _Data(np.ascontiguousarray(wi), np.ascontiguousarray(wo), ci, co, ch,
-                           np.minimum(cd, 1.0), zeros, zeros)
-        self.w = w
-        self.starts = np.searchsorted(t_idx, np.arange(theta.size))  # nodes sorted by angle
+        flat = np.flatnonzero(keep)  # nodes sorted by angle
+        t_idx = flat // keep.shape[1]
+        # the geometry of np.sum(wi * wo, axis=-1) and the rest, node by node, without copies of
+        # the (n, 3) directions: wi is one direction per angle (a one-shot process pays for
+        # every fresh page it touches)
+        wo = wo.reshape(-1, 3)
+        wi = wi.reshape(-1, 3)
+        ci = wi[t_idx, 2]
+        co = np.take(wo[:, 2], flat)
+        tmp = np.empty(flat.size)
+        dot = np.multiply(wi[t_idx, 1], np.take(wo[:, 1], flat, out=tmp, mode="clip"))
+        dot += np.multiply(ci, co, out=tmp)
+        dot += np.multiply(wi[t_idx, 0], np.take(wo[:, 0], flat, out=tmp, mode="clip"), out=tmp)
+        dot += 1.0
+        dot *= 0.5
+        cd = np.sqrt(np.maximum(dot, 1e-300, out=dot), out=dot)
+        ch = np.divide(np.add(ci, co), np.multiply(cd, 2.0, out=tmp))
+        np.clip(ch, -1.0, 1.0, out=ch)
+        zeros = np.zeros((flat.size, 3))
+        self.nodes = _Data(_Lazy(wi, t_idx), _Lazy(wo, flat), ci, co, ch,
+                           np.minimum(cd, 1.0, out=cd), zeros, zeros)
+        self.w = w.reshape(-1)[flat]
+        self.starts = np.searchsorted(t_idx, np.arange(theta.size))
         self.theta = theta
 
-    def _sum(self, values: np.ndarray) -> np.ndarray:
-        w = self.w.reshape(-1, *(1,) * (values.ndim - 1))
-        return np.add.reduceat(w * values, self.starts, axis=0)
+    def _sum(self, values: np.ndarray, w: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(w.reshape(-1, *(1,) * (values.ndim - 1)) * values, starts, axis=0)
 
     def albedo_basis(self, prob, u: np.ndarray, deriv: bool = False):
-        """alpha (T, K), alpha_o (T, 3) [, d alpha / du (T, K, S), d alpha_o / du (T, 3, S)]."""
-        if not deriv:
-            b, o = prob.basis(u, self.nodes)
-            return self._sum(b), self._sum(o)
-        b, o, db, do = prob.basis_derivatives(u, self.nodes)
-        return self._sum(b), self._sum(o), self._sum(db), self._sum(do)
+        """alpha (T, K), alpha_o (T, 3) [, d alpha / du (T, K, S), d alpha_o / du (T, 3, S)],
+        node values summed per angle in blocks of whole angles (of :data:`ROW_BLOCK` nodes or
+        so): the temporaries stay small and are reused."""
+        out = None
+        for a, b in self._blocks():
+            lo, hi = self.starts[a], (self.starts[b] if b < self.starts.size else len(self.w))
+            nodes = self.nodes.slice(lo, hi)
+            terms = (prob.basis(u, nodes, broadcast=False) if not deriv
+                     else prob.basis_derivatives(u, nodes, broadcast=False))
+            sums = [self._sum(t, self.w[lo:hi], self.starts[a:b] - lo) for t in terms]
+            if out is None:
+                out = [np.empty((self.starts.size, *x.shape[1:])) for x in sums]
+            for o, x in zip(out, sums, strict=True):
+                o[a:b] = x
+        out[1] = np.broadcast_to(out[1][:, None], (out[1].shape[0], 3)) if out[1].ndim == 1 \
+            else out[1]
+        if deriv and out[3].ndim == 2:
+            out[3] = np.broadcast_to(out[3][:, None, :], (out[3].shape[0], 3, out[3].shape[1]))
+        return tuple(out)
+
+    def _blocks(self) -> list[tuple[int, int]]:
+        """[a, b) ranges of angles with about :data:`ROW_BLOCK` nodes each."""
+        blocks, a = [], 0
+        ends = np.append(self.starts[1:], len(self.w))
+        while a < self.starts.size:
+            b = int(np.searchsorted(ends, self.starts[a] + ROW_BLOCK, side="right"))
+            b = min(max(b, a + 1), self.starts.size)
+            blocks.append((a, b))
+            a = b
+        return blocks
+
+
+#: Nodes per block of :meth:`_Rows.albedo_basis`.
+ROW_BLOCK = 1 << 15
 
 
 def _judged(n: int) -> np.ndarray:

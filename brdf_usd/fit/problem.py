@@ -58,6 +58,11 @@ class _Data:
             v = self.__dict__["_directions"] = (np.asarray(self.wi), np.asarray(self.wo))
         return v
 
+    def slice(self, lo: int, hi: int) -> _Data:
+        """Samples [lo, hi) (views)."""
+        return _Data(self.wi[lo:hi], self.wo[lo:hi], self.ci[lo:hi], self.co[lo:hi],
+                     self.ch[lo:hi], self.cd[lo:hi], self.y[lo:hi], self.w[lo:hi])
+
     def take(self, idx: np.ndarray, scale: np.ndarray | None = None) -> _Data:
         w = self.w[idx] if scale is None else self.w[idx] * scale[:, None]
         return _Data(self.wi[idx], self.wo[idx], self.ci[idx], self.co[idx], self.ch[idx],
@@ -157,22 +162,28 @@ class _Problem:
         t = np.array([float(params[p.name]) for p in self.scalars])
         return np.where(self.log, np.log(np.where(self.log, t, 1.0)), t)
 
-    def basis(self, u: np.ndarray, d: _Data):
-        """basis (n, K), offset (n, 3)."""
+    def basis(self, u: np.ndarray, d: _Data, broadcast: bool = True):
+        """basis (n, K), offset (n, 3) (with ``broadcast=False`` as the model gives it: (n,)
+        or (n, 3))."""
         if self.kernel is not None:
             b, o = self.kernel(self.scalar_params(u), d.geometry, False)[:2]
         else:
             b, o = self.model.linear_basis(self.scalar_params(u), *d.directions)
-        o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
+        if broadcast:
+            o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
         return b, o
 
-    def basis_derivatives(self, u: np.ndarray, d: _Data):
-        """basis (n,K), offset (n,3), d basis / du (n,K,S), d offset / du (n,3,S)."""
+    def basis_derivatives(self, u: np.ndarray, d: _Data, broadcast: bool = True):
+        """basis (n,K), offset (n,3), d basis / du (n,K,S), d offset / du (n,3,S) (with
+        ``broadcast=False`` the offset's as the model gives it: (n,) and (n, S), or with the
+        channel axis)."""
         p = self.scalar_params(u)
         if self.kernel is not None:
             b, o, db, do = self.kernel(p, d.geometry, True)
-            o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
-            do = np.broadcast_to(do[:, None, :] if do.ndim == 2 else do, (len(d), 3, len(u)))
+            if broadcast:
+                o = np.broadcast_to(o[..., None] if o.ndim == 1 else o, (len(d), 3))
+                do = np.broadcast_to(do[:, None, :] if do.ndim == 2 else do,
+                                     (len(d), 3, len(u)))
         else:
             # No analytic derivative for this model: central differences of the basis in u.
             b, o = self.basis(u, d)

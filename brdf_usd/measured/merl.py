@@ -97,13 +97,19 @@ def bin_directions() -> tuple[np.ndarray, np.ndarray]:
     c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
     wi = np.empty((*SHAPE, 3))
     wo = np.empty_like(wi)
-    wi[..., 0] = c * dx + s * dz
-    wi[..., 1] = dy
-    wi[..., 2] = -s * dx + c * dz
-    t = 2.0 * (wi[..., 0] * s + wi[..., 2] * c)  # 2 wi . h (h_y = 0)
-    wo[..., 0] = t * s - wi[..., 0]
-    wo[..., 1] = 0.0 - wi[..., 1]
-    wo[..., 2] = t * c - wi[..., 2]
+    # the same operations as wi = (c dx + s dz, dy, -s dx + c dz), wo = 2 (wi . h) h - wi, with
+    # one temporary (a one-shot process pays for every fresh page it touches)
+    tmp = np.empty(SHAPE)
+    wx, wy, wz = wi[..., 0], wi[..., 1], wi[..., 2]
+    np.add(np.multiply(c, dx, out=wx), np.multiply(s, dz, out=tmp), out=wx)
+    wy[...] = dy
+    np.add(np.multiply(-s, dx, out=wz), np.multiply(c, dz, out=tmp), out=wz)
+    t = np.multiply(wx, s, out=tmp)  # 2 wi . h (h_y = 0), in the temporary
+    t += np.multiply(wz, c, out=wo[..., 1])  # (wo's y row as scratch, written last)
+    t *= 2.0
+    np.subtract(np.multiply(t, s, out=wo[..., 0]), wx, out=wo[..., 0])
+    np.subtract(0.0, wy, out=wo[..., 1])
+    np.subtract(np.multiply(t, c, out=wo[..., 2]), wz, out=wo[..., 2])
     wi, wo = wi.reshape(N_BINS, 3), wo.reshape(N_BINS, 3)
     wi.flags.writeable = False
     wo.flags.writeable = False
