@@ -53,8 +53,11 @@ def _bins(theta_h, theta_d, phi_d):
 #: Direction pairs from which a linear lookup runs the numba kernel (``_merl_kernels``), in a
 #: process that has loaded numba (an edit, the editor); numpy otherwise, with the same values
 #: bit for bit (:meth:`MerlBrdf._trilinear`): loading numba for a lookup would cost a one-shot
-#: ``usdbrdf fit`` or ``validate`` most of its time.
+#: ``usdbrdf fit`` or ``validate`` most of its time. The kernel reads the table of values
+#: (:meth:`MerlBrdf._values`, a pass over all 1.46 million bins, ~30 ms): below
+#: :data:`VALUES_MIN` pairs it runs only where that table is built already.
 KERNEL_MIN = 4096
+VALUES_MIN = 1 << 18
 #: The eight corners of a lookup's cell in the kernel's order (dx, dy, dz): their offsets in
 #: theta_h and theta_d of the flat index, and in phi_d (which wraps, so it is added apart).
 _CORNER_XY = np.array([RES_PD * (dy + RES_TD * dx)
@@ -292,15 +295,16 @@ class MerlBrdf(MeasuredBrdf):
         x = np.clip(np.nan_to_num(x), 0.0, RES_TH - 1.0)
         y = np.clip(np.nan_to_num(y), 0.0, RES_TD - 1.0)
         z = np.nan_to_num(z)
-        if theta_h.shape[0] >= KERNEL_MIN and "numba" in sys.modules:
+        n = theta_h.shape[0]
+        built = getattr(self, "_values_cache", None) is not None
+        if n >= KERNEL_MIN and (built or n >= VALUES_MIN) and "numba" in sys.modules:
             from .._parallel import chunked
             from ._merl_kernels import trilinear
 
-            out = np.empty((theta_h.shape[0], 3))
-            chunked(trilinear, theta_h.shape[0], self._values(), x, y, z, out)
+            out = np.empty((n, 3))
+            chunked(trilinear, n, self._values(), x, y, z, out)
             return out
-        return _trilinear_numpy(self.raw, self._values_cache if hasattr(self, "_values_cache")
-                                else None, x, y, z)
+        return _trilinear_numpy(self.raw, getattr(self, "_values_cache", None), x, y, z)
 
 
 def _trilinear_numpy(raw: np.ndarray, values: np.ndarray | None, x: np.ndarray, y: np.ndarray,

@@ -189,7 +189,7 @@ def test_the_lookup_kernel_equals_the_numpy_lookup_bit_for_bit(monkeypatch):
     raw = rng.uniform(0.0, 2000.0, (3, merl.N_BINS))
     raw[:, rng.random(merl.N_BINS) < 0.3] = -1.0  # holes: unmeasured neighbours drop out
     raw[1, rng.random(merl.N_BINS) < 0.1] = -1.0  # and channels measured apart
-    n = 2 * merl.KERNEL_MIN
+    n = merl.VALUES_MIN + 7
     wi = rng.normal(size=(n, 3))
     wo = rng.normal(size=(n, 3))
     wi[:, 2], wo[:, 2] = np.abs(wi[:, 2]), np.abs(wo[:, 2])
