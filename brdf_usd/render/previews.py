@@ -458,6 +458,7 @@ def write_material_preview(
     exposure: float = 0.0,
     scene: Scene | None = None,
     renderer: Renderer | None = None,
+    table_sha256: str | None = None,
 ) -> Path:
     """Render a material's preview: an sRGB PNG and its linear EXR master beside it.
 
@@ -474,6 +475,8 @@ def write_material_preview(
         ``measured`` itself.
     size, exposure, scene : image size in pixels, exposure in stops (PNG only), scene (default
         :func:`default_scene`, the built-in studio; ``Scene()`` for the three-light rig).
+    table_sha256 : the sha256 of ``measured.to_bytes()`` where the caller knows it (publish
+        has just written or verified the table): spares serialising and hashing it again.
 
     Returns
     -------
@@ -491,7 +494,7 @@ def write_material_preview(
         measured = load(src)
         table_sha = sha256_file(src)
     else:
-        table_sha = sha256_bytes(measured.to_bytes())
+        table_sha = table_sha256 or sha256_bytes(measured.to_bytes())
     if model is not None and edited_params is not None:
         shading = Shading("edited", model, fit_params, edited_params, blend, measured)
         params = {"fit": dict(fit_params or {}), "edited": dict(edited_params), "blend": blend}

@@ -310,7 +310,7 @@ def preview_item(item: Item, ctx: Context) -> None:
             measured = load(item.table)  # the one read of a table that is not in memory
         tmp = Path(tempfile.mkdtemp(prefix=f".{item.preview_key}.", dir=folder.parent))
         try:
-            write_material_preview(measured, tmp, item.name)
+            write_material_preview(measured, tmp, item.name, table_sha256=item.table_sha256)
             with contextlib.suppress(OSError):  # another publisher may have made it first
                 os.rename(tmp, folder)
         finally:
