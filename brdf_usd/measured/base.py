@@ -29,6 +29,13 @@ def check_range(values: np.ndarray, where: str, what: str) -> None:
     ``what`` when a value of ``values`` is NaN, infinite or beyond :data:`MAX_VALUE`."""
     from ..errors import FormatError
 
+    values = np.asarray(values)
+    if values.size == 0:
+        return
+    if values.dtype.kind == "f":  # two reductions, no temporaries (NaN propagates to both)
+        lo, hi = np.min(values), np.max(values)
+        if lo >= -MAX_VALUE and hi <= MAX_VALUE:
+            return
     with np.errstate(invalid="ignore", over="ignore"):
         bad = ~(np.abs(values) <= MAX_VALUE)  # (NaN compares False)
     if bad.any():

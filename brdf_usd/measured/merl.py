@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import FormatError
 from ..files import open_regular
 from ._merl_grid import RES_PD, RES_TD, RES_TH
-from .base import MeasuredBrdf, check_range
+from .base import MAX_VALUE, MeasuredBrdf, check_range
 from .coordinates import fold_phi_d, half_diff_from_directions
 
 SHAPE = (RES_TH, RES_TD, RES_PD)
@@ -198,7 +198,10 @@ class MerlBrdf(MeasuredBrdf):
                               f"{FILE_SIZE - HEADER.size} table bytes)")
         raw = raw.astype(np.float64, copy=False).reshape(3, N_BINS)
         for channel, name in enumerate("RGB"):  # raw values in 1/sr are raw x scale
-            check_range(raw[channel] * SCALE[channel], str(path), f"channel {name} (in 1/sr)")
+            c, s = raw[channel], SCALE[channel]
+            # (x -> x s is monotonic: the raw extremes tell, without a scaled copy)
+            if not (c.min() * s >= -MAX_VALUE and c.max() * s <= MAX_VALUE):
+                check_range(c * s, str(path), f"channel {name} (in 1/sr)")
         return cls(raw, path)
 
     def to_bytes(self) -> bytearray:
