@@ -162,24 +162,25 @@ def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     # midpoints in the mixture's CDF, inverted by bisection and Newton steps (_azimuth_nodes).
     # Rings wholly above the horizon (b_max = pi: nine in ten of them) share their nodes at one
     # incident angle, so the inversion runs once per angle for them and per ring for the rest
-    # (the same values, bit for bit, 5x faster at the 86 angles of DENSE_THETA_I).
+    # (the same values, bit for bit, 5x faster at the 86 angles of DENSE_THETA_I), and so do
+    # their cosines and sines.
     k = np.maximum(ct, K_MIN)[:, None]
     full = b_max == math.pi
-    beta = np.empty((*b_max.shape, n_azimuth))
-    w_beta = np.empty_like(beta)
+    shape = (*b_max.shape, n_azimuth)
+    w_beta, cb, sb = np.empty(shape), np.empty(shape), np.empty(shape)
     fb, fw = _azimuth_nodes(np.full((theta.size, 1), math.pi), k, n_azimuth)
-    beta[:], w_beta[:] = fb[:, None, :], fw[:, None, :]
+    w_beta[:], cb[:], sb[:] = fw[:, None, :], np.cos(fb)[:, None, :], np.sin(fb)[:, None, :]
     part = ~full
     if part.any():
         kp = np.broadcast_to(k, b_max.shape)[part][:, None]
-        beta[part], w_beta[part] = _azimuth_nodes(b_max[part][:, None], kp, n_azimuth)
-    cb, sb = np.cos(beta), np.sin(beta)
+        pb, w_beta[part] = _azimuth_nodes(b_max[part][:, None], kp, n_azimuth)
+        cb[part], sb[part] = np.cos(pb), np.sin(pb)
     ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
     y = np.array([0.0, 1.0, 0.0])
     # wo = ca r + sa (cb t1 + sb y), component by component with one temporary (the same
     # operations: a one-shot process pays for every fresh page it touches)
-    wo = np.empty((*beta.shape, 3))
-    tmp = np.empty(beta.shape)
+    wo = np.empty((*shape, 3))
+    tmp = np.empty(shape)
     for j in range(3):
         o = wo[..., j]
         np.multiply(cb, t1[:, j, None, None], out=o)
