@@ -11,6 +11,7 @@ differences.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -125,6 +126,7 @@ KERNELS: dict[str, Callable] = {"ggx": ggx, "ashikhmin_shirley": ashikhmin_shirl
 
 _GEOMETRY: dict = {}  # (id(wi), id(wo), id(weights), cos_cut) -> (wi, wo, weights, idx, geo)
 _GEOMETRY_SIZE = 2
+_GEOMETRY_LOCK = threading.Lock()  # (fits may run on threads: a library build, the editor)
 
 
 def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -139,7 +141,8 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
     """(idx, geo (4, n)): the samples inside the cut-off with a positive weight and their
     geometry (cos_i, cos_o, cos_h, cos_d), cached by the arrays' identity (read-only)."""
     key = (id(wi), id(wo), id(weights), cos_cut)
-    hit = _GEOMETRY.get(key)
+    with _GEOMETRY_LOCK:
+        hit = _GEOMETRY.get(key)
     if hit is not None and hit[0] is wi and hit[1] is wo and hit[2] is weights:
         return hit[3], hit[4]
     zi, zo = wi[:, 2], wo[:, 2]
@@ -170,9 +173,10 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
     np.minimum(cd, 1.0, out=cd)
     idx.flags.writeable = False
     geo.flags.writeable = False
-    while len(_GEOMETRY) >= _GEOMETRY_SIZE:
-        _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
-    _GEOMETRY[key] = (wi, wo, weights, idx, geo)
+    with _GEOMETRY_LOCK:
+        while len(_GEOMETRY) >= _GEOMETRY_SIZE:
+            _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
+        _GEOMETRY[key] = (wi, wo, weights, idx, geo)
     return idx, geo
 
 
