@@ -166,6 +166,17 @@ def test_kernels_match_model_basis_and_finite_differences(name):
     np.testing.assert_allclose(kdo, fdo, atol=1e-6 * max(np.abs(fdo).max(), 1e-30) + 1e-300)
 
 
+def test_parameters_at_a_zero_bound_are_positive_zero():
+    """A channel solved to -0 (real RGL paints: diffuse at its 0 bound) reports 0, not -0."""
+    prob = FP._Problem(MODELS["ggx"])
+    u = prob.u_of(MODELS["ggx"].check(TRUTH["ggx"]))
+    x = np.array([[-0.0, 0.2, -0.0], [0.5, -0.0, 0.3]])
+    p = prob.params(x, u)
+    signs = [math.copysign(1.0, v) for name in ("diffuse", "specular") for v in p[name]]
+    assert signs == [1.0] * 6, p
+    assert "-0" not in json.dumps(p)
+
+
 def test_box_lsq_matches_brute_force():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(3, 40, 2))

@@ -207,7 +207,8 @@ class _Problem:
         out = {}
         for name, value in p.items():
             spec = self.model.parameter(name)
-            arr = np.clip(np.asarray(value, float), *spec.bounds)
+            # + 0.0: a value clipped at a zero bound is 0, never -0 (which JSON and USD show)
+            arr = np.clip(np.asarray(value, float), *spec.bounds) + 0.0
             out[name] = tuple(float(v) for v in arr) if spec.kind == "colour" else float(arr)
         return self.model.check(out)
 
