@@ -27,12 +27,7 @@ from ._linear_kernels import (
     measured_runs,
     run_groups,
 )
-from ._lobe_kernels import (
-    _lobe_apply_par,
-    _lobe_apply_range,
-    _lobe_removed_par,
-    _lobe_removed_range,
-)
+from ._lobe_kernels import LOBE_APPLY, LOBE_REMOVED, _lobe_apply_par, _lobe_removed_par
 from ._transfer_codes import ADDITIVE
 
 
@@ -104,8 +99,8 @@ class FastPath:
         if self._par(a):
             return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
                                            a.residual, neg, a.weights, tk, eps, tau, kf, ff))
-        return float(_lobe_removed_range(0, a.size, self.kind, geo, kd, f0, q, c, s, valid,
-                                         a.residual, neg, a.weights, tk, eps, tau, kf, ff))
+        return float(LOBE_REMOVED[self.kind](0, a.size, geo, kd, f0, q, c, s, valid,
+                                             a.residual, neg, a.weights, tk, eps, tau, kf, ff))
 
     def apply(self, a, p, dx, b: float, tk: int, tau: float, out: np.ndarray | None = None,
               primed: bool = False) -> np.ndarray | None:
@@ -148,8 +143,8 @@ class FastPath:
             _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
                             neg, b, out, tk, eps, tau, kf, ff)
         else:
-            _lobe_apply_range(0, a.size, self.kind, self.geometry, kd, f0, q, c, s, valid,
-                              a.residual, neg, b, out, tk, eps, tau, kf, ff)
+            LOBE_APPLY[self.kind](0, a.size, self.geometry, kd, f0, q, c, s, valid,
+                                  a.residual, neg, b, out, tk, eps, tau, kf, ff)
         return out
 
 

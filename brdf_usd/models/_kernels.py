@@ -86,8 +86,10 @@ def _abc_terms(lo, hi, geo, q, t1, t2):
         t2[i] = 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _terms(kind, lo, hi, geo, q, t1, t2):
+    """The terms of model ``kind``; inlined into kernels built for one kind (:func:`per_kind`),
+    where ``kind`` is a constant and numba compiles only that model's branch."""
     if kind == GGX:
         _ggx_terms(lo, hi, geo, q, t1, t2)
     elif kind == ASHIKHMIN_SHIRLEY:
@@ -102,29 +104,46 @@ def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
         rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rho_range(start, stop, kind, geo, kd, f0, q, s, valid, out):
-    """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples [start, stop)."""
-    per_channel = s.shape[1] == 1
-    t1 = np.empty(BLOCK)
-    t2 = np.empty(BLOCK)
-    par = np.empty(BLOCK)
-    for lo in range(start, stop, BLOCK):
-        hi = min(stop, lo + BLOCK)
-        m = hi - lo
-        _terms(kind, lo, hi, geo, q, t1, t2)
-        dif = geo[0, lo:hi]
-        for ch in range(3):
-            vv, oo = valid[ch, lo:hi], out[ch, lo:hi]
-            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-            if per_channel:
-                s0 = s[ch, 0]
-                for i in range(m):
-                    oo[i] = max(par[i] * s0, 0.0) if vv[i] else 0.0
-            else:
-                ss = s[ch, lo:hi]
-                for i in range(m):
-                    oo[i] = max(par[i] * ss[i], 0.0) if vv[i] else 0.0
+def per_kind(build):
+    """``{kind: build(kind)}`` for every lobe model: ``build`` returns a kernel for one model
+    kind, with ``kind`` a constant of its closure.
+
+    numba compiles a closure's constants in (and caches each closure apart, keyed by them), so
+    :func:`_terms` there compiles the one model's terms: an edit of a GGX fit compiles GGX
+    alone, not the three models' bodies behind a runtime branch."""
+    return {kind: build(kind) for kind in (GGX, ASHIKHMIN_SHIRLEY, ABC)}
+
+
+def _rho_range_for(kind):
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def _rho_range(start, stop, geo, kd, f0, q, s, valid, out):
+        """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples
+        [start, stop)."""
+        per_channel = s.shape[1] == 1
+        t1 = np.empty(BLOCK)
+        t2 = np.empty(BLOCK)
+        par = np.empty(BLOCK)
+        for lo in range(start, stop, BLOCK):
+            hi = min(stop, lo + BLOCK)
+            m = hi - lo
+            _terms(kind, lo, hi, geo, q, t1, t2)
+            dif = geo[0, lo:hi]
+            for ch in range(3):
+                vv, oo = valid[ch, lo:hi], out[ch, lo:hi]
+                _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+                if per_channel:
+                    s0 = s[ch, 0]
+                    for i in range(m):
+                        oo[i] = max(par[i] * s0, 0.0) if vv[i] else 0.0
+                else:
+                    ss = s[ch, lo:hi]
+                    for i in range(m):
+                        oo[i] = max(par[i] * ss[i], 0.0) if vv[i] else 0.0
+
+    return _rho_range
+
+
+_RHO_RANGE = per_kind(_rho_range_for)  # kind -> kernel
 
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
@@ -227,8 +246,10 @@ def _as_rows(wi, wo, norm, geo):
 
 
 def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return (np.ascontiguousarray(wi, np.float64).reshape(-1, 3),
-            np.ascontiguousarray(wo, np.float64).reshape(-1, 3))
+    """(N, 3) float64 directions, read-only (:func:`frozen`: one specialisation of the row
+    kernels, whether the caller's arrays are writeable or not)."""
+    return (frozen(np.asarray(wi, np.float64).reshape(-1, 3)),
+            frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
 
 
 def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
@@ -302,10 +323,11 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
+    kernel = _RHO_RANGE[kind]
     if parallel:
-        chunked(_rho_range, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
+        chunked(kernel, valid.shape[1], geo, kd, f0, q, s, valid, out)
     else:
-        _rho_range(0, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
+        kernel(0, valid.shape[1], geo, kd, f0, q, s, valid, out)
     return out
 
 
