@@ -1,6 +1,6 @@
 """The transfer formulas of :mod:`brdf_usd.edit.transfer` as numba functions: the one source
 that the edit kernels inline and :func:`brdf_usd.edit.transfer.transfer` vectorises (loaded on
-first use)."""
+first use; :func:`ratio_one`'s Python source is valid numpy, which the ratio transfer runs)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """The residual transfer of the differential edit: how the edit of the fit reaches a coefficient.
 
 One formula per coefficient, written once (``brdf_usd/edit/_transfer_kernels.py``: numba functions
-that the edit kernels inline and that :func:`transfer` vectorises for numpy;
+that the edit kernels inline and that :func:`transfer` vectorises for numpy, or for the ratio, a
+product and a quotient, runs as numpy expressions from the same source;
 ``render/glsl/transfer.glsl`` restates them for the GLSL previews, and the render tests compare
 the two pixel by pixel). In the
 units of a coefficient (``c = s rho``): ``c`` measured, ``f = s rho(p_fit)``, ``e = s rho(p_edit)``,
@@ -164,11 +165,19 @@ def transfer(kind: str | int, c, f, e, eps, tau: float = TAU, shape=None) -> np.
     measured ``c``, fitted ``f`` and edited ``e`` model values, ``eps`` in the coefficients'
     units, and ``shape`` the model at the edited lobe with the fit's colours (``es`` of
     ``"auto"``; default ``f``: a colour-only edit)."""
-    from ._transfer_kernels import transfer_ufunc
+    from ._transfer_kernels import ratio_one, transfer_ufunc
 
     k = kind if isinstance(kind, (int, np.integer)) else transfer_code(kind)
     f = np.asarray(f, np.float64)
     es = f if shape is None else np.asarray(shape, np.float64)
+    if k == RATIO:  # a product and a quotient: numpy runs the same source, bit for bit,
+        # without building the ufunc (0.8 s of compile where it is not cached: the energy
+        # renormalisation of every edit met it)
+        with np.errstate(all="ignore"):
+            t = ratio_one.py_func(np.asarray(c, np.float64), f, np.asarray(e, np.float64),
+                                  np.asarray(eps, np.float64))
+        full = np.broadcast_shapes(np.shape(t), es.shape)
+        return t if np.shape(t) == full else np.broadcast_to(t, full).copy()
     with np.errstate(invalid="ignore", divide="ignore"):
         return transfer_ufunc()(np.int64(k), np.asarray(c, np.float64), f,
                                  np.asarray(e, np.float64), es, np.asarray(eps, np.float64),
