@@ -27,7 +27,7 @@ from ._linear_kernels import (
     measured_runs,
     run_groups,
 )
-from ._lobe_kernels import LOBE_APPLY, LOBE_REMOVED, _lobe_apply_par, _lobe_removed_par
+from ._lobe_kernels import lobe_apply, lobe_removed
 from ._transfer_codes import ADDITIVE
 
 
@@ -96,11 +96,8 @@ class FastPath:
             return None
         kd, f0, q = lobe_params(self.kind, p)
         kf, ff, _ = lobe_params(self.kind, a.fit_params)
-        if self._par(a):
-            return float(_lobe_removed_par(self.kind, geo, kd, f0, q, c, s, valid,
-                                           a.residual, neg, a.weights, tk, eps, tau, kf, ff))
-        return float(LOBE_REMOVED[self.kind](0, a.size, geo, kd, f0, q, c, s, valid,
-                                             a.residual, neg, a.weights, tk, eps, tau, kf, ff))
+        return lobe_removed(self.kind, tk, self._par(a), geo, kd, f0, q, c, s, valid, a.residual,
+                            neg, a.weights, eps, tau, kf, ff)
 
     def apply(self, a, p, dx, b: float, tk: int, tau: float, out: np.ndarray | None = None,
               primed: bool = False) -> np.ndarray | None:
@@ -139,12 +136,8 @@ class FastPath:
             return out
         kd, f0, q = lobe_params(self.kind, p)
         kf, ff, _ = lobe_params(self.kind, a.fit_params)  # the edited lobe with the fit's colours
-        if par:
-            _lobe_apply_par(self.kind, self.geometry, kd, f0, q, c, s, valid, a.residual,
-                            neg, b, out, tk, eps, tau, kf, ff)
-        else:
-            LOBE_APPLY[self.kind](0, a.size, self.geometry, kd, f0, q, c, s, valid,
-                                  a.residual, neg, b, out, tk, eps, tau, kf, ff)
+        lobe_apply(self.kind, tk, par, self.geometry, kd, f0, q, c, s, valid, a.residual, neg, b,
+                   out, eps, tau, kf, ff)
         return out
 
 

@@ -6,6 +6,11 @@ pass, with the formulas of the numpy path (the tests check every registered mode
 against ``Model.evaluate``). A model names its kernel in its spec (``Model.kernel``); any other
 model uses the numpy path for edits of its nonlinear parameters. A GGX edit costs about three
 copies of the table.
+
+Each kernel is built for one model kind, transfer and factor layout (:data:`LOBE_APPLY`,
+:data:`LOBE_REMOVED`, keyed ``(kind, transfer, per_channel)``: a
+:class:`~brdf_usd.models._numba.Specialised` table), so an edit compiles the one model's
+terms and the one transfer's steps it runs.
 """
 
 from __future__ import annotations
@@ -14,17 +19,17 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ..models._kernels import _lobe_rho, _terms, per_kind
-from ..models._numba import BLOCK
+from ..models._kernels import _lobe_rho, _terms
+from ..models._numba import BLOCK, Specialised
 from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
 from ._transfer_codes import ADDITIVE
 
 
-def _lobe_apply_for(kind):
+def _lobe_apply_for(kind, tkind, per_channel):
     @njit(cache=True, nogil=True, error_model="numpy")
-    def _lobe_apply_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, b, out,
-                          tkind, eps, tau, kd_fit, f0_fit):
-        per_channel = s.shape[1] == 1
+    def _lobe_apply_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps,
+                          tau, kd_fit, f0_fit):
+        pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
         par = np.empty(BLOCK)
@@ -40,27 +45,27 @@ def _lobe_apply_for(kind):
                 rr = resid[ch, lo:hi]
                 ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
                 _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-                _scale(par, ss, per_channel, m)  # s rho_edit; u = resid + s rho_edit
+                _scale(par, ss, pc, m)  # s rho_edit; u = resid + s rho_edit
                 if tkind == ADDITIVE:
                     # resid holds c where unmeasured, so the common case need not read c at all
-                    _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg, b,
-                            oo)
+                    _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg,
+                            b, oo)
                 else:
                     for i in range(m):
                         fit[i] = cc[i] - rr[i]
                     _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
-                    _scale(shp, ss, per_channel, m)
-                    _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel, eps[ch],
-                              tau, b, oo)
+                    _scale(shp, ss, pc, m)
+                    _finish_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau, b,
+                              oo)
 
     return _lobe_apply_range
 
 
-def _lobe_removed_for(kind):
+def _lobe_removed_for(kind, tkind, per_channel):
     @njit(cache=True, nogil=True, error_model="numpy")
-    def _lobe_removed_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, W,
-                            tkind, eps, tau, kd_fit, f0_fit):
-        per_channel = s.shape[1] == 1
+    def _lobe_removed_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, W, eps, tau,
+                            kd_fit, f0_fit):
+        pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
         par = np.empty(BLOCK)
@@ -76,36 +81,45 @@ def _lobe_removed_for(kind):
                 cc, vv, rr = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi]
                 ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
                 _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-                _scale(par, ss, per_channel, m)
+                _scale(par, ss, pc, m)
                 if tkind == ADDITIVE:
-                    tot += _removed(cc, rr, vv, par[:m], ss, per_channel, neg, W[lo:hi])
+                    tot += _removed(cc, rr, vv, par[:m], ss, pc, neg, W[lo:hi])
                 else:
                     for i in range(m):
                         fit[i] = cc[i] - rr[i]
                     _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)
-                    _scale(shp, ss, per_channel, m)
-                    tot += _lost_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, per_channel,
-                                   eps[ch], tau, W[lo:hi])
+                    _scale(shp, ss, pc, m)
+                    tot += _lost_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau,
+                                   W[lo:hi])
         return tot
 
     return _lobe_removed_range
 
 
-LOBE_APPLY = per_kind(_lobe_apply_for)  # kind -> kernel over samples [start, stop)
-LOBE_REMOVED = per_kind(_lobe_removed_for)
+#: (kind, transfer, per_channel) -> kernel over samples [start, stop); ``per_channel``: factors
+#: one per channel (s (3, 1)) rather than one per sample (s (3, N)).
+LOBE_APPLY = Specialised(_lobe_apply_for)
+LOBE_REMOVED = Specialised(_lobe_removed_for)
 
 
-def _lobe_apply_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, b, out, tkind, eps, tau,
-                    kd_fit, f0_fit):
-    """The kernel of ``kind`` (:data:`LOBE_APPLY`) over every sample, in chunks on the thread
-    pool."""
-    chunked(LOBE_APPLY[kind], c.shape[1], geo, kd, f0, q, c, s, valid, resid, neg, b, out,
-            tkind, eps, tau, kd_fit, f0_fit)
+def lobe_apply(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps,
+               tau, kd_fit, f0_fit) -> None:
+    """The edited coefficients into ``out``: the kernel of (``kind``, ``tkind``, the layout of
+    ``s``) over every sample, in chunks on the thread pool where ``parallel``."""
+    kernel = LOBE_APPLY[int(kind), int(tkind), s.shape[1] == 1]
+    args = (geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps, tau, kd_fit, f0_fit)
+    if parallel:
+        chunked(kernel, c.shape[1], *args)
+    else:
+        kernel(0, c.shape[1], *args)
 
 
-def _lobe_removed_par(kind, geo, kd, f0, q, c, s, valid, resid, neg, W, tkind, eps, tau,
-                      kd_fit, f0_fit):
-    """The kernel of ``kind`` (:data:`LOBE_REMOVED`) over every sample, in chunks on the thread
-    pool."""
-    return sum(chunked(LOBE_REMOVED[kind], c.shape[1], geo, kd, f0, q, c, s, valid, resid, neg,
-                       W, tkind, eps, tau, kd_fit, f0_fit))
+def lobe_removed(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg, W, eps, tau,
+                 kd_fit, f0_fit) -> float:
+    """sum_k W_k |T_k - u_k| / s_k of a lobe edit (see ``EditSession.clamped_fraction``), as
+    :func:`lobe_apply` runs its kernel."""
+    kernel = LOBE_REMOVED[int(kind), int(tkind), s.shape[1] == 1]
+    args = (geo, kd, f0, q, c, s, valid, resid, neg, W, eps, tau, kd_fit, f0_fit)
+    if parallel:
+        return float(sum(chunked(kernel, c.shape[1], *args)))
+    return float(kernel(0, c.shape[1], *args))

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, frozen
+from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, Specialised, frozen
 
 # -- the lobe models' terms (GGX, Ashikhmin-Shirley, ABC) --------------------------------------
 #
@@ -88,8 +88,9 @@ def _abc_terms(lo, hi, geo, q, t1, t2):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _terms(kind, lo, hi, geo, q, t1, t2):
-    """The terms of model ``kind``; inlined into kernels built for one kind (:func:`per_kind`),
-    where ``kind`` is a constant and numba compiles only that model's branch."""
+    """The terms of model ``kind``; inlined into the kernels built for one kind
+    (:class:`~._numba.Specialised`), where ``kind`` is a constant and numba compiles only that
+    model's terms."""
     if kind == GGX:
         _ggx_terms(lo, hi, geo, q, t1, t2)
     elif kind == ASHIKHMIN_SHIRLEY:
@@ -104,22 +105,14 @@ def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
         rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
 
 
-def per_kind(build):
-    """``{kind: build(kind)}`` for every lobe model: ``build`` returns a kernel for one model
-    kind, with ``kind`` a constant of its closure.
+def _rho_range_for(kind, per_channel):
+    """The kernel of :func:`lobe_rho` for model ``kind`` and factors one per channel (s (3, 1))
+    or one per sample (s (3, N))."""
 
-    numba compiles a closure's constants in (and caches each closure apart, keyed by them), so
-    :func:`_terms` there compiles the one model's terms: an edit of a GGX fit compiles GGX
-    alone, not the three models' bodies behind a runtime branch."""
-    return {kind: build(kind) for kind in (GGX, ASHIKHMIN_SHIRLEY, ABC)}
-
-
-def _rho_range_for(kind):
     @njit(cache=True, nogil=True, error_model="numpy")
     def _rho_range(start, stop, geo, kd, f0, q, s, valid, out):
         """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples
         [start, stop)."""
-        per_channel = s.shape[1] == 1
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
         par = np.empty(BLOCK)
@@ -143,7 +136,7 @@ def _rho_range_for(kind):
     return _rho_range
 
 
-_RHO_RANGE = per_kind(_rho_range_for)  # kind -> kernel
+_RHO_RANGE = Specialised(_rho_range_for)  # (kind, per_channel) -> kernel
 
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
@@ -323,7 +316,7 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
-    kernel = _RHO_RANGE[kind]
+    kernel = _RHO_RANGE[int(kind), s.shape[1] == 1]
     if parallel:
         chunked(kernel, valid.shape[1], geo, kd, f0, q, s, valid, out)
     else:

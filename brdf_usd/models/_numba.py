@@ -30,3 +30,22 @@ def frozen(a: np.ndarray) -> np.ndarray:
     out = np.ascontiguousarray(a).view()
     out.flags.writeable = False
     return out
+
+
+class Specialised(dict):
+    """Kernels specialised on constants, built on first use: ``table[key]`` is ``build(*key)``,
+    a kernel whose ``key`` values (a model kind, a transfer, a factor layout) are constants of
+    its closure.
+
+    numba compiles a closure's constants in, prunes the branches they decide (only the model,
+    transfer and layout a command uses are compiled, not every one behind a runtime branch),
+    and caches each closure apart, keyed by its constants. A kernel passes such a constant on
+    to a function it calls as a plain value (``bool(c)``, ``np.int64(c)``), not as numba's
+    literal, so that one specialisation of the callee serves every caller."""
+
+    def __init__(self, build):
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, key):
+        return self.setdefault(key, self._build(*key))
