@@ -7,10 +7,9 @@ against ``Model.evaluate``). A model names its kernel in its spec (``Model.kerne
 model uses the numpy path for edits of its nonlinear parameters. A GGX edit costs about three
 copies of the table.
 
-Each kernel is built for one model kind, transfer and factor layout (:data:`LOBE_APPLY`,
-:data:`LOBE_REMOVED`, keyed ``(kind, transfer, per_channel)``: a
-:class:`~brdf_usd.models._numba.Specialised` table), so an edit compiles the one model's
-terms and the one transfer's steps it runs.
+Each kernel is built for one model kind, transfer and factor layout (:data:`LOBE_PASS`, keyed
+``(kind, transfer, per_channel)``: a :class:`~brdf_usd.models._numba.Specialised` table), so
+an edit compiles the one model's terms and the one transfer's steps it runs.
 """
 
 from __future__ import annotations
@@ -20,51 +19,17 @@ from numba import njit
 
 from .._parallel import chunked
 from ..models._kernels import _lobe_rho, _terms
-from ..models._numba import BLOCK, Specialised
+from ..models._numba import BLOCK, Specialised, frozen
 from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
 from ._transfer_codes import ADDITIVE
 
 
-def _lobe_apply_for(kind, tkind, per_channel):
+def _lobe_pass_for(kind, tkind, per_channel):
     @njit(cache=True, nogil=True, error_model="numpy")
-    def _lobe_apply_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps,
-                          tau, kd_fit, f0_fit):
-        pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
-        t1 = np.empty(BLOCK)
-        t2 = np.empty(BLOCK)
-        par = np.empty(BLOCK)
-        fit = np.empty(BLOCK)
-        shp = np.empty(BLOCK)
-        for lo in range(start, stop, BLOCK):
-            hi = min(stop, lo + BLOCK)
-            m = hi - lo
-            _terms(kind, lo, hi, geo, q, t1, t2)
-            dif = geo[0, lo:hi]
-            for ch in range(3):
-                cc, vv, oo = c[ch, lo:hi], valid[ch, lo:hi], out[ch, lo:hi]
-                rr = resid[ch, lo:hi]
-                ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
-                _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-                _scale(par, ss, pc, m)  # s rho_edit; u = resid + s rho_edit
-                if tkind == ADDITIVE:
-                    # resid holds c where unmeasured, so the common case need not read c at all
-                    _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m], neg,
-                            b, oo)
-                else:
-                    for i in range(m):
-                        fit[i] = cc[i] - rr[i]
-                    _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
-                    _scale(shp, ss, pc, m)
-                    _finish_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau, b,
-                              oo)
-
-    return _lobe_apply_range
-
-
-def _lobe_removed_for(kind, tkind, per_channel):
-    @njit(cache=True, nogil=True, error_model="numpy")
-    def _lobe_removed_range(start, stop, geo, kd, f0, q, c, s, valid, resid, neg, W, eps, tau,
-                            kd_fit, f0_fit):
+    def _lobe_pass(start, stop, lost, geo, kd, f0, q, c, s, valid, resid, neg, b, W, out, eps,
+                   tau, kd_fit, f0_fit):
+        """Over samples [start, stop): the edited coefficients into ``out``, or where ``lost``
+        the sum of W |T - u| / s (``out`` untouched, the blend ``b`` unused)."""
         pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
@@ -81,33 +46,45 @@ def _lobe_removed_for(kind, tkind, per_channel):
                 cc, vv, rr = c[ch, lo:hi], valid[ch, lo:hi], resid[ch, lo:hi]
                 ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
                 _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-                _scale(par, ss, pc, m)
+                _scale(par, ss, pc, m)  # s rho_edit; u = resid + s rho_edit
                 if tkind == ADDITIVE:
-                    tot += _removed(cc, rr, vv, par[:m], ss, pc, neg, W[lo:hi])
+                    if lost:
+                        tot += _removed(cc, rr, vv, par[:m], ss, pc, neg, W[lo:hi])
+                    else:
+                        # resid holds c where unmeasured, so the common case need not read c
+                        _finish(rr if (b == 0.0 and not neg) else cc, rr, vv, par[:m], par[:m],
+                                neg, b, out[ch, lo:hi])
                 else:
                     for i in range(m):
                         fit[i] = cc[i] - rr[i]
-                    _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)
+                    _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
                     _scale(shp, ss, pc, m)
-                    tot += _lost_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau,
-                                   W[lo:hi])
+                    if lost:
+                        tot += _lost_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
+                                       tau, W[lo:hi])
+                    else:
+                        _finish_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau,
+                                  b, out[ch, lo:hi])
         return tot
 
-    return _lobe_removed_range
+    return _lobe_pass
 
 
 #: (kind, transfer, per_channel) -> kernel over samples [start, stop); ``per_channel``: factors
-#: one per channel (s (3, 1)) rather than one per sample (s (3, N)).
-LOBE_APPLY = Specialised(_lobe_apply_for)
-LOBE_REMOVED = Specialised(_lobe_removed_for)
+#: one per channel (s (3, 1)) rather than one per sample (s (3, N)). One kernel serves both
+#: the edit and its clamped fraction (``lost``), which share all but their last step: a
+#: command that runs both compiles their common part once.
+LOBE_PASS = Specialised(_lobe_pass_for)
+_NO_WEIGHTS = frozen(np.empty(0))
 
 
 def lobe_apply(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps,
                tau, kd_fit, f0_fit) -> None:
     """The edited coefficients into ``out``: the kernel of (``kind``, ``tkind``, the layout of
     ``s``) over every sample, in chunks on the thread pool where ``parallel``."""
-    kernel = LOBE_APPLY[int(kind), int(tkind), s.shape[1] == 1]
-    args = (geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps, tau, kd_fit, f0_fit)
+    kernel = LOBE_PASS[int(kind), int(tkind), s.shape[1] == 1]
+    args = (False, geo, kd, f0, q, c, s, valid, resid, neg, b, _NO_WEIGHTS, out, eps, tau,
+            kd_fit, f0_fit)
     if parallel:
         chunked(kernel, c.shape[1], *args)
     else:
@@ -118,8 +95,9 @@ def lobe_removed(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg,
                  kd_fit, f0_fit) -> float:
     """sum_k W_k |T_k - u_k| / s_k of a lobe edit (see ``EditSession.clamped_fraction``), as
     :func:`lobe_apply` runs its kernel."""
-    kernel = LOBE_REMOVED[int(kind), int(tkind), s.shape[1] == 1]
-    args = (geo, kd, f0, q, c, s, valid, resid, neg, W, eps, tau, kd_fit, f0_fit)
+    kernel = LOBE_PASS[int(kind), int(tkind), s.shape[1] == 1]
+    args = (True, geo, kd, f0, q, c, s, valid, resid, neg, 0.0, W, np.empty((3, 0)), eps, tau,
+            kd_fit, f0_fit)
     if parallel:
         return float(sum(chunked(kernel, c.shape[1], *args)))
     return float(kernel(0, c.shape[1], *args))
