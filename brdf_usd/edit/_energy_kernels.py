@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ..models._numba import PAR_MIN
+from ..models._numba import PAR_MIN, STEP
 
 HALF_PI = 0.5 * np.pi
 
@@ -58,7 +58,7 @@ def node_sums(ji, ti, jo, to, jh, th, x, out):
                         out[ch, a + da, b + db, c + dc] += x[ch, k] * wc
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _node(cos_t, scale, nodes, j, t, k):
     c = min(max(cos_t, 0.0), 1.0)
     x = np.arccos(c) * scale

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked, over
-from ..models._numba import BLOCK, CHUNK, FAST
+from ..models._numba import BLOCK, CHUNK, FAST, STEP
 from ._transfer_codes import ADDITIVE, RATIO
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 
@@ -29,7 +29,7 @@ from ._transfer_kernels import auto_one, ratio_one, transfer_one
 # in the inner loop, so LLVM vectorises them.
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _scale(d, ss, per_channel, m):
     """d[:m] *= s (one factor per channel, or one per sample)."""
     if per_channel:
@@ -41,7 +41,7 @@ def _scale(d, ss, per_channel, m):
             d[i] *= ss[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _finish(cc, rr, vv, sd, par, neg, b, oo):
     """One channel of one block: u = rr + sd, d = max(u, floor), out = valid ? (1 - b) d + b par
     : c, with floor = min(c, 0) if ``neg`` else 0. The common case (no negatives, no blend) has
@@ -61,7 +61,7 @@ def _finish(cc, rr, vv, sd, par, neg, b, oo):
             oo[i] = r if vv[i] else cv
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
     """One channel of one block: sum of W max(0, floor - (rr + sd)) / s over measured samples
     (reassociated, so the sum vectorises)."""
@@ -78,7 +78,7 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
     """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.edit.transfer`):
     out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit, g = s rho
@@ -104,7 +104,7 @@ def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
                 oo[i] = (1.0 - b) * oo[i] + b * ee[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
     """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured samples,
     what a ratio or auto transfer changes of the residual (the clamp's share for additive)."""
@@ -118,7 +118,7 @@ def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _lin_delta(basis, dx, ch, lo, hi, d):
     """d[:m] = sum_k basis[k] dx[k, ch] over one block."""
     m = hi - lo

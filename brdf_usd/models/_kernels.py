@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, Specialised, frozen
+from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, STEP, Specialised, frozen
 
 # -- the lobe models' terms (GGX, Ashikhmin-Shirley, ABC) --------------------------------------
 #
@@ -39,7 +39,7 @@ from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, Specialised, frozen
 GGX, ASHIKHMIN_SHIRLEY, ABC = 0, 1, 2
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _ggx_terms(lo, hi, geo, q, t1, t2):
     a2 = q[0]
     s2, c2, gci, gco = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi], geo[4, lo:hi]
@@ -57,7 +57,7 @@ def _ggx_terms(lo, hi, geo, q, t1, t2):
         t2[i] = k * w
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _as_terms(lo, hi, geo, q, t1, t2):
     n = q[0]
     logch, inv, gw = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
@@ -69,7 +69,7 @@ def _as_terms(lo, hi, geo, q, t1, t2):
         t2[i] = k * w
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _abc_terms(lo, hi, geo, q, t1, t2):
     b, c, ior = q[0], q[1], q[2]
     omc, gfac, cd = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
@@ -99,7 +99,7 @@ def _terms(kind, lo, hi, geo, q, t1, t2):
         _abc_terms(lo, hi, geo, q, t1, t2)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
     for i in range(m):
         rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
@@ -150,7 +150,7 @@ _RHO_RANGE = Specialised(_rho_range_for)  # (kind, per_channel) -> kernel
 _DBL_MAX = np.finfo(np.float64).max
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _frame(wi, wo, i):
     ci, co = wi[i, 2], wo[i, 2]
     hx, hy, hz = wi[i, 0] + wo[i, 0], wi[i, 1] + wo[i, 1], wi[i, 2] + wo[i, 2]
@@ -160,7 +160,7 @@ def _frame(wi, wo, i):
     return ci, co, hx, hy, hz, cd, ci > 0.0 and co > 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _clip01(x):
     """np.clip(x, 0, 1): NaN stays NaN."""
     if x < 0.0:
@@ -170,7 +170,7 @@ def _clip01(x):
     return x
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _finite(x):
     """np.nan_to_num(x, nan=0, posinf=0) (neginf: the most negative double)."""
     if x != x or x == math.inf:
@@ -180,7 +180,7 @@ def _finite(x):
     return x
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _schlick(cd):
     m = _clip01(1.0 - cd)
     m2 = m * m
@@ -214,7 +214,7 @@ def _abc_rows(wi, wo, geo):
         geo[3, i] = _finite(_clip01(cd))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _minimum(a, b):
     """np.minimum: NaN propagates."""
     if a != a or b != b:

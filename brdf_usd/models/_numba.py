@@ -19,6 +19,10 @@ PAR_MIN = 4 * CHUNK
 BLOCK = 1024
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 INV_PI = 1.0 / math.pi
+#: numba options of a kernel's steps, the functions that only other kernels call: numba builds
+#: neither a Python nor a C entry for them (a third of a small step's compile; calling one from
+#: Python is then an error).
+STEP = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
 
 def frozen(a: np.ndarray) -> np.ndarray:
