@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import numpy as np
 
@@ -222,29 +222,34 @@ def albedo(
     return np.einsum("nm,nmc->nc", w, rho)
 
 
-def model_albedo(model, params: Mapping | None, theta_i) -> np.ndarray:
+def model_albedo(model, params: Mapping | None, theta_i, rho=None) -> np.ndarray:
     """Directional albedo (n, 3) of an analytic model (a :class:`Model` or a registry name).
 
     Models with an edit kernel (GGX, Ashikhmin-Shirley, ABC) are evaluated by it at the
     quadrature nodes, whose geometry is computed once per process: about 15x faster than
-    ``Model.evaluate``, with the same values to rounding (the tests compare them).
+    ``Model.evaluate``, with the same values to rounding (the tests compare them). ``rho``:
+    another evaluator of the same kernel values, ``rho(params, wi, wo)`` (3, n) or None (an
+    edit's own kernel, :meth:`brdf_usd.edit._kernels.FastPath.rho_at`, so that an edit
+    compiles one lobe kernel).
     """
     m = _model(model)
     p = m.check(params)
-    rho = _kernel_rho(m, p, theta_i)
+    rho = _kernel_rho(m, p, theta_i, rho)
     if rho is None:
         return albedo(lambda wi, wo: m.evaluate(p, wi, wo), theta_i)
     _, _, w = hemisphere_quadrature(theta_i)
     return np.einsum("nm,cnm->nc", w, rho.reshape(3, *w.shape))
 
 
-def _kernel_rho(m, p, theta_i) -> np.ndarray | None:
-    try:
-        from .models._kernels import model_rho
-    except ImportError:  # numba missing
-        return None
+def _kernel_rho(m, p, theta_i, rho=None) -> np.ndarray | None:
+    if rho is None:
+        try:
+            from .models._kernels import model_rho
+        except ImportError:  # numba missing
+            return None
+        rho = partial(model_rho, m)
     wi, wo = _flat_nodes(np.asarray(theta_i, np.float64).reshape(-1).tobytes())
-    return model_rho(m, p, wi, wo)
+    return rho(p, wi, wo)
 
 
 @lru_cache(maxsize=8)

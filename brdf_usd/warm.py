@@ -9,8 +9,10 @@ a container image runs ``usdbrdf warm`` once at build time instead (with the sam
 :func:`warm` compiles what the commands use by running them on small synthetic data of every
 kind they meet: a full measured-like MERL table (the parallel passes run on full tables only),
 every model's fit, lobe and colour edits under every transfer, the plausibility verdict, an RGL
-file written from the MERL table and read, evaluated and edited, and the preview's texel
-preparation. It writes nothing but numba's cache (its own data lives in a temporary folder).
+file written from the MERL table and read, evaluated and lobe-edited (every model and transfer:
+the lobe kernels are specialised on the model, the transfer and the factors' layout), and the
+preview's texel preparation. It writes nothing but numba's cache (its own data lives in a
+temporary folder).
 """
 
 from __future__ import annotations
@@ -86,8 +88,13 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
         measured = brdf_usd.load(path)
         n = np.array([[0.0, 0.0, 1.0]])
         measured.evaluate(n, n)
-        f = brdf_usd.fit(measured, "ggx", "log")
-        edited = brdf_usd.edit(measured, f, {"roughness": f.params["roughness"] * 0.8})
+        # its factors are one per sample: the lobe kernels of that layout, for every model and
+        # transfer (a MERL table's are one per channel)
+        for model in lobe:
+            f = brdf_usd.fit(measured, model, "log")
+            for transfer in TRANSFERS:
+                edited = brdf_usd.edit(measured, f, {lobe[model]: f.params[lobe[model]] * 0.8},
+                                       transfer=transfer, blend="auto")
         verdict(edited, measured)
 
     def texels():

@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..models._kernels import _kind, lobe_params, lobe_rho, shared_geometry
+from ..models._kernels import _kind, lobe_params, shared_geometry
 from ..models._numba import PAR_MIN
 from ._linear_kernels import (
     _lin_apply_par,
@@ -27,8 +27,8 @@ from ._linear_kernels import (
     measured_runs,
     run_groups,
 )
-from ._lobe_kernels import lobe_apply, lobe_removed
-from ._transfer_codes import ADDITIVE
+from ._lobe_kernels import lobe_apply, lobe_removed, lobe_rho
+from ._transfer_codes import ADDITIVE, AUTO
 
 
 class FastPath:
@@ -38,9 +38,13 @@ class FastPath:
     ``parallel``: run on all cores where the table is large enough (else one).
     """
 
-    def __init__(self, model, wi, wo, parallel: bool = True):
+    def __init__(self, model, wi, wo, parallel: bool = True, transfer: int = AUTO):
+        self.model = model
         self.kind = _kind(model)
         self.parallel = bool(parallel)
+        #: the edits' transfer: its lobe kernel also evaluates the model (:meth:`scaled_rho`,
+        #: :meth:`rho_at`), so that an edit compiles one lobe kernel
+        self.tkind = int(transfer)
         self._wi, self._wo = wi, wo
 
     def prepare(self) -> None:
@@ -61,7 +65,21 @@ class FastPath:
         geo = self.geometry
         if geo is None:
             return None
-        return lobe_rho(self.kind, geo, p, a.s_compact, a.valid, self._par(a))
+        kd, f0, q = lobe_params(self.kind, p)
+        return lobe_rho(self.kind, self.tkind, self._par(a), geo, kd, f0, q, a.s_compact,
+                        a.valid)
+
+    def rho_at(self, p, wi, wo) -> np.ndarray | None:
+        """rho(p) (3, n) at (n, 3) directions, as :func:`brdf_usd.models._kernels.model_rho`
+        (floored at 0; the geometry cached by the arrays' identity) but by this edit's lobe
+        kernel; None without a kernel."""
+        if self.kind is None:
+            return None
+        n = wi.shape[0]
+        kd, f0, q = lobe_params(self.kind, self.model.check(p))
+        return lobe_rho(self.kind, self.tkind, self.parallel and n >= PAR_MIN,
+                        shared_geometry(self.kind, wi, wo), kd, f0, q, np.ones((3, 1)),
+                        np.ones((3, n), bool))
 
     def stream_plan(self, a) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """(runs, groups, packed basis (K, M), packed offset (M,) or None) of the maskless
@@ -141,6 +159,8 @@ class FastPath:
         return out
 
 
-def fast_model(model, wi, wo, parallel: bool = True) -> FastPath:
-    """The kernels for one model at the given sample directions."""
-    return FastPath(model, wi, wo, parallel)
+def fast_model(model, wi, wo, parallel: bool = True, transfer: int = AUTO) -> FastPath:
+    """The kernels for one model at the given sample directions, for edits under ``transfer``
+    (a code of :mod:`._transfer_codes`; another transfer works too, at the cost of a second
+    lobe kernel)."""
+    return FastPath(model, wi, wo, parallel, transfer)

@@ -26,10 +26,12 @@ from ._transfer_codes import ADDITIVE
 
 def _lobe_pass_for(kind, tkind, per_channel):
     @njit(cache=True, nogil=True, error_model="numpy")
-    def _lobe_pass(start, stop, lost, geo, kd, f0, q, c, s, valid, resid, neg, b, W, out, eps,
+    def _lobe_pass(start, stop, mode, geo, kd, f0, q, c, s, valid, resid, neg, b, W, out, eps,
                    tau, kd_fit, f0_fit):
-        """Over samples [start, stop): the edited coefficients into ``out``, or where ``lost``
-        the sum of W |T - u| / s (``out`` untouched, the blend ``b`` unused)."""
+        """Over samples [start, stop), by ``mode``: the edited coefficients into ``out``
+        (:data:`APPLY`); the sum of W |T - u| / s (:data:`LOST`; ``out`` untouched, ``b``
+        unused); max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, into ``out`` (:data:`RHO`;
+        only ``geo``, ``kd``, ``f0``, ``q``, ``s`` and ``valid`` read)."""
         pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
@@ -47,8 +49,12 @@ def _lobe_pass_for(kind, tkind, per_channel):
                 ss = s[ch, 0:1] if per_channel else s[ch, lo:hi]
                 _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
                 _scale(par, ss, pc, m)  # s rho_edit; u = resid + s rho_edit
-                if tkind == ADDITIVE:
-                    if lost:
+                if mode == RHO:
+                    oo = out[ch, lo:hi]
+                    for i in range(m):
+                        oo[i] = max(par[i], 0.0) if vv[i] else 0.0
+                elif tkind == ADDITIVE:
+                    if mode == LOST:
                         tot += _removed(cc, rr, vv, par[:m], ss, pc, neg, W[lo:hi])
                     else:
                         # resid holds c where unmeasured, so the common case need not read c
@@ -59,7 +65,7 @@ def _lobe_pass_for(kind, tkind, per_channel):
                         fit[i] = cc[i] - rr[i]
                     _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
                     _scale(shp, ss, pc, m)
-                    if lost:
+                    if mode == LOST:
                         tot += _lost_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
                                        tau, W[lo:hi])
                     else:
@@ -70,12 +76,17 @@ def _lobe_pass_for(kind, tkind, per_channel):
     return _lobe_pass
 
 
+#: The passes of one kernel: the edit, its clamped fraction, the model alone.
+APPLY, LOST, RHO = 0, 1, 2
 #: (kind, transfer, per_channel) -> kernel over samples [start, stop); ``per_channel``: factors
-#: one per channel (s (3, 1)) rather than one per sample (s (3, N)). One kernel serves both
-#: the edit and its clamped fraction (``lost``), which share all but their last step: a
-#: command that runs both compiles their common part once.
+#: one per channel (s (3, 1)) rather than one per sample (s (3, N)). One kernel serves the
+#: edit, its clamped fraction and the model's values that the edit needs (its residual, its
+#: energy samples), which share all but their last step: an edit compiles their common part
+#: once. (:func:`brdf_usd.models._kernels.lobe_rho` is the model's pass outside an edit.)
 LOBE_PASS = Specialised(_lobe_pass_for)
 _NO_WEIGHTS = frozen(np.empty(0))
+_NO_TABLE = frozen(np.empty((3, 0)))
+_NO_EPS = np.zeros(3)  # of eps_rho's type (writeable): one specialisation
 
 
 def lobe_apply(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg, b, out, eps,
@@ -83,7 +94,7 @@ def lobe_apply(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg, b
     """The edited coefficients into ``out``: the kernel of (``kind``, ``tkind``, the layout of
     ``s``) over every sample, in chunks on the thread pool where ``parallel``."""
     kernel = LOBE_PASS[int(kind), int(tkind), s.shape[1] == 1]
-    args = (False, geo, kd, f0, q, c, s, valid, resid, neg, b, _NO_WEIGHTS, out, eps, tau,
+    args = (APPLY, geo, kd, f0, q, c, s, valid, resid, neg, b, _NO_WEIGHTS, out, eps, tau,
             kd_fit, f0_fit)
     if parallel:
         chunked(kernel, c.shape[1], *args)
@@ -96,8 +107,23 @@ def lobe_removed(kind, tkind, parallel, geo, kd, f0, q, c, s, valid, resid, neg,
     """sum_k W_k |T_k - u_k| / s_k of a lobe edit (see ``EditSession.clamped_fraction``), as
     :func:`lobe_apply` runs its kernel."""
     kernel = LOBE_PASS[int(kind), int(tkind), s.shape[1] == 1]
-    args = (True, geo, kd, f0, q, c, s, valid, resid, neg, 0.0, W, np.empty((3, 0)), eps, tau,
+    args = (LOST, geo, kd, f0, q, c, s, valid, resid, neg, 0.0, W, np.empty((3, 0)), eps, tau,
             kd_fit, f0_fit)
     if parallel:
         return float(sum(chunked(kernel, c.shape[1], *args)))
     return float(kernel(0, c.shape[1], *args))
+
+
+def lobe_rho(kind, tkind, parallel, geo, kd, f0, q, s, valid) -> np.ndarray:
+    """s rho(kd, f0, q) (3, N) where ``valid`` (3, N), 0 elsewhere, floored at 0, by the kernel
+    of (``kind``, ``tkind``, the layout of ``s``) as :func:`lobe_apply` runs it."""
+    s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
+    out = np.empty(valid.shape)
+    kernel = LOBE_PASS[int(kind), int(tkind), s.shape[1] == 1]
+    args = (RHO, geo, kd, f0, q, _NO_TABLE, s, valid, _NO_TABLE, False, 0.0, _NO_WEIGHTS, out,
+            _NO_EPS, 0.0, kd, f0)
+    if parallel:
+        chunked(kernel, valid.shape[1], *args)
+    else:
+        kernel(0, valid.shape[1], *args)
+    return out

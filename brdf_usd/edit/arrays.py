@@ -78,7 +78,8 @@ class EditArrays:
     @cached_property
     def eps_rho(self) -> np.ndarray:
         """eps_rho (3,) of the ratio and auto transfers (:func:`~.transfer.eps_for`)."""
-        return eps_for(self.model, self.fit_params, self.eps)
+        rho = None if self.kernels is None else self.kernels.rho_at  # the edit's own kernel
+        return eps_for(self.model, self.fit_params, self.eps, rho)
 
     @cached_property
     def weights(self) -> np.ndarray:

@@ -87,7 +87,7 @@ class EditSession:
             from ._kernels import fast_model  # numba: compiled, or read from its cache
 
             wi, wo = measured.directions
-            fast = fast_model(self.model, wi, wo, self.parallel)
+            fast = fast_model(self.model, wi, wo, self.parallel, self._tkind)
         self._fast = fast
         #: The arrays both paths read (:class:`~brdf_usd.edit.arrays.EditArrays`).
         self.arrays = EditArrays(measured, self.model, self.fit_params, self.eps, fast)
@@ -278,7 +278,9 @@ class EditSession:
         )
 
         theta, wi, wo, w, ac = self._slice_quadrature
-        af, ae, aes = (model_albedo(self.model, x, theta) for x in (self.fit_params, p, shape))
+        rho = None if self._fast is None else self._fast.rho_at  # the edit's own kernel
+        af, ae, aes = (model_albedo(self.model, x, theta, rho)
+                       for x in (self.fit_params, p, shape))
         target = slice_target(ac, af, ae, aes)
         unscaled = self.measured.replace(np.array(table.T))
         have = (np.clip(np.nan_to_num(np.asarray(unscaled.evaluate(wi, wo), np.float64)), 0.0,
@@ -299,9 +301,7 @@ class EditSession:
     def _sample_rho(self, p: Params, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """rho(p) (3, n) at the strided samples (by the kernels where the model has one)."""
         if self._fast is not None:
-            from ..models._kernels import model_rho
-
-            rho = model_rho(self.model, p, wi, wo)
+            rho = self._fast.rho_at(p, wi, wo)
             if rho is not None:
                 return rho
         return self.model.evaluate(p, wi, wo).T

@@ -128,12 +128,13 @@ def check_eps(eps: object) -> float:
     return v
 
 
-def eps_for(model, params: Mapping, eps_rel: float = EPS_REL) -> np.ndarray:
+def eps_for(model, params: Mapping, eps_rel: float = EPS_REL, rho=None) -> np.ndarray:
     """eps_rho (3,) in 1/sr: ``eps_rel`` times the fit's albedo at normal incidence over pi,
-    per channel, the albedo floored at 1% of the brightest channel's (eps >= 1e-300)."""
+    per channel, the albedo floored at 1% of the brightest channel's (eps >= 1e-300); ``rho``:
+    the model's evaluator for :func:`~brdf_usd.physics.model_albedo`."""
     from ..physics import model_albedo
 
-    a = np.asarray(model_albedo(model, params, np.array([0.0]))[0], np.float64)
+    a = np.asarray(model_albedo(model, params, np.array([0.0]), rho)[0], np.float64)
     a = np.where(np.isfinite(a), np.maximum(a, 0.0), 0.0)
     level = np.maximum(a, 0.01 * a.max())  # a black channel gets 1% of the brightest one's
     return np.maximum(check_eps(eps_rel) * level / math.pi, 1e-300)
