@@ -19,7 +19,7 @@ from numba import njit
 
 from .._parallel import chunked, over
 from ..models._numba import BLOCK, CHUNK, FAST, STEP
-from ._transfer_codes import ADDITIVE, RATIO
+from ._transfer_codes import ADDITIVE, AUTO, RATIO
 from ._transfer_kernels import auto_one, ratio_one, transfer_one
 
 # -- linear (colour-only) edits ---------------------------------------------------------------
@@ -78,44 +78,75 @@ def _removed(cc, rr, vv, sd, ss, per_channel, neg, ww):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
-def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
-    """One channel of one block under a ratio or auto transfer (:mod:`brdf_usd.edit.transfer`):
-    out = valid ? (1 - b) T(c, f, e) + b e : c, with f = s rho_fit, e = s rho_edit, g = s rho
-    at the edited lobe with the fit's colours (f itself for a colour-only edit). One loop
-    per transfer and factor layout, so that LLVM vectorises each."""
-    m = cc.shape[0]
-    tau2 = tau * tau
-    if per_channel:
-        se = ss[0] * eps
-        if kind == RATIO:
-            for i in range(m):
-                oo[i] = ratio_one(cc[i], ff[i], ee[i], se) if vv[i] else cc[i]
+def _finish_t_for(kind):
+    @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
+    def _finish_t(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
+        """One channel of one block under the ratio or auto transfer ``kind``
+        (:mod:`brdf_usd.edit.transfer`): out = valid ? (1 - b) T(c, f, e) + b e : c, with
+        f = s rho_fit, e = s rho_edit, g = s rho at the edited lobe with the fit's colours (f
+        itself for a colour-only edit). One loop per factor layout, so that LLVM vectorises
+        each."""
+        m = cc.shape[0]
+        tau2 = tau * tau
+        if per_channel:
+            se = ss[0] * eps
+            if kind == RATIO:
+                for i in range(m):
+                    oo[i] = ratio_one(cc[i], ff[i], ee[i], se) if vv[i] else cc[i]
+            else:
+                for i in range(m):
+                    oo[i] = auto_one(cc[i], ff[i], ee[i], gg[i], se, tau2) if vv[i] else cc[i]
         else:
             for i in range(m):
-                oo[i] = auto_one(cc[i], ff[i], ee[i], gg[i], se, tau2) if vv[i] else cc[i]
-    else:
-        for i in range(m):
-            r = transfer_one(kind, cc[i], ff[i], ee[i], gg[i], ss[i] * eps, tau)
-            oo[i] = r if vv[i] else cc[i]
-    if b > 0.0:
-        for i in range(m):
+                r = transfer_one(kind, cc[i], ff[i], ee[i], gg[i], ss[i] * eps, tau)
+                oo[i] = r if vv[i] else cc[i]
+        if b > 0.0:
+            for i in range(m):
+                if vv[i]:
+                    oo[i] = (1.0 - b) * oo[i] + b * ee[i]
+
+    return _finish_t
+
+
+def _lost_t_for(kind):
+    @njit(cache=True, nogil=True, error_model="numpy", **STEP)
+    def _lost_t(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
+        """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured
+        samples, what the ratio or auto transfer ``kind`` changes of the residual."""
+        acc = 0.0
+        for i in range(cc.shape[0]):
             if vv[i]:
-                oo[i] = (1.0 - b) * oo[i] + b * ee[i]
+                si = ss[0] if per_channel else ss[i]
+                cv = cc[i]
+                t = transfer_one(kind, cv, ff[i], ee[i], gg[i], si * eps, tau)
+                acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
+        return acc
+
+    return _lost_t
 
 
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
+# Each transfer's steps are compiled apart (the transfer a constant of the closure), and the
+# selectors below are inlined into their callers: a kernel built for one transfer (the lobe
+# kernels, :mod:`._lobe_kernels`) compiles that transfer's steps alone.
+_finish_ratio, _finish_auto = _finish_t_for(RATIO), _finish_t_for(AUTO)
+_lost_ratio, _lost_auto = _lost_t_for(RATIO), _lost_t_for(AUTO)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
+    """:func:`_finish_t_for`'s step of transfer ``kind`` (ratio or auto)."""
+    if kind == RATIO:
+        _finish_ratio(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo)
+    else:
+        _finish_auto(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
-    """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured samples,
-    what a ratio or auto transfer changes of the residual (the clamp's share for additive)."""
-    acc = 0.0
-    for i in range(cc.shape[0]):
-        if vv[i]:
-            si = ss[0] if per_channel else ss[i]
-            cv = cc[i]
-            t = transfer_one(kind, cv, ff[i], ee[i], gg[i], si * eps, tau)
-            acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
-    return acc
+    """:func:`_lost_t_for`'s step of transfer ``kind`` (ratio or auto)."""
+    if kind == RATIO:
+        return _lost_ratio(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww)
+    return _lost_auto(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", **STEP)

@@ -32,7 +32,7 @@ def _lobe_pass_for(kind, tkind, per_channel):
         (:data:`APPLY`); the sum of W |T - u| / s (:data:`LOST`; ``out`` untouched, ``b``
         unused); max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, into ``out`` (:data:`RHO`;
         only ``geo``, ``kd``, ``f0``, ``q``, ``s`` and ``valid`` read)."""
-        pc, tk = bool(per_channel), np.int64(tkind)  # plain values for the steps
+        pc = bool(per_channel)  # a plain value for the steps
         t1 = np.empty(BLOCK)
         t2 = np.empty(BLOCK)
         par = np.empty(BLOCK)
@@ -66,11 +66,11 @@ def _lobe_pass_for(kind, tkind, per_channel):
                     _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
                     _scale(shp, ss, pc, m)
                     if mode == LOST:
-                        tot += _lost_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
-                                       tau, W[lo:hi])
+                        tot += _lost_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, pc,
+                                       eps[ch], tau, W[lo:hi])
                     else:
-                        _finish_t(tk, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch], tau,
-                                  b, out[ch, lo:hi])
+                        _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
+                                  tau, b, out[ch, lo:hi])
         return tot
 
     return _lobe_pass
