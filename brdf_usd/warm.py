@@ -88,14 +88,17 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
         measured = brdf_usd.load(path)
         n = np.array([[0.0, 0.0, 1.0]])
         measured.evaluate(n, n)
+        f = brdf_usd.fit(measured, "ggx", "log")
+        edited = brdf_usd.edit(measured, f, {"roughness": f.params["roughness"] * 0.8})
+        verdict(edited, measured)
         # its factors are one per sample: the lobe kernels of that layout, for every model and
-        # transfer (a MERL table's are one per channel)
+        # transfer (a MERL table's are one per channel), on its own samples (quicker than the
+        # re-placement above, which runs the same kernels)
         for model in lobe:
             f = brdf_usd.fit(measured, model, "log")
             for transfer in TRANSFERS:
-                edited = brdf_usd.edit(measured, f, {lobe[model]: f.params[lobe[model]] * 0.8},
-                                       transfer=transfer, blend="auto")
-        verdict(edited, measured)
+                brdf_usd.edit(measured, f, {lobe[model]: f.params[lobe[model]] * 0.8},
+                              transfer=transfer, blend="auto", placement="keep")
 
     def texels():
         try:
