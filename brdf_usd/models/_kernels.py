@@ -1,13 +1,18 @@
 """numba kernels of the lobe models (GGX, Ashikhmin-Shirley, ABC): their per-sample geometry and
 their evaluation, the models' fast path.
 
-A model names its kernel in its spec (``Model.kernel``). :func:`model_rho` evaluates a model at
-direction pairs from the geometry rows (cached by the direction arrays' identity), as the albedo
-quadrature of :mod:`brdf_usd.physics` needs; :func:`lobe_rho` is the same pass on a measured
-table's samples (factors, validity). The edit's full-edit passes
-(:mod:`brdf_usd.edit._lobe_kernels`) inline the per-block terms (:func:`_terms`,
-:func:`_lobe_rho`). The formulas are the numpy ones of the models (the tests check every
-registered model's kernels against ``Model.evaluate``).
+A model names its kernel in its spec (``Model.kernel``), one of the kinds below. :func:`model_rho`
+evaluates a model at direction pairs from the geometry rows (cached by the direction arrays'
+identity), as the albedo quadrature of :mod:`brdf_usd.physics` needs; :func:`lobe_rho` is the
+same pass on a measured table's samples (factors, validity). The edit's lobe kernel
+(:mod:`brdf_usd.edit._lobe_kernels`) calls the same per-block terms (:func:`_terms`,
+:func:`_lobe_rho`) and serves the edit's own evaluations. The formulas are the numpy ones of the
+models (the tests check every registered model's kernels against ``Model.evaluate``).
+
+The kind is a compile-time constant: every kernel that evaluates a model is built for one kind
+(:class:`~._numba.Specialised`, e.g. ``_RHO_RANGE[kind, per_channel]``), and :func:`_terms`,
+inlined there, compiles that model's terms alone; an edit of a GGX fit compiles no
+Ashikhmin-Shirley or ABC code.
 """
 
 from __future__ import annotations

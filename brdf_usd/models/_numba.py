@@ -43,8 +43,9 @@ class Specialised(dict):
 
     numba compiles a closure's constants in, prunes the branches they decide (only the model,
     transfer and layout a command uses are compiled, not every one behind a runtime branch),
-    and caches each closure apart, keyed by its constants. A kernel passes such a constant on
-    to a function it calls as a plain value (``bool(c)``, ``np.int64(c)``), not as numba's
+    and caches each closure apart, keyed by its constants (ints and bools: their pickles are
+    the cache key). A constant goes on to an inlined selector as it is (``_terms(kind, ...)``:
+    pruned there too), and to a compiled callee as a plain value (``bool(c)``), not as numba's
     literal, so that one specialisation of the callee serves every caller."""
 
     def __init__(self, build):
