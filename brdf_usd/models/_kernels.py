@@ -1,13 +1,18 @@
 """numba kernels of the lobe models (GGX, Ashikhmin-Shirley, ABC): their per-sample geometry and
 their evaluation, the models' fast path.
 
-A model names its kernel in its spec (``Model.kernel``). :func:`model_rho` evaluates a model at
-direction pairs from the geometry rows (cached by the direction arrays' identity), as the albedo
-quadrature of :mod:`brdf_usd.physics` needs; :func:`lobe_rho` is the same pass on a measured
-table's samples (factors, validity). The edit's full-edit passes
-(:mod:`brdf_usd.edit._lobe_kernels`) inline the per-block terms (:func:`_terms`,
-:func:`_lobe_rho`). The formulas are the numpy ones of the models (the tests check every
-registered model's kernels against ``Model.evaluate``).
+A model names its kernel in its spec (``Model.kernel``), one of the kinds below. :func:`model_rho`
+evaluates a model at direction pairs from the geometry rows (cached by the direction arrays'
+identity), as the albedo quadrature of :mod:`brdf_usd.physics` needs; :func:`lobe_rho` is the
+same pass on a measured table's samples (factors, validity). The edit's lobe kernel
+(:mod:`brdf_usd.edit._lobe_kernels`) calls the same per-block terms (:func:`_terms`,
+:func:`_lobe_rho`) and serves the edit's own evaluations. The formulas are the numpy ones of the
+models (the tests check every registered model's kernels against ``Model.evaluate``).
+
+The kind is a compile-time constant: every kernel that evaluates a model is built for one kind
+(:class:`~._numba.Specialised`, e.g. ``_RHO_RANGE[kind, per_channel]``), and :func:`_terms`,
+inlined there, compiles that model's terms alone; an edit of a GGX fit compiles no
+Ashikhmin-Shirley or ABC code.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from .._parallel import chunked
-from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, frozen
+from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, STEP, Specialised, frozen
 
 # -- the lobe models' terms (GGX, Ashikhmin-Shirley, ABC) --------------------------------------
 #
@@ -39,7 +44,7 @@ from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, frozen
 GGX, ASHIKHMIN_SHIRLEY, ABC = 0, 1, 2
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _ggx_terms(lo, hi, geo, q, t1, t2):
     a2 = q[0]
     s2, c2, gci, gco = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi], geo[4, lo:hi]
@@ -57,7 +62,7 @@ def _ggx_terms(lo, hi, geo, q, t1, t2):
         t2[i] = k * w
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _as_terms(lo, hi, geo, q, t1, t2):
     n = q[0]
     logch, inv, gw = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
@@ -69,7 +74,7 @@ def _as_terms(lo, hi, geo, q, t1, t2):
         t2[i] = k * w
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST, **STEP)
 def _abc_terms(lo, hi, geo, q, t1, t2):
     b, c, ior = q[0], q[1], q[2]
     omc, gfac, cd = geo[1, lo:hi], geo[2, lo:hi], geo[3, lo:hi]
@@ -86,8 +91,11 @@ def _abc_terms(lo, hi, geo, q, t1, t2):
         t2[i] = 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _terms(kind, lo, hi, geo, q, t1, t2):
+    """The terms of model ``kind``; inlined into the kernels built for one kind
+    (:class:`~._numba.Specialised`), where ``kind`` is a constant and numba compiles only that
+    model's terms."""
     if kind == GGX:
         _ggx_terms(lo, hi, geo, q, t1, t2)
     elif kind == ASHIKHMIN_SHIRLEY:
@@ -96,35 +104,44 @@ def _terms(kind, lo, hi, geo, q, t1, t2):
         _abc_terms(lo, hi, geo, q, t1, t2)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _lobe_rho(dif, t1, t2, kdc, f0c, m, rho):
     for i in range(m):
         rho[i] = dif[i] * kdc + t1[i] * f0c + t2[i]
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rho_range(start, stop, kind, geo, kd, f0, q, s, valid, out):
-    """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples [start, stop)."""
-    per_channel = s.shape[1] == 1
-    t1 = np.empty(BLOCK)
-    t2 = np.empty(BLOCK)
-    par = np.empty(BLOCK)
-    for lo in range(start, stop, BLOCK):
-        hi = min(stop, lo + BLOCK)
-        m = hi - lo
-        _terms(kind, lo, hi, geo, q, t1, t2)
-        dif = geo[0, lo:hi]
-        for ch in range(3):
-            vv, oo = valid[ch, lo:hi], out[ch, lo:hi]
-            _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
-            if per_channel:
-                s0 = s[ch, 0]
-                for i in range(m):
-                    oo[i] = max(par[i] * s0, 0.0) if vv[i] else 0.0
-            else:
-                ss = s[ch, lo:hi]
-                for i in range(m):
-                    oo[i] = max(par[i] * ss[i], 0.0) if vv[i] else 0.0
+def _rho_range_for(kind, per_channel):
+    """The kernel of :func:`lobe_rho` for model ``kind`` and factors one per channel (s (3, 1))
+    or one per sample (s (3, N))."""
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def _rho_range(start, stop, geo, kd, f0, q, s, valid, out):
+        """out = max(0, s rho(kd, f0, q)) where ``valid``, 0 elsewhere, over samples
+        [start, stop)."""
+        t1 = np.empty(BLOCK)
+        t2 = np.empty(BLOCK)
+        par = np.empty(BLOCK)
+        for lo in range(start, stop, BLOCK):
+            hi = min(stop, lo + BLOCK)
+            m = hi - lo
+            _terms(kind, lo, hi, geo, q, t1, t2)
+            dif = geo[0, lo:hi]
+            for ch in range(3):
+                vv, oo = valid[ch, lo:hi], out[ch, lo:hi]
+                _lobe_rho(dif, t1, t2, kd[ch], f0[ch], m, par)
+                if per_channel:
+                    s0 = s[ch, 0]
+                    for i in range(m):
+                        oo[i] = max(par[i] * s0, 0.0) if vv[i] else 0.0
+                else:
+                    ss = s[ch, lo:hi]
+                    for i in range(m):
+                        oo[i] = max(par[i] * ss[i], 0.0) if vv[i] else 0.0
+
+    return _rho_range
+
+
+_RHO_RANGE = Specialised(_rho_range_for)  # (kind, per_channel) -> kernel
 
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
@@ -138,7 +155,7 @@ def _rho_range(start, stop, kind, geo, kd, f0, q, s, valid, out):
 _DBL_MAX = np.finfo(np.float64).max
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _frame(wi, wo, i):
     ci, co = wi[i, 2], wo[i, 2]
     hx, hy, hz = wi[i, 0] + wo[i, 0], wi[i, 1] + wo[i, 1], wi[i, 2] + wo[i, 2]
@@ -148,7 +165,7 @@ def _frame(wi, wo, i):
     return ci, co, hx, hy, hz, cd, ci > 0.0 and co > 0.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _clip01(x):
     """np.clip(x, 0, 1): NaN stays NaN."""
     if x < 0.0:
@@ -158,7 +175,7 @@ def _clip01(x):
     return x
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _finite(x):
     """np.nan_to_num(x, nan=0, posinf=0) (neginf: the most negative double)."""
     if x != x or x == math.inf:
@@ -168,7 +185,7 @@ def _finite(x):
     return x
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _schlick(cd):
     m = _clip01(1.0 - cd)
     m2 = m * m
@@ -202,7 +219,7 @@ def _abc_rows(wi, wo, geo):
         geo[3, i] = _finite(_clip01(cd))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
 def _minimum(a, b):
     """np.minimum: NaN propagates."""
     if a != a or b != b:
@@ -227,8 +244,10 @@ def _as_rows(wi, wo, norm, geo):
 
 
 def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return (np.ascontiguousarray(wi, np.float64).reshape(-1, 3),
-            np.ascontiguousarray(wo, np.float64).reshape(-1, 3))
+    """(N, 3) float64 directions, read-only (:func:`frozen`: one specialisation of the row
+    kernels, whether the caller's arrays are writeable or not)."""
+    return (frozen(np.asarray(wi, np.float64).reshape(-1, 3)),
+            frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
 
 
 def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
@@ -302,10 +321,11 @@ def lobe_rho(kind: int, geo: np.ndarray, p, s: np.ndarray, valid: np.ndarray,
     s, valid = frozen(s), frozen(valid)  # read-only inputs: one specialisation of the kernel
     out = np.empty(valid.shape)
     kd, f0, q = lobe_params(kind, p)
+    kernel = _RHO_RANGE[int(kind), s.shape[1] == 1]
     if parallel:
-        chunked(_rho_range, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
+        chunked(kernel, valid.shape[1], geo, kd, f0, q, s, valid, out)
     else:
-        _rho_range(0, valid.shape[1], kind, geo, kd, f0, q, s, valid, out)
+        kernel(0, valid.shape[1], geo, kd, f0, q, s, valid, out)
     return out
 
 

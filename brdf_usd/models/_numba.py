@@ -19,6 +19,10 @@ PAR_MIN = 4 * CHUNK
 BLOCK = 1024
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 INV_PI = 1.0 / math.pi
+#: numba options of a kernel's steps, the functions that only other kernels call: numba builds
+#: neither a Python nor a C entry for them (a third of a small step's compile; calling one from
+#: Python is then an error).
+STEP = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
 
 def frozen(a: np.ndarray) -> np.ndarray:
@@ -30,3 +34,23 @@ def frozen(a: np.ndarray) -> np.ndarray:
     out = np.ascontiguousarray(a).view()
     out.flags.writeable = False
     return out
+
+
+class Specialised(dict):
+    """Kernels specialised on constants, built on first use: ``table[key]`` is ``build(*key)``,
+    a kernel whose ``key`` values (a model kind, a transfer, a factor layout) are constants of
+    its closure.
+
+    numba compiles a closure's constants in, prunes the branches they decide (only the model,
+    transfer and layout a command uses are compiled, not every one behind a runtime branch),
+    and caches each closure apart, keyed by its constants (ints and bools: their pickles are
+    the cache key). A constant goes on to an inlined selector as it is (``_terms(kind, ...)``:
+    pruned there too), and to a compiled callee as a plain value (``bool(c)``), not as numba's
+    literal, so that one specialisation of the callee serves every caller."""
+
+    def __init__(self, build):
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, key):
+        return self.setdefault(key, self._build(*key))
