@@ -129,10 +129,13 @@ def print_report(report) -> None:
         if m.get("preview"):
             click.echo(f"    preview {m['preview']}")
     if report.new_version:
-        click.echo(f"  {len(report.written)} file(s) written in {report.version}, previews "
-                   f"included ({report.previews_rendered} preview(s) rendered, "
-                   f"{report.reused_files} file(s) hard-linked unchanged from an earlier version "
-                   f"or the preview cache); the stage points at {report.version}")
+        linked = (f"{report.reused_files} file(s) hard-linked unchanged from an earlier "
+                  "version or the preview cache")
+        what = (f"previews included ({report.previews_rendered} preview(s) rendered, {linked})"
+                if any(m.get("preview") for m in report.materials)
+                else f"without previews ({linked})")
+        click.echo(f"  {len(report.written)} file(s) written in {report.version}, {what}; "
+                   f"the stage points at {report.version}")
     else:
         click.echo("  0 files written (nothing changed)")
     if report.unresolved:

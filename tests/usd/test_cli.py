@@ -146,8 +146,10 @@ def test_stage_paths_dispatched_by_the_cli(asset, capsys):
     assert main(["inspect", str(asset), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["materials"][0]["edit"]["model"] == "ggx"
     assert main(["validate", str(asset)]) == 0
-    assert main(["publish", str(asset), "--no-previews", "--json"]) == 0
-    capsys.readouterr()
+    assert main(["publish", str(asset), "--no-previews"]) == 0
+    summary = capsys.readouterr().out
+    assert "written in v001, without previews (" in summary, summary  # says what it made
+    assert "previews included" not in summary
     assert main(["edit", str(asset), "--material", "/Nope", "--set", "roughness=0.2"]) == 2
     assert "/Nope" in capsys.readouterr().err
 
