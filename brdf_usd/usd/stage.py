@@ -70,11 +70,13 @@ def _check_sublayers(stage) -> None:
 
 
 def _usd_reason(exc: Exception) -> str:
-    """The last line of a ``Tf.ErrorException``, without USD's call-site prefix."""
-    text = str(exc).strip()
-    if not text:
-        return "unknown error"
-    return text.splitlines()[-1].split(" : ", 1)[-1].strip(" '")
+    """The message of a ``Tf.ErrorException``'s last error, without USD's call-site prefix
+    (``Error in 'f' at line N in file F : 'message'``), on one line: a parser's message may
+    span lines (``...: Expected } at '...' in </m>`` then a newline)."""
+    text = " ".join(str(exc).split())
+    last = text.rsplit("Error in '", 1)[-1]
+    reason = (last.split(" : ", 1)[-1] if " : " in last else last).strip(" '")
+    return reason or "unknown error"
 
 
 def check_layer_file(path: str | os.PathLike, what: str) -> None:
@@ -133,8 +135,9 @@ def _open_layers(path: Path) -> list:
         try:
             layer = Sdf.Layer.FindOrOpen(ident)
         except Tf.ErrorException as exc:
-            raise StageError(f"{what}: cannot be read ({_usd_reason(exc)}); repair it or "
-                             "remove it and the entry that uses it") from None
+            fix = "repair it" + ("" if parent is None else
+                                 " or remove it and the entry that uses it")
+            raise StageError(f"{what}: cannot be read ({_usd_reason(exc)}); {fix}") from None
         if layer is None:
             raise StageError(f"{what}: cannot be read as a USD layer")
         held.append(layer)

@@ -109,6 +109,21 @@ def test_a_corrupt_edits_layer_gives_one_line(cli, asset, content):
     assert tree(asset.parent) == before
 
 
+def test_a_root_layer_with_a_syntax_error_names_where(cli, tmp_path):
+    """USD's parser message (which spans lines) reaches the one error line, with the line and
+    column; the root layer has no entry that uses it, so the advice is to repair it."""
+    stage = tmp_path / "broken.usda"
+    stage.write_text('#usda 1.0\ndef Material "m" (\n    prepend apiSchemas = ["X"]) {\n'
+                     '    token a = "b" }\n')
+    before = tree(tmp_path)
+    for cmd in ("inspect", "validate", "fit"):
+        line = one_error_line(*cli(cmd, stage)[::2])
+        assert f"{stage}: stage: cannot be read (" in line, line
+        assert "broken.usda:4:" in line and "Expected }" in line, line  # where, and what
+        assert line.endswith("; repair it"), line
+    assert tree(tmp_path) == before
+
+
 def test_a_read_only_edits_layer_stops_publish_before_any_table(cli, asset):
     code, _, err = cli("edit", asset, "--material", GOLD, "--set", "roughness=0.2")
     assert code == 0, err
