@@ -108,28 +108,23 @@ def _finish_t_for(kind):
     return _finish_t
 
 
-def _lost_t_for(kind):
-    @njit(cache=True, nogil=True, error_model="numpy", **STEP)
-    def _lost_t(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
-        """One channel of one block: sum of W |T(c, f, e) - (c + e - f)| / s over measured
-        samples, what the ratio or auto transfer ``kind`` changes of the residual."""
-        acc = 0.0
-        for i in range(cc.shape[0]):
-            if vv[i]:
-                si = ss[0] if per_channel else ss[i]
-                cv = cc[i]
-                t = transfer_one(kind, cv, ff[i], ee[i], gg[i], si * eps, tau)
-                acc += ww[i] * abs(t - (cv + (ee[i] - ff[i]))) / si
-        return acc
-
-    return _lost_t
+@njit(cache=True, nogil=True, error_model="numpy", **STEP)
+def _departure(cc, ff, ee, tt, vv, ss, per_channel, ww):
+    """One channel of one block: sum of W |T - (c + e - f)| / s over measured samples, what the
+    ratio or auto transfer changes of the residual, with ``tt`` the transferred coefficients
+    (:func:`_finish_t` without blend)."""
+    acc = 0.0
+    for i in range(cc.shape[0]):
+        if vv[i]:
+            si = ss[0] if per_channel else ss[i]
+            acc += ww[i] * abs(tt[i] - (cc[i] + (ee[i] - ff[i]))) / si
+    return acc
 
 
 # Each transfer's steps are compiled apart (the transfer a constant of the closure), and the
 # selectors below are inlined into their callers: a kernel built for one transfer (the lobe
 # kernels, :mod:`._lobe_kernels`) compiles that transfer's steps alone.
 _finish_ratio, _finish_auto = _finish_t_for(RATIO), _finish_t_for(AUTO)
-_lost_ratio, _lost_auto = _lost_t_for(RATIO), _lost_t_for(AUTO)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -139,14 +134,6 @@ def _finish_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo):
         _finish_ratio(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo)
     else:
         _finish_auto(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, b, oo)
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _lost_t(kind, cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww):
-    """:func:`_lost_t_for`'s step of transfer ``kind`` (ratio or auto)."""
-    if kind == RATIO:
-        return _lost_ratio(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww)
-    return _lost_auto(cc, ff, ee, gg, vv, ss, per_channel, eps, tau, ww)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", **STEP)
@@ -193,6 +180,7 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind,
     sd = np.empty(BLOCK)
     par = np.empty(BLOCK)
     fit = np.empty(BLOCK)
+    tt = np.empty(BLOCK)
     tot = 0.0
     for lo in range(start, stop, BLOCK):
         hi = min(stop, lo + BLOCK)
@@ -209,8 +197,9 @@ def _lin_removed_range(start, stop, c, s, valid, basis, dx, neg, W, resid, kind,
                 for i in range(m):
                     fit[i] = cc[i] - rr[i]
                     par[i] = fit[i] + sd[i]
-                tot += _lost_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch],
-                               tau, W[lo:hi])
+                _finish_t(kind, cc, fit[:m], par[:m], fit[:m], vv, ss, per_channel, eps[ch], tau,
+                          0.0, tt[:m])
+                tot += _departure(cc, fit[:m], par[:m], tt[:m], vv, ss, per_channel, W[lo:hi])
     return tot
 
 

@@ -20,7 +20,7 @@ from numba import njit
 from .._parallel import chunked
 from ..models._kernels import _lobe_rho, _terms
 from ..models._numba import BLOCK, Specialised, frozen
-from ._linear_kernels import _finish, _finish_t, _lost_t, _removed, _scale  # per-channel steps
+from ._linear_kernels import _departure, _finish, _finish_t, _removed, _scale  # per-channel steps
 from ._transfer_codes import ADDITIVE
 
 
@@ -38,6 +38,7 @@ def _lobe_pass_for(kind, tkind, per_channel):
         par = np.empty(BLOCK)
         fit = np.empty(BLOCK)
         shp = np.empty(BLOCK)
+        tt = np.empty(BLOCK)
         tot = 0.0
         for lo in range(start, stop, BLOCK):
             hi = min(stop, lo + BLOCK)
@@ -66,8 +67,9 @@ def _lobe_pass_for(kind, tkind, per_channel):
                     _lobe_rho(dif, t1, t2, kd_fit[ch], f0_fit[ch], m, shp)  # the edited lobe
                     _scale(shp, ss, pc, m)
                     if mode == LOST:
-                        tot += _lost_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, pc,
-                                       eps[ch], tau, W[lo:hi])
+                        _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
+                                  tau, 0.0, tt[:m])
+                        tot += _departure(cc, fit[:m], par[:m], tt[:m], vv, ss, pc, W[lo:hi])
                     else:
                         _finish_t(tkind, cc, fit[:m], par[:m], shp[:m], vv, ss, pc, eps[ch],
                                   tau, b, out[ch, lo:hi])
