@@ -62,7 +62,11 @@ def node_sums(ji, ti, jo, to, jh, th, x, out):
 def _node(cos_t, scale, nodes, j, t, k):
     c = min(max(cos_t, 0.0), 1.0)
     x = np.arccos(c) * scale
-    jj = min(max(int(np.floor(x)), 0), nodes - 2)
+    jj = int(np.floor(x))  # clipped to [0, nodes - 2] by comparisons: numba compiles
+    if jj < 0:  # min and max of ints as a separate overload (a tenth of this kernel's compile)
+        jj = 0
+    if jj > nodes - 2:
+        jj = nodes - 2
     j[k] = jj
     t[k] = x - jj
 

@@ -193,8 +193,8 @@ def _schlick(cd):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ggx_rows(wi, wo, geo):
-    for i in range(wi.shape[0]):
+def _ggx_rows(lo, hi, wi, wo, geo):
+    for i in range(lo, hi):
         ci, co, hx, hy, hz, cd, above = _frame(wi, wo, i)
         geo[0, i] = INV_PI if above else 0.0
         geo[1, i] = _finite(hx**2 + hy**2)
@@ -206,8 +206,8 @@ def _ggx_rows(wi, wo, geo):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _abc_rows(wi, wo, geo):
-    for i in range(wi.shape[0]):
+def _abc_rows(lo, hi, wi, wo, geo):
+    for i in range(lo, hi):
         ci, co, _, _, hz, cd, above = _frame(wi, wo, i)
         ch = _clip01(hz)
         t = 2.0 * ch * _minimum(ci, co) / cd
@@ -228,8 +228,8 @@ def _minimum(a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _as_rows(wi, wo, norm, geo):
-    for i in range(wi.shape[0]):
+def _as_rows(lo, hi, wi, wo, norm, geo):
+    for i in range(lo, hi):
         ci0, co0, _, _, hz, cd, above = _frame(wi, wo, i)
         ci, co = _clip01(ci0), _clip01(co0)
         k1 = norm * (1.0 - (1.0 - 0.5 * ci) ** 5.0) * (1.0 - (1.0 - 0.5 * co) ** 5.0)
@@ -250,12 +250,22 @@ def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
 
 
+def _rows(kernel, wi, *args) -> None:
+    """A row kernel over every sample: in chunks on the thread pool for a table's worth (a
+    MERL table's 1.46 million pairs took 0.24 s on one core, a one-shot edit's first pass)."""
+    n = wi.shape[0]
+    if n >= PAR_MIN:
+        chunked(kernel, n, wi, *args)
+    else:
+        kernel(0, n, wi, *args)
+
+
 def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o (clipped to
     [0, 1]), Schlick weight, above the horizon (1 or 0)."""
     wi, wo = _pairs(wi, wo)
     geo = np.empty((7, wi.shape[0]))
-    _ggx_rows(wi, wo, geo)
+    _rows(_ggx_rows, wi, wo, geo)
     return geo
 
 
@@ -264,7 +274,7 @@ def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     factors 0 below the horizon (G = min(1, 2 cos_h min(cos_i, cos_o) / cos_d))."""
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
-    _abc_rows(wi, wo, geo)
+    _rows(_abc_rows, wi, wo, geo)
     return geo
 
 
@@ -275,7 +285,7 @@ def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
-    _as_rows(wi, wo, DIFFUSE_NORM, geo)
+    _rows(_as_rows, wi, wo, DIFFUSE_NORM, geo)
     return geo
 
 
