@@ -74,16 +74,19 @@ def _register_schemas() -> None:
 _register_schemas()
 
 
-def _harden_kernel_cache() -> None:
-    """A corrupt or unwritable numba cache is a miss with a warning, never an error
-    (:mod:`brdf_usd._kernel_cache`), set up when numba first loads."""
+def _set_up_numba() -> None:
+    """When numba first loads: a corrupt or unwritable kernel cache is a miss with a warning,
+    never an error (:mod:`brdf_usd._kernel_cache`), and its CPU target starts without
+    importing ``scipy.linalg`` (:mod:`brdf_usd._blas_probe`)."""
+    from ._blas_probe import skip_probe
     from ._imports import when_imported
     from ._kernel_cache import harden
 
     when_imported("numba", harden)
+    when_imported("numba", skip_probe)
 
 
-_harden_kernel_cache()
+_set_up_numba()
 
 # ``brdf_usd.edit`` and ``brdf_usd.fit`` are the front functions, and also the names of their
 # packages. Python sets a parent's attribute to a submodule only when it first loads it, so the
