@@ -250,7 +250,7 @@ def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
 
 
-def _rows(kernel, wi, *args) -> None:
+def _fill_rows(kernel, wi, *args) -> None:
     """A row kernel over every sample: in chunks on the thread pool for a table's worth (a
     MERL table's 1.46 million pairs took 0.24 s on one core, a one-shot edit's first pass)."""
     n = wi.shape[0]
@@ -265,7 +265,7 @@ def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     [0, 1]), Schlick weight, above the horizon (1 or 0)."""
     wi, wo = _pairs(wi, wo)
     geo = np.empty((7, wi.shape[0]))
-    _rows(_ggx_rows, wi, wo, geo)
+    _fill_rows(_ggx_rows, wi, wo, geo)
     return geo
 
 
@@ -274,7 +274,7 @@ def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     factors 0 below the horizon (G = min(1, 2 cos_h min(cos_i, cos_o) / cos_d))."""
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
-    _rows(_abc_rows, wi, wo, geo)
+    _fill_rows(_abc_rows, wi, wo, geo)
     return geo
 
 
@@ -285,7 +285,7 @@ def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
 
     wi, wo = _pairs(wi, wo)
     geo = np.empty((4, wi.shape[0]))
-    _rows(_as_rows, wi, wo, DIFFUSE_NORM, geo)
+    _fill_rows(_as_rows, wi, wo, DIFFUSE_NORM, geo)
     return geo
 
 
