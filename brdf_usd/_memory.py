@@ -16,6 +16,16 @@ memory until it exits, which is what a one-shot command does anyway. Library use
 same in their own processes with ``MALLOC_MMAP_THRESHOLD_=33554432`` and
 ``MALLOC_TRIM_THRESHOLD_=1073741824`` in the environment; any such setting of theirs (or
 ``GLIBC_TUNABLES``) is left as it is.
+
+:func:`no_huge_pages` turns off numpy's ``madvise(MADV_HUGEPAGE)`` on large arrays for the same
+process. Huge pages pay off for a long-lived process that touches its memory many times; a
+one-shot command touches most of it once, and on the benchmark VM (THP ``madvise`` mode, a
+ballooned guest) each fresh huge page was slow to get once the machine had been idle for a few
+seconds, as a farm job's machine is between jobs. Five alternating runs, 5 s apart: ``usdbrdf
+edit`` 2.75 s (system 1.47 s) with them, 1.93 s (0.52 s) without; back to back 2.52 / 2.07 s;
+``usdbrdf fit`` back to back 0.85 / 0.83 s, spaced 1.8-2.1 / 1.0-1.1 s. A user's own
+``NUMPY_MADVISE_HUGEPAGE`` is left as it is; library users get the same with
+``NUMPY_MADVISE_HUGEPAGE=0``.
 """
 
 from __future__ import annotations
@@ -49,3 +59,23 @@ def tune_malloc() -> bool:
             applied = False
     _done.append(applied)
     return applied
+
+
+def no_huge_pages() -> bool:
+    """Turn numpy's huge-page advice off once numpy loads (see the module docstring), unless
+    ``NUMPY_MADVISE_HUGEPAGE`` is set; True if it will be or was turned off."""
+    if os.environ.get("NUMPY_MADVISE_HUGEPAGE"):
+        return False
+    from ._imports import when_imported
+
+    when_imported("numpy", _advise_no_huge_pages)
+    return True
+
+
+def _advise_no_huge_pages() -> None:
+    import numpy
+
+    core = getattr(numpy, "_core", None) or numpy.core  # numpy 2, numpy 1
+    switch = getattr(core.multiarray, "_set_madvise_hugepage", None)
+    if switch is not None:  # (a numpy without it keeps its default)
+        switch(False)

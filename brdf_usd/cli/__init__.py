@@ -202,11 +202,13 @@ def _run(argv: list[str] | None) -> tuple[int, str | None]:
 def run() -> None:
     """The ``usdbrdf`` script: :func:`main`'s exit code; Ctrl-C anywhere is one line, 130.
 
-    The process keeps freed memory for reuse (:func:`brdf_usd._memory.tune_malloc`): a one-shot
-    command otherwise spends much of its time faulting in fresh pages."""
-    from .._memory import tune_malloc
+    The process keeps freed memory for reuse (:func:`brdf_usd._memory.tune_malloc`) and asks
+    for no huge pages (:func:`~brdf_usd._memory.no_huge_pages`): a one-shot command otherwise
+    spends much of its time faulting in fresh pages."""
+    from .._memory import no_huge_pages, tune_malloc
 
     tune_malloc()
+    no_huge_pages()
     try:
         code = main()
     except KeyboardInterrupt:  # between the commands' own handling (start-up, USD notes)
