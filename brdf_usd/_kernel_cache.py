@@ -34,20 +34,31 @@ def _warn_once(kind: str, text: str) -> None:
 
 def kernel_digest() -> str:
     """sha256 of the sources of every module of the package that uses numba (cached)."""
+    return _digests()[0]
+
+
+def source_digest() -> str:
+    """sha256 of the sources of every module of the package (cached; the array cache's key)."""
+    return _digests()[1]
+
+
+def _digests() -> tuple[str, str]:
     if not _digest:
         import hashlib
 
-        h = hashlib.sha256()
+        kernels, every = hashlib.sha256(), hashlib.sha256()
         root = Path(__file__).resolve().parent
         for path in sorted(root.rglob("*.py")):
             text = path.read_bytes()
+            entry = str(path.relative_to(root)).encode() + b"\0" + text
+            every.update(entry)
             if b"numba" in text:
-                h.update(str(path.relative_to(root)).encode() + b"\0" + text)
-        _digest.append(h.hexdigest())
+                kernels.update(entry)
+        _digest.append((kernels.hexdigest(), every.hexdigest()))
     return _digest[0]
 
 
-_digest: list[str] = []
+_digest: list[tuple[str, str]] = []
 
 
 def harden() -> None:

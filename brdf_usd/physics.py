@@ -137,6 +137,18 @@ def _azimuth_nodes(bm: np.ndarray, k: np.ndarray, n_azimuth: int):
 
 @lru_cache(maxsize=8)
 def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
+    """:func:`_quadrature_arrays`, built once and kept in the array cache
+    (:mod:`brdf_usd._array_cache`)."""
+    import hashlib
+
+    from ._array_cache import constant
+
+    key = hashlib.sha256(theta_bytes).hexdigest()[:20]
+    return constant(f"quadrature@{key}@{n_alpha}x{n_azimuth}",
+                    lambda: _quadrature_arrays(theta_bytes, n_alpha, n_azimuth))
+
+
+def _quadrature_arrays(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     theta = np.frombuffer(theta_bytes, np.float64)
     wi = incident_directions(theta)
     st, ct = wi[:, 0], wi[:, 2]
@@ -191,10 +203,7 @@ def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     cos_o = np.clip(wo[..., 2], 0.0, None)
     w = (w_alpha[..., None] * w_beta).reshape(theta.size, -1) * cos_o
     w *= math.pi / w.sum(axis=1, keepdims=True)
-    out = (wi[:, None, :], wo, w)
-    for a in out:
-        a.flags.writeable = False
-    return out
+    return wi[:, None, :], wo, w
 
 
 def albedo(
@@ -255,13 +264,18 @@ def _kernel_rho(m, p, theta_i, rho=None) -> np.ndarray | None:
 @lru_cache(maxsize=8)
 def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     """The quadrature's nodes at incident angles ``theta_bytes`` as (N, 3) arrays (default
-    resolution), cached: the kernels' geometry cache is keyed by the arrays' identity."""
-    wi, wo, _ = hemisphere_quadrature(np.frombuffer(theta_bytes, np.float64))
-    flat = (np.ascontiguousarray(np.broadcast_to(wi, wo.shape).reshape(-1, 3)),
-            np.ascontiguousarray(wo.reshape(-1, 3)))
-    for a in flat:
-        a.flags.writeable = False
-    return flat
+    resolution), cached (in the array cache too): the kernels' geometry cache is keyed by the
+    arrays' identity, and by their cache names across processes."""
+    import hashlib
+
+    from ._array_cache import constant
+
+    def build():
+        wi, wo, _ = hemisphere_quadrature(np.frombuffer(theta_bytes, np.float64))
+        return (np.ascontiguousarray(np.broadcast_to(wi, wo.shape).reshape(-1, 3)),
+                np.ascontiguousarray(wo.reshape(-1, 3)))
+
+    return constant(f"quadrature-nodes@{hashlib.sha256(theta_bytes).hexdigest()[:20]}", build)
 
 
 def measured_albedo(measured, theta_i, interpolation: str = "linear") -> np.ndarray:

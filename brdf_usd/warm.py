@@ -11,8 +11,9 @@ kind they meet: a full measured-like MERL table (the parallel passes run on full
 every model's fit, lobe and colour edits under every transfer, the plausibility verdict, an RGL
 file written from the MERL table and read, evaluated and lobe-edited (every model and transfer:
 the lobe kernels are specialised on the model, the transfer and the factors' layout), and the
-preview's texel preparation. It writes nothing but numba's cache (its own data lives in a
-temporary folder).
+preview's texel preparation. It writes nothing but numba's cache and the array cache beside it
+(:mod:`brdf_usd._array_cache`: the MERL bins' directions, weights and geometry, the albedo
+quadratures; its own data lives in a temporary folder).
 """
 
 from __future__ import annotations

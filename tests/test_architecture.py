@@ -23,7 +23,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "brdf_usd"
 LAYERS = {
     # base: helpers every layer uses; they import nothing above them.
     "errors": 0, "files": 0, "_parallel": 0, "_lazy": 0, "_progress": 0, "_extras": 0,
-    "_imports": 0, "_kernel_cache": 0, "_blas_probe": 0, "_memory": 0,
+    "_imports": 0, "_kernel_cache": 0, "_array_cache": 0, "_blas_probe": 0, "_memory": 0,
     # core: the numerical method, no USD, no GL, no CLI.
     "measured": 1, "models": 1, "fit": 1, "edit": 1, "physics": 1, "colour": 1, "transfer": 1,
     # above the core: the USD layer, the GLSL previews and the material library.

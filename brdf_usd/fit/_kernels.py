@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .._array_cache import constant, name_of
 from ..models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
 from ..models.base import schlick_weight
 
@@ -137,6 +138,12 @@ def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.take(a, idx, axis=0)
 
 
+#: The cosine of ``fit()``'s default cut-off (80 degrees), computed as ``problem._prepare`` does:
+#: the sampling of constant directions at it is kept in the array cache (other cut-offs are
+#: computed per process, so that the cache does not grow with every value a user tries).
+CACHED_CUT = float(np.cos(np.radians(80.0)))
+
+
 def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: float):
     """(idx, geo (4, n)): the samples inside the cut-off with a positive weight and their
     geometry (cos_i, cos_o, cos_h, cos_d), cached by the arrays' identity (read-only)."""
@@ -145,6 +152,22 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
         hit = _GEOMETRY.get(key)
     if hit is not None and hit[0] is wi and hit[1] is wo and hit[2] is weights:
         return hit[3], hit[4]
+    names = [name_of(a) for a in (wi, wo, weights)]
+    if all(names) and cos_cut == CACHED_CUT:  # a MERL table's bins: their geometry is constant
+        idx, geo = constant(f"fit-sampling@{'+'.join(names)}@{cos_cut!r}",
+                            lambda: _sampling_arrays(wi, wo, weights, cos_cut))
+    else:
+        idx, geo = _sampling_arrays(wi, wo, weights, cos_cut)
+        idx.flags.writeable = False
+        geo.flags.writeable = False
+    with _GEOMETRY_LOCK:
+        while len(_GEOMETRY) >= _GEOMETRY_SIZE:
+            _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
+        _GEOMETRY[key] = (wi, wo, weights, idx, geo)
+    return idx, geo
+
+
+def _sampling_arrays(wi, wo, weights, cos_cut: float) -> tuple[np.ndarray, np.ndarray]:
     zi, zo = wi[:, 2], wo[:, 2]
     keep = zi >= cos_cut  # (NaN: out)
     keep &= zo >= cos_cut
@@ -171,12 +194,6 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
     np.divide(np.add(ci, co, out=ch), np.multiply(cd, 2.0, out=tmp), out=ch)
     np.clip(ch, -1.0, 1.0, out=ch)
     np.minimum(cd, 1.0, out=cd)
-    idx.flags.writeable = False
-    geo.flags.writeable = False
-    with _GEOMETRY_LOCK:
-        while len(_GEOMETRY) >= _GEOMETRY_SIZE:
-            _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
-        _GEOMETRY[key] = (wi, wo, weights, idx, geo)
     return idx, geo
 
 

@@ -51,37 +51,51 @@ MARGIN = 2e-3
 PENALTY = 3.0
 
 
+def _row_arrays(theta, wi, wo, w) -> tuple[np.ndarray, ...]:
+    """(t_idx, flat, cos_i, cos_o, cos_h, cos_d, w, starts) of :class:`_Rows`: the nodes above
+    the horizon with a positive weight, sorted by angle, their geometry and weights, and where
+    each angle's nodes start."""
+    keep = (w > 0) & (wo[..., 2] > 1e-9)
+    flat = np.flatnonzero(keep)  # nodes sorted by angle
+    t_idx = flat // keep.shape[1]
+    # the geometry of np.sum(wi * wo, axis=-1) and the rest, node by node, without copies of
+    # the (n, 3) directions: wi is one direction per angle (a one-shot process pays for
+    # every fresh page it touches)
+    wo = wo.reshape(-1, 3)
+    wi = wi.reshape(-1, 3)
+    ci = wi[t_idx, 2]
+    co = np.take(wo[:, 2], flat)
+    tmp = np.empty(flat.size)
+    dot = np.multiply(wi[t_idx, 1], np.take(wo[:, 1], flat, out=tmp, mode="clip"))
+    dot += np.multiply(ci, co, out=tmp)
+    dot += np.multiply(wi[t_idx, 0], np.take(wo[:, 0], flat, out=tmp, mode="clip"), out=tmp)
+    dot += 1.0
+    dot *= 0.5
+    cd = np.sqrt(np.maximum(dot, 1e-300, out=dot), out=dot)
+    ch = np.divide(np.add(ci, co), np.multiply(cd, 2.0, out=tmp))
+    np.clip(ch, -1.0, 1.0, out=ch)
+    return (t_idx, flat, ci, co, ch, np.minimum(cd, 1.0, out=cd), w.reshape(-1)[flat],
+            np.searchsorted(t_idx, np.arange(theta.size)))
+
+
 class _Rows:
     """Albedo rows of a model at a set of incident angles: nodes as :class:`_Data` and the
     (T, n) matrix that integrates node values into directional albedos."""
 
     def __init__(self, theta: np.ndarray, resolution: tuple[int, int] | None):
+        import hashlib
+
+        from .._array_cache import constant
+
         theta = np.asarray(theta, np.float64)
         wi, wo, w = hemisphere_quadrature(theta, *(resolution or ()))
-        keep = (w > 0) & (wo[..., 2] > 1e-9)
-        flat = np.flatnonzero(keep)  # nodes sorted by angle
-        t_idx = flat // keep.shape[1]
-        # the geometry of np.sum(wi * wo, axis=-1) and the rest, node by node, without copies of
-        # the (n, 3) directions: wi is one direction per angle (a one-shot process pays for
-        # every fresh page it touches)
-        wo = wo.reshape(-1, 3)
-        wi = wi.reshape(-1, 3)
-        ci = wi[t_idx, 2]
-        co = np.take(wo[:, 2], flat)
-        tmp = np.empty(flat.size)
-        dot = np.multiply(wi[t_idx, 1], np.take(wo[:, 1], flat, out=tmp, mode="clip"))
-        dot += np.multiply(ci, co, out=tmp)
-        dot += np.multiply(wi[t_idx, 0], np.take(wo[:, 0], flat, out=tmp, mode="clip"), out=tmp)
-        dot += 1.0
-        dot *= 0.5
-        cd = np.sqrt(np.maximum(dot, 1e-300, out=dot), out=dot)
-        ch = np.divide(np.add(ci, co), np.multiply(cd, 2.0, out=tmp))
-        np.clip(ch, -1.0, 1.0, out=ch)
+        key = hashlib.sha256(theta.tobytes()).hexdigest()[:20]
+        t_idx, flat, ci, co, ch, cd, self.w, self.starts = constant(
+            f"albedo-rows@{key}@{'x'.join(map(str, resolution or ())) or 'default'}",
+            lambda: _row_arrays(theta, wi, wo, w))
         zeros = np.zeros((flat.size, 3))
-        self.nodes = _Data(_Lazy(wi, t_idx), _Lazy(wo, flat), ci, co, ch,
-                           np.minimum(cd, 1.0, out=cd), zeros, zeros)
-        self.w = w.reshape(-1)[flat]
-        self.starts = np.searchsorted(t_idx, np.arange(theta.size))
+        self.nodes = _Data(_Lazy(wi.reshape(-1, 3), t_idx), _Lazy(wo.reshape(-1, 3), flat), ci,
+                           co, ch, cd, zeros, zeros)
         self.theta = theta
 
     def _sum(self, values: np.ndarray, w: np.ndarray, starts: np.ndarray) -> np.ndarray:

@@ -86,7 +86,15 @@ def bin_centres() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=1)
 def bin_directions() -> tuple[np.ndarray, np.ndarray]:
-    """Direction pairs (wi, wo) at every bin centre, phi_h = 0; shared by all tables (cached).
+    """Direction pairs (wi, wo) (N, 3) at every bin centre, phi_h = 0, read-only; shared by all
+    tables (built once, kept in the array cache: :mod:`brdf_usd._array_cache`)."""
+    from .._array_cache import constant
+
+    return constant("merl-bin-directions", _bin_directions)
+
+
+def _bin_directions() -> tuple[np.ndarray, np.ndarray]:
+    """Direction pairs (wi, wo) at every bin centre, phi_h = 0.
 
     :func:`~.coordinates.directions_from_half_diff` of :func:`bin_centres`, bit for bit, built
     from the separable grid: the difference vector d(theta_d, phi_d) on its 90 x 180 grid,
@@ -113,15 +121,19 @@ def bin_directions() -> tuple[np.ndarray, np.ndarray]:
     np.subtract(np.multiply(t, s, out=wo[..., 0]), wx, out=wo[..., 0])
     np.subtract(0.0, wy, out=wo[..., 1])
     np.subtract(np.multiply(t, c, out=wo[..., 2]), wz, out=wo[..., 2])
-    wi, wo = wi.reshape(N_BINS, 3), wo.reshape(N_BINS, 3)
-    wi.flags.writeable = False
-    wo.flags.writeable = False
-    return wi, wo
+    return wi.reshape(N_BINS, 3), wo.reshape(N_BINS, 3)
 
 
 @lru_cache(maxsize=1)
 def bin_weights() -> np.ndarray:
-    """Solid-angle measure dwi dwo (sr^2) of every bin, integrated exactly over the bin (cached)."""
+    """Solid-angle measure dwi dwo (sr^2) of every bin, integrated exactly over the bin
+    (read-only; built once, kept in the array cache)."""
+    from .._array_cache import constant
+
+    return constant("merl-bin-weights", lambda: (_bin_weights(),))[0]
+
+
+def _bin_weights() -> np.ndarray:
     # dwi dwo = 4 cos(td) sin(th) sin(td) dth dph dtd dpd, integrated exactly over each bin;
     # phi_h spans 2 pi (isotropy) and each phi_d bin stands for phi_d and phi_d + pi.
     u = np.arange(RES_TH + 1) / RES_TH
@@ -131,9 +143,7 @@ def bin_weights() -> np.ndarray:
     w_d = 2.0 * (np.sin(td_edges[1:]) ** 2 - np.sin(td_edges[:-1]) ** 2)
     w_p = 2.0 * np.pi / RES_PD
     w = (2.0 * np.pi) * w_h[:, None, None] * w_d[None, :, None] * w_p
-    w = np.broadcast_to(w, SHAPE).ravel().copy()
-    w.flags.writeable = False
-    return w
+    return np.broadcast_to(w, SHAPE).ravel().copy()
 
 
 class MerlBrdf(MeasuredBrdf):

@@ -1,0 +1,178 @@
+"""Constant arrays kept on disk and memory-mapped by later processes (private).
+
+Some arrays are the same in every process of the same code: the MERL bin-centre directions and
+weights, a fit's sampling geometry over them, the models' geometry rows over them, the albedo
+quadrature's nodes. A fresh process computed them into fresh memory: a one-shot ``usdbrdf fit``
+spent about a third of its time there, most of it faulting in zeroed pages. :func:`constant`
+computes them once, writes them as ``.npy`` files, and maps them read-only in every later
+process: the pages come from the page cache (no arithmetic, no zeroing, one fault per 16 pages),
+and processes on one machine share them.
+
+- **Where**: ``$NUMBA_CACHE_DIR/brdf_usd-arrays`` when that is set (a container image's
+  ``usdbrdf warm`` fills it with the kernels), else ``$XDG_CACHE_HOME/usdbrdf/arrays``
+  (``~/.cache``). One folder per digest of the package's sources and numpy's version, so a
+  change of code is a miss; the least recently used of more than :data:`KEEP` such folders are
+  removed, and so are a folder's least recently used entries beyond :data:`MAX_BYTES`. Arrays
+  under :data:`MIN_BYTES` are computed in every process (cheaper than a file).
+- **Safe**: an entry is written into a temporary folder and renamed into place (a reader never
+  sees half an entry; of two writers, one wins and the other maps its entry). An unreadable or
+  misshapen entry is computed again and rewritten, an unwritable cache is bypassed (the arrays
+  are computed in memory); each says so once, with one warning line. A result never depends on
+  the cache: the arrays are bit for bit what ``build`` returns.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import shutil
+import tempfile
+import threading
+import weakref
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("brdf_usd")
+
+#: Digest folders kept (one per version of the code that ran here).
+KEEP = 3
+#: Arrays smaller than this (bytes, all of a name's together) are not worth a file.
+MIN_BYTES = 1 << 20
+#: Most bytes a digest folder keeps; beyond it the least recently used entries go.
+MAX_BYTES = 2 << 30
+_NAME = re.compile(r"[A-Za-z0-9@.=+_-]{1,200}")
+_lock = threading.Lock()
+_said: set[str] = set()
+#: id(array) -> (name, weak reference) of every array handed out and still alive.
+_names: dict[int, tuple[str, weakref.ref]] = {}
+_roots: list[Path] = []
+
+
+def root() -> Path:
+    """This code's folder of the cache (see the module docstring)."""
+    if not _roots:
+        from ._kernel_cache import source_digest
+
+        explicit = os.environ.get("NUMBA_CACHE_DIR")
+        base = (Path(explicit) / "brdf_usd-arrays" if explicit else
+                Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "usdbrdf"
+                / "arrays")
+        _roots.append(base / f"{source_digest()[:16]}-np{np.__version__}")
+    return _roots[0]
+
+
+def constant(name: str, build: Callable[[], tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    """The arrays ``build()`` returns, read-only: mapped from the cache, or built and cached.
+
+    Parameters
+    ----------
+    name : what the arrays are, unique within the package, including every value they depend
+        on that is not in the package's sources (letters, digits and ``@.=+_-``).
+    build : returns the arrays (numeric or boolean, any shape).
+    """
+    if not _NAME.fullmatch(name):
+        raise ValueError(f"array cache name {name!r}")
+    folder = root() / name
+    arrays = _read(folder)
+    if arrays is None:
+        arrays = tuple(np.asarray(a) for a in build())
+        if sum(a.nbytes for a in arrays) >= MIN_BYTES:
+            _write(folder, arrays)
+    with _lock:
+        for k, a in enumerate(arrays):
+            a.flags.writeable = False
+            _names[id(a)] = (f"{name}.{k}", weakref.ref(a, partial(_forget, id(a))))
+    return arrays
+
+
+def _forget(key: int, _ref) -> None:
+    _names.pop(key, None)
+
+
+def name_of(array) -> str | None:
+    """The cache name of an array :func:`constant` returned (to name constants derived from
+    it), else None."""
+    hit = _names.get(id(array))
+    return hit[0] if hit is not None and hit[1]() is array else None
+
+
+def _read(folder: Path) -> tuple[np.ndarray, ...] | None:
+    try:
+        files = sorted(folder.glob("*.npy"), key=lambda p: int(p.stem))
+    except (OSError, ValueError):
+        files = []
+    if not files:
+        return None
+    try:
+        if [int(p.stem) for p in files] != list(range(len(files))):
+            raise ValueError("missing arrays")
+        # np.asarray: plain read-only ndarrays sharing the mapping (not np.memmap instances)
+        arrays = tuple(np.asarray(np.load(p, mmap_mode="r", allow_pickle=False)) for p in files)
+    except (OSError, ValueError, EOFError) as exc:
+        _warn_once("corrupt", f"array cache entry {folder} is unreadable ({exc}); computing it "
+                   "again")
+        shutil.rmtree(folder, ignore_errors=True)
+        return None
+    try:
+        os.utime(folder)  # recently used (see _evict)
+    except OSError:
+        pass
+    return arrays
+
+
+def _write(folder: Path, arrays: tuple[np.ndarray, ...]) -> None:
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        new = not any(folder.parent.iterdir())
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    except OSError as exc:
+        _warn_once("unwritable", f"array cache {folder.parent} is not writable "
+                   f"({exc.strerror or exc}); constant arrays are computed in every process")
+        return
+    try:
+        for k, a in enumerate(arrays):
+            np.save(tmp / f"{k}.npy", a, allow_pickle=False)
+        os.rename(tmp, folder)  # atomic; fails where another process was first
+    except OSError:
+        pass
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if new:
+        _prune(folder.parent)
+    _evict(folder.parent)
+
+
+def _prune(current: Path) -> None:
+    """Remove the least recently written digest folders beyond :data:`KEEP`."""
+    try:
+        others = [p for p in current.parent.iterdir() if p.is_dir() and p != current]
+        others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in others[KEEP - 1:]:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _evict(digest: Path) -> None:
+    """Remove the least recently used entries of ``digest`` beyond :data:`MAX_BYTES`."""
+    try:
+        entries = [(p.stat().st_mtime, sum(f.stat().st_size for f in p.iterdir()), p)
+                   for p in digest.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    except OSError:
+        return
+    total = sum(size for _, size, _ in entries)
+    for _, size, path in sorted(entries):
+        if total <= MAX_BYTES:
+            break
+        shutil.rmtree(path, ignore_errors=True)
+        total -= size
+
+
+def _warn_once(kind: str, text: str) -> None:
+    if kind not in _said:
+        _said.add(kind)
+        log.warning("%s", text)
