@@ -43,7 +43,7 @@ KEEP = 3
 #: Arrays smaller than this (bytes, all of a name's together) are not worth a file.
 MIN_BYTES = 1 << 20
 #: Most bytes a digest folder keeps; beyond it the least recently used entries go.
-MAX_BYTES = 2 << 30
+MAX_BYTES = 1 << 30
 _NAME = re.compile(r"[A-Za-z0-9@.=+_-]{1,200}")
 _lock = threading.Lock()
 _said: set[str] = set()

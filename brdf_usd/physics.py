@@ -73,6 +73,27 @@ N_HEMISPHERE = 12
 #: Quadrature resolution: cells in alpha (2 nodes each) and nodes along each azimuth arc.
 N_ALPHA = 64
 N_AZIMUTH = 64
+
+#: The angle sets (as bytes) that are the package's own, the same in every process: their
+#: quadratures, and the models' geometry over them, are kept in the array cache
+#: (:mod:`brdf_usd._array_cache`). Any other set (an RGL file's incident slices, a caller's
+#: angles) is computed in each process, so that the cache does not grow with every file.
+_SHARED_ANGLES: set[bytes] = set()
+
+
+def share_angles(theta_i: np.ndarray) -> None:
+    """Count ``theta_i`` (radians) among the package's own angle sets (see ``_SHARED_ANGLES``)."""
+    _SHARED_ANGLES.add(np.asarray(theta_i, np.float64).reshape(-1).tobytes())
+
+
+share_angles(THETA_I)
+share_angles(DENSE_THETA_I)
+
+
+def _readonly(arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 #: Smallest lobe half-width (radians) the alpha map resolves with full relative resolution.
 ALPHA0 = 1e-5
 #: Smallest aspect ratio of the azimuth map (cos(theta_i) otherwise, see the code).
@@ -137,15 +158,19 @@ def _azimuth_nodes(bm: np.ndarray, k: np.ndarray, n_azimuth: int):
 
 @lru_cache(maxsize=8)
 def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
-    """:func:`_quadrature_arrays`, built once and kept in the array cache
-    (:mod:`brdf_usd._array_cache`)."""
+    """:func:`_quadrature_arrays`, read-only; kept in the array cache for the package's own
+    angle sets (:func:`share_angles`)."""
     import hashlib
 
     from ._array_cache import constant
 
+    def build():
+        return _quadrature_arrays(theta_bytes, n_alpha, n_azimuth)
+
+    if theta_bytes not in _SHARED_ANGLES:
+        return _readonly(build())
     key = hashlib.sha256(theta_bytes).hexdigest()[:20]
-    return constant(f"quadrature@{key}@{n_alpha}x{n_azimuth}",
-                    lambda: _quadrature_arrays(theta_bytes, n_alpha, n_azimuth))
+    return constant(f"quadrature@{key}@{n_alpha}x{n_azimuth}", build)
 
 
 def _quadrature_arrays(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
@@ -264,8 +289,8 @@ def _kernel_rho(m, p, theta_i, rho=None) -> np.ndarray | None:
 @lru_cache(maxsize=8)
 def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     """The quadrature's nodes at incident angles ``theta_bytes`` as (N, 3) arrays (default
-    resolution), cached (in the array cache too): the kernels' geometry cache is keyed by the
-    arrays' identity, and by their cache names across processes."""
+    resolution), read-only, cached: the kernels' geometry cache is keyed by the arrays'
+    identity (and, for the package's own angle sets, kept in the array cache with them)."""
     import hashlib
 
     from ._array_cache import constant
@@ -275,6 +300,8 @@ def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
         return (np.ascontiguousarray(np.broadcast_to(wi, wo.shape).reshape(-1, 3)),
                 np.ascontiguousarray(wo.reshape(-1, 3)))
 
+    if theta_bytes not in _SHARED_ANGLES:
+        return _readonly(build())
     return constant(f"quadrature-nodes@{hashlib.sha256(theta_bytes).hexdigest()[:20]}", build)
 
 
@@ -292,6 +319,8 @@ def incidence_quadrature(n: int = N_HEMISPHERE) -> tuple[np.ndarray, np.ndarray]
     x, w = np.polynomial.legendre.leggauss(int(n))
     theta = (x + 1.0) * (math.pi / 4)
     weight = w * (math.pi / 4) * np.sin(2.0 * theta)
+    if n == N_HEMISPHERE:
+        share_angles(theta)
     return theta, weight / weight.sum()
 
 

@@ -164,3 +164,20 @@ def test_old_code_versions_and_least_used_entries_are_removed(cache_root, monkey
     ac.constant("first", lambda: (payload + 1,))  # used again: the second is now the oldest
     ac.constant("third", lambda: (payload + 3,))
     assert sorted(p.name for p in cache_root.iterdir()) == ["first", "third"]
+
+
+def test_only_the_package_s_own_angle_sets_are_kept(cache_root):
+    from brdf_usd import physics
+
+    physics._quadrature.cache_clear()
+    try:
+        # an RGL file's incident slices, a caller's angles: computed, read-only, not kept
+        _, wo, _ = physics.hemisphere_quadrature(np.radians([7.0, 33.3, 61.0]))
+        assert not wo.flags.writeable and ac.name_of(wo) is None
+        assert not cache_root.exists() or not any(cache_root.iterdir())
+        _, wo, w = physics.hemisphere_quadrature(physics.DENSE_THETA_I)
+        assert ac.name_of(wo) is not None
+        assert [p.name.split("@")[0] for p in cache_root.iterdir()] == ["quadrature"]
+        np.testing.assert_allclose(w.sum(axis=1), np.pi, rtol=1e-12)
+    finally:
+        physics._quadrature.cache_clear()

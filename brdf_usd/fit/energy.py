@@ -33,6 +33,7 @@ from ..physics import (
     hemisphere_quadrature,
     incidence_quadrature,
     measured_albedo,
+    share_angles,
 )
 from .problem import _box_lsq, _Data, _Lazy
 
@@ -158,6 +159,7 @@ def _solver_rows() -> tuple[_Rows, _Rows]:
     """The solver's angles (the hemispherical quadrature plus both ends of the dense grid) at
     its own resolution and at the physics module's."""
     theta = np.concatenate([incidence_quadrature()[0], [DENSE_THETA_I[0], DENSE_THETA_I[-1]]])
+    share_angles(theta)  # the same in every process: its quadratures go to the array cache
     return _Rows(theta, SOLVER_RESOLUTION), _Rows(theta, None)
 
 
