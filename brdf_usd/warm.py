@@ -28,10 +28,12 @@ from pathlib import Path
 
 @dataclass
 class WarmReport:
-    """What :func:`warm` did: the steps with their seconds, and where the cache is."""
+    """What :func:`warm` did: the steps with their seconds, and where the caches are."""
 
     steps: dict[str, float] = field(default_factory=dict)
     cache_dir: str = ""
+    #: Where the constant arrays went (:mod:`brdf_usd._array_cache`).
+    arrays_dir: str = ""
 
     @property
     def seconds(self) -> float:
@@ -39,6 +41,7 @@ class WarmReport:
 
     def to_dict(self) -> dict:
         return {"seconds": round(self.seconds, 2), "cache_dir": self.cache_dir,
+                "arrays_dir": self.arrays_dir,
                 "steps": {k: round(v, 2) for k, v in self.steps.items()}}
 
 
@@ -116,7 +119,9 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
 def warm(progress: Callable[[str], None] | None = None) -> WarmReport:
     """Compile (or load from the cache) every kernel the commands use; see the module
     docstring. ``progress`` is called with each step's name before it runs."""
-    report = WarmReport(cache_dir=cache_dir())
+    from ._array_cache import root
+
+    report = WarmReport(cache_dir=cache_dir(), arrays_dir=str(root()))
     with tempfile.TemporaryDirectory(prefix="usdbrdf-warm-") as tmp:
         t0 = time.perf_counter()
         steps = _steps(Path(tmp))

@@ -3,6 +3,7 @@ error and never a different result (brdf_usd._kernel_cache); pxr and numba load 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -122,6 +123,11 @@ def test_after_warm_the_commands_compile_nothing(table, tmp_path):
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     r = run(["warm", "--json"], env, timeout=900)
     assert r.returncode == 0, r.stderr
+    arrays = Path(json.loads(r.stdout)["arrays_dir"])  # the constant arrays beside the kernels
+    assert arrays.parent == tmp_path / "cache" / "brdf_usd-arrays"
+    kept = sorted(p.name for p in arrays.iterdir())
+    assert {"merl-bin-directions", "merl-bin-weights"} <= set(kept)
+    assert len([k for k in kept if k.startswith("model-geometry-")]) == 3  # every model
     debug = {**env, "NUMBA_DEBUG_CACHE": "1"}
     for args in (["fit", str(table), "--json"],
                  ["edit", str(table), "--set", "roughness=0.2", "-o", str(tmp_path / "e.binary")],
@@ -132,6 +138,7 @@ def test_after_warm_the_commands_compile_nothing(table, tmp_path):
         assert r.returncode in (0, 1), r.stderr
         saved = [line for line in r.stdout.splitlines() if "data saved" in line]
         assert saved == [], f"{args[0]} compiled {saved}"
+        assert sorted(p.name for p in arrays.iterdir()) == kept  # and computed no constant
 
 
 @pytest.mark.slow

@@ -17,8 +17,8 @@ Examples:
 )
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def command(as_json):
-    """Fill numba's kernel cache by running every kind of fit, edit, verdict and RGL read on
-    small synthetic data (nothing is written but the cache).
+    """Fill numba's kernel cache and the constant arrays beside it by running every kind of
+    fit, edit, verdict and RGL read on small synthetic data (nothing is written but the caches).
 
     A fresh process then loads the compiled kernels instead of compiling them: run it once
     after installing, and in a container image's build step (with the NUMBA_CACHE_DIR the jobs
@@ -37,4 +37,5 @@ def command(as_json):
     if as_json:
         echo_json(report.to_dict())
         return
-    click.echo(f"kernels ready in {report.seconds:.1f} s (cache: {report.cache_dir})")
+    click.echo(f"kernels ready in {report.seconds:.1f} s (cache: {report.cache_dir}; "
+               f"arrays: {report.arrays_dir})")
