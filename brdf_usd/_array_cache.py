@@ -113,8 +113,9 @@ def _read(folder: Path) -> tuple[np.ndarray, ...] | None:
         # np.asarray: plain read-only ndarrays sharing the mapping (not np.memmap instances)
         arrays = tuple(np.asarray(np.load(p, mmap_mode="r", allow_pickle=False)) for p in files)
     except (OSError, ValueError, EOFError) as exc:
-        _warn_once("corrupt", f"array cache entry {folder} is unreadable ({exc}); computing it "
-                   "again")
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        _warn_once("corrupt", f"array cache entry {folder} is unreadable ({reason}); computing "
+                   "it again")
         shutil.rmtree(folder, ignore_errors=True)
         return None
     try:
