@@ -137,6 +137,12 @@ def _write(folder: Path, arrays: tuple[np.ndarray, ...]) -> None:
     try:
         for k, a in enumerate(arrays):
             np.save(tmp / f"{k}.npy", a, allow_pickle=False)
+    except OSError as exc:  # a full disk, a file size limit
+        shutil.rmtree(tmp, ignore_errors=True)
+        _warn_once("unwritable", f"array cache {folder.parent} could not be written "
+                   f"({exc.strerror or exc}); constant arrays are computed in every process")
+        return
+    try:
         os.rename(tmp, folder)  # atomic; fails where another process was first
     except OSError:
         pass

@@ -118,6 +118,30 @@ def test_an_unwritable_cache_is_bypassed_with_one_warning(table, tmp_path):
     assert "not writable" in said[0]
 
 
+def test_a_full_disk_leaves_no_half_entry_and_warns_once(table, tmp_path):
+    import resource
+
+    def small_files():  # writes past 4 MB fail (EFBIG), as on a full disk; Python ignores SIGXFSZ
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4 << 20, 4 << 20))
+
+    first, _ = _fit(table, _env(tmp_path / "ok"))
+    r = subprocess.run([sys.executable, "-c", "from brdf_usd.cli import run; run()", "fit",
+                        str(table), "--json"], capture_output=True, text=True, timeout=300,
+                       cwd=ROOT, env=_env(tmp_path / "full"), preexec_fn=small_files)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    got.pop("seconds", None)
+    assert got == first
+    said = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(said) == 1 and "could not be written" in said[0], said
+    digest = next((tmp_path / "full" / "usdbrdf" / "arrays").iterdir())
+    # only the entries that fitted under the limit, whole; no temporary folder left
+    assert all(not p.name.startswith(".") for p in digest.iterdir())
+    for entry in digest.iterdir():
+        for f in entry.iterdir():
+            np.load(f, mmap_mode="r")
+
+
 @pytest.fixture
 def cache_root(tmp_path, monkeypatch):
     digest = tmp_path / "arrays" / "current"
