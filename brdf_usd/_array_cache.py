@@ -83,9 +83,26 @@ def constant(name: str, build: Callable[[], tuple[np.ndarray, ...]]) -> tuple[np
         if sum(a.nbytes for a in arrays) >= MIN_BYTES:
             _write(folder, arrays)
     with _lock:
-        for k, a in enumerate(arrays):
-            a.flags.writeable = False
+        for k, a in enumerate(read_only(arrays)):
             _names[id(a)] = (f"{name}.{k}", weakref.ref(a, partial(_forget, id(a))))
+    return arrays
+
+
+def derived(prefix: str, inputs: tuple, build: Callable[[], tuple[np.ndarray, ...]],
+            keep: bool = True) -> tuple[np.ndarray, ...]:
+    """The arrays ``build()`` makes from ``inputs``, read-only: a :func:`constant` named after
+    ``prefix`` and the inputs' names where every input is one (and ``keep``), else built in
+    this process."""
+    names = [name_of(a) for a in inputs]
+    if keep and all(names):
+        return constant(f"{prefix}@{'+'.join(names)}", build)
+    return read_only(build())
+
+
+def read_only(arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    """``arrays``, each made read-only (the same objects)."""
+    for a in arrays:
+        a.flags.writeable = False
     return arrays
 
 

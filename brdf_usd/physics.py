@@ -88,12 +88,6 @@ def share_angles(theta_i: np.ndarray) -> None:
 
 share_angles(THETA_I)
 share_angles(DENSE_THETA_I)
-
-
-def _readonly(arrays: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-    for a in arrays:
-        a.flags.writeable = False
-    return arrays
 #: Smallest lobe half-width (radians) the alpha map resolves with full relative resolution.
 ALPHA0 = 1e-5
 #: Smallest aspect ratio of the azimuth map (cos(theta_i) otherwise, see the code).
@@ -162,13 +156,13 @@ def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     angle sets (:func:`share_angles`)."""
     import hashlib
 
-    from ._array_cache import constant
+    from ._array_cache import constant, read_only
 
     def build():
         return _quadrature_arrays(theta_bytes, n_alpha, n_azimuth)
 
     if theta_bytes not in _SHARED_ANGLES:
-        return _readonly(build())
+        return read_only(build())
     key = hashlib.sha256(theta_bytes).hexdigest()[:20]
     return constant(f"quadrature@{key}@{n_alpha}x{n_azimuth}", build)
 
@@ -293,7 +287,7 @@ def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     identity (and, for the package's own angle sets, kept in the array cache with them)."""
     import hashlib
 
-    from ._array_cache import constant
+    from ._array_cache import constant, read_only
 
     def build():
         wi, wo, _ = hemisphere_quadrature(np.frombuffer(theta_bytes, np.float64))
@@ -301,7 +295,7 @@ def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
                 np.ascontiguousarray(wo.reshape(-1, 3)))
 
     if theta_bytes not in _SHARED_ANGLES:
-        return _readonly(build())
+        return read_only(build())
     return constant(f"quadrature-nodes@{hashlib.sha256(theta_bytes).hexdigest()[:20]}", build)
 
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._array_cache import constant, name_of
+from .._array_cache import derived
 from ..models.ashikhmin_shirley import DIFFUSE_NORM as AS_DIFFUSE_NORM
 from ..models.base import schlick_weight
 
@@ -152,14 +152,10 @@ def _sampling(wi: np.ndarray, wo: np.ndarray, weights: np.ndarray, cos_cut: floa
         hit = _GEOMETRY.get(key)
     if hit is not None and hit[0] is wi and hit[1] is wo and hit[2] is weights:
         return hit[3], hit[4]
-    names = [name_of(a) for a in (wi, wo, weights)]
-    if all(names) and cos_cut == CACHED_CUT:  # a MERL table's bins: their geometry is constant
-        idx, geo = constant(f"fit-sampling@{'+'.join(names)}@{cos_cut!r}",
-                            lambda: _sampling_arrays(wi, wo, weights, cos_cut))
-    else:
-        idx, geo = _sampling_arrays(wi, wo, weights, cos_cut)
-        idx.flags.writeable = False
-        geo.flags.writeable = False
+    # a MERL table's bins are constants of the array cache: so is their geometry
+    idx, geo = derived(f"fit-sampling@{cos_cut!r}", (wi, wo, weights),
+                       lambda: _sampling_arrays(wi, wo, weights, cos_cut),
+                       keep=cos_cut == CACHED_CUT)
     with _GEOMETRY_LOCK:
         while len(_GEOMETRY) >= _GEOMETRY_SIZE:
             _GEOMETRY.pop(next(iter(_GEOMETRY)), None)

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .._array_cache import constant, name_of
+from .._array_cache import derived
 from .._parallel import chunked
 from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, STEP, Specialised, frozen
 
@@ -305,13 +305,9 @@ def shared_geometry(kind: int, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
     hit = _GEOMETRY.get(key)
     if hit is not None and hit[0] is wi and hit[1] is wo:
         return hit[2]
-    names = name_of(wi), name_of(wo)
-    if all(names):  # constants of the array cache (a MERL table's bins): so are their rows
-        rows, = constant(f"model-geometry-{kind}@{names[0]}+{names[1]}",
-                         lambda: (_GEOMETRY_BUILDERS[kind](wi, wo),))
-    else:
-        rows = _GEOMETRY_BUILDERS[kind](wi, wo)
-        rows.flags.writeable = False
+    # a MERL table's bins are constants of the array cache: so are their rows
+    rows, = derived(f"model-geometry-{kind}", (wi, wo),
+                    lambda: (_GEOMETRY_BUILDERS[kind](wi, wo),))
     while len(_GEOMETRY) >= _GEOMETRY_SIZE:
         _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
     _GEOMETRY[key] = (wi, wo, rows)
