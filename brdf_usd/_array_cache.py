@@ -14,6 +14,10 @@ and processes on one machine share them.
   change of code is a miss; the least recently used of more than :data:`KEEP` such folders are
   removed, and so are a folder's least recently used entries beyond :data:`MAX_BYTES`. Arrays
   under :data:`MIN_BYTES` are computed in every process (cheaper than a file).
+- **Written behind**: a new entry is written by a background thread while the process goes
+  on (a first use writes a few hundred MB while numba compiles: a third of a second less on 2
+  cores); the interpreter waits for it at exit, and :func:`flush` waits for it sooner (the CLI
+  does, so that a warning still comes before the command ends).
 - **Safe**: an entry is written into a temporary folder and renamed into place (a reader never
   sees half an entry; of two writers, one wins and the other maps its entry). An unreadable or
   misshapen entry is computed again and rewritten, an unwritable cache is bypassed (the arrays
@@ -47,6 +51,9 @@ MAX_BYTES = 1 << 30
 _NAME = re.compile(r"[A-Za-z0-9@.=+_-]{1,200}")
 _lock = threading.Lock()
 _said: set[str] = set()
+#: folder -> the arrays a background thread is writing there (this process maps them from memory).
+_pending: dict[Path, tuple[np.ndarray, ...]] = {}
+_writers: list[threading.Thread] = []
 #: id(array) -> (name, weak reference) of every array handed out and still alive.
 _names: dict[int, tuple[str, weakref.ref]] = {}
 _roots: list[Path] = []
@@ -72,16 +79,20 @@ def constant(name: str, build: Callable[[], tuple[np.ndarray, ...]]) -> tuple[np
     ----------
     name : what the arrays are, unique within the package, including every value they depend
         on that is not in the package's sources (letters, digits and ``@.=+_-``).
-    build : returns the arrays (numeric or boolean, any shape).
+    build : returns the arrays (numeric or boolean, any shape), which nothing else writes to
+        (they are made read-only, and written to the cache behind the caller's back).
     """
     if not _NAME.fullmatch(name):
         raise ValueError(f"array cache name {name!r}")
     folder = root() / name
-    arrays = _read(folder)
+    with _lock:
+        arrays = _pending.get(folder)
     if arrays is None:
-        arrays = tuple(np.asarray(a) for a in build())
+        arrays = _read(folder)
+    if arrays is None:
+        arrays = read_only(tuple(np.asarray(a) for a in build()))
         if sum(a.nbytes for a in arrays) >= MIN_BYTES:
-            _write(folder, arrays)
+            _write_behind(folder, arrays)
     with _lock:
         for k, a in enumerate(read_only(arrays)):
             _names[id(a)] = (f"{name}.{k}", weakref.ref(a, partial(_forget, id(a))))
@@ -140,6 +151,37 @@ def _read(folder: Path) -> tuple[np.ndarray, ...] | None:
     except OSError:
         pass
     return arrays
+
+
+def _write_behind(folder: Path, arrays: tuple[np.ndarray, ...]) -> None:
+    """:func:`_write` on a thread of its own (not a daemon: the interpreter waits for it)."""
+
+    def run() -> None:
+        try:
+            _write(folder, arrays)
+        finally:
+            with _lock:
+                _pending.pop(folder, None)
+
+    with _lock:
+        _pending[folder] = arrays
+        _writers[:] = [t for t in _writers if t.is_alive()]
+        writer = threading.Thread(target=run, name="brdf_usd-array-cache")
+        _writers.append(writer)
+    writer.start()
+
+
+def flush() -> None:
+    """Wait until every entry this process is writing is in place (or given up, with its
+    warning)."""
+    while True:
+        with _lock:
+            writers = [t for t in _writers if t.is_alive()]
+            _writers[:] = writers
+        if not writers:
+            return
+        for t in writers:
+            t.join()
 
 
 def _write(folder: Path, arrays: tuple[np.ndarray, ...]) -> None:

@@ -119,7 +119,7 @@ def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
 def warm(progress: Callable[[str], None] | None = None) -> WarmReport:
     """Compile (or load from the cache) every kernel the commands use; see the module
     docstring. ``progress`` is called with each step's name before it runs."""
-    from ._array_cache import root
+    from ._array_cache import flush, root
 
     report = WarmReport(cache_dir=cache_dir(), arrays_dir=str(root()))
     with tempfile.TemporaryDirectory(prefix="usdbrdf-warm-") as tmp:
@@ -132,4 +132,7 @@ def warm(progress: Callable[[str], None] | None = None) -> WarmReport:
             t0 = time.perf_counter()
             step()
             report.steps[name] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        flush()  # the constant arrays on disk before the report says where they are
+        report.steps["arrays"] = time.perf_counter() - t0
     return report

@@ -161,6 +161,10 @@ def test_in_process_names_and_read_only(cache_root):
     assert ac.name_of(a) == "test-pair.0" and ac.name_of(b) == "test-pair.1"
     assert ac.name_of(big) is None
     assert not a.flags.writeable and not b.flags.writeable
+    a1, _ = ac.constant("test-pair", build)  # while it is written: the same arrays
+    assert a1 is a and calls == [1]
+    ac.flush()
+    assert sorted(p.name for p in (cache_root / "test-pair").iterdir()) == ["0.npy", "1.npy"]
     a2, b2 = ac.constant("test-pair", build)  # from the file now
     assert calls == [1]
     np.testing.assert_array_equal(a2, big * 2.0)
@@ -179,14 +183,19 @@ def test_old_code_versions_and_least_used_entries_are_removed(cache_root, monkey
         old.mkdir(parents=True)
         os.utime(old, (time.time() - 1000 + k, time.time() - 1000 + k))
     payload = np.zeros(200_000)  # 1.6 MB an entry
-    ac.constant("first", lambda: (payload + 1,))
+
+    def constant(name, value):
+        ac.constant(name, lambda: (payload + value,))
+        ac.flush()
+
+    constant("first", 1)
     kept = sorted(p.name for p in base.iterdir())
     assert kept == ["current", "old3", "old4"]  # KEEP = 3 digest folders
     monkeypatch.setattr(ac, "MAX_BYTES", 4_000_000)
-    ac.constant("second", lambda: (payload + 2,))
+    constant("second", 2)
     time.sleep(0.01)
-    ac.constant("first", lambda: (payload + 1,))  # used again: the second is now the oldest
-    ac.constant("third", lambda: (payload + 3,))
+    constant("first", 1)  # used again: the second is now the oldest
+    constant("third", 3)
     assert sorted(p.name for p in cache_root.iterdir()) == ["first", "third"]
 
 
@@ -201,6 +210,7 @@ def test_only_the_package_s_own_angle_sets_are_kept(cache_root):
         assert not cache_root.exists() or not any(cache_root.iterdir())
         _, wo, w = physics.hemisphere_quadrature(physics.DENSE_THETA_I)
         assert ac.name_of(wo) is not None
+        ac.flush()
         assert [p.name.split("@")[0] for p in cache_root.iterdir()] == ["quadrature"]
         np.testing.assert_allclose(w.sum(axis=1), np.pi, rtol=1e-12)
     finally:

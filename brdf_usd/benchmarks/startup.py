@@ -23,6 +23,7 @@ cores: the empty-cache runs compile every kernel an edit needs).
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import resource
@@ -50,6 +51,7 @@ def _folder() -> Path:
         from ..measured.synthetic import synthetic_merl
 
         folder = Path(tempfile.mkdtemp(prefix="usdbrdf-startup-"))
+        atexit.register(shutil.rmtree, folder, True)  # also where the first-use case never runs
         synthetic_merl(seed=0, preset="gold")[0].save(folder / "gold.binary")
         _cache["folder"] = folder
     return _cache["folder"]

@@ -152,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     with _output_scope():
         with usd_diagnostics() as notes:
             code, error = _run(argv)
+            _finish_writes()
         notes += oiio_pending()
         if error is not None:
             if notes:
@@ -162,6 +163,14 @@ def main(argv: list[str] | None = None) -> int:
             for note in notes:
                 _say(f"usdbrdf: warning: {note}")
     return code
+
+
+def _finish_writes() -> None:
+    """Wait for the array cache's writes in progress (:func:`brdf_usd._array_cache.flush`),
+    so that their warnings come as ``usdbrdf: warning:`` lines before the command ends."""
+    cache = sys.modules.get("brdf_usd._array_cache")  # never loaded: nothing to wait for
+    if cache is not None:
+        cache.flush()
 
 
 def _say(line: str) -> None:
