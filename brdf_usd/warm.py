@@ -14,6 +14,12 @@ the lobe kernels are specialised on the model, the transfer and the factors' lay
 preview's texel preparation. It writes nothing but numba's cache and the array cache beside it
 (:mod:`brdf_usd._array_cache`: the MERL bins' directions, weights and geometry, the albedo
 quadratures; its own data lives in a temporary folder).
+
+numba keys every cache entry on the CPU it compiled for, this machine's model and features by
+default: an image warmed on one CPU model and run on another compiles again in every job. The
+report says which (:func:`kernel_target`); ``NUMBA_CPU_NAME`` with ``NUMBA_CPU_FEATURES`` set
+in the image's environment (``x86-64-v3`` and empty: any x86-64 with AVX2) makes the entries
+serve every such machine (docs/install.md gives what that costs the warm kernels).
 """
 
 from __future__ import annotations
@@ -34,6 +40,10 @@ class WarmReport:
     cache_dir: str = ""
     #: Where the constant arrays went (:mod:`brdf_usd._array_cache`).
     arrays_dir: str = ""
+    #: The CPU the kernels were compiled for (:func:`kernel_target`).
+    cpu: str = ""
+    #: Whether they serve any CPU of that name, not only this machine's model and features.
+    portable: bool = False
 
     @property
     def seconds(self) -> float:
@@ -41,7 +51,7 @@ class WarmReport:
 
     def to_dict(self) -> dict:
         return {"seconds": round(self.seconds, 2), "cache_dir": self.cache_dir,
-                "arrays_dir": self.arrays_dir,
+                "arrays_dir": self.arrays_dir, "cpu": self.cpu, "portable": self.portable,
                 "steps": {k: round(v, 2) for k, v in self.steps.items()}}
 
 
@@ -52,6 +62,18 @@ def cache_dir() -> str:
     if explicit:
         return explicit
     return str(Path(__file__).resolve().parent / "**" / "__pycache__")
+
+
+def kernel_target() -> tuple[str, bool]:
+    """The CPU numba compiles for (``NUMBA_CPU_NAME``, else this machine's model), and whether
+    its cache entries serve other machines: numba keys each entry on the CPU name and feature
+    list, which are this machine's own unless ``NUMBA_CPU_FEATURES`` is set (empty with
+    ``NUMBA_CPU_NAME=generic``). Loads numba."""
+    from numba.core import config
+    from numba.core.registry import cpu_target
+
+    name = cpu_target.target_context.codegen().magic_tuple()[1]
+    return str(name), config.CPU_NAME is not None and config.CPU_FEATURES is not None
 
 
 def _steps(folder: Path) -> list[tuple[str, Callable[[], object]]]:
@@ -135,4 +157,5 @@ def warm(progress: Callable[[str], None] | None = None) -> WarmReport:
         t0 = time.perf_counter()
         flush()  # the constant arrays on disk before the report says where they are
         report.steps["arrays"] = time.perf_counter() - t0
+    report.cpu, report.portable = kernel_target()
     return report

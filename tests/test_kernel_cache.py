@@ -116,6 +116,27 @@ def test_schemas_register_when_usd_loads_after_brdf_usd():
     assert r.stdout.split() == ["True", "True"]
 
 
+def test_warm_says_whether_the_kernels_serve_other_cpus():
+    # numba keys each cache entry on the CPU name and features: this machine's own by default
+    # (an image warmed on one CPU model compiles again on every other), a fixed pair when both
+    # variables are set (and NUMBA_CPU_NAME=generic fixes the features to none)
+    code = "from brdf_usd.warm import kernel_target; print(*kernel_target())"
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CPU_")}
+    cases = {"host": {}, "name only": {"NUMBA_CPU_NAME": "x86-64"},
+             "v3": {"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CPU_FEATURES": ""},
+             "generic": {"NUMBA_CPU_NAME": "generic"}}
+    got = {}
+    for case, env in cases.items():
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=300, cwd=ROOT, env={**clean, **env})
+        assert r.returncode == 0, r.stderr
+        got[case] = r.stdout.split()
+    import llvmlite.binding as ll
+
+    assert got == {"host": [ll.get_host_cpu_name(), "False"], "name only": ["x86-64", "False"],
+                   "v3": ["x86-64-v3", "True"], "generic": ["generic", "True"]}
+
+
 @pytest.mark.slow
 def test_after_warm_the_commands_compile_nothing(table, tmp_path):
     # usdbrdf warm in an empty cache, then the everyday commands in fresh processes: numba
@@ -123,7 +144,9 @@ def test_after_warm_the_commands_compile_nothing(table, tmp_path):
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     r = run(["warm", "--json"], env, timeout=900)
     assert r.returncode == 0, r.stderr
-    arrays = Path(json.loads(r.stdout)["arrays_dir"])  # the constant arrays beside the kernels
+    report = json.loads(r.stdout)
+    assert report["portable"] is ("NUMBA_CPU_NAME" in os.environ)  # unset: this CPU only
+    arrays = Path(report["arrays_dir"])  # the constant arrays beside the kernels
     assert arrays.parent == tmp_path / "cache" / "brdf_usd-arrays"
     kept = sorted(p.name for p in arrays.iterdir())
     assert {"merl-bin-directions", "merl-bin-weights"} <= set(kept)
