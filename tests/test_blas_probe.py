@@ -11,7 +11,7 @@ import textwrap
 
 import pytest
 
-#: A fresh process: a kernel of the package (the GGX geometry rows, which load numba's CPU
+#: A fresh process: a kernel of the package (the GGX model's pass, which loads numba's CPU
 #: target as every kernel does), then numba's np.dot, np.linalg.solve and np.convolve.
 _CODE = textwrap.dedent("""
     import json, sys
@@ -19,9 +19,11 @@ _CODE = textwrap.dedent("""
         import scipy.linalg
     import numpy as np
     import brdf_usd
-    from brdf_usd.models._kernels import ggx_geometry
+    from brdf_usd.models import MODELS
+    from brdf_usd.models._kernels import model_rho
     n = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
-    geo = ggx_geometry(n, n[::-1])
+    rho = model_rho(MODELS["ggx"], {"diffuse": (0.5,) * 3, "specular": (0.04,) * 3,
+                                    "roughness": 0.3}, n, n[::-1])
     after_kernel = "scipy.linalg" in sys.modules
     from numba import njit
     from numba.np import arraymath
@@ -38,7 +40,7 @@ _CODE = textwrap.dedent("""
     print(json.dumps({
         "after_kernel": after_kernel,
         "have_blas": bool(arraymath._HAVE_BLAS),
-        "geometry": geo.tolist(),
+        "rho": rho.tolist(),
         "dot": bool(np.allclose(dot, a @ b, rtol=1e-12)),
         "solve": bool(np.allclose(sol, np.linalg.solve(a, b[:, 0]), rtol=1e-12)),
         "convolve": bool(np.allclose(conv, np.convolve(x, y), rtol=1e-12)),
@@ -62,4 +64,4 @@ def test_a_kernel_loads_no_scipy_linalg_and_numba_linear_algebra_still_works(tmp
     preloaded = _run("preloaded", tmp_path / "b")
     assert preloaded["have_blas"] is True  # scipy.linalg already there: numba's own probe
     assert preloaded["dot"] and preloaded["solve"] and preloaded["convolve"]
-    assert fresh["geometry"] == preloaded["geometry"]  # the kernels' results are the same
+    assert fresh["rho"] == preloaded["rho"]  # the kernels' results are the same

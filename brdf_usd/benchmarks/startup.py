@@ -8,8 +8,10 @@ are not what it waits for. Every figure here is a ratio of two things measured i
 
 - ``first use, empty kernel cache``: ``usdbrdf edit T --set roughness=0.3 -o OUT`` (and
   ``usdbrdf fit T``) with ``NUMBA_CACHE_DIR`` an empty folder (a new user, a new container),
-  against the same command once that cache is filled. ``compile_cpu_s`` in ``extra`` is the
-  CPU time the first run spent beyond the second: the time numba spent compiling.
+  against the same command once that cache is filled; and the seconds that run spent
+  compiling, from numba's compile events (the goal: at most 3 s). ``extra_cpu_s`` in ``extra``
+  is the CPU time the first run spent beyond the second: compiling, caching the kernels, and
+  computing the constant arrays of :mod:`brdf_usd._array_cache` the first time.
 - ``first call in a fresh process``: fit, edit, verdict and a preview, each called twice in one
   new interpreter (the cache as a user has it after first use); the ratio is first / second.
 - ``usdbrdf fit FILE``: the whole command's wall time against the in-process fit's.
@@ -80,29 +82,65 @@ def _median(values):
     return v[len(v) // 2]
 
 
+#: The CLI, with numba's compile events summed (outermost ones only: a kernel's compile
+#: includes its callees') and written as JSON to the file named by the first argument.
+_TIMED_CLI = r"""
+import atexit, json, sys, time
+from brdf_usd._imports import when_imported
+report, sys.argv = sys.argv[1], ["usdbrdf", *sys.argv[2:]]
+spent = {"compile_s": 0.0, "kernels": 0}
+def listen():
+    from numba.core import event
+    class Compiles(event.Listener):
+        depth = 0
+        def on_start(self, ev):
+            if self.depth == 0:
+                self.t0 = time.perf_counter()
+            self.depth += 1
+        def on_end(self, ev):
+            self.depth -= 1
+            if self.depth == 0:
+                spent["compile_s"] += time.perf_counter() - self.t0
+                spent["kernels"] += 1
+    event.register("numba:compile", Compiles())
+when_imported("numba", listen)
+atexit.register(lambda: open(report, "w").write(json.dumps(spent)))
+from brdf_usd.cli import run
+run()
+"""
+
+
 def _first_use(repeats: int) -> list[Result]:
     folder = _folder()
     table = str(folder / "gold.binary")
     commands = {
-        "edit": _cli("edit", table, "--set", "roughness=0.3", "-o", str(folder / "out.binary")),
-        "fit": _cli("fit", table, "--json"),
+        "edit": ("edit", table, "--set", "roughness=0.3", "-o", str(folder / "out.binary")),
+        "fit": ("fit", table, "--json"),
     }
+    report = folder / "compiles.json"
     out = []
     for name, args in commands.items():
-        cold, warm = [], []
+        cold, warm, compiles = [], [], []
         for k in range(max(1, min(repeats, 2))):
             env = {"NUMBA_CACHE_DIR": str(folder / f"numba-{name}-{k}")}
-            cold.append(_run(args, env))
-            warm.append(_run(args, env))
+            report.unlink(missing_ok=True)
+            cold.append(_run(["-c", _TIMED_CLI, str(report), *args], env))
+            compiles.append(json.loads(report.read_text()))
+            warm.append(_run(_cli(*args), env))
         cw, cc = _median([c[0] for c in cold]), _median([c[1] for c in cold])
         ww, wc = _median([w[0] for w in warm]), _median([w[1] for w in warm])
+        spent = _median([c["compile_s"] for c in compiles])
+        extra = {"first_cpu_s": round(cc, 2), "warm_cpu_s": round(wc, 2),
+                 "extra_cpu_s": round(cc - wc, 2), "kernels_compiled": compiles[0]["kernels"]}
         out.append(Result(
-            f"startup: usdbrdf {name}, first use (empty kernel cache)", cw,
-            ww + COMPILE_GOAL_S, baseline_s=ww, repeats=len(cold),
-            note="vs the same command with the cache filled; target: at most "
-                 f"{COMPILE_GOAL_S:g} s more than that",
-            extra={"first_cpu_s": round(cc, 2), "warm_cpu_s": round(wc, 2),
-                   "compile_cpu_s": round(cc - wc, 2)}))
+            f"startup: usdbrdf {name}, first use (empty kernel cache)", cw, None,
+            baseline_s=ww, repeats=len(cold),
+            note="vs the same command with the cache filled (the difference: compiling, and "
+                 "computing the constant arrays of the array cache once)", extra=extra))
+        out.append(Result(
+            f"startup: usdbrdf {name}, first use: seconds compiling", spent, COMPILE_GOAL_S,
+            repeats=len(cold), note="numba's compile events of that run, outermost ones "
+                                    f"summed; target {COMPILE_GOAL_S:g} s", extra=extra))
     return out
 
 

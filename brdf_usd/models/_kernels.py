@@ -1,5 +1,6 @@
-"""numba kernels of the lobe models (GGX, Ashikhmin-Shirley, ABC): their per-sample geometry and
-their evaluation, the models' fast path.
+"""numba kernels of the lobe models (GGX, Ashikhmin-Shirley, ABC): their evaluation from
+per-sample geometry rows (:mod:`._geometry`, numpy: computed once per sampling), the models'
+fast path.
 
 A model names its kernel in its spec (``Model.kernel``), one of the kinds below. :func:`model_rho`
 evaluates a model at direction pairs from the geometry rows (cached by the direction arrays'
@@ -24,7 +25,8 @@ from numba import njit
 
 from .._array_cache import derived
 from .._parallel import chunked
-from ._numba import BLOCK, FAST, INV_PI, PAR_MIN, STEP, Specialised, frozen
+from ._geometry import abc_geometry, as_geometry, ggx_geometry
+from ._numba import BLOCK, FAST, PAR_MIN, STEP, Specialised, frozen
 
 # -- the lobe models' terms (GGX, Ashikhmin-Shirley, ABC) --------------------------------------
 #
@@ -147,150 +149,6 @@ _RHO_RANGE = Specialised(_rho_range_for)  # (kind, per_channel) -> kernel
 
 # -- per-sample geometry (numba) -----------------------------------------------------------------
 #
-# The rows are what the numpy formulas of the models compute at each direction pair (local frame
-# of models.base.local_frame: h = (wi + wo) / |wi + wo|, cos_d = wi . h, above = cos_i > 0 and
-# cos_o > 0), in one pass with the same operations in the same order (the GGX and ABC rows equal
-# those of numpy bit for bit; Ashikhmin-Shirley's pow and log may differ from numpy's in the last
-# bit); non-finite values become 0 as the kernels expect, except where a row says otherwise.
-
-_DBL_MAX = np.finfo(np.float64).max
-
-
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
-def _frame(wi, wo, i):
-    ci, co = wi[i, 2], wo[i, 2]
-    hx, hy, hz = wi[i, 0] + wo[i, 0], wi[i, 1] + wo[i, 1], wi[i, 2] + wo[i, 2]
-    n = math.sqrt(hx * hx + hy * hy + hz * hz)
-    hx, hy, hz = hx / n, hy / n, hz / n
-    cd = wi[i, 0] * hx + wi[i, 1] * hy + wi[i, 2] * hz
-    return ci, co, hx, hy, hz, cd, ci > 0.0 and co > 0.0
-
-
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
-def _clip01(x):
-    """np.clip(x, 0, 1): NaN stays NaN."""
-    if x < 0.0:
-        return 0.0
-    if x > 1.0:
-        return 1.0
-    return x
-
-
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
-def _finite(x):
-    """np.nan_to_num(x, nan=0, posinf=0) (neginf: the most negative double)."""
-    if x != x or x == math.inf:
-        return 0.0
-    if x == -math.inf:
-        return -_DBL_MAX
-    return x
-
-
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
-def _schlick(cd):
-    m = _clip01(1.0 - cd)
-    m2 = m * m
-    return m2 * m2 * m
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _ggx_rows(lo, hi, wi, wo, geo):
-    for i in range(lo, hi):
-        ci, co, hx, hy, hz, cd, above = _frame(wi, wo, i)
-        geo[0, i] = INV_PI if above else 0.0
-        geo[1, i] = _finite(hx**2 + hy**2)
-        geo[2, i] = _finite(hz**2)
-        geo[3, i] = _finite(_clip01(ci))
-        geo[4, i] = _finite(_clip01(co))
-        geo[5, i] = _finite(_schlick(cd))
-        geo[6, i] = 1.0 if above else 0.0
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _abc_rows(lo, hi, wi, wo, geo):
-    for i in range(lo, hi):
-        ci, co, _, _, hz, cd, above = _frame(wi, wo, i)
-        ch = _clip01(hz)
-        t = 2.0 * ch * _minimum(ci, co) / cd
-        g = _minimum(1.0, t)
-        gfac = g * INV_PI / (ci * co)
-        geo[0, i] = INV_PI if above else 0.0
-        geo[1, i] = _finite(1.0 - ch)
-        geo[2, i] = _finite(gfac) if above else 0.0
-        geo[3, i] = _finite(_clip01(cd))
-
-
-@njit(cache=True, nogil=True, error_model="numpy", **STEP)
-def _minimum(a, b):
-    """np.minimum: NaN propagates."""
-    if a != a or b != b:
-        return a + b
-    return a if a < b else b
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _as_rows(lo, hi, wi, wo, norm, geo):
-    for i in range(lo, hi):
-        ci0, co0, _, _, hz, cd, above = _frame(wi, wo, i)
-        ci, co = _clip01(ci0), _clip01(co0)
-        k1 = norm * (1.0 - (1.0 - 0.5 * ci) ** 5.0) * (1.0 - (1.0 - 0.5 * co) ** 5.0)
-        geo[0, i] = k1 if above and k1 == k1 else 0.0  # ci, co in [0, 1]: k1 is finite
-        # ln cos_h in [-inf, 0]; the most negative double where it is -inf or undefined or the
-        # sample is below the horizon: exp(n x) is then 0 for every exponent n >= 1
-        ln = math.log(_clip01(hz))
-        geo[1, i] = ln if above and ln > -math.inf else -_DBL_MAX
-        inv = 1.0 / (cd * max(ci0, co0))
-        geo[2, i] = inv if above and abs(inv) < math.inf else 0.0
-        geo[3, i] = _schlick(1.0 if cd != cd else cd) if above else 0.0
-
-
-def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 3) float64 directions, read-only (:func:`frozen`: one specialisation of the row
-    kernels, whether the caller's arrays are writeable or not)."""
-    return (frozen(np.asarray(wi, np.float64).reshape(-1, 3)),
-            frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
-
-
-def _fill_rows(kernel, wi, *args) -> None:
-    """A row kernel over every sample: in chunks on the thread pool for a table's worth (a
-    MERL table's 1.46 million pairs took 0.24 s on one core, a one-shot edit's first pass)."""
-    n = wi.shape[0]
-    if n >= PAR_MIN:
-        chunked(kernel, n, wi, *args)
-    else:
-        kernel(0, n, wi, *args)
-
-
-def ggx_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """(7, N) rows of the GGX kernels: 1/pi or 0, sin^2 h, cos^2 h, cos_i, cos_o (clipped to
-    [0, 1]), Schlick weight, above the horizon (1 or 0)."""
-    wi, wo = _pairs(wi, wo)
-    geo = np.empty((7, wi.shape[0]))
-    _fill_rows(_ggx_rows, wi, wo, geo)
-    return geo
-
-
-def abc_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """(4, N) rows of the ABC kernels: 1/pi, 1 - cos_h, G / (pi cos_i cos_o) and wi.h, with the
-    factors 0 below the horizon (G = min(1, 2 cos_h min(cos_i, cos_o) / cos_d))."""
-    wi, wo = _pairs(wi, wo)
-    geo = np.empty((4, wi.shape[0]))
-    _fill_rows(_abc_rows, wi, wo, geo)
-    return geo
-
-
-def as_geometry(wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
-    """(4, N) rows of the Ashikhmin-Shirley kernels: K1, ln cos_h, 1 / (cos_d max(cos_i, cos_o))
-    and the Schlick weight, all 0 (ln: the most negative double) below the horizon."""
-    from .ashikhmin_shirley import DIFFUSE_NORM
-
-    wi, wo = _pairs(wi, wo)
-    geo = np.empty((4, wi.shape[0]))
-    _fill_rows(_as_rows, wi, wo, DIFFUSE_NORM, geo)
-    return geo
-
-
-_GEOMETRY_BUILDERS = {}  # kind -> builder, filled below
 _GEOMETRY: dict = {}  # (kind, id(wi), id(wo)) -> (wi, wo, rows): a small cache
 _GEOMETRY_SIZE = 4
 
@@ -307,7 +165,7 @@ def shared_geometry(kind: int, wi: np.ndarray, wo: np.ndarray) -> np.ndarray:
         return hit[2]
     # a MERL table's bins are constants of the array cache: so are their rows
     rows, = derived(f"model-geometry-{kind}", (wi, wo),
-                    lambda: (_GEOMETRY_BUILDERS[kind](wi, wo),))
+                    lambda: (_GEOMETRY_BUILDERS[kind](wi, wo),))  # numpy: see ._geometry
     while len(_GEOMETRY) >= _GEOMETRY_SIZE:
         _GEOMETRY.pop(next(iter(_GEOMETRY)), None)
     _GEOMETRY[key] = (wi, wo, rows)
@@ -365,4 +223,5 @@ def _kind(model) -> int | None:
     return _KINDS.get(model.kernel)
 
 
-_GEOMETRY_BUILDERS.update({GGX: ggx_geometry, ASHIKHMIN_SHIRLEY: as_geometry, ABC: abc_geometry})
+#: kind -> the builder of its rows (numpy, :mod:`._geometry`).
+_GEOMETRY_BUILDERS = {GGX: ggx_geometry, ASHIKHMIN_SHIRLEY: as_geometry, ABC: abc_geometry}
