@@ -312,14 +312,18 @@ def _hemisphere(rng, n):
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
-def test_the_renormalisers_node_pass_is_the_numpy_one():
-    from brdf_usd.edit._energy_kernels import hats
-    from brdf_usd.edit.energy import sample_nodes
+def test_the_renormaliser_scales_at_the_sampling_s_hat_positions():
+    from brdf_usd.edit.energy import Renormaliser, sample_nodes
 
     rng = np.random.default_rng(9)
     wi, wo = _hemisphere(rng, 3000), _hemisphere(rng, 3000)
     wi[:5], wo[:5] = [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]  # on a node: theta = 0
-    ours = hats(wi, wo, NODES, False)
-    for (ja, ta), (jb, tb) in zip(sample_nodes(wi, wo), ours, strict=True):
-        np.testing.assert_array_equal(ja, jb)
-        np.testing.assert_allclose(ta, tb, atol=1e-12)
+    r = Renormaliser(wi, wo, np.ones((3, 3000), bool))
+    want = [a for pair in sample_nodes(wi, wo) for a in pair]
+    for got, ref in zip((r.ji, r.ti, r.jo, r.to, r.jh, r.th), want, strict=True):
+        np.testing.assert_array_equal(got, ref)
+        assert not got.flags.writeable  # shared: the kernel's one specialisation
+    assert np.all(r.ji[:5] == 0) and np.all(r.ti[:5] == 0.0)
+    k = np.ones((2 * NODES, 3))
+    x = rng.uniform(0.0, 1.0, (3, 3000))
+    np.testing.assert_allclose(r.scale(x, k), x, rtol=1e-15)  # factors of 1 keep everything

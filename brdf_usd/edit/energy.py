@@ -366,6 +366,10 @@ class Renormaliser:
     """The reciprocal scaling ``T q(theta_i) q(theta_o) p(theta_h)`` over one measured sampling
     (the samples' hat positions cached).
 
+    The hat positions (:func:`sample_nodes`) are constants of a sampling: a MERL table's bins
+    keep theirs in the array cache (:mod:`brdf_usd._array_cache`: computed once per machine),
+    an RGL file's 8192 pairs take about a millisecond.
+
     Parameters
     ----------
     wi, wo : (N, 3) sample directions.
@@ -375,13 +379,13 @@ class Renormaliser:
     """
 
     def __init__(self, wi, wo, valid, kernels: bool = True, parallel: bool = True):
-        if kernels:
-            from ._energy_kernels import hats
+        from .._array_cache import derived
 
-            nodes = hats(wi, wo, NODES, parallel)
-        else:
-            nodes = sample_nodes(wi, wo)
-        (self.ji, self.ti), (self.jo, self.to), (self.jh, self.th) = nodes
+        def nodes():
+            return tuple(a for pair in sample_nodes(wi, wo) for a in pair)
+
+        self.ji, self.ti, self.jo, self.to, self.jh, self.th = derived(
+            "energy-nodes", (wi, wo), nodes)
         self.valid = np.ascontiguousarray(valid, bool)
         self.kernels = bool(kernels)
         self.parallel = bool(parallel)
