@@ -161,8 +161,8 @@ def test_in_process_names_and_read_only(cache_root):
     assert ac.name_of(a) == "test-pair.0" and ac.name_of(b) == "test-pair.1"
     assert ac.name_of(big) is None
     assert not a.flags.writeable and not b.flags.writeable
-    a1, _ = ac.constant("test-pair", build)  # while it is written: the same arrays
-    assert a1 is a and calls == [1]
+    a1, _ = ac.constant("test-pair", build)  # while it is written (or after): not built again
+    assert calls == [1] and np.array_equal(a1, a)
     ac.flush()
     assert sorted(p.name for p in (cache_root / "test-pair").iterdir()) == ["0.npy", "1.npy"]
     a2, b2 = ac.constant("test-pair", build)  # from the file now
@@ -174,6 +174,33 @@ def test_in_process_names_and_read_only(cache_root):
     assert not (cache_root / "test-small").exists() and small.sum() == 8
     with pytest.raises(ValueError):
         ac.constant("../escape", build)
+
+
+def test_an_entry_being_written_is_served_from_memory(cache_root, monkeypatch):
+    import threading
+
+    gate = threading.Event()
+    write = ac._write
+
+    def slow_write(folder, arrays):  # a disk slower than the process
+        gate.wait(60)
+        write(folder, arrays)
+
+    monkeypatch.setattr(ac, "_write", slow_write)
+    calls = []
+
+    def build():
+        calls.append(1)
+        return (np.arange(200_000, dtype=np.float64),)
+
+    a, = ac.constant("slow", build)
+    b, = ac.constant("slow", build)  # the write is pending: the same arrays, not built again
+    assert b is a and calls == [1] and not (cache_root / "slow").exists()
+    gate.set()
+    ac.flush()
+    assert sorted(p.name for p in cache_root.iterdir()) == ["slow"]  # whole, no temporary
+    c, = ac.constant("slow", build)
+    assert calls == [1] and isinstance(c.base, np.memmap) and np.array_equal(c, a)
 
 
 def test_old_code_versions_and_least_used_entries_are_removed(cache_root, monkeypatch):
