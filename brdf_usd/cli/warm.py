@@ -24,7 +24,8 @@ def command(as_json):
     A fresh process then loads the compiled kernels instead of compiling them: run it once
     after installing, and in a container image's build step (with the NUMBA_CACHE_DIR the jobs
     will have, if they set one), so render-farm jobs never compile. Takes about a minute with
-    an empty cache and a few seconds with a full one.
+    an empty cache and about 15 s with a full one (most of it the sample weights of the RGL
+    file it writes).
 
     The kernels are for this machine's CPU model unless NUMBA_CPU_NAME and NUMBA_CPU_FEATURES
     are set (the same in the jobs): NUMBA_CPU_NAME=x86-64-v3 NUMBA_CPU_FEATURES= serves every
