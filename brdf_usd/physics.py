@@ -86,6 +86,24 @@ def share_angles(theta_i: np.ndarray) -> None:
     _SHARED_ANGLES.add(np.asarray(theta_i, np.float64).reshape(-1).tobytes())
 
 
+def angle_constant(prefix: str, theta_i: np.ndarray | bytes, build: Callable, detail: str = ""
+                   ) -> tuple[np.ndarray, ...]:
+    """``build()``'s arrays over the incident angles ``theta_i``, read-only: kept in the array
+    cache (:func:`brdf_usd._array_cache.constant`, named ``prefix``, a digest of the angles and
+    ``detail``) where they are one of the package's own sets (:func:`share_angles`), else built
+    in this process."""
+    import hashlib
+
+    from ._array_cache import constant, read_only
+
+    key = theta_i if isinstance(theta_i, bytes) else (
+        np.asarray(theta_i, np.float64).reshape(-1).tobytes())
+    if key not in _SHARED_ANGLES:
+        return read_only(build())
+    name = f"{prefix}@{hashlib.sha256(key).hexdigest()[:20]}"
+    return constant(f"{name}@{detail}" if detail else name, build)
+
+
 share_angles(THETA_I)
 share_angles(DENSE_THETA_I)
 #: Smallest lobe half-width (radians) the alpha map resolves with full relative resolution.
@@ -153,18 +171,10 @@ def _azimuth_nodes(bm: np.ndarray, k: np.ndarray, n_azimuth: int):
 @lru_cache(maxsize=8)
 def _quadrature(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
     """:func:`_quadrature_arrays`, read-only; kept in the array cache for the package's own
-    angle sets (:func:`share_angles`)."""
-    import hashlib
-
-    from ._array_cache import constant, read_only
-
-    def build():
-        return _quadrature_arrays(theta_bytes, n_alpha, n_azimuth)
-
-    if theta_bytes not in _SHARED_ANGLES:
-        return read_only(build())
-    key = hashlib.sha256(theta_bytes).hexdigest()[:20]
-    return constant(f"quadrature@{key}@{n_alpha}x{n_azimuth}", build)
+    angle sets (:func:`angle_constant`)."""
+    return angle_constant("quadrature", theta_bytes,
+                          partial(_quadrature_arrays, theta_bytes, n_alpha, n_azimuth),
+                          f"{n_alpha}x{n_azimuth}")
 
 
 def _quadrature_arrays(theta_bytes: bytes, n_alpha: int, n_azimuth: int):
@@ -285,18 +295,13 @@ def _flat_nodes(theta_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     """The quadrature's nodes at incident angles ``theta_bytes`` as (N, 3) arrays (default
     resolution), read-only, cached: the kernels' geometry cache is keyed by the arrays'
     identity (and, for the package's own angle sets, kept in the array cache with them)."""
-    import hashlib
-
-    from ._array_cache import constant, read_only
 
     def build():
         wi, wo, _ = hemisphere_quadrature(np.frombuffer(theta_bytes, np.float64))
         return (np.ascontiguousarray(np.broadcast_to(wi, wo.shape).reshape(-1, 3)),
                 np.ascontiguousarray(wo.reshape(-1, 3)))
 
-    if theta_bytes not in _SHARED_ANGLES:
-        return read_only(build())
-    return constant(f"quadrature-nodes@{hashlib.sha256(theta_bytes).hexdigest()[:20]}", build)
+    return angle_constant("quadrature-nodes", theta_bytes, build)
 
 
 def measured_albedo(measured, theta_i, interpolation: str = "linear") -> np.ndarray:

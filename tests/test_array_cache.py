@@ -234,6 +234,12 @@ def test_only_the_package_s_own_angle_sets_are_kept(cache_root):
         # an RGL file's incident slices, a caller's angles: computed, read-only, not kept
         _, wo, _ = physics.hemisphere_quadrature(np.radians([7.0, 33.3, 61.0]))
         assert not wo.flags.writeable and ac.name_of(wo) is None
+        # the albedo rows of the dense angles a fit's plausibility check found too bright
+        from brdf_usd.fit.energy import _Rows
+
+        rows = _Rows(physics.DENSE_THETA_I[3::4], None)
+        assert not rows.w.flags.writeable and ac.name_of(rows.w) is None
+        ac.flush()
         assert not cache_root.exists() or not any(cache_root.iterdir())
         _, wo, w = physics.hemisphere_quadrature(physics.DENSE_THETA_I)
         assert ac.name_of(wo) is not None

@@ -30,6 +30,7 @@ import numpy as np
 from ..physics import (
     ALBEDO_TOLERANCE,
     DENSE_THETA_I,
+    angle_constant,
     hemisphere_quadrature,
     incidence_quadrature,
     measured_albedo,
@@ -84,16 +85,13 @@ class _Rows:
     (T, n) matrix that integrates node values into directional albedos."""
 
     def __init__(self, theta: np.ndarray, resolution: tuple[int, int] | None):
-        import hashlib
-
-        from .._array_cache import constant
-
         theta = np.asarray(theta, np.float64)
         wi, wo, w = hemisphere_quadrature(theta, *(resolution or ()))
-        key = hashlib.sha256(theta.tobytes()).hexdigest()[:20]
-        t_idx, flat, ci, co, ch, cd, self.w, self.starts = constant(
-            f"albedo-rows@{key}@{'x'.join(map(str, resolution or ())) or 'default'}",
-            lambda: _row_arrays(theta, wi, wo, w))
+        # kept in the array cache for the package's own angle sets only (not for the subsets
+        # of DENSE_THETA_I that a fit's plausibility check picks)
+        t_idx, flat, ci, co, ch, cd, self.w, self.starts = angle_constant(
+            "albedo-rows", theta, lambda: _row_arrays(theta, wi, wo, w),
+            "x".join(map(str, resolution or ())) or "default")
         zeros = np.zeros((flat.size, 3))
         self.nodes = _Data(_Lazy(wi.reshape(-1, 3), t_idx), _Lazy(wo.reshape(-1, 3), flat), ci,
                            co, ch, cd, zeros, zeros)
