@@ -93,8 +93,8 @@ def constant(name: str, build: Callable[[], tuple[np.ndarray, ...]]) -> tuple[np
         arrays = read_only(tuple(np.asarray(a) for a in build()))
         if sum(a.nbytes for a in arrays) >= MIN_BYTES:
             _write_behind(folder, arrays)
-    with _lock:
-        for k, a in enumerate(read_only(arrays)):
+    with _lock:  # (read-only in every case: mapped, pending or just built)
+        for k, a in enumerate(arrays):
             _names[id(a)] = (f"{name}.{k}", weakref.ref(a, partial(_forget, id(a))))
     return arrays
 

@@ -313,17 +313,25 @@ def _hemisphere(rng, n):
 
 
 def test_the_renormaliser_scales_at_the_sampling_s_hat_positions():
-    from brdf_usd.edit.energy import Renormaliser, sample_nodes
+    from brdf_usd.edit.energy import Renormaliser
 
+    # in the plane phi = 0: theta_i = 2.25 steps of the node grid, theta_o = 4.5 steps on the
+    # same side, so theta_h = (theta_i + theta_o) / 2 = 3.375 steps; and both at the pole
+    step = 0.5 * np.pi / (NODES - 1)
+    a, b = 2.25 * step, 4.5 * step
+    wi = np.array([[np.sin(a), 0.0, np.cos(a)], [0.0, 0.0, 1.0]])
+    wo = np.array([[np.sin(b), 0.0, np.cos(b)], [0.0, 0.0, 1.0]])
+    r = Renormaliser(wi, wo, np.ones((3, 2), bool))
+    for (j, t), want in zip(((r.ji, r.ti), (r.jo, r.to), (r.jh, r.th)),
+                            ((2, 0.25), (4, 0.5), (3, 0.375)), strict=True):
+        assert j[0] == want[0] and t[0] == pytest.approx(want[1], abs=1e-9)
+        assert j[1] == 0 and t[1] == 0.0  # theta = 0: on the first node
+        assert not j.flags.writeable and not t.flags.writeable  # one kernel specialisation
     rng = np.random.default_rng(9)
     wi, wo = _hemisphere(rng, 3000), _hemisphere(rng, 3000)
-    wi[:5], wo[:5] = [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]  # on a node: theta = 0
     r = Renormaliser(wi, wo, np.ones((3, 3000), bool))
-    want = [a for pair in sample_nodes(wi, wo) for a in pair]
-    for got, ref in zip((r.ji, r.ti, r.jo, r.to, r.jh, r.th), want, strict=True):
-        np.testing.assert_array_equal(got, ref)
-        assert not got.flags.writeable  # shared: the kernel's one specialisation
-    assert np.all(r.ji[:5] == 0) and np.all(r.ti[:5] == 0.0)
-    k = np.ones((2 * NODES, 3))
     x = rng.uniform(0.0, 1.0, (3, 3000))
-    np.testing.assert_allclose(r.scale(x, k), x, rtol=1e-15)  # factors of 1 keep everything
+    np.testing.assert_allclose(r.scale(x, np.ones((2 * NODES, 3))), x, rtol=1e-15)  # factors 1
+    k = np.ones((2 * NODES, 3))
+    k[NODES:] = 2.0  # p(theta_h) = 2 everywhere: every measured, positive value doubles
+    np.testing.assert_allclose(r.scale(x, k), 2.0 * x, rtol=1e-15)

@@ -12,15 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._numba import INV_PI, frozen
+from ._numba import INV_PI
 from .base import local_frame, schlick_weight
 
 _DBL_MAX = np.finfo(np.float64).max
 
 
 def _pairs(wi: np.ndarray, wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return (frozen(np.asarray(wi, np.float64).reshape(-1, 3)),
-            frozen(np.asarray(wo, np.float64).reshape(-1, 3)))
+    return np.asarray(wi, np.float64).reshape(-1, 3), np.asarray(wo, np.float64).reshape(-1, 3)
 
 
 def _finite(x: np.ndarray) -> np.ndarray:
